@@ -1,0 +1,286 @@
+//! # servo-env
+//!
+//! One episode of the servo pendulum as an RL environment, free of any Python: the amplifier's
+//! saturation, the optional LSVF inner loop, termination at the track and angle limits, and the
+//! reward modes. The Gymnasium env and the closed-loop data collector are both thin drivers of
+//! [`EnvCore`], so they cannot disagree about what a step is.
+
+use servo_control::{lsvf_voltage, Gain};
+use servo_plant::{Plant, State};
+use std::fmt;
+
+/// Reward per step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reward {
+    /// +1 for every step, the terminating one included (CartPole's convention).
+    Alive,
+    /// `1 - cost` in [0, 1], `cost = 0.25 (x/x_limit)^2 + 0.5 (theta/theta_limit)^2 + 0.25 (V/max_voltage)^2`
+    /// with each ratio clipped to [-1, 1]: an alive bonus less a bounded state/voltage penalty.
+    Quadratic,
+}
+
+impl Reward {
+    pub fn parse(name: &str) -> Option<Reward> {
+        match name {
+            "alive" => Some(Reward::Alive),
+            "quadratic" => Some(Reward::Quadratic),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Reward::Alive => "alive",
+            Reward::Quadratic => "quadratic",
+        }
+    }
+}
+
+/// Everything about an episode except the plant's physics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EnvConfig {
+    /// Sample (control) period [s]; the voltage is held over it.
+    pub dt: f64,
+    /// RK4 steps per sample period.
+    pub substeps: u32,
+    /// Amplifier limit [V]: the applied voltage is clipped to +-this (may be infinite).
+    pub max_voltage: f64,
+    /// Terminate when `|x|` exceeds this [m] (may be infinite).
+    pub x_limit: f64,
+    /// Terminate when `|theta|` exceeds this [rad] (may be infinite).
+    pub theta_limit: f64,
+    /// LSVF inner loop: when set, the action is an excitation voltage added to `-K s`.
+    pub controller: Option<Gain>,
+    pub reward: Reward,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        EnvConfig {
+            dt: 0.01,
+            substeps: 2,
+            max_voltage: 24.0,
+            x_limit: 0.5,
+            theta_limit: 0.21,
+            controller: None,
+            reward: Reward::Alive,
+        }
+    }
+}
+
+/// A rejected configuration or action.
+#[derive(Debug, Clone, PartialEq)]
+pub enum EnvError {
+    InvalidConfig(String),
+    NonFiniteAction(f64),
+    NonFiniteState(State),
+}
+
+impl fmt::Display for EnvError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            EnvError::InvalidConfig(why) => write!(f, "{why}"),
+            EnvError::NonFiniteAction(v) => write!(f, "action must be a finite voltage, got {v}"),
+            EnvError::NonFiniteState(s) => write!(f, "state must be finite, got {s:?}"),
+        }
+    }
+}
+
+impl std::error::Error for EnvError {}
+
+impl EnvConfig {
+    pub fn validate(&self) -> Result<(), EnvError> {
+        let bad = |what: &str, v: f64| Err(EnvError::InvalidConfig(format!("{what} must be positive, got {v}")));
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return bad("dt (s)", self.dt);
+        }
+        if self.substeps == 0 {
+            return Err(EnvError::InvalidConfig("substeps must be at least 1, got 0".into()));
+        }
+        for (what, v) in [
+            ("max_voltage (V)", self.max_voltage),
+            ("x_limit (m)", self.x_limit),
+            ("theta_limit (rad)", self.theta_limit),
+        ] {
+            if v.is_nan() || v <= 0.0 {
+                return bad(what, v);
+            }
+        }
+        if let Some(k) = self.controller {
+            if k.iter().any(|v| !v.is_finite()) {
+                return Err(EnvError::InvalidConfig(format!("LSVF gain must be finite, got {k:?}")));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What one step produced.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Transition {
+    /// State after the step.
+    pub state: State,
+    pub reward: f64,
+    /// A limit was exceeded (or the state stopped being finite).
+    pub terminated: bool,
+    /// Voltage actually applied over the period, after the controller and the saturation [V].
+    pub voltage: f64,
+    /// Simulated time at the end of the step [s].
+    pub time: f64,
+}
+
+/// One environment: the plant, its configuration, and the current state and time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvCore {
+    plant: Plant,
+    config: EnvConfig,
+    state: State,
+    /// Simulated time since reset [s].
+    time: f64,
+}
+
+impl EnvCore {
+    pub fn new(plant: Plant, config: EnvConfig) -> Result<Self, EnvError> {
+        config.validate()?;
+        Ok(EnvCore { plant, config, state: [0.0; 4], time: 0.0 })
+    }
+
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    pub fn config(&self) -> &EnvConfig {
+        &self.config
+    }
+
+    pub fn state(&self) -> State {
+        self.state
+    }
+
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// Start an episode at `state` (time 0).
+    pub fn reset(&mut self, state: State) -> Result<(), EnvError> {
+        if state.iter().any(|v| !v.is_finite()) {
+            return Err(EnvError::NonFiniteState(state));
+        }
+        self.state = state;
+        self.time = 0.0;
+        Ok(())
+    }
+
+    /// Restore a state and time exactly (for unpickling mid-episode).
+    pub fn restore(&mut self, state: State, time: f64) -> Result<(), EnvError> {
+        self.reset(state)?;
+        self.time = time;
+        Ok(())
+    }
+
+    /// The voltage the amplifier would apply for `action` [V] in the current state.
+    #[inline]
+    pub fn applied_voltage(&self, action: f64) -> f64 {
+        let commanded = match &self.config.controller {
+            Some(k) => action + lsvf_voltage(k, &self.state),
+            None => action,
+        };
+        commanded.clamp(-self.config.max_voltage, self.config.max_voltage)
+    }
+
+    /// Advance one sample period. A non-finite action is rejected and leaves the state unchanged.
+    #[inline]
+    pub fn step(&mut self, action: f64) -> Result<Transition, EnvError> {
+        if !action.is_finite() {
+            return Err(EnvError::NonFiniteAction(action));
+        }
+        let voltage = self.applied_voltage(action);
+        let c = &self.config;
+        self.state = self.plant.step(&self.state, voltage, c.dt, c.substeps);
+        self.time += c.dt;
+        let [x, _, theta, _] = self.state;
+        let terminated = !(x.abs() <= c.x_limit && theta.abs() <= c.theta_limit);
+        let reward = match c.reward {
+            Reward::Alive => 1.0,
+            Reward::Quadratic => {
+                let r = |v: f64, lim: f64| {
+                    let q = if lim.is_finite() { (v / lim).clamp(-1.0, 1.0) } else { 0.0 };
+                    q * q
+                };
+                1.0 - (0.25 * r(x, c.x_limit) + 0.5 * r(theta, c.theta_limit) + 0.25 * r(voltage, c.max_voltage))
+            }
+        };
+        Ok(Transition { state: self.state, reward, terminated, voltage, time: self.time })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use servo_plant::Params;
+
+    fn core(config: EnvConfig) -> EnvCore {
+        EnvCore::new(Plant::new(Params::PAPER).unwrap(), config).unwrap()
+    }
+
+    #[test]
+    fn saturation_clips_the_applied_voltage() {
+        let mut env = core(EnvConfig::default());
+        env.reset([0.0; 4]).unwrap();
+        assert_eq!(env.step(100.0).unwrap().voltage, 24.0);
+        assert_eq!(env.step(-100.0).unwrap().voltage, -24.0);
+        assert_eq!(env.step(3.5).unwrap().voltage, 3.5);
+    }
+
+    #[test]
+    fn nan_action_leaves_state_and_time_unchanged() {
+        let mut env = core(EnvConfig::default());
+        env.reset([0.01, 0.0, 0.02, 0.0]).unwrap();
+        env.step(1.0).unwrap();
+        let (s, t) = (env.state(), env.time());
+        assert!(matches!(env.step(f64::NAN), Err(EnvError::NonFiniteAction(_))));
+        assert!(env.step(f64::INFINITY).is_err());
+        assert_eq!((env.state(), env.time()), (s, t));
+    }
+
+    #[test]
+    fn terminates_past_the_angle_limit_and_lsvf_holds_it_up() {
+        let mut open = core(EnvConfig::default());
+        open.reset([0.0, 0.0, 0.05, 0.0]).unwrap();
+        let steps = (0..1000).position(|_| open.step(0.0).unwrap().terminated);
+        assert!(matches!(steps, Some(n) if n < 100), "uncontrolled pendulum should fall within 1 s: {steps:?}");
+
+        let k = [-103.08, -249.34, -407.29, -74.33];
+        let mut closed = core(EnvConfig { controller: Some(k), ..EnvConfig::default() });
+        closed.reset([0.0, 0.0, 0.03, 0.0]).unwrap();
+        for _ in 0..1000 {
+            assert!(!closed.step(0.0).unwrap().terminated);
+        }
+        assert!(closed.state()[2].abs() < 1e-3);
+    }
+
+    #[test]
+    fn quadratic_reward_is_bounded() {
+        let mut env = core(EnvConfig { reward: Reward::Quadratic, ..EnvConfig::default() });
+        env.reset([0.0; 4]).unwrap();
+        let r0 = env.step(0.0).unwrap().reward;
+        assert!((r0 - 1.0).abs() < 1e-12);
+        env.reset([0.4, 0.0, 0.2, 0.0]).unwrap();
+        let r = env.step(24.0).unwrap().reward;
+        assert!((0.0..1.0).contains(&r), "{r}");
+    }
+
+    #[test]
+    fn invalid_configs_are_rejected() {
+        let plant = Plant::new(Params::PAPER).unwrap();
+        for bad in [
+            EnvConfig { dt: 0.0, ..EnvConfig::default() },
+            EnvConfig { substeps: 0, ..EnvConfig::default() },
+            EnvConfig { max_voltage: -1.0, ..EnvConfig::default() },
+            EnvConfig { theta_limit: f64::NAN, ..EnvConfig::default() },
+            EnvConfig { controller: Some([f64::NAN, 0.0, 0.0, 0.0]), ..EnvConfig::default() },
+        ] {
+            assert!(EnvCore::new(plant, bad).is_err(), "{bad:?}");
+        }
+    }
+}

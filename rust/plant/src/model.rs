@@ -1,0 +1,122 @@
+//! The equations of motion (paper eqs. 4, 5, 11, 12, armature inductance neglected) and the
+//! zero-order-hold RK4 integrator.
+
+use crate::params::{ParamError, Params};
+
+/// `[x, x_dot, theta, theta_dot]`: cart position [m], cart velocity [m/s], pendulum angle from
+/// upright [rad] (positive leans toward `+x`), pendulum angular velocity [rad/s].
+pub type State = [f64; 4];
+
+/// The plant with its derived coefficients precomputed.
+///
+/// Eliminating the motor torque from eqs. 11 and 12 gives the drive force
+/// `u = alpha V - beta x' - Jr x''`, so the cart and pendulum obey
+///
+/// ```text
+/// [ M + m + Jr      m l cos(th) ] [x'' ]   [ alpha V - beta x' + m l th'^2 sin(th) ]
+/// [ m l cos(th)     J + m l^2   ] [th''] = [ m g l sin(th) - Bp th'                ]
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plant {
+    params: Params,
+    /// Voltage-to-force gain `Ki / (Ra n r)` [N/V].
+    pub alpha: f64,
+    /// Total viscous drag on the cart, motor and back-EMF reflected, plus track friction [N s/m].
+    pub beta: f64,
+    /// Rotor inertia reflected to the cart, `Jm / (n r)^2` [kg].
+    pub reflected_inertia: f64,
+    /// `M + m + Jr` [kg].
+    mass_total: f64,
+    /// `m l` [kg m].
+    ml: f64,
+    /// `J + m l^2` [kg m^2].
+    inertia_pivot: f64,
+    /// `m g l` [N m].
+    mgl: f64,
+}
+
+impl Plant {
+    /// Build the plant, rejecting any out-of-range parameter by name.
+    pub fn new(params: Params) -> Result<Self, ParamError> {
+        params.validate()?;
+        let p = params;
+        let nr = p.gear_ratio * p.gear_radius;
+        let alpha = p.torque_constant / (p.armature_resistance * nr);
+        let beta = p.cart_friction
+            + (p.motor_friction + p.torque_constant * p.back_emf_constant / p.armature_resistance) / (nr * nr);
+        let reflected_inertia = p.rotor_inertia / (nr * nr);
+        let ml = p.pendulum_mass * p.length;
+        Ok(Plant {
+            params,
+            alpha,
+            beta,
+            reflected_inertia,
+            mass_total: p.cart_mass + p.pendulum_mass + reflected_inertia,
+            ml,
+            inertia_pivot: p.pendulum_inertia + ml * p.length,
+            mgl: ml * p.gravity,
+        })
+    }
+
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// Time derivative of the state under armature voltage `voltage` [V].
+    #[inline]
+    pub fn derivative(&self, s: &State, voltage: f64) -> State {
+        let [_, x_dot, theta, theta_dot] = *s;
+        let (sin, cos) = theta.sin_cos();
+        let f_cart = self.alpha * voltage - self.beta * x_dot + self.ml * theta_dot * theta_dot * sin;
+        let f_pend = self.mgl * sin - self.params.pivot_damping * theta_dot;
+        let mlc = self.ml * cos;
+        let det = self.mass_total * self.inertia_pivot - mlc * mlc;
+        let x_acc = (self.inertia_pivot * f_cart - mlc * f_pend) / det;
+        let theta_acc = (self.mass_total * f_pend - mlc * f_cart) / det;
+        [x_dot, x_acc, theta_dot, theta_acc]
+    }
+
+    /// Advance `s` by `dt` [s] with the voltage held constant (zero-order hold), using `substeps`
+    /// classic RK4 steps of `dt / substeps` each.
+    #[inline]
+    pub fn step(&self, s: &State, voltage: f64, dt: f64, substeps: u32) -> State {
+        let h = dt / substeps as f64;
+        let mut y = *s;
+        for _ in 0..substeps {
+            y = self.rk4(&y, voltage, h);
+        }
+        y
+    }
+
+    #[inline]
+    fn rk4(&self, y: &State, voltage: f64, h: f64) -> State {
+        let k1 = self.derivative(y, voltage);
+        let k2 = self.derivative(&axpy(y, 0.5 * h, &k1), voltage);
+        let k3 = self.derivative(&axpy(y, 0.5 * h, &k2), voltage);
+        let k4 = self.derivative(&axpy(y, h, &k3), voltage);
+        let mut out = *y;
+        for i in 0..4 {
+            out[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+        out
+    }
+
+    /// Total mechanical energy [J]: cart with reflected rotor inertia, pendulum translation and
+    /// rotation, gravity measured from the pivot height. Conserved when `Bm = Kb = Bp = Beq = 0`
+    /// and `V = 0`.
+    pub fn energy(&self, s: &State) -> f64 {
+        let p = &self.params;
+        let [_, x_dot, theta, theta_dot] = *s;
+        let (sin, cos) = theta.sin_cos();
+        let cart = 0.5 * (p.cart_mass + self.reflected_inertia) * x_dot * x_dot;
+        let vx = x_dot + p.length * cos * theta_dot;
+        let vy = -p.length * sin * theta_dot;
+        let bob = 0.5 * p.pendulum_mass * (vx * vx + vy * vy) + 0.5 * p.pendulum_inertia * theta_dot * theta_dot;
+        cart + bob + self.mgl * cos
+    }
+}
+
+#[inline]
+fn axpy(y: &State, a: f64, k: &State) -> State {
+    [y[0] + a * k[0], y[1] + a * k[1], y[2] + a * k[2], y[3] + a * k[3]]
+}

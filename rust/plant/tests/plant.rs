@@ -1,0 +1,115 @@
+use servo_plant::{preset, ParamError, Params, Plant, PRESETS};
+
+fn paper() -> Plant {
+    Plant::new(Params::PAPER).unwrap()
+}
+
+fn rel(a: f64, b: f64) -> f64 {
+    ((a - b) / b).abs()
+}
+
+#[test]
+fn derived_coefficients_match_model_md() {
+    let p = paper();
+    assert!(rel(p.reflected_inertia, 130.0) < 1e-12);
+    assert!(rel(p.beta, 2755.714_285_714) < 1e-9, "beta = {}", p.beta);
+    assert!(rel(p.alpha, 16.428_571_428) < 1e-9, "alpha = {}", p.alpha);
+
+    let q = Plant::new(preset("quanser-ip02").unwrap().params).unwrap();
+    assert!(rel(q.alpha, 1.7235) < 1e-3, "alpha = {}", q.alpha);
+    assert!(rel(q.beta, 12.02) < 1e-3, "beta = {}", q.beta);
+    assert!(rel(q.reflected_inertia, 0.1331) < 1e-3, "Jr = {}", q.reflected_inertia);
+}
+
+#[test]
+fn energy_is_conserved_without_damping() {
+    for preset in PRESETS {
+        let mut params = preset.params;
+        for name in ["Bm", "Kb", "Bp", "Beq"] {
+            params.set(name, 0.0).unwrap();
+        }
+        let plant = Plant::new(params).unwrap();
+        // A large swing exercises the nonlinear terms: start at 0.5 rad with cart and pendulum moving.
+        let mut s = [0.0, 0.02, 0.5, -0.3];
+        let e0 = plant.energy(&s);
+        for _ in 0..1000 {
+            s = plant.step(&s, 0.0, 0.01, 2);
+        }
+        let drift = rel(plant.energy(&s), e0);
+        assert!(drift < 1e-6, "{}: relative energy drift {drift:e} over 10 s", preset.name);
+        assert!(s[2].abs() > 0.1, "the pendulum should have swung: {s:?}");
+    }
+}
+
+#[test]
+fn damping_dissipates_energy() {
+    let plant = paper();
+    let mut s = [0.0, 0.0, 0.5, 0.0];
+    let e0 = plant.energy(&s);
+    for _ in 0..100 {
+        s = plant.step(&s, 0.0, 0.01, 2);
+    }
+    assert!(plant.energy(&s) < e0 - 1e-6);
+}
+
+#[test]
+fn rk4_converges_at_fourth_order() {
+    let plant = paper();
+    let s0 = [0.01, 0.0, 0.05, 0.0];
+    let run = |substeps: u32| {
+        let mut s = s0;
+        for _ in 0..50 {
+            s = plant.step(&s, 3.0, 0.01, substeps);
+        }
+        s
+    };
+    let fine = run(64);
+    let e1 = (run(1)[2] - fine[2]).abs();
+    let e2 = (run(2)[2] - fine[2]).abs();
+    let order = (e1 / e2).log2();
+    assert!((3.5..4.5).contains(&order), "observed order {order} (errors {e1:e}, {e2:e})");
+}
+
+#[test]
+fn upright_is_an_equilibrium_and_gravity_tips_a_leaning_pendulum() {
+    let plant = paper();
+    assert_eq!(plant.derivative(&[0.3, 0.0, 0.0, 0.0], 0.0), [0.0; 4]);
+    let d = plant.derivative(&[0.0, 0.0, 0.1, 0.0], 0.0);
+    assert!(d[3] > 0.0, "theta > 0 must accelerate away from upright");
+    // Positive voltage pushes the cart toward +x and tips the pendulum back (eq. 5).
+    let d = plant.derivative(&[0.0; 4], 1.0);
+    assert!(d[1] > 0.0 && d[3] < 0.0);
+}
+
+#[test]
+fn invalid_parameters_are_rejected_by_name() {
+    let mut p = Params::PAPER;
+    for (name, bad) in [("M", -1.0), ("l", 0.0), ("m", f64::NAN), ("Ra", 0.0), ("Bm", -0.1), ("J", f64::INFINITY)] {
+        let err = p.set(name, bad).unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains(&format!("`{name}`")), "{text}");
+        assert!(matches!(err, ParamError::OutOfRange { .. }));
+    }
+    assert_eq!(p, Params::PAPER, "failed sets leave the parameters unchanged");
+    assert!(matches!(p.set("mass", 1.0), Err(ParamError::Unknown { .. })));
+
+    let mut raw = Params::PAPER;
+    raw.cart_mass = -2.0;
+    let err = Plant::new(raw).unwrap_err();
+    assert!(err.to_string().contains("`M`"), "{err}");
+    // Zero damping is allowed (the energy test needs it).
+    p.set("Bm", 0.0).unwrap();
+    p.set("Kb", 0.0).unwrap();
+    assert!(Plant::new(p).is_ok());
+}
+
+#[test]
+fn get_and_set_round_trip_every_parameter() {
+    let mut p = Params::PAPER;
+    for (i, (name, value)) in Params::PAPER.to_vec().into_iter().enumerate() {
+        let new = value + 1.0 + i as f64;
+        p.set(name, new).unwrap();
+        assert_eq!(p.get(name).unwrap(), new);
+    }
+    assert_eq!(p.to_vec().len(), 14);
+}
