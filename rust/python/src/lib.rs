@@ -1,1 +1,29 @@
+//! `servo_pendulum._native`: the one binding crate. Every function here converts arguments,
+//! calls a pure-Rust crate, and converts results back; no physics lives here.
+//! Errors cross as the Python exceptions defined in `errors.rs`.
 
+mod collect;
+mod design;
+mod env;
+mod errors;
+mod params;
+
+use pyo3::prelude::*;
+
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    errors::register(m)?;
+    m.add_function(wrap_pyfunction!(params::presets, m)?)?;
+    m.add_function(wrap_pyfunction!(params::param_info, m)?)?;
+    m.add_function(wrap_pyfunction!(params::resolve_params, m)?)?;
+    m.add_function(wrap_pyfunction!(params::derived, m)?)?;
+    m.add_function(wrap_pyfunction!(design::linearize, m)?)?;
+    m.add_function(wrap_pyfunction!(design::place_poles, m)?)?;
+    m.add_function(wrap_pyfunction!(design::lqr_gain, m)?)?;
+    m.add_function(wrap_pyfunction!(design::derivative, m)?)?;
+    m.add_function(wrap_pyfunction!(design::energy, m)?)?;
+    m.add_function(wrap_pyfunction!(collect::collect, m)?)?;
+    m.add_class::<env::EnvCore>()?;
+    Ok(())
+}

@@ -1,0 +1,241 @@
+"""``ServoPendulum-v0``: a cart-pendulum balanced by a DC servomotor, the action its voltage."""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from servo_pendulum import _native
+
+from . import design, rendering
+
+
+class ServoPendulumEnv(gym.Env):
+    r"""
+    ## Description
+
+    The servo-driven inverted pendulum of Sutradhar, Sengupta and Challa, "Identification of
+    Servo-driven Inverted Pendulum System using Neural Network": a pendulum hinged on a cart that
+    a DC servomotor drives along a track through a gear. Unlike CartPole, the action is not a force
+    but the motor's armature voltage; the motor's back-EMF and rotor inertia (reflected through the
+    gear, about 110 times the moving mass on the paper's rig) make the cart behave almost like a
+    velocity source. The goal is to keep the pendulum upright and the cart on the track.
+
+    The dynamics are the paper's nonlinear equations (4, 5, 11, 12), integrated in Rust with
+    classic RK4 (``substeps`` per period) and the voltage held over each period (zero-order hold).
+
+    ## Action Space
+
+    `Box(-max_voltage, max_voltage, (1,), float32)`: the armature voltage [V]. The amplifier
+    saturates, so out-of-range voltages are clipped. With ``controller="lsvf"`` the action is an
+    excitation voltage added to the LSVF output ``-K s`` before the clipping (the paper's
+    excitation point). A NaN, infinite or wrongly shaped action raises `ValueError` and leaves the
+    state unchanged.
+
+    ## Observation Space
+
+    `ndarray` of shape `(4,)`, float32 (the exact float64 state is `env.unwrapped.state`):
+
+    | Num | Observation           | Unit  | Termination  |
+    |-----|-----------------------|-------|--------------|
+    | 0   | Cart position `x`     | m     | +-x_limit    |
+    | 1   | Cart velocity         | m/s   | -            |
+    | 2   | Pole angle `theta`    | rad   | +-theta_limit|
+    | 3   | Pole angular velocity | rad/s | -            |
+
+    `theta` is measured from upright, positive leaning toward `+x`.
+
+    ## Rewards
+
+    - ``reward="alive"`` (default): +1 for every step, the terminating one included.
+    - ``reward="quadratic"``: `1 - cost` in [0, 1] with
+      `cost = 0.25 (x/x_limit)^2 + 0.5 (theta/theta_limit)^2 + 0.25 (V/max_voltage)^2`,
+      each ratio clipped to [-1, 1], `V` the applied voltage.
+
+    ## Starting State
+
+    Each state uniform in [-0.05, 0.05] (SI units) from `np_random`, or exactly
+    `options={"state": [x, x_dot, theta, theta_dot]}`. On the paper preset at +-24 V every start
+    within +-0.05 rad is recoverable in principle (MODEL.md: up to 0.079 rad).
+
+    ## Episode End
+
+    1. Termination: `|x| > x_limit` or `|theta| > theta_limit`.
+    2. Truncation: 1000 steps (10 s at the default `dt`), by the `TimeLimit` wrapper of `gym.make`.
+
+    ## Arguments
+
+    ```python
+    import gymnasium as gym
+    import servo_pendulum.envs
+    env = gym.make("ServoPendulum-v0", preset="paper", Bm=0.06, controller="lsvf")
+    ```
+
+    | Argument       | Default        | Meaning                                                      |
+    |----------------|----------------|--------------------------------------------------------------|
+    | `preset`       | `"paper"`      | `"paper"` (Table 1) or `"quanser-ip02"`                      |
+    | any parameter  | preset's value | `M`, `l`, `m`, `r`, `g`, `Bm`, `Ra`, `Ki`, `Kb`, `Jm`, `n`, `J`, `Bp`, `Beq` (see `PARAMETERS`) |
+    | `dt`           | 0.01           | sample period [s]                                            |
+    | `substeps`     | 2              | RK4 steps per period                                         |
+    | `max_voltage`  | preset's (24)  | amplifier limit [V]                                          |
+    | `x_limit`      | preset's (0.5) | track limit [m]                                              |
+    | `theta_limit`  | 0.21           | angle limit [rad]                                            |
+    | `controller`   | `None`         | `None`, or `"lsvf"`: action = excitation added to `-K s`     |
+    | `lsvf_gain`    | `None`         | K (4,) [V/m, V s/m, V/rad, V s/rad]; default by pole placement|
+    | `lsvf_poles`   | MODEL.md's     | poles [1/s] for the default gain                             |
+    | `reward`       | `"alive"`      | `"alive"` or `"quadratic"`                                   |
+    | `render_mode`  | `None`         | `"rgb_array"` (headless) or `"human"` (needs matplotlib)     |
+
+    `gym.make` registers this env with the passive env checker and the order enforcer off: the
+    native core enforces reset-before-step itself, and the test suite runs both Gymnasium's and
+    stable-baselines3's `check_env` on it. Pass `disable_env_checker=False` to turn the checker on.
+
+    ## Version History
+
+    * v0: initial release.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        *,
+        preset: str = "paper",
+        dt: float = 0.01,
+        substeps: int = 2,
+        max_voltage: float | None = None,
+        x_limit: float | None = None,
+        theta_limit: float = 0.21,
+        controller: str | None = None,
+        lsvf_gain: Sequence[float] | None = None,
+        lsvf_poles: Sequence[complex] | None = None,
+        reward: str = "alive",
+        **overrides: float,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        if controller not in (None, "lsvf"):
+            raise ValueError(f'controller must be None or "lsvf", got {controller!r}')
+        if controller is None and (lsvf_gain is not None or lsvf_poles is not None):
+            raise ValueError('lsvf_gain / lsvf_poles need controller="lsvf"')
+        if lsvf_gain is not None and lsvf_poles is not None:
+            raise ValueError("give lsvf_gain or lsvf_poles, not both")
+        params = design.resolve_params(preset, **overrides)
+        defaults = design.PRESETS[preset]
+        self.preset = preset
+        self.max_voltage = float(defaults.max_voltage if max_voltage is None else max_voltage)
+        self.x_limit = float(defaults.x_limit if x_limit is None else x_limit)
+        self.theta_limit = float(theta_limit)
+
+        gain = None
+        if controller == "lsvf":
+            if lsvf_gain is None:
+                gain = design.lsvf_gain(preset, poles=lsvf_poles or design.DEFAULT_POLES, **overrides)
+            else:
+                gain = np.asarray(lsvf_gain, dtype=np.float64)
+                if gain.shape != (4,) or not np.all(np.isfinite(gain)):
+                    raise ValueError(f"lsvf_gain must be 4 finite numbers, got {lsvf_gain!r}")
+            gain = [float(k) for k in gain]
+        self.controller = controller
+        self.lsvf_gain = None if gain is None else np.array(gain)
+
+        self._core = _native.EnvCore(
+            params, float(dt), int(substeps), self.max_voltage, self.x_limit, self.theta_limit, gain, reward
+        )
+        self.action_space = spaces.Box(-self.max_voltage, self.max_voltage, (1,), np.float32)
+        # As CartPole: x and theta bounded by twice their limits (the terminating step may land
+        # just past one), velocities unbounded.
+        high = np.array([self.x_limit, np.inf, self.theta_limit, np.inf], dtype=np.float64)
+        high = np.where(np.isfinite(high), 2 * high, np.inf).astype(np.float32)
+        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
+        self.render_mode = render_mode
+        self._last_voltage = 0.0
+        self._figure = None
+
+    # Gymnasium API ---------------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if options is not None and "state" in options:
+            state = np.asarray(options["state"], dtype=np.float64)
+            if state.shape != (4,) or not np.all(np.isfinite(state)):
+                raise ValueError(
+                    f'options["state"] must be 4 finite numbers [x m, x_dot m/s, theta rad, theta_dot rad/s], got {options["state"]!r}'
+                )
+        else:
+            state = self.np_random.uniform(-0.05, 0.05, size=4)
+        obs = self._core.reset([float(v) for v in state])
+        self._last_voltage = 0.0
+        if self.render_mode == "human":
+            self.render()
+        return obs, {"voltage": 0.0, "time": 0.0}
+
+    def step(self, action):
+        out = self._core.step(action)
+        if self.render_mode == "human":
+            self._last_voltage = out[4]["voltage"]
+            self.render()
+        return out
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn('render() called without a render_mode; pass render_mode="rgb_array" or "human".')
+            return None
+        frame = rendering.draw(
+            self._core.state, self.x_limit, self._core.params["l"], self._last_voltage, self.max_voltage
+        )
+        if self.render_mode == "rgb_array":
+            return frame
+        return self._show(frame)
+
+    def close(self):
+        if self._figure is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(self._figure)
+            self._figure = None
+
+    # Extras -----------------------------------------------------------------------------------
+
+    @property
+    def state(self) -> np.ndarray:
+        """The exact state ``[x m, x_dot m/s, theta rad, theta_dot rad/s]`` (float64, a copy)."""
+        return self._core.state
+
+    @property
+    def params(self) -> dict[str, float]:
+        """The physical parameters in use (a copy)."""
+        return dict(self._core.params)
+
+    @property
+    def dt(self) -> float:
+        """Sample period [s]."""
+        return self._core.dt
+
+    def _show(self, frame: np.ndarray) -> None:
+        try:
+            import matplotlib.pyplot as plt
+        except ImportError as e:  # pragma: no cover - depends on the installation
+            raise gym.error.DependencyNotInstalled(
+                'render_mode="human" needs matplotlib: pip install "servo-pendulum[plot]"'
+            ) from e
+        if self._figure is None:
+            plt.ion()
+            self._figure, ax = plt.subplots()
+            ax.set_axis_off()
+            self._image = ax.imshow(frame)
+        else:
+            self._image.set_data(frame)
+        self._figure.canvas.draw_idle()
+        plt.pause(1.0 / self.metadata["render_fps"])
+        return None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_figure"] = None  # windows do not travel
+        state.pop("_image", None)
+        return state

@@ -1,0 +1,3 @@
+from servo_pendulum.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,216 @@
+use crate::{errors, params};
+use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
+use pyo3::{intern, IntoPyObjectExt};
+use servo_env::{EnvConfig, Reward};
+use servo_plant::State;
+
+/// The native core of `ServoPendulum-v0`: one plant, its limits, and the current state.
+///
+/// `step` does the whole transition in one call and returns the Gymnasium tuple
+/// `(obs float32 (4,), reward float, terminated bool, False, {"voltage": V, "time": s})`.
+#[pyclass(module = "servo_pendulum._native", name = "EnvCore")]
+pub struct EnvCore {
+    core: servo_env::EnvCore,
+    needs_reset: bool,
+}
+
+fn observation<'py>(py: Python<'py>, s: &State) -> Bound<'py, PyArray1<f32>> {
+    PyArray1::from_slice(py, &[s[0] as f32, s[1] as f32, s[2] as f32, s[3] as f32])
+}
+
+fn shape_error(shape: &[usize]) -> PyErr {
+    PyValueError::new_err(format!(
+        "action must be one voltage [V] of shape (1,) (or a scalar), got an array of shape {shape:?}"
+    ))
+}
+
+/// One voltage from a float32/float64 array of shape (1,) or (), a Python or numpy scalar, or a
+/// one-element sequence. Anything else is a `ValueError`.
+fn parse_action(action: &Bound<'_, PyAny>) -> PyResult<f64> {
+    if let Ok(a) = action.cast::<PyArrayDyn<f32>>() {
+        if a.ndim() > 1 || a.len() != 1 {
+            return Err(shape_error(a.shape()));
+        }
+        return Ok(a.readonly().as_array().iter().next().copied().unwrap_or(f32::NAN) as f64);
+    }
+    if let Ok(a) = action.cast::<PyArrayDyn<f64>>() {
+        if a.ndim() > 1 || a.len() != 1 {
+            return Err(shape_error(a.shape()));
+        }
+        return Ok(a.readonly().as_array().iter().next().copied().unwrap_or(f64::NAN));
+    }
+    let py = action.py();
+    // Other dtypes and sequences: let numpy convert, then apply the same shape rule.
+    let numpy = py.import(intern!(py, "numpy"))?;
+    let converted = numpy
+        .call_method1(intern!(py, "asarray"), (action, intern!(py, "float64")))
+        .map_err(|_| PyValueError::new_err(format!("action must be a voltage [V], got {action}")))?;
+    match converted.cast::<PyArrayDyn<f64>>() {
+        Ok(a) if a.ndim() <= 1 && a.len() == 1 => Ok(a.readonly().as_array().iter().next().copied().unwrap()),
+        Ok(a) => Err(shape_error(a.shape())),
+        Err(_) => Err(PyValueError::new_err(format!("action must be a voltage [V], got {action}"))),
+    }
+}
+
+#[pymethods]
+impl EnvCore {
+    #[new]
+    #[pyo3(signature = (params, dt=0.01, substeps=2, max_voltage=24.0, x_limit=0.5, theta_limit=0.21, gain=None, reward="alive"))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        params: &Bound<'_, PyDict>,
+        dt: f64,
+        substeps: u32,
+        max_voltage: f64,
+        x_limit: f64,
+        theta_limit: f64,
+        gain: Option<[f64; 4]>,
+        reward: &str,
+    ) -> PyResult<Self> {
+        let plant = params::plant_from(params)?;
+        let reward = Reward::parse(reward).ok_or_else(|| {
+            PyValueError::new_err(format!("reward must be \"alive\" or \"quadratic\", got {reward:?}"))
+        })?;
+        let config = EnvConfig { dt, substeps, max_voltage, x_limit, theta_limit, controller: gain, reward };
+        let core = servo_env::EnvCore::new(plant, config).map_err(errors::env)?;
+        Ok(EnvCore { core, needs_reset: true })
+    }
+
+    /// Start an episode at `state` [x m, x_dot m/s, theta rad, theta_dot rad/s]; returns the observation.
+    fn reset<'py>(&mut self, py: Python<'py>, state: [f64; 4]) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        self.core.reset(state).map_err(errors::env)?;
+        self.needs_reset = false;
+        Ok(observation(py, &state))
+    }
+
+    /// Apply `action` (voltage [V], or excitation added to the LSVF output) for one period.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: &Bound<'py, PyAny>,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool, Bound<'py, PyDict>)> {
+        if self.needs_reset {
+            let error = py.import(intern!(py, "gymnasium.error"))?.getattr(intern!(py, "ResetNeeded"))?;
+            return Err(PyErr::from_value(error.call1(("Cannot call env.step() before calling env.reset()",))?));
+        }
+        let voltage = parse_action(action)?;
+        let t = self.core.step(voltage).map_err(errors::env)?;
+        let info = PyDict::new(py);
+        info.set_item(intern!(py, "voltage"), t.voltage)?;
+        info.set_item(intern!(py, "time"), t.time)?;
+        Ok((observation(py, &t.state), t.reward, t.terminated, false, info))
+    }
+
+    /// The exact state (float64, a fresh array).
+    #[getter]
+    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.core.state())
+    }
+
+    /// The observation of the current state (float32, a fresh array).
+    fn observation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        observation(py, &self.core.state())
+    }
+
+    /// Simulated time since reset [s].
+    #[getter]
+    fn time(&self) -> f64 {
+        self.core.time()
+    }
+
+    #[getter]
+    fn needs_reset(&self) -> bool {
+        self.needs_reset
+    }
+
+    /// The voltage [V] the amplifier would apply for `action` in the current state.
+    fn applied_voltage(&self, action: &Bound<'_, PyAny>) -> PyResult<f64> {
+        Ok(self.core.applied_voltage(parse_action(action)?))
+    }
+
+    #[getter]
+    fn params<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        params::params_dict(py, self.core.plant().params())
+    }
+
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.core.config().dt
+    }
+
+    #[getter]
+    fn substeps(&self) -> u32 {
+        self.core.config().substeps
+    }
+
+    #[getter]
+    fn max_voltage(&self) -> f64 {
+        self.core.config().max_voltage
+    }
+
+    #[getter]
+    fn x_limit(&self) -> f64 {
+        self.core.config().x_limit
+    }
+
+    #[getter]
+    fn theta_limit(&self) -> f64 {
+        self.core.config().theta_limit
+    }
+
+    #[getter]
+    fn gain(&self) -> Option<[f64; 4]> {
+        self.core.config().controller
+    }
+
+    #[getter]
+    fn reward(&self) -> &'static str {
+        self.core.config().reward.name()
+    }
+
+    /// Pickling: rebuild from the configuration, then restore state, time and the reset flag.
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>, Bound<'py, PyTuple>)> {
+        let py = slf.py();
+        let this = slf.borrow();
+        let c = this.core.config();
+        let args = PyTuple::new(
+            py,
+            [
+                params::params_dict(py, this.core.plant().params())?.into_any(),
+                c.dt.into_bound_py_any(py)?,
+                c.substeps.into_bound_py_any(py)?,
+                c.max_voltage.into_bound_py_any(py)?,
+                c.x_limit.into_bound_py_any(py)?,
+                c.theta_limit.into_bound_py_any(py)?,
+                c.controller.into_bound_py_any(py)?,
+                c.reward.name().into_bound_py_any(py)?,
+            ],
+        )?;
+        let state = (this.core.state(), this.core.time(), this.needs_reset).into_pyobject(py)?;
+        Ok((slf.get_type().into_any(), args, state))
+    }
+
+    fn __setstate__(&mut self, state: ([f64; 4], f64, bool)) -> PyResult<()> {
+        let (s, time, needs_reset) = state;
+        self.core.restore(s, time).map_err(errors::env)?;
+        self.needs_reset = needs_reset;
+        Ok(())
+    }
+
+    fn __repr__(&self) -> String {
+        let c = self.core.config();
+        format!(
+            "EnvCore(dt={}, substeps={}, max_voltage={}, reward={:?}, lsvf={})",
+            c.dt,
+            c.substeps,
+            c.max_voltage,
+            c.reward.name(),
+            c.controller.is_some()
+        )
+    }
+}
