@@ -148,9 +148,10 @@ class ServoPendulumEnv(gym.Env):
         )
         self.action_space = spaces.Box(-self.max_voltage, self.max_voltage, (1,), np.float32)
         # As CartPole: x and theta bounded by twice their limits (the terminating step may land
-        # just past one), velocities unbounded.
-        high = np.array([self.x_limit, np.inf, self.theta_limit, np.inf], dtype=np.float64)
-        high = np.where(np.isfinite(high), 2 * high, np.inf).astype(np.float32)
+        # just past one), velocities by the largest float32.
+        big = float(np.finfo(np.float32).max)
+        high = np.array([2 * self.x_limit, big, 2 * self.theta_limit, big], dtype=np.float64)
+        high = np.minimum(high, big).astype(np.float32)
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
         self.render_mode = render_mode
         self._last_voltage = 0.0

@@ -76,7 +76,7 @@ class Dataset:
         if np.any(np.diff(self.episode) < 0):
             raise ValueError("episode indices must be non-decreasing (episodes stored one after another)")
         if self.t is None:
-            self.t = np.concatenate([np.arange(len(s)) * self.dt for s in self._slices()])
+            self.t = np.concatenate([np.arange(s.stop - s.start) * self.dt for s in self._slices()])
         self.t = np.array(self.t, dtype=np.float64)
         if self.t.shape != (n,):
             raise ValueError(f"t must have shape ({n},), got {self.t.shape}")

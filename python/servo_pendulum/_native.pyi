@@ -4,10 +4,27 @@ Checked against the compiled module by ``python -m mypy.stubtest servo_pendulum.
 test suite. Parameter dicts map the short names of ``servo_pendulum.envs.PARAMETERS`` to SI values.
 """
 
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, Sequence, final
 
 import numpy as np
 import numpy.typing as npt
+
+__all__ = [
+    "ControlDesignError",
+    "EnvCore",
+    "__version__",
+    "ParameterError",
+    "collect",
+    "derivative",
+    "derived",
+    "energy",
+    "linearize",
+    "lqr_gain",
+    "param_info",
+    "place_poles",
+    "presets",
+    "resolve_params",
+]
 
 __version__: str
 
@@ -42,6 +59,7 @@ def collect(
     seed: int,
 ) -> dict[str, Any]: ...
 
+@final
 class EnvCore:
     """The native core of ``ServoPendulum-v0``: one plant, its limits, and the current state."""
 

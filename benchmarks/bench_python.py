@@ -1,0 +1,566 @@
+"""Side-by-side speed benchmark of servo-pendulum from Python (a benchmark, not a test).
+
+What it measures, all in one run, each figure the median of several repeats timed with
+``time.perf_counter`` (garbage collector off while timing, as ``timeit`` does):
+
+1. Gymnasium step rate: ``gym.make("ServoPendulum-v0")`` against ``gym.make("CartPole-v1")``,
+   each driven by a fixed action (zero voltage ``np.zeros(1, np.float32)`` for ours, action 0 for
+   CartPole) and reset whenever an episode terminates or truncates, the reset counted in the time
+   for both. Ours is also measured with ``controller="lsvf"`` (the action is then excitation added
+   to a stabilising controller, so episodes run the full 1000 steps). ``gym.make`` wraps CartPole
+   in PassiveEnvChecker + OrderEnforcing + TimeLimit but ours in TimeLimit only (it is registered
+   with both off), so CartPole is also measured with the same single wrapper; both ratios are shown.
+   Repeats are interleaved (A, B, C, A, B, C, ...) so that load on the machine hits all cases alike.
+   Target: ours / CartPole >= 8x.
+
+2. Closed-loop data collection: ``servo_pendulum.identify.collect(3600.0)`` (one simulated hour,
+   360,000 samples at dt = 0.01 s: LSVF plus 5 V Gaussian noise, +-24 V saturation, RK4 with two
+   substeps) against the same loop written in numpy/Python. The reference (``reference_numpy``)
+   is what a numpy user would write: a Python for-loop over samples, the state a numpy array,
+   ``K @ s`` for the controller, array arithmetic for RK4, ``math`` for the scalar trigonometry.
+   A leaner pure-Python version (floats and ``math`` only, no numpy inside the loop;
+   ``reference_python``) is shown as well, as the strongest plain-Python baseline. The references
+   are timed on a shorter duration (60 s, 10 s with --quick) and scaled linearly to one hour,
+   which is sound because their per-sample cost does not grow with the run. Target: >= 100x.
+   A sanity check runs both references and ``collect(10.0, noise_std=0.0,
+   initial_state=[0, 0, 0.02, 0])`` from the same state with no noise and prints the largest
+   absolute difference in the states and voltages: ~1e-12 or less shows it is the same computation.
+
+3. Raw costs per step: ``env.unwrapped.step(a)`` (no Gymnasium wrapper) and the bare native
+   ``servo_pendulum._native.EnvCore.step``, for ours, to show where the time of a step goes.
+
+Run (from the repository root, in the venv with the package installed)::
+
+    python benchmarks/bench_python.py            # full run, about a minute
+    python benchmarks/bench_python.py --quick    # fewer, shorter repeats: about 10 s
+    python benchmarks/bench_python.py --json results.json   # also write the figures as JSON
+
+Written and first run on a 2-core Intel Xeon (KVM guest, Python 3.11, numpy 2.4, Gymnasium 1.4);
+every run prints its own machine at the top. Absolute rates vary with the machine and its load
+(a concurrent compile on 2 cores shows); the ratios are the point.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+import gc
+import json
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+from typing import Callable
+
+import gymnasium as gym
+import numpy as np
+
+import servo_pendulum
+import servo_pendulum.envs  # registers ServoPendulum-v0
+from servo_pendulum import _native
+from servo_pendulum.envs import lsvf_gain, resolve_params
+from servo_pendulum.identify import collect
+
+HOUR_S = 3600.0
+DT = 0.01
+SUBSTEPS = 2
+MAX_VOLTAGE = 24.0  # paper preset's amplifier limit
+X_LIMIT = 0.5  # paper preset's track limit
+THETA_LIMIT = 0.21  # collect's default angle limit
+NOISE_STD = 5.0  # collect's default excitation
+EPISODE = 1000  # ServoPendulum-v0's TimeLimit
+
+
+# --- timing helpers ---------------------------------------------------------------------------
+
+
+def timed(fn: Callable[[], object]) -> tuple[float, object]:
+    """Wall time of one call, with the collector off so a collection does not land in one sample."""
+    gc.collect()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        start = time.perf_counter()
+        result = fn()
+        elapsed = time.perf_counter() - start
+    finally:
+        if was_enabled:
+            gc.enable()
+    return elapsed, result
+
+
+def summary(times: list[float], work: float) -> dict:
+    """Median, fastest and slowest of the repeats, and the rate of `work` units at the median."""
+    med = statistics.median(times)
+    return {"median_s": med, "min_s": min(times), "max_s": max(times), "repeats": len(times), "rate_per_s": work / med}
+
+
+def table(headers: list[str], rows: list[list[str]]) -> str:
+    """A plain fixed-width table: first column left-aligned, the figures right-aligned."""
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
+
+    def line(cells: list[str]) -> str:
+        return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
+
+    return "\n".join([line(headers), "  ".join("-" * w for w in widths), *(line(r) for r in rows)])
+
+
+def machine() -> dict:
+    model = platform.processor() or "unknown"
+    try:
+        with open("/proc/cpuinfo") as f:
+            for row in f:
+                if row.startswith("model name"):
+                    model = row.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {
+        "cpu": model,
+        "logical_cpus": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "gymnasium": gym.__version__,
+        "servo_pendulum": servo_pendulum.__version__,
+    }
+
+
+# --- 1. Gymnasium step rate -------------------------------------------------------------------
+
+
+def run_env(env: gym.Env, action, n_steps: int) -> int:
+    """`n_steps` steps under a fixed action, resetting at every episode end; returns episodes ended."""
+    env.reset(seed=0)
+    ended = 0
+    for _ in range(n_steps):
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+            ended += 1
+    return ended
+
+
+def bench_env_steps(n_steps: int, repeats: int) -> dict:
+    zero_v = np.zeros(1, np.float32)
+    cases = {
+        "ServoPendulum-v0": (gym.make("ServoPendulum-v0"), zero_v),
+        'ServoPendulum-v0 controller="lsvf"': (gym.make("ServoPendulum-v0", controller="lsvf"), zero_v),
+        "CartPole-v1": (gym.make("CartPole-v1"), 0),
+        # gym.make takes no order_enforce argument; a copy of the spec carries it.
+        "CartPole-v1, TimeLimit only": (gym.make(replace(gym.spec("CartPole-v1"), order_enforce=False, disable_env_checker=True)), 0),
+    }
+    for env, action in cases.values():  # warm up: first-call checks, caches, branch predictors
+        run_env(env, action, min(n_steps, 5000))
+    times: dict[str, list[float]] = {name: [] for name in cases}
+    episodes: dict[str, int] = {}
+    for _ in range(repeats):
+        for name, (env, action) in cases.items():
+            elapsed, ended = timed(lambda: run_env(env, action, n_steps))
+            times[name].append(elapsed)
+            episodes[name] = ended
+    out = {}
+    for name, (env, _) in cases.items():
+        out[name] = summary(times[name], n_steps)
+        out[name]["steps"] = n_steps
+        out[name]["mean_episode_steps"] = n_steps / max(episodes[name], 1)
+        out[name]["wrappers"] = str(env)
+        env.close()
+    return out
+
+
+# --- 2. closed-loop collection: the numpy/Python references -----------------------------------
+
+
+def derived(params: dict) -> dict:
+    """The plant's coefficients, as MODEL.md derives them from the paper's parameters."""
+    p = params
+    nr = p["n"] * p["r"]
+    return {
+        "alpha": p["Ki"] / (p["Ra"] * nr),
+        "beta": p["Beq"] + (p["Bm"] + p["Ki"] * p["Kb"] / p["Ra"]) / nr**2,
+        "Jr": p["Jm"] / nr**2,
+    }
+
+
+def reference_numpy(
+    duration_s: float,
+    params: dict,
+    gain: np.ndarray,
+    *,
+    noise_std: float = NOISE_STD,
+    seed: int = 0,
+    initial_state=(0.0, 0.0, 0.0, 0.0),
+) -> tuple[np.ndarray, np.ndarray]:
+    """The identification loop as a numpy user writes it. Returns u (T, 1) [V] and y (T, 4).
+
+    Where two spellings are equally natural, the faster one is used (``math.sin`` over
+    ``np.sin`` on a scalar, built-in ``min``/``max`` over ``np.clip``) so the speed-up quoted
+    against this loop is not inflated.
+    """
+    M, l, m, g = params["M"], params["l"], params["m"], params["g"]
+    J, Bp = params["J"], params["Bp"]
+    d = derived(params)
+    alpha, beta, Jr = d["alpha"], d["beta"], d["Jr"]
+    a = M + m + Jr
+    c = J + m * l**2
+
+    def derivative(s: np.ndarray, v: float) -> np.ndarray:
+        x, x_dot, theta, theta_dot = s
+        sin, cos = math.sin(theta), math.cos(theta)
+        f_cart = alpha * v - beta * x_dot + m * l * theta_dot**2 * sin
+        f_pend = m * g * l * sin - Bp * theta_dot
+        b = m * l * cos
+        det = a * c - b * b
+        x_acc = (c * f_cart - b * f_pend) / det
+        theta_acc = (a * f_pend - b * f_cart) / det
+        return np.array([x_dot, x_acc, theta_dot, theta_acc])
+
+    def rk4(s: np.ndarray, v: float, h: float) -> np.ndarray:
+        k1 = derivative(s, v)
+        k2 = derivative(s + 0.5 * h * k1, v)
+        k3 = derivative(s + 0.5 * h * k2, v)
+        k4 = derivative(s + h * k3, v)
+        return s + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+    n = int(duration_s / DT + 1e-9)
+    h = DT / SUBSTEPS
+    # Drawing all the noise up front is what a numpy user would do, and the cheapest way.
+    w = np.random.default_rng(seed).normal(0.0, noise_std, n)
+    u = np.empty((n, 1))
+    y = np.empty((n, 4))
+    s = np.array(initial_state, dtype=np.float64)
+    for k in range(n):
+        v = min(max(float(-gain @ s + w[k]), -MAX_VOLTAGE), MAX_VOLTAGE)
+        u[k, 0] = v
+        y[k] = s
+        for _ in range(SUBSTEPS):
+            s = rk4(s, v, h)
+        # collect() cuts an episode at a fall; the check costs little but belongs to the loop.
+        if not (abs(s[0]) <= X_LIMIT and abs(s[2]) <= THETA_LIMIT):
+            return u[: k + 1], y[: k + 1]
+    return u, y
+
+
+def reference_python(
+    duration_s: float,
+    params: dict,
+    gain: np.ndarray,
+    *,
+    noise_std: float = NOISE_STD,
+    seed: int = 0,
+    initial_state=(0.0, 0.0, 0.0, 0.0),
+) -> tuple[np.ndarray, np.ndarray]:
+    """The same loop with plain floats and ``math`` only: about the fastest CPython gets.
+
+    A 4-vector is too small for numpy to pay off (each array operation costs ~1 us of overhead),
+    so this is the baseline an optimising Python user would end up with.
+    """
+    M, l, m, g = params["M"], params["l"], params["m"], params["g"]
+    J, Bp = params["J"], params["Bp"]
+    d = derived(params)
+    alpha, beta, Jr = d["alpha"], d["beta"], d["Jr"]
+    a = M + m + Jr
+    c = J + m * l**2
+    ml, mgl = m * l, m * g * l
+    k0, k1g, k2g, k3g = (float(v) for v in gain)
+    sin, cos = math.sin, math.cos
+
+    def derivative(x_dot, theta, theta_dot, v):
+        st = sin(theta)
+        f_cart = alpha * v - beta * x_dot + ml * theta_dot * theta_dot * st
+        f_pend = mgl * st - Bp * theta_dot
+        b = ml * cos(theta)
+        det = a * c - b * b
+        return (c * f_cart - b * f_pend) / det, (a * f_pend - b * f_cart) / det
+
+    n = int(duration_s / DT + 1e-9)
+    h = DT / SUBSTEPS
+    hh, h6 = 0.5 * h, h / 6.0
+    w = np.random.default_rng(seed).normal(0.0, noise_std, n).tolist()
+    us: list[float] = []
+    ys: list[tuple[float, float, float, float]] = []
+    x, xd, th, thd = (float(v) for v in initial_state)
+    for k in range(n):
+        v = min(max(-(k0 * x + k1g * xd + k2g * th + k3g * thd) + w[k], -MAX_VOLTAGE), MAX_VOLTAGE)
+        us.append(v)
+        ys.append((x, xd, th, thd))
+        for _ in range(SUBSTEPS):
+            # RK4 on [x, x_dot, theta, theta_dot]; the derivative of x is x_dot, of theta theta_dot.
+            a1, b1 = derivative(xd, th, thd, v)
+            xd2, thd2 = xd + hh * a1, thd + hh * b1
+            a2, b2 = derivative(xd2, th + hh * thd, thd2, v)
+            xd3, thd3 = xd + hh * a2, thd + hh * b2
+            a3, b3 = derivative(xd3, th + hh * thd2, thd3, v)
+            xd4, thd4 = xd + h * a3, thd + h * b3
+            a4, b4 = derivative(xd4, th + h * thd3, thd4, v)
+            x += h6 * (xd + 2.0 * xd2 + 2.0 * xd3 + xd4)
+            th += h6 * (thd + 2.0 * thd2 + 2.0 * thd3 + thd4)
+            xd += h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+            thd += h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        if not (abs(x) <= X_LIMIT and abs(th) <= THETA_LIMIT):
+            break
+    return np.array(us).reshape(-1, 1), np.array(ys)
+
+
+def sanity_check(params: dict, gain: np.ndarray) -> dict:
+    """Noise-free run from a tilted start: the references must retrace collect() sample by sample."""
+    s0 = [0.0, 0.0, 0.02, 0.0]
+    native = collect(10.0, noise_std=0.0, initial_state=s0)
+    out = {}
+    for name, ref in (("numpy", reference_numpy), ("python", reference_python)):
+        u, y = ref(10.0, params, gain, noise_std=0.0, initial_state=s0)
+        assert u.shape == native.u.shape and y.shape == native.y.shape, (name, u.shape, native.u.shape)
+        out[name] = {
+            "samples": len(u),
+            "max_abs_state_diff": float(np.max(np.abs(y - native.y))),
+            "max_abs_voltage_diff": float(np.max(np.abs(u - native.u))),
+        }
+    out["max_abs_state"] = float(np.max(np.abs(native.y)))
+    return out
+
+
+def bench_collect(ref_duration_s: float, repeats: int, ref_repeats: int) -> dict:
+    params = resolve_params("paper")
+    gain = lsvf_gain()
+    collect(HOUR_S)  # warm up (and fail early if an hour would fall)
+    native_times = []
+    for _ in range(repeats):
+        elapsed, data = timed(lambda: collect(HOUR_S))
+        native_times.append(elapsed)
+        assert len(data.u) == 360_000 and not data.metadata["falls"], "the benchmark hour must not fall"
+    samples_ref = int(ref_duration_s / DT + 1e-9)
+    out = {"native": summary(native_times, 360_000), "reference_duration_s": ref_duration_s}
+    out["native"]["samples"] = 360_000
+    for name, ref in (("numpy", reference_numpy), ("python", reference_python)):
+        ref(1.0, params, gain)  # warm up
+        times = []
+        for _ in range(ref_repeats):
+            elapsed, (u, _) = timed(lambda: ref(ref_duration_s, params, gain))
+            assert len(u) == samples_ref, f"{name} reference fell during the timed run"
+            times.append(elapsed)
+        s = summary(times, samples_ref)
+        s["samples"] = samples_ref
+        s["hour_s_scaled"] = s["median_s"] * HOUR_S / ref_duration_s
+        s["speedup_native"] = s["hour_s_scaled"] / out["native"]["median_s"]
+        out[name] = s
+    return out
+
+
+# --- 3. raw step costs ------------------------------------------------------------------------
+
+
+def bench_raw_steps(n_steps: int, repeats: int) -> dict:
+    """Per-step cost without wrappers, under the LSVF so that no episode ends early.
+
+    Every loop restarts from the same state each `EPISODE` steps (the reset is amortised over
+    them): left alone, the stabilised state decays into subnormal floats after ~35,000 steps,
+    and every step then costs several times more, which is not what a step normally costs.
+    """
+    zero_v = np.zeros(1, np.float32)
+    start = {"state": [0.0, 0.0, 0.02, 0.0]}
+    n_episodes = max(n_steps // EPISODE, 1)
+    env = gym.make("ServoPendulum-v0", controller="lsvf")
+    raw = env.unwrapped
+    params = resolve_params("paper")
+    core = _native.EnvCore(
+        params, DT, SUBSTEPS, MAX_VOLTAGE, X_LIMIT, THETA_LIMIT, [float(k) for k in lsvf_gain()], "alive"
+    )
+
+    def wrapped() -> None:
+        step = env.step
+        for _ in range(n_episodes):
+            env.reset(seed=0, options=start)
+            for _ in range(EPISODE):
+                step(zero_v)
+
+    def unwrapped() -> None:
+        step = raw.step
+        for _ in range(n_episodes):
+            raw.reset(seed=0, options=start)
+            for _ in range(EPISODE):
+                step(zero_v)
+
+    def bare() -> None:
+        step = core.step
+        for _ in range(n_episodes):
+            core.reset(start["state"])
+            for _ in range(EPISODE):
+                step(zero_v)
+
+    def empty_loop() -> None:  # the loops themselves, to subtract mentally
+        for _ in range(n_episodes):
+            for _ in range(EPISODE):
+                pass
+
+    cases = {
+        'gym.make(...) wrapped step (controller="lsvf")': wrapped,
+        "env.unwrapped.step(a)": unwrapped,
+        "_native.EnvCore.step(a)": bare,
+        "empty Python for-loop": empty_loop,
+    }
+    for fn in cases.values():
+        fn()
+    times: dict[str, list[float]] = {name: [] for name in cases}
+    for _ in range(repeats):
+        for name, fn in cases.items():
+            times[name].append(timed(fn)[0])
+    env.close()
+    steps = n_episodes * EPISODE
+    return {
+        name: summary(t, steps) | {"steps": steps, "ns_per_step": 1e9 * statistics.median(t) / steps}
+        for name, t in times.items()
+    }
+
+
+# --- report -----------------------------------------------------------------------------------
+
+
+def fmt_rate(r: float) -> str:
+    return f"{r:,.0f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="fewer, shorter repeats (about 10 s)")
+    parser.add_argument("--json", metavar="PATH", help="also write the figures to PATH as JSON")
+    args = parser.parse_args(argv)
+
+    if args.quick:
+        env_steps, env_repeats = 50_000, 5
+        collect_repeats, ref_duration, ref_repeats = 5, 10.0, 3
+        raw_steps, raw_repeats = 200_000, 3
+    else:
+        env_steps, env_repeats = 200_000, 7
+        collect_repeats, ref_duration, ref_repeats = 11, 60.0, 5
+        raw_steps, raw_repeats = 500_000, 7
+
+    info = machine()
+    print("servo-pendulum Python benchmark" + (" (--quick)" if args.quick else ""))
+    print(f"machine: {info['cpu']}, {info['logical_cpus']} logical CPUs; {info['platform']}")
+    print(
+        f"python {info['python']}, numpy {info['numpy']}, gymnasium {info['gymnasium']}, "
+        f"servo_pendulum {info['servo_pendulum']}"
+    )
+    print("every figure: median of the repeats shown, time.perf_counter, gc off while timing\n")
+    t_start = time.perf_counter()
+
+    # 1
+    envs = bench_env_steps(env_steps, env_repeats)
+    cart = envs["CartPole-v1"]["rate_per_s"]
+    cart_matched = envs["CartPole-v1, TimeLimit only"]["rate_per_s"]
+    print(f"1. Gymnasium steps/s, fixed action, reset on episode end included ({env_steps:,} steps x {env_repeats} repeats)")
+    rows = []
+    for name, r in envs.items():
+        rows.append(
+            [
+                name,
+                fmt_rate(r["rate_per_s"]),
+                f"{1e6 / r['rate_per_s']:.2f}",
+                f"{r['mean_episode_steps']:.1f}",
+                f"{r['rate_per_s'] / cart:.2f}x",
+                f"{r['rate_per_s'] / cart_matched:.2f}x",
+            ]
+        )
+    print(table(["env", "steps/s", "us/step", "steps/episode", "vs CartPole", "vs CartPole (TimeLimit only)"], rows))
+    for name, r in envs.items():
+        print(f"   {name}: {r['wrappers']}")
+    ours = envs["ServoPendulum-v0"]["rate_per_s"]
+    ours_lsvf = envs['ServoPendulum-v0 controller="lsvf"']["rate_per_s"]
+    print(
+        f"   ratio ours/CartPole (both as gym.make gives them): {ours / cart:.2f}x, "
+        f'with controller="lsvf" {ours_lsvf / cart:.2f}x   (target >= 8x)\n'
+    )
+
+    # 2
+    params = resolve_params("paper")
+    gain = lsvf_gain()
+    sanity = sanity_check(params, gain)
+    col = bench_collect(ref_duration, collect_repeats, ref_repeats)
+    print(
+        "2. Closed-loop collection, one simulated hour (360,000 samples, dt 0.01 s, LSVF + 5 V noise, RK4 x2)"
+    )
+    n = col["native"]
+    rows = [
+        [
+            "servo_pendulum.identify.collect(3600.0)",
+            f"{n['median_s']:.4f}",
+            "measured",
+            fmt_rate(n["rate_per_s"]),
+            "-",
+            f"{n['repeats']}",
+        ]
+    ]
+    labels = {"numpy": "numpy/Python loop (reference_numpy)", "python": "pure-Python floats loop (reference_python)"}
+    for key in ("numpy", "python"):
+        r = col[key]
+        rows.append(
+            [
+                labels[key],
+                f"{r['hour_s_scaled']:.2f}",
+                f"scaled from {ref_duration:g} s",
+                fmt_rate(r["rate_per_s"]),
+                f"{r['speedup_native']:.0f}x",
+                f"{r['repeats']}",
+            ]
+        )
+    print(table(["implementation", "s per hour", "how", "samples/s", "collect is faster by", "repeats"], rows))
+    print(
+        f"   the references were timed on {ref_duration:g} s of simulated time "
+        f"({int(ref_duration / DT):,} samples) and scaled x{HOUR_S / ref_duration:g} to one hour"
+    )
+    print(
+        f"   speed-up collect vs numpy/Python: {col['numpy']['speedup_native']:.0f}x   (target >= 100x); "
+        f"vs pure-Python floats: {col['python']['speedup_native']:.0f}x"
+    )
+    print(
+        "   sanity, collect(10.0, noise_std=0.0, initial_state=[0, 0, 0.02, 0]) vs the references "
+        f"(states up to {sanity['max_abs_state']:.3g} in magnitude):"
+    )
+    for key in ("numpy", "python"):
+        s = sanity[key]
+        print(
+            f"     {key:6s}: {s['samples']} samples, max |state diff| = {s['max_abs_state_diff']:.3g}, "
+            f"max |voltage diff| = {s['max_abs_voltage_diff']:.3g} V"
+        )
+    print()
+
+    # 3
+    raw = bench_raw_steps(raw_steps, raw_repeats)
+    print(
+        f"3. Raw cost of one step of ours, LSVF, restarted every {EPISODE} steps "
+        f"({raw_steps:,} steps x {raw_repeats} repeats)"
+    )
+    rows = [[name, f"{r['ns_per_step']:.0f}", fmt_rate(r["rate_per_s"])] for name, r in raw.items()]
+    print(table(["call", "ns/step", "steps/s"], rows))
+    print(
+        "   for the bare Rust plant step, with no Python at all, see `cargo bench -p servo-plant`\n"
+    )
+
+    print(f"total benchmark time {time.perf_counter() - t_start:.1f} s")
+
+    if args.json:
+        results = {
+            "mode": "quick" if args.quick else "full",
+            "machine": info,
+            "env_steps": envs,
+            "env_ratios": {
+                "ours_vs_cartpole": ours / cart,
+                "ours_lsvf_vs_cartpole": ours_lsvf / cart,
+                "ours_vs_cartpole_timelimit_only": ours / cart_matched,
+                "ours_lsvf_vs_cartpole_timelimit_only": ours_lsvf / cart_matched,
+            },
+            "collect": col,
+            "collect_sanity": sanity,
+            "raw_steps": raw,
+        }
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=2)
+        print(f"figures written to {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

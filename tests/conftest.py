@@ -1,0 +1,26 @@
+import numpy as np
+import pytest
+
+
+@pytest.fixture
+def paper_params():
+    from servo_pendulum.envs import resolve_params
+
+    return resolve_params("paper")
+
+
+def reference_derivative(p: dict, s: np.ndarray, voltage: float) -> np.ndarray:
+    """MODEL.md's general-form equations, written out independently of the Rust code."""
+    x, x_dot, th, th_dot = s
+    nr = p["n"] * p["r"]
+    alpha = p["Ki"] / (p["Ra"] * nr)
+    beta = p["Beq"] + (p["Bm"] + p["Ki"] * p["Kb"] / p["Ra"]) / nr**2
+    jr = p["Jm"] / nr**2
+    m, l, big_m, g = p["m"], p["l"], p["M"], p["g"]
+    # Solve the 2x2 mass-matrix system with numpy, not the closed form the Rust code uses.
+    mass = np.array([[big_m + m + jr, m * l * np.cos(th)], [m * l * np.cos(th), p["J"] + m * l * l]])
+    rhs = np.array(
+        [alpha * voltage - beta * x_dot + m * l * th_dot**2 * np.sin(th), m * g * l * np.sin(th) - p["Bp"] * th_dot]
+    )
+    x_acc, th_acc = np.linalg.solve(mass, rhs)
+    return np.array([x_dot, x_acc, th_dot, th_acc])

@@ -1,0 +1,85 @@
+"""The native module's type stubs, and the command line."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import servo_pendulum
+from servo_pendulum.cli import main
+from servo_pendulum.identify import Dataset
+
+
+def test_native_stubs_match_the_compiled_module(tmp_path):
+    pytest.importorskip("mypy", reason="mypy is in the test extra")
+    package = Path(servo_pendulum.__file__).parent
+    assert (package / "py.typed").exists()
+    # Stubtest reads stubs from MYPYPATH; give it just this package's stubs, whatever the install mode.
+    stubs = tmp_path / "servo_pendulum"
+    stubs.mkdir()
+    (stubs / "__init__.pyi").write_text("__version__: str\n")
+    shutil.copy(package / "_native.pyi", stubs / "_native.pyi")
+    out = subprocess.run(
+        [sys.executable, "-m", "mypy.stubtest", "servo_pendulum._native", "--mypy-config-file", "/dev/null"],
+        capture_output=True,
+        text=True,
+        env={"MYPYPATH": str(tmp_path), "PATH": "/usr/bin:/bin"},
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_collect_writes_dataset_and_plot(tmp_path, capsys):
+    pytest.importorskip("matplotlib", reason="matplotlib is in the test extra")
+    rc = main(["collect", "--duration", "5", "--episodes", "2", "--seed", "3", "--param", "Bm=0.06", "--out", str(tmp_path)])
+    assert rc == 0
+    data = Dataset.load(tmp_path / "dataset.npz")
+    assert len(data) == 1000 and data.n_episodes == 2
+    assert data.metadata["params"]["Bm"] == 0.06 and data.metadata["seed"] == 3
+    png = (tmp_path / "collect.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    out = capsys.readouterr().out
+    assert "collected 1000 samples" in out and "theta" in out
+
+
+def test_help_explains_itself(capsys):
+    for argv in (["--help"], ["collect", "--help"], ["presets", "--help"]):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "band-limited" in out or "noise" in out
+    assert "--noise-std" in out and "[V]" in out
+
+
+def test_bad_arguments_fail_with_a_clear_message(tmp_path, capsys):
+    assert main(["collect", "--duration", "1", "--param", "M=-1", "--out", str(tmp_path), "--no-plot"]) == 2
+    assert "`M`" in capsys.readouterr().err
+    assert main(["collect", "--duration", "1", "--preset", "nope", "--out", str(tmp_path), "--no-plot"]) == 2
+    assert "unknown preset" in capsys.readouterr().err
+    for argv in (["collect", "--duration", "-3"], ["collect", "--param", "Bm"], ["frobnicate"]):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        assert e.value.code == 2
+
+
+def test_presets_lists_units(capsys):
+    assert main(["presets"]) == 0
+    out = capsys.readouterr().out
+    assert "N m s/rad" in out and "quanser-ip02" in out
+    assert main(["presets", "--json"]) == 0
+    import json
+
+    table = json.loads(capsys.readouterr().out)
+    assert table["paper"]["params"]["M"] == 1.094
+
+
+def test_console_script_is_installed():
+    exe = shutil.which("servo-pendulum")
+    if exe is None:
+        pytest.skip("servo-pendulum console script not on PATH (package not installed with pip)")
+    out = subprocess.run([exe, "--help"], capture_output=True, text=True, check=True)
+    assert "collect" in out.stdout
+    np.testing.assert_equal(out.returncode, 0)
