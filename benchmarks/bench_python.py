@@ -1,7 +1,8 @@
 """Side-by-side speed benchmark of servo-pendulum from Python (a benchmark, not a test).
 
 What it measures, all in one run, each figure the median of several repeats timed with
-``time.perf_counter`` (garbage collector off while timing, as ``timeit`` does):
+``time.perf_counter`` (garbage collector off while timing, as ``timeit`` does); for the headline
+ratios the best repeat is given too, since on a shared VM noise only ever adds time:
 
 1. Gymnasium step rate: ``gym.make("ServoPendulum-v0")`` against ``gym.make("CartPole-v1")``,
    each driven by a fixed action (zero voltage ``np.zeros(1, np.float32)`` for ours, action 0 for
@@ -21,7 +22,8 @@ What it measures, all in one run, each figure the median of several repeats time
    A leaner pure-Python version (floats and ``math`` only, no numpy inside the loop;
    ``reference_python``) is shown as well, as the strongest plain-Python baseline. The references
    are timed on a shorter duration (60 s, 10 s with --quick) and scaled linearly to one hour,
-   which is sound because their per-sample cost does not grow with the run. Target: >= 100x.
+   which is sound because their per-sample cost does not grow with the run. The three are timed
+   in interleaved rounds, like the envs above. Target: >= 100x.
    A sanity check runs both references and ``collect(10.0, noise_std=0.0,
    initial_state=[0, 0, 0.02, 0])`` from the same state with no noise and prints the largest
    absolute difference in the states and voltages: ~1e-12 or less shows it is the same computation.
@@ -92,9 +94,18 @@ def timed(fn: Callable[[], object]) -> tuple[float, object]:
 
 
 def summary(times: list[float], work: float) -> dict:
-    """Median, fastest and slowest of the repeats, and the rate of `work` units at the median."""
-    med = statistics.median(times)
-    return {"median_s": med, "min_s": min(times), "max_s": max(times), "repeats": len(times), "rate_per_s": work / med}
+    """Median, fastest and slowest of the repeats, and the rate of `work` units at the median and
+    at the fastest. On a shared VM noise only ever adds time, so the best is shown beside the
+    median as the other honest estimate of the intrinsic cost."""
+    med, best = statistics.median(times), min(times)
+    return {
+        "median_s": med,
+        "min_s": best,
+        "max_s": max(times),
+        "repeats": len(times),
+        "rate_per_s": work / med,
+        "best_rate_per_s": work / best,
+    }
 
 
 def table(headers: list[str], rows: list[list[str]]) -> str:
@@ -145,12 +156,13 @@ def run_env(env: gym.Env, action, n_steps: int) -> int:
 
 def bench_env_steps(n_steps: int, repeats: int) -> dict:
     zero_v = np.zeros(1, np.float32)
+    # gym.make takes no order_enforce argument; a copy of the spec carries it.
+    matched = replace(gym.spec("CartPole-v1"), order_enforce=False, disable_env_checker=True)
     cases = {
         "ServoPendulum-v0": (gym.make("ServoPendulum-v0"), zero_v),
         'ServoPendulum-v0 controller="lsvf"': (gym.make("ServoPendulum-v0", controller="lsvf"), zero_v),
         "CartPole-v1": (gym.make("CartPole-v1"), 0),
-        # gym.make takes no order_enforce argument; a copy of the spec carries it.
-        "CartPole-v1, TimeLimit only": (gym.make(replace(gym.spec("CartPole-v1"), order_enforce=False, disable_env_checker=True)), 0),
+        "CartPole-v1, TimeLimit only": (gym.make(matched), 0),
     }
     for env, action in cases.values():  # warm up: first-call checks, caches, branch predictors
         run_env(env, action, min(n_steps, 5000))
@@ -322,30 +334,33 @@ def sanity_check(params: dict, gain: np.ndarray) -> dict:
     return out
 
 
-def bench_collect(ref_duration_s: float, repeats: int, ref_repeats: int) -> dict:
+def bench_collect(ref_duration_s: float, rounds: int) -> dict:
+    """collect(3600.0) and both references, one of each per round, so that a slow spell of the
+    machine (a shared 2-core VM) falls on all three rather than on one side of the ratio."""
     params = resolve_params("paper")
     gain = lsvf_gain()
-    collect(HOUR_S)  # warm up (and fail early if an hour would fall)
-    native_times = []
-    for _ in range(repeats):
-        elapsed, data = timed(lambda: collect(HOUR_S))
-        native_times.append(elapsed)
-        assert len(data.u) == 360_000 and not data.metadata["falls"], "the benchmark hour must not fall"
     samples_ref = int(ref_duration_s / DT + 1e-9)
-    out = {"native": summary(native_times, 360_000), "reference_duration_s": ref_duration_s}
-    out["native"]["samples"] = 360_000
-    for name, ref in (("numpy", reference_numpy), ("python", reference_python)):
-        ref(1.0, params, gain)  # warm up
-        times = []
-        for _ in range(ref_repeats):
+    refs = {"numpy": reference_numpy, "python": reference_python}
+    collect(HOUR_S)  # warm up (and fail early if an hour would fall)
+    for ref in refs.values():
+        ref(1.0, params, gain)
+    times: dict[str, list[float]] = {"native": [], **{name: [] for name in refs}}
+    for _ in range(rounds):
+        elapsed, data = timed(lambda: collect(HOUR_S))
+        assert len(data.u) == 360_000 and not data.metadata["falls"], "the benchmark hour must not fall"
+        times["native"].append(elapsed)
+        for name, ref in refs.items():
             elapsed, (u, _) = timed(lambda: ref(ref_duration_s, params, gain))
             assert len(u) == samples_ref, f"{name} reference fell during the timed run"
-            times.append(elapsed)
-        s = summary(times, samples_ref)
-        s["samples"] = samples_ref
-        s["hour_s_scaled"] = s["median_s"] * HOUR_S / ref_duration_s
-        s["speedup_native"] = s["hour_s_scaled"] / out["native"]["median_s"]
-        out[name] = s
+            times[name].append(elapsed)
+    out = {"native": summary(times["native"], 360_000), "reference_duration_s": ref_duration_s}
+    out["native"]["samples"] = 360_000
+    for name in refs:
+        r = summary(times[name], samples_ref)
+        r["samples"] = samples_ref
+        r["hour_s_scaled"] = r["median_s"] * HOUR_S / ref_duration_s
+        r["speedup_native"] = r["hour_s_scaled"] / out["native"]["median_s"]
+        out[name] = r
     return out
 
 
@@ -429,13 +444,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     if args.quick:
-        env_steps, env_repeats = 50_000, 5
-        collect_repeats, ref_duration, ref_repeats = 5, 10.0, 3
-        raw_steps, raw_repeats = 200_000, 3
+        env_steps, env_repeats = 20_000, 9
+        collect_rounds, ref_duration = 5, 10.0
+        raw_steps, raw_repeats = 100_000, 5
     else:
-        env_steps, env_repeats = 200_000, 7
-        collect_repeats, ref_duration, ref_repeats = 11, 60.0, 5
-        raw_steps, raw_repeats = 500_000, 7
+        # Many short interleaved repeats rather than a few long ones: a slow spell of the VM then
+        # lands on every case alike and the median shrugs it off.
+        env_steps, env_repeats = 50_000, 21
+        collect_rounds, ref_duration = 11, 60.0
+        raw_steps, raw_repeats = 200_000, 15
 
     info = machine()
     print("servo-pendulum Python benchmark" + (" (--quick)" if args.quick else ""))
@@ -444,14 +461,17 @@ def main(argv: list[str] | None = None) -> int:
         f"python {info['python']}, numpy {info['numpy']}, gymnasium {info['gymnasium']}, "
         f"servo_pendulum {info['servo_pendulum']}"
     )
-    print("every figure: median of the repeats shown, time.perf_counter, gc off while timing\n")
+    print("figures: median of the repeats (the best repeat where marked), time.perf_counter, gc off while timing\n")
     t_start = time.perf_counter()
 
     # 1
     envs = bench_env_steps(env_steps, env_repeats)
     cart = envs["CartPole-v1"]["rate_per_s"]
     cart_matched = envs["CartPole-v1, TimeLimit only"]["rate_per_s"]
-    print(f"1. Gymnasium steps/s, fixed action, reset on episode end included ({env_steps:,} steps x {env_repeats} repeats)")
+    print(
+        "1. Gymnasium steps/s, fixed action, reset on episode end included "
+        f"({env_steps:,} steps x {env_repeats} repeats)"
+    )
     rows = []
     for name, r in envs.items():
         rows.append(
@@ -459,26 +479,32 @@ def main(argv: list[str] | None = None) -> int:
                 name,
                 fmt_rate(r["rate_per_s"]),
                 f"{1e6 / r['rate_per_s']:.2f}",
+                fmt_rate(r["best_rate_per_s"]),
                 f"{r['mean_episode_steps']:.1f}",
                 f"{r['rate_per_s'] / cart:.2f}x",
                 f"{r['rate_per_s'] / cart_matched:.2f}x",
             ]
         )
-    print(table(["env", "steps/s", "us/step", "steps/episode", "vs CartPole", "vs CartPole (TimeLimit only)"], rows))
+    headers = ["env", "steps/s", "us/step", "best steps/s", "steps/episode", "vs CartPole"]
+    print(table([*headers, "vs CartPole, TimeLimit only"], rows))
     for name, r in envs.items():
         print(f"   {name}: {r['wrappers']}")
     ours = envs["ServoPendulum-v0"]["rate_per_s"]
     ours_lsvf = envs['ServoPendulum-v0 controller="lsvf"']["rate_per_s"]
+    best = {name: r["best_rate_per_s"] for name, r in envs.items()}
+    best_ratio = best["ServoPendulum-v0"] / best["CartPole-v1"]
+    best_ratio_lsvf = best['ServoPendulum-v0 controller="lsvf"'] / best["CartPole-v1"]
     print(
-        f"   ratio ours/CartPole (both as gym.make gives them): {ours / cart:.2f}x, "
-        f'with controller="lsvf" {ours_lsvf / cart:.2f}x   (target >= 8x)\n'
+        f"   ratio ours/CartPole (both as gym.make gives them), medians: {ours / cart:.2f}x, "
+        f'with controller="lsvf" {ours_lsvf / cart:.2f}x   (target >= 8x)'
     )
+    print(f'   the same from the best repeats: {best_ratio:.2f}x, with controller="lsvf" {best_ratio_lsvf:.2f}x\n')
 
     # 2
     params = resolve_params("paper")
     gain = lsvf_gain()
     sanity = sanity_check(params, gain)
-    col = bench_collect(ref_duration, collect_repeats, ref_repeats)
+    col = bench_collect(ref_duration, collect_rounds)
     print(
         "2. Closed-loop collection, one simulated hour (360,000 samples, dt 0.01 s, LSVF + 5 V noise, RK4 x2)"
     )
@@ -511,9 +537,14 @@ def main(argv: list[str] | None = None) -> int:
         f"   the references were timed on {ref_duration:g} s of simulated time "
         f"({int(ref_duration / DT):,} samples) and scaled x{HOUR_S / ref_duration:g} to one hour"
     )
+    best_speedup = {key: col[key]["min_s"] * HOUR_S / ref_duration / n["min_s"] for key in ("numpy", "python")}
     print(
-        f"   speed-up collect vs numpy/Python: {col['numpy']['speedup_native']:.0f}x   (target >= 100x); "
+        f"   speed-up collect vs numpy/Python, medians: {col['numpy']['speedup_native']:.0f}x   (target >= 100x); "
         f"vs pure-Python floats: {col['python']['speedup_native']:.0f}x"
+    )
+    print(
+        f"   the same from the best rounds: vs numpy/Python {best_speedup['numpy']:.0f}x, "
+        f"vs pure-Python floats {best_speedup['python']:.0f}x"
     )
     print(
         "   sanity, collect(10.0, noise_std=0.0, initial_state=[0, 0, 0.02, 0]) vs the references "
@@ -551,8 +582,11 @@ def main(argv: list[str] | None = None) -> int:
                 "ours_lsvf_vs_cartpole": ours_lsvf / cart,
                 "ours_vs_cartpole_timelimit_only": ours / cart_matched,
                 "ours_lsvf_vs_cartpole_timelimit_only": ours_lsvf / cart_matched,
+                "best_ours_vs_cartpole": best_ratio,
+                "best_ours_lsvf_vs_cartpole": best_ratio_lsvf,
             },
             "collect": col,
+            "collect_best_speedup": best_speedup,
             "collect_sanity": sanity,
             "raw_steps": raw,
         }

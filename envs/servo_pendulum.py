@@ -13,6 +13,17 @@ from servo_pendulum import _native
 from . import design, rendering
 
 
+def _pyplot():
+    """matplotlib.pyplot, imported only when a window is asked for."""
+    try:
+        import matplotlib.pyplot as plt
+    except ImportError as e:
+        raise gym.error.DependencyNotInstalled(
+            'render_mode="human" needs matplotlib: pip install "servo-pendulum[plot]"'
+        ) from e
+    return plt
+
+
 class ServoPendulumEnv(gym.Env):
     r"""
     ## Description
@@ -153,6 +164,8 @@ class ServoPendulumEnv(gym.Env):
         high = np.array([2 * self.x_limit, big, 2 * self.theta_limit, big], dtype=np.float64)
         high = np.minimum(high, big).astype(np.float32)
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
+        if render_mode == "human":
+            _pyplot()  # fail now, with what to install, rather than at the first frame
         self.render_mode = render_mode
         self._last_voltage = 0.0
         self._figure = None
@@ -195,9 +208,7 @@ class ServoPendulumEnv(gym.Env):
 
     def close(self):
         if self._figure is not None:
-            import matplotlib.pyplot as plt
-
-            plt.close(self._figure)
+            _pyplot().close(self._figure)
             self._figure = None
 
     # Extras -----------------------------------------------------------------------------------
@@ -218,12 +229,7 @@ class ServoPendulumEnv(gym.Env):
         return self._core.dt
 
     def _show(self, frame: np.ndarray) -> None:
-        try:
-            import matplotlib.pyplot as plt
-        except ImportError as e:  # pragma: no cover - depends on the installation
-            raise gym.error.DependencyNotInstalled(
-                'render_mode="human" needs matplotlib: pip install "servo-pendulum[plot]"'
-            ) from e
+        plt = _pyplot()
         if self._figure is None:
             plt.ion()
             self._figure, ax = plt.subplots()

@@ -264,3 +264,27 @@ def test_render_without_mode_warns():
     env.reset(seed=0)
     with pytest.warns(UserWarning, match="render_mode"):
         assert env.render() is None
+
+
+def test_human_render_draws_with_matplotlib(monkeypatch):
+    matplotlib = pytest.importorskip("matplotlib", reason="matplotlib is in the test extra")
+    matplotlib.use("Agg")  # headless: the window machinery runs, nothing is shown
+    env = make(render_mode="human", controller="lsvf")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Agg says it is non-interactive
+        env.reset(seed=0)
+        env.step(np.zeros(1, np.float32))
+    assert env.unwrapped._figure is not None
+    clone = pickle.loads(pickle.dumps(env))  # windows do not travel, the episode does
+    assert clone.unwrapped._figure is None
+    np.testing.assert_array_equal(clone.unwrapped.state, env.unwrapped.state)
+    env.close()
+    assert env.unwrapped._figure is None
+
+
+def test_human_render_without_matplotlib_says_what_to_install(monkeypatch):
+    monkeypatch.setitem(sys.modules, "matplotlib", None)
+    monkeypatch.setitem(sys.modules, "matplotlib.pyplot", None)
+    with pytest.raises(gym.error.DependencyNotInstalled, match="matplotlib"):
+        make(render_mode="human")
+    make(render_mode="rgb_array").reset(seed=0)  # headless frames need no display library

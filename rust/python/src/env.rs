@@ -34,13 +34,15 @@ fn parse_action(action: &Bound<'_, PyAny>) -> PyResult<f64> {
         if a.ndim() > 1 || a.len() != 1 {
             return Err(shape_error(a.shape()));
         }
-        return Ok(a.readonly().as_array().iter().next().copied().unwrap_or(f32::NAN) as f64);
+        // SAFETY: the array holds exactly one element, so its data pointer addresses it.
+        return Ok(unsafe { *a.data() } as f64);
     }
     if let Ok(a) = action.cast::<PyArrayDyn<f64>>() {
         if a.ndim() > 1 || a.len() != 1 {
             return Err(shape_error(a.shape()));
         }
-        return Ok(a.readonly().as_array().iter().next().copied().unwrap_or(f64::NAN));
+        // SAFETY: as above, one element.
+        return Ok(unsafe { *a.data() });
     }
     let py = action.py();
     // Other dtypes and sequences: let numpy convert, then apply the same shape rule.
