@@ -1,5 +1,6 @@
 """The native module's type stubs, and the command line."""
 
+import ast
 import shutil
 import subprocess
 import sys
@@ -83,3 +84,31 @@ def test_console_script_is_installed():
     out = subprocess.run([exe, "--help"], capture_output=True, text=True, check=True)
     assert "collect" in out.stdout
     np.testing.assert_equal(out.returncode, 0)
+
+
+
+def test_installs_no_top_level_envs_or_identify_package(tmp_path):
+    """Ours are servo_pendulum.envs / .identify; PyPI's `identify` (pre-commit's) must stay its own."""
+    code = (
+        "import importlib.util as u, servo_pendulum.envs, servo_pendulum.identify\n"
+        "for name in ('envs', 'identify'):\n"
+        "    spec = u.find_spec(name)\n"
+        "    print(name, None if spec is None else spec.origin)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path)
+    ours = Path(__file__).resolve().parents[1]
+    for line in out.stdout.splitlines():
+        name, origin = line.split(" ", 1)
+        assert origin == "None" or not origin.startswith(str(ours)), f"top-level `{name}` is ours: {origin}"
+        if name == "envs":
+            assert origin == "None", f"a top-level `envs` is importable: {origin}"
+    # And the installed distribution (read from outside the checkout) declares only servo_pendulum.
+    code = (
+        "from importlib.metadata import distribution\n"
+        "d = distribution('servo-pendulum')\n"
+        "print(repr(d.read_text('top_level.txt')), sorted({f.parts[0] for f in d.files}))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path)
+    top_level, parts = out.stdout.split(" ", 1)
+    assert ast.literal_eval(top_level).split() == ["servo_pendulum"], out.stdout
+    assert "'envs'" not in parts and "'identify'" not in parts, out.stdout

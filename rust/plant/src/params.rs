@@ -147,15 +147,14 @@ impl Params {
 
     /// Read a parameter by its short name (`"M"`, `"Bm"`, ...).
     pub fn get(&self, name: &str) -> Result<f64, ParamError> {
-        self.field(name).map(|(_, v)| v)
+        let index = index_of(name)?;
+        let mut copy = *self;
+        Ok(*copy.slot(index))
     }
 
     /// Set a parameter by its short name, checking its bound. On error `self` is unchanged.
     pub fn set(&mut self, name: &str, value: f64) -> Result<(), ParamError> {
-        let index = PARAM_INFO
-            .iter()
-            .position(|p| p.name == name)
-            .ok_or_else(|| ParamError::Unknown { name: name.to_string() })?;
+        let index = index_of(name)?;
         check(&PARAM_INFO[index], value)?;
         *self.slot(index) = value;
         Ok(())
@@ -172,15 +171,6 @@ impl Params {
             check(info, self.get(info.name)?)?;
         }
         Ok(())
-    }
-
-    fn field(&self, name: &str) -> Result<(usize, f64), ParamError> {
-        let index = PARAM_INFO
-            .iter()
-            .position(|p| p.name == name)
-            .ok_or_else(|| ParamError::Unknown { name: name.to_string() })?;
-        let mut copy = *self;
-        Ok((index, *copy.slot(index)))
     }
 
     fn slot(&mut self, index: usize) -> &mut f64 {
@@ -202,6 +192,10 @@ impl Params {
             _ => unreachable!("PARAM_INFO has 14 entries"),
         }
     }
+}
+
+fn index_of(name: &str) -> Result<usize, ParamError> {
+    PARAM_INFO.iter().position(|p| p.name == name).ok_or_else(|| ParamError::Unknown { name: name.to_string() })
 }
 
 fn check(info: &ParamInfo, value: f64) -> Result<(), ParamError> {
