@@ -1,0 +1,30 @@
+//! # servo-lm
+//!
+//! Levenberg-Marquardt exactly as MATLAB's `trainlm` runs it, on any least-squares problem:
+//!
+//! - performance is the mean squared error `perf = e'e / N` over the `N` error elements, and the
+//!   step solves `(J'J/N + mu I) dx = -J'e/N`, `J` the Jacobian of the errors `e`;
+//! - a step is accepted only if the training MSE strictly decreases and the solve was not
+//!   singular, then `mu = max(mu * mu_dec, 1e-20)`; otherwise `mu *= mu_inc` and it retries
+//!   until `mu > mu_max`;
+//! - before each epoch the stop checks run in the toolbox's order: goal, epochs, time, min_grad
+//!   (`2 ||J'e/N|| < min_grad`), mu_max, validation failures;
+//! - every stop returns the best weights: best by validation MSE when there is a validation set
+//!   (`val_fail` resets on a new best, grows only when worse), else best by training MSE.
+//!
+//! The problem supplies errors and Jacobian rows block by block ([`LeastSquaresProblem`]), or
+//! overrides [`LeastSquaresProblem::normal_equations`] to form `J'J` and `J'e` without `J` (the
+//! NARX network does). The damped step is solved by Cholesky on the normal equations (the
+//! toolbox's behaviour, [`Solver::Cholesky`]) or by QR of the augmented system
+//! `[R; sqrt(N mu) I] dx = -[Q'e; 0]` ([`Solver::Qr`]), which keeps about twice the digits on
+//! ill-conditioned problems.
+
+mod dense;
+mod linalg;
+mod problem;
+mod trainlm;
+
+pub use dense::{ClosureProblem, FiniteDifference};
+pub use linalg::{cholesky_in_place, cholesky_solve};
+pub use problem::LeastSquaresProblem;
+pub use trainlm::{train, EpochRecord, Observer, Options, Solver, StopReason, TrainError, Training};

@@ -1,0 +1,277 @@
+use crate::mapminmax::MapMinMax;
+use crate::network::Network;
+use crate::problem::{NarxProblem, SampleSet};
+use crate::regressors::Lags;
+use crate::Signal;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use servo_lm::{Observer, Options, TrainError, Training};
+use std::fmt;
+
+/// How the regression samples are split into training, validation and test sets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Division {
+    /// `dividerand`: time steps at random (narxnet's default; validation interleaves training).
+    Random,
+    /// `divideblock`: contiguous blocks in time, training first, then validation, then test.
+    Block,
+    /// Everything trains; no validation stop.
+    None,
+}
+
+/// The unit the training errors are measured in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Normalization {
+    /// Target units: the output with the largest range dominates (the toolbox's default).
+    None,
+    /// mapminmax units: every output counts alike.
+    Standard,
+}
+
+/// One contiguous record: inputs `u` (T x n_u) and outputs `y` (T x n_y).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Episode {
+    pub u: Signal,
+    pub y: Signal,
+}
+
+/// Everything [`NarxModel::fit`] needs besides the data.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FitOptions {
+    pub lags: Lags,
+    pub hidden: usize,
+    pub seed: u64,
+    pub division: Division,
+    /// Fractions for training, validation, test (validation and test counts are rounded).
+    pub ratios: [f64; 3],
+    pub normalization: Normalization,
+    pub train: Options,
+    pub threads: usize,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        FitOptions {
+            lags: Lags { input: 2, output: vec![2] },
+            hidden: 10,
+            seed: 0,
+            division: Division::Random,
+            ratios: [0.70, 0.15, 0.15],
+            normalization: Normalization::None,
+            train: Options::default(),
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        }
+    }
+}
+
+/// Bad data or options, named.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NarxError(pub String);
+
+impl fmt::Display for NarxError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for NarxError {}
+
+fn err<T>(msg: impl Into<String>) -> Result<T, NarxError> {
+    Err(NarxError(msg.into()))
+}
+
+/// A NARX model: lags, mapminmax settings, and the network.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NarxModel {
+    pub lags: Lags,
+    pub n_inputs: usize,
+    pub n_outputs: usize,
+    pub input_map: MapMinMax,
+    pub output_map: MapMinMax,
+    pub network: Network,
+}
+
+/// A trained model with its training record.
+#[derive(Debug, Clone)]
+pub struct Fitted {
+    pub model: NarxModel,
+    pub training: Training,
+    /// Samples in the training, validation and test sets.
+    pub counts: [usize; 3],
+    /// Test-set indices into the pooled regression samples (episodes in order, `k >= L` each).
+    pub test_indices: Vec<usize>,
+    pub validation_indices: Vec<usize>,
+}
+
+impl NarxModel {
+    /// The largest lag.
+    pub fn max_lag(&self) -> usize {
+        self.lags.max_lag()
+    }
+
+    pub fn n_params(&self) -> usize {
+        self.network.n_params()
+    }
+
+    /// Check a model assembled from parts (a loaded file, say).
+    pub fn validate(&self) -> Result<(), NarxError> {
+        if self.lags.output.len() != self.n_outputs {
+            return err(format!("{} output lags for {} outputs", self.lags.output.len(), self.n_outputs));
+        }
+        let r = self.lags.n_regressors(self.n_inputs);
+        if self.network.n_in != r || self.network.n_out != self.n_outputs {
+            return err(format!(
+                "network shape {}-{}-{} does not match {} regressors and {} outputs",
+                self.network.n_in, self.network.hidden, self.network.n_out, r, self.n_outputs
+            ));
+        }
+        if self.network.weights.len() != self.network.n_params() {
+            return err(format!(
+                "{} weights for a network of {} parameters",
+                self.network.weights.len(),
+                self.network.n_params()
+            ));
+        }
+        if self.input_map.len() != self.n_inputs || self.output_map.len() != self.n_outputs {
+            return err("mapminmax settings do not match the numbers of inputs and outputs");
+        }
+        if self.network.weights.iter().any(|w| !w.is_finite()) {
+            return err("the network weights are not all finite");
+        }
+        Ok(())
+    }
+
+    /// Per-output error scale for a normalisation: target units or mapminmax units.
+    pub fn error_scale(&self, normalization: Normalization) -> Vec<f64> {
+        (0..self.n_outputs)
+            .map(|o| match normalization {
+                Normalization::None => 1.0 / self.output_map.coefficients(o).0,
+                Normalization::Standard => 1.0,
+            })
+            .collect()
+    }
+
+    /// Normalised regression samples of every episode (`k >= L`), pooled in order.
+    pub fn samples(&self, episodes: &[Episode]) -> SampleSet {
+        let r = self.lags.n_regressors(self.n_inputs);
+        let l = self.max_lag();
+        let mut set = SampleSet::default();
+        let mut x = vec![0.0; r];
+        for ep in episodes {
+            let un = normalise(&ep.u, &self.input_map);
+            let yn = normalise(&ep.y, &self.output_map);
+            for k in l..ep.y.rows() {
+                self.lags.fill(k, |i| un.row(i), |i| yn.row(i), &mut x);
+                set.x.extend_from_slice(&x);
+                set.t.extend_from_slice(yn.row(k));
+            }
+        }
+        set
+    }
+
+    /// Fit a network to `episodes` by series-parallel training with trainlm.
+    pub fn fit(episodes: &[Episode], options: &FitOptions, observer: &mut dyn Observer) -> Result<Fitted, NarxError> {
+        let first = episodes.first().ok_or_else(|| NarxError("no data to fit".into()))?;
+        let (n_in, n_out) = (first.u.cols, first.y.cols);
+        for (i, ep) in episodes.iter().enumerate() {
+            if ep.u.cols != n_in || ep.y.cols != n_out {
+                return err(format!(
+                    "episode {i} has {} inputs and {} outputs, episode 0 has {n_in} and {n_out}",
+                    ep.u.cols, ep.y.cols
+                ));
+            }
+            if ep.u.rows() != ep.y.rows() {
+                return err(format!("episode {i}: u has {} samples but y has {}", ep.u.rows(), ep.y.rows()));
+            }
+            if ep.u.data.iter().chain(&ep.y.data).any(|v| !v.is_finite()) {
+                return err(format!("episode {i} contains NaN or infinite values"));
+            }
+        }
+        if options.lags.output.len() != n_out {
+            return err(format!("output_lags has {} entries for {n_out} outputs", options.lags.output.len()));
+        }
+        if options.hidden < 1 {
+            return err(format!("hidden must be at least 1, got {}", options.hidden));
+        }
+        let r = options.lags.n_regressors(n_in);
+        if r == 0 {
+            return err("the lags give no regressors: input_lags and output_lags are all zero");
+        }
+        let l = options.lags.max_lag();
+        let q: usize = episodes.iter().map(|e| e.y.rows().saturating_sub(l)).sum();
+        if q == 0 {
+            let longest = episodes.iter().map(|e| e.y.rows()).max().unwrap_or(0);
+            return err(format!(
+                "the largest lag ({l}) is not shorter than the data (longest episode {longest} samples)"
+            ));
+        }
+        let ratios = options.ratios;
+        if ratios.iter().any(|r| !(r.is_finite() && *r >= 0.0)) || (ratios.iter().sum::<f64>() - 1.0).abs() > 1e-9 {
+            return err(format!("division ratios must be non-negative and sum to 1, got {ratios:?}"));
+        }
+
+        let input_map = MapMinMax::fit(n_in, episodes.iter().map(|e| e.u.data.as_slice()));
+        let output_map = MapMinMax::fit(n_out, episodes.iter().map(|e| e.y.data.as_slice()));
+        let network = Network::nguyen_widrow(r, options.hidden, n_out, options.seed);
+        let mut model =
+            NarxModel { lags: options.lags.clone(), n_inputs: n_in, n_outputs: n_out, input_map, output_map, network };
+        let all = model.samples(episodes);
+
+        // Division: rounded validation and test counts, the rest trains.
+        let (n_val, n_test) = match options.division {
+            Division::None => (0, 0),
+            _ => ((ratios[1] * q as f64).round() as usize, (ratios[2] * q as f64).round() as usize),
+        };
+        let n_train = q.saturating_sub(n_val + n_test);
+        if n_train == 0 {
+            return err(format!("no training samples left after division ({q} samples)"));
+        }
+        let mut order: Vec<usize> = (0..q).collect();
+        if options.division == Division::Random {
+            let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0x5EED_D1F1_DE00_0000);
+            order.shuffle(&mut rng);
+        }
+        let (mut tr, mut va, mut te) =
+            (order[..n_train].to_vec(), order[n_train..n_train + n_val].to_vec(), order[n_train + n_val..].to_vec());
+        tr.sort_unstable();
+        va.sort_unstable();
+        te.sort_unstable();
+        let pick = |idx: &[usize]| {
+            let mut s = SampleSet::default();
+            for &k in idx {
+                s.x.extend_from_slice(&all.x[k * r..(k + 1) * r]);
+                s.t.extend_from_slice(&all.t[k * n_out..(k + 1) * n_out]);
+            }
+            s
+        };
+        let mut problem = NarxProblem {
+            shape: Network { weights: Default::default(), ..model.network.clone() },
+            train: pick(&tr),
+            validation: (!va.is_empty()).then(|| pick(&va)),
+            test: (!te.is_empty()).then(|| pick(&te)),
+            error_scale: model.error_scale(options.normalization),
+            block_samples: 256,
+            threads: options.threads,
+        };
+        let training = servo_lm::train(&mut problem, model.network.weights.clone(), &options.train, observer).map_err(
+            |e| match e {
+                TrainError::Invalid(why) => NarxError(why),
+                TrainError::Problem(never) => match never {},
+            },
+        )?;
+        model.network.weights = training.x.clone();
+        Ok(Fitted { model, training, counts: [n_train, n_val, n_test], test_indices: te, validation_indices: va })
+    }
+}
+
+/// A signal mapped channel by channel.
+pub(crate) fn normalise(s: &Signal, map: &MapMinMax) -> Signal {
+    let mut out = s.clone();
+    for row in out.data.chunks_exact_mut(s.cols) {
+        for (c, v) in row.iter_mut().enumerate() {
+            *v = map.apply(c, *v);
+        }
+    }
+    out
+}

@@ -1,0 +1,149 @@
+use crate::model::{normalise, NarxModel};
+use crate::Signal;
+
+/// A linear state-feedback loop closed around the model: `u = sat(-K y_hat + w)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClosedLoop {
+    /// Gain `K`, `n_inputs x n_outputs` row-major (V/m, V s/m, V/rad, V s/rad for the pendulum).
+    pub gain: Vec<f64>,
+    /// Saturation of each input (may be infinite) [V].
+    pub max_input: f64,
+}
+
+impl NarxModel {
+    #[inline]
+    fn step_normalised(&self, k: usize, un: &Signal, yn: &Signal, x: &mut [f64], a: &mut [f64], out: &mut [f64]) {
+        self.lags.fill(k, |i| un.row(i), |i| yn.row(i), x);
+        self.network.forward_into(&self.network.weights, x, a, out);
+    }
+
+    fn buffers(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        (vec![0.0; self.network.n_in], vec![0.0; self.network.hidden], vec![0.0; self.n_outputs])
+    }
+
+    fn physical(&self, yn: &[f64], out: &mut [f64]) {
+        for (c, (o, v)) in out.iter_mut().zip(yn).enumerate() {
+            *o = self.output_map.reverse(c, *v);
+        }
+    }
+
+    /// One-step-ahead (series-parallel) predictions of `y[L..]` from measured `u` and `y`.
+    pub fn predict(&self, u: &Signal, y: &Signal) -> Signal {
+        let l = self.max_lag();
+        let t = y.rows();
+        let (un, yn) = (normalise(u, &self.input_map), normalise(y, &self.output_map));
+        let (mut x, mut a, mut o) = self.buffers();
+        let mut out = Signal::zeros(t.saturating_sub(l), self.n_outputs);
+        for k in l..t {
+            self.step_normalised(k, &un, &yn, &mut x, &mut a, &mut o);
+            self.physical(&o, out.row_mut(k - l));
+        }
+        out
+    }
+
+    /// Free run (parallel): the model's own outputs fed back, driven by `u` (T rows), started
+    /// from the first `L` rows of `y_init`. Returns the predictions of `y[L..T]`.
+    pub fn simulate(&self, u: &Signal, y_init: &Signal) -> Signal {
+        let l = self.max_lag();
+        let t = u.rows();
+        let un = normalise(u, &self.input_map);
+        let mut yn = Signal::zeros(t.max(l), self.n_outputs);
+        for k in 0..l {
+            for c in 0..self.n_outputs {
+                yn.row_mut(k)[c] = self.output_map.apply(c, y_init.row(k)[c]);
+            }
+        }
+        let (mut x, mut a, mut o) = self.buffers();
+        let mut out = Signal::zeros(t.saturating_sub(l), self.n_outputs);
+        for k in l..t {
+            self.step_normalised(k, &un, &yn, &mut x, &mut a, &mut o);
+            yn.row_mut(k).copy_from_slice(&o);
+            self.physical(&o, out.row_mut(k - l));
+        }
+        out
+    }
+
+    /// k-step-ahead predictions: from every start `s >= L`, measured history before `s`, then
+    /// `k` steps of free run; the prediction at `s + k - 1` is kept. Returns the predictions of
+    /// `y[L + k - 1 ..]`. `k = 1` is [`predict`](Self::predict).
+    pub fn k_step(&self, u: &Signal, y: &Signal, k: usize) -> Signal {
+        let l = self.max_lag();
+        let t = y.rows();
+        let k = k.max(1);
+        let (un, yn) = (normalise(u, &self.input_map), normalise(y, &self.output_map));
+        let rows = (t + 1).saturating_sub(l + k);
+        let mut out = Signal::zeros(rows, self.n_outputs);
+        let (mut x, mut a, mut o) = self.buffers();
+        let mut scratch = yn.clone();
+        for s in l..l + rows {
+            // The window s..s+k is overwritten by predictions; restore it from the measurements after.
+            for j in s..s + k {
+                self.step_normalised(j, &un, &scratch, &mut x, &mut a, &mut o);
+                scratch.row_mut(j).copy_from_slice(&o);
+            }
+            self.physical(scratch.row(s + k - 1), out.row_mut(s - l));
+            for j in s..s + k {
+                scratch.row_mut(j).copy_from_slice(yn.row(j));
+            }
+        }
+        out
+    }
+
+    /// Closed-loop free run: at each `k >= L` the model predicts `y_hat[k]` from its own past
+    /// outputs, then the controller applies `u[k] = sat(-K y_hat[k] + w[k])`. `y_init`, `u_init`
+    /// give the first `L` rows. With `teacher` (the measured outputs) the controller and the
+    /// feedback see the measurements instead: that is the one-step prediction under the same
+    /// voltages. Returns `(y_hat[L..T], u[L..T])`.
+    pub fn simulate_closed_loop(
+        &self,
+        control: &ClosedLoop,
+        w: &Signal,
+        y_init: &Signal,
+        u_init: &Signal,
+        teacher: Option<&Signal>,
+    ) -> (Signal, Signal) {
+        let l = self.max_lag();
+        let t = w.rows();
+        let (nu, ny) = (self.n_inputs, self.n_outputs);
+        let mut un = Signal::zeros(t.max(l), nu);
+        let mut yn = Signal::zeros(t.max(l), ny);
+        for k in 0..l {
+            for c in 0..ny {
+                yn.row_mut(k)[c] = self.output_map.apply(c, y_init.row(k)[c]);
+            }
+            for c in 0..nu {
+                un.row_mut(k)[c] = self.input_map.apply(c, u_init.row(k)[c]);
+            }
+        }
+        let (mut x, mut a, mut o) = self.buffers();
+        let mut y_out = Signal::zeros(t.saturating_sub(l), ny);
+        let mut u_out = Signal::zeros(t.saturating_sub(l), nu);
+        let mut y_phys = vec![0.0; ny];
+        for k in l..t {
+            self.step_normalised(k, &un, &yn, &mut x, &mut a, &mut o);
+            self.physical(&o, y_out.row_mut(k - l));
+            match teacher {
+                Some(measured) => {
+                    y_phys.copy_from_slice(measured.row(k));
+                    for c in 0..ny {
+                        yn.row_mut(k)[c] = self.output_map.apply(c, y_phys[c]);
+                    }
+                }
+                None => {
+                    y_phys.copy_from_slice(y_out.row(k - l));
+                    yn.row_mut(k).copy_from_slice(&o);
+                }
+            }
+            for i in 0..nu {
+                let mut v = w.row(k)[i];
+                for c in 0..ny {
+                    v -= control.gain[i * ny + c] * y_phys[c];
+                }
+                let v = v.clamp(-control.max_input, control.max_input);
+                u_out.row_mut(k - l)[i] = v;
+                un.row_mut(k)[i] = self.input_map.apply(i, v);
+            }
+        }
+        (y_out, u_out)
+    }
+}
