@@ -1,11 +1,28 @@
-"""System identification of the servo pendulum: closed-loop data and its file format.
+"""System identification of the servo pendulum.
 
-``collect`` runs the paper's identification experiment (LSVF-stabilised plant, band-limited white
-noise on the voltage) in Rust; :class:`Dataset` holds the result, or any logged rig data, and
-saves it as ``.npz``. The NARX identifier builds on these.
+- ``collect`` runs the paper's identification experiment (LSVF-stabilised plant, band-limited
+  white noise on the voltage) in Rust; :class:`Dataset` holds the result, or any logged rig
+  data, and saves it as ``.npz``.
+- :class:`NarxModel` is the paper's NARX network trained by trainlm-faithful
+  Levenberg-Marquardt; :func:`least_squares` is that LM for any residual function.
+- :mod:`~servo_pendulum.identify.metrics`: MSE, RMSE, fit percent, range-normalised RMSE.
 """
 
+from . import metrics
 from .collection import collect
 from .dataset import FORMAT_VERSION, Dataset, DatasetFormatError, FallWarning
+from .lm import LeastSquaresResult, least_squares
+from .narx import ModelFormatError, NarxModel
 
-__all__ = ["FORMAT_VERSION", "Dataset", "DatasetFormatError", "FallWarning", "collect"]
+__all__ = [
+    "FORMAT_VERSION",
+    "Dataset",
+    "DatasetFormatError",
+    "FallWarning",
+    "LeastSquaresResult",
+    "ModelFormatError",
+    "NarxModel",
+    "collect",
+    "least_squares",
+    "metrics",
+]

@@ -4,7 +4,7 @@ Checked against the compiled module by ``python -m mypy.stubtest servo_pendulum.
 test suite. Parameter dicts map the short names of ``servo_pendulum.envs.PARAMETERS`` to SI values.
 """
 
-from typing import Any, Mapping, Sequence, final
+from typing import Any, Callable, Mapping, Sequence, final
 
 import numpy as np
 import numpy.typing as npt
@@ -12,7 +12,9 @@ import numpy.typing as npt
 __all__ = [
     "ControlDesignError",
     "EnvCore",
+    "NarxNet",
     "__version__",
+    "_narx_from_state",
     "ParameterError",
     "collect",
     "derivative",
@@ -20,6 +22,7 @@ __all__ = [
     "energy",
     "linearize",
     "lqr_gain",
+    "least_squares",
     "param_info",
     "place_poles",
     "presets",
@@ -104,3 +107,83 @@ class EnvCore:
     def reward(self) -> str: ...
     def __reduce__(self) -> tuple[Any, tuple[Any, ...], tuple[Any, ...]]: ...
     def __setstate__(self, state: tuple[Sequence[float], float, bool]) -> None: ...
+
+def least_squares(
+    fun: Callable[[npt.NDArray[np.float64]], Any],
+    x0: Sequence[float],
+    jac: Callable[[npt.NDArray[np.float64]], Any] | None = None,
+    mu: float = 0.001,
+    mu_dec: float = 0.1,
+    mu_inc: float = 10.0,
+    mu_max: float = 10000000000.0,
+    max_iter: int = 1000,
+    min_grad: float = 1e-07,
+    goal: float = 0.0,
+    solver: str = "cholesky",
+) -> dict[str, Any]: ...
+
+_Array2 = npt.NDArray[np.float64]
+
+@final
+class NarxNet:
+    """A trained NARX network (the Rust ``servo_narx::NarxModel``). Immutable; pickles by state."""
+
+    @staticmethod
+    def fit(
+        episodes: Sequence[tuple[_Array2, _Array2]],
+        input_lags: int,
+        output_lags: Sequence[int],
+        hidden: int,
+        seed: int,
+        division: str,
+        normalization: str,
+        ratios: Sequence[float],
+        epochs: int,
+        goal: float,
+        max_fail: int,
+        min_grad: float,
+        mu: float,
+        mu_dec: float,
+        mu_inc: float,
+        mu_max: float,
+        time: float,
+        solver: str,
+        progress: Callable[..., Any] | None = None,
+        threads: int = 0,
+    ) -> tuple[NarxNet, dict[str, Any]]: ...
+    @staticmethod
+    def from_parts(
+        input_lags: int,
+        output_lags: Sequence[int],
+        n_inputs: int,
+        hidden: int,
+        weights: npt.NDArray[np.float64],
+        input_min: Sequence[float],
+        input_max: Sequence[float],
+        output_min: Sequence[float],
+        output_max: Sequence[float],
+    ) -> NarxNet: ...
+    def state(self) -> dict[str, Any]: ...
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]: ...
+    def predict(self, u: _Array2, y: _Array2) -> _Array2: ...
+    def simulate(self, u: _Array2, y_init: _Array2) -> _Array2: ...
+    def k_step(self, u: _Array2, y: _Array2, k: int) -> _Array2: ...
+    def simulate_closed_loop(
+        self, w: _Array2, y_init: _Array2, u_init: _Array2, gain: _Array2, max_input: float, teacher: _Array2 | None = None
+    ) -> tuple[_Array2, _Array2]: ...
+    @property
+    def n_params(self) -> int: ...
+    @property
+    def hidden(self) -> int: ...
+    @property
+    def input_lags(self) -> int: ...
+    @property
+    def output_lags(self) -> list[int]: ...
+    @property
+    def max_lag(self) -> int: ...
+    @property
+    def n_inputs(self) -> int: ...
+    @property
+    def n_outputs(self) -> int: ...
+
+def _narx_from_state(state: Mapping[str, Any]) -> NarxNet: ...

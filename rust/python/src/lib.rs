@@ -6,6 +6,8 @@ mod collect;
 mod design;
 mod env;
 mod errors;
+mod lm;
+mod narx;
 mod params;
 
 use pyo3::prelude::*;
@@ -25,5 +27,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(design::energy, m)?)?;
     m.add_function(wrap_pyfunction!(collect::collect, m)?)?;
     m.add_class::<env::EnvCore>()?;
+    m.add_function(wrap_pyfunction!(lm::least_squares, m)?)?;
+    m.add_class::<narx::NarxNet>()?;
+    m.add_function(wrap_pyfunction!(narx::_narx_from_state, m)?)?;
     Ok(())
 }

@@ -1,0 +1,354 @@
+"""NARX networks as MATLAB's ``narxnet`` builds them, trained by ``trainlm`` (both in Rust).
+
+``y(k) = f(u(k-1..k-nu), y(k-1..k-ny))`` with ``f`` one tansig hidden layer and linear outputs,
+inputs and outputs mapped to [-1, 1] by ``mapminmax``, weights initialised by Nguyen-Widrow.
+Training is series-parallel (measured past outputs are inputs); prediction is one-step,
+free run (the model's own outputs fed back), k-step-ahead, or closed loop with the LSVF acting
+on the model's predicted states.
+
+Model file format (``.npz``, format version 1): ``format`` = ``"servo-pendulum-narx"``,
+``format_version``, ``weights`` (flat, layout in ``rust/narx/src/network.rs``), ``input_lags``,
+``output_lags``, ``n_inputs``, ``hidden``, ``input_min``/``input_max``/``output_min``/``output_max``
+(mapminmax settings), the training record ``history_*``, and ``provenance``: a JSON string with
+the dataset's metadata, the training options, stop reason and best epoch.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import zipfile
+from typing import Any, Callable
+
+import numpy as np
+
+from servo_pendulum import _native
+
+FORMAT_NAME = "servo-pendulum-narx"
+FORMAT_VERSION = 1
+_TRAINLM_OPTIONS = {"goal", "max_fail", "min_grad", "mu", "mu_dec", "mu_inc", "mu_max", "time", "solver"}
+
+
+class ModelFormatError(ValueError):
+    """A model file is not a servo-pendulum NARX model, is corrupt, or is inconsistent."""
+
+
+def _signal(name: str, a, cols: int | None = None) -> np.ndarray:
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2:
+        raise ValueError(f"{name} must have shape (T,) or (T, n), got {arr.shape}")
+    if cols is not None and arr.shape[1] != cols:
+        raise ValueError(f"{name} must have {cols} column(s), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return np.ascontiguousarray(arr)
+
+
+def _split_episodes(u: np.ndarray, y: np.ndarray, episode) -> list[tuple[np.ndarray, np.ndarray]]:
+    if episode is None:
+        return [(u, y)]
+    episode = np.asarray(episode)
+    if episode.shape != (len(u),):
+        raise ValueError(f"episode must have shape ({len(u)},), got {episode.shape}")
+    cuts = np.flatnonzero(np.diff(episode)) + 1
+    edges = [0, *cuts.tolist(), len(u)]
+    return [(u[a:b], y[a:b]) for a, b in zip(edges[:-1], edges[1:])]
+
+
+class _ProgressBar:
+    """Epoch progress on stderr (tqdm when installed)."""
+
+    def __init__(self, total: int, desc: str) -> None:
+        try:
+            from tqdm.auto import tqdm
+
+            self._bar = tqdm(total=total, desc=desc, unit="epoch", file=sys.stderr, dynamic_ncols=True)
+        except ImportError:
+            self._bar = None
+        self._last = 0
+
+    def __call__(self, epoch, perf, vperf, mu, gradient, val_fail):
+        text = f"perf={perf:.3e} vperf={vperf:.3e} mu={mu:.0e} grad={gradient:.2e} fail={val_fail}"
+        if self._bar is not None:
+            self._bar.update(epoch - self._last)
+            self._bar.set_postfix_str(text, refresh=False)
+        else:
+            print(f"\repoch {epoch} {text}", end="", file=sys.stderr, flush=True)
+        self._last = epoch
+        return True
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+        else:
+            print(file=sys.stderr)
+
+
+class NarxModel:
+    """A trained NARX network. Create with :meth:`fit` or :meth:`load`.
+
+    Attributes: ``history`` (per-epoch arrays ``epoch``, ``perf``, ``vperf``, ``tperf``, ``mu``,
+    ``gradient``, ``val_fail``), ``best_epoch``, ``stop_reason`` (``"validation"``, ``"min_grad"``,
+    ``"mu_max"``, ``"epochs"``, ``"goal"``, ``"time"``, ``"interrupted"``), ``n_params``,
+    ``input_lags``, ``output_lags``, ``hidden``, ``max_lag``, ``provenance``.
+    """
+
+    def __init__(self, net: "_native.NarxNet", training: dict[str, Any], provenance: dict[str, Any]) -> None:
+        self._net = net
+        self.history = {k: np.asarray(v) for k, v in training.get("history", {}).items()}
+        self.best_epoch = int(training.get("best_epoch", 0))
+        self.stop_reason = str(training.get("stop_reason", "unknown"))
+        self.message = str(training.get("message", ""))
+        self.counts = list(training.get("counts", []))
+        self.test_indices = np.asarray(training.get("test_indices", []), dtype=np.int64)
+        self.validation_indices = np.asarray(training.get("validation_indices", []), dtype=np.int64)
+        self.provenance = provenance
+
+    # Training ---------------------------------------------------------------------------------
+
+    @classmethod
+    def fit(
+        cls,
+        u,
+        y,
+        *,
+        input_lags: int = 2,
+        output_lags: int | list[int] = 2,
+        hidden: int = 10,
+        seed: int = 0,
+        division: str = "random",
+        normalization: str = "none",
+        max_epochs: int = 1000,
+        progress: bool | Callable[..., Any] = False,
+        episode=None,
+        ratios: tuple[float, float, float] = (0.70, 0.15, 0.15),
+        threads: int = 0,
+        metadata: dict[str, Any] | None = None,
+        **trainlm_options: Any,
+    ) -> "NarxModel":
+        """Train by series-parallel Levenberg-Marquardt (trainlm), in Rust with the GIL released.
+
+        ``u`` (T, n_u) inputs and ``y`` (T, n_y) outputs, one row per sample (``u[k]`` held over
+        the period starting at ``y[k]``); ``episode`` (T,) marks episode boundaries, which no
+        regressor crosses. ``output_lags`` is one count for all outputs or one per output.
+        ``division``: ``"random"`` (narxnet's ``dividerand``, 70/15/15), ``"block"``
+        (contiguous, ``divideblock``) or ``"none"``. ``normalization``: ``"none"`` (errors in
+        target units, the toolbox default) or ``"standard"`` (mapminmax units).
+        ``trainlm_options``: ``goal``, ``max_fail`` (6), ``min_grad`` (1e-7), ``mu`` (1e-3),
+        ``mu_dec`` (0.1), ``mu_inc`` (10), ``mu_max`` (1e10), ``time`` [s], ``solver``
+        (``"cholesky"`` or ``"qr"``).
+
+        ``progress=True`` shows a bar (epoch, perf, vperf, mu); a callable is called as
+        ``progress(epoch, perf, vperf, mu, gradient, val_fail)`` and may return False to stop.
+        Ctrl-C stops training cleanly: the best model so far is returned with
+        ``stop_reason == "interrupted"``.
+        """
+        unknown = set(trainlm_options) - _TRAINLM_OPTIONS
+        if unknown:
+            raise TypeError(f"unknown trainlm option(s) {sorted(unknown)}; known: {sorted(_TRAINLM_OPTIONS)}")
+        u = _signal("u", u)
+        y = _signal("y", y)
+        if len(u) != len(y):
+            raise ValueError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}")
+        n_out = y.shape[1]
+        lags = [int(output_lags)] * n_out if np.isscalar(output_lags) else [int(v) for v in output_lags]
+        if len(lags) != n_out:
+            raise ValueError(f"output_lags must be one count or {n_out} counts (one per output), got {output_lags!r}")
+        for name, v in [("input_lags", input_lags), *[(f"output_lags[{i}]", v) for i, v in enumerate(lags)]]:
+            if int(v) != v or v < 0:
+                raise ValueError(f"{name} must be a non-negative integer, got {v}")
+        if int(hidden) != hidden or hidden < 1:
+            raise ValueError(f"hidden must be a positive integer, got {hidden}")
+        if int(max_epochs) != max_epochs or max_epochs < 0:
+            raise ValueError(f"max_epochs must be a non-negative integer, got {max_epochs}")
+        if int(seed) != seed or not (0 <= seed < 2**64):
+            raise ValueError(f"seed must be an integer in [0, 2**64), got {seed}")
+        episodes = _split_episodes(u, y, episode)
+        max_lag = max([int(input_lags), *lags])
+        if all(len(eu) <= max_lag for eu, _ in episodes):
+            raise ValueError(
+                f"the largest lag ({max_lag}) is not shorter than the data (longest episode {max(len(eu) for eu, _ in episodes)} samples)"
+            )
+        opts = {
+            "goal": 0.0, "max_fail": 6, "min_grad": 1e-7, "mu": 1e-3, "mu_dec": 0.1, "mu_inc": 10.0,
+            "mu_max": 1e10, "time": float("inf"), "solver": "cholesky",
+        }
+        opts.update(trainlm_options)
+
+        bar = None
+        callback = None
+        if progress is True:
+            bar = _ProgressBar(int(max_epochs), f"trainlm {hidden} hidden")
+            callback = bar
+        elif callable(progress):
+            callback = progress
+        try:
+            net, training = _native.NarxNet.fit(
+                [(eu, ey) for eu, ey in episodes],
+                int(input_lags), lags, int(hidden), int(seed), division, normalization,
+                [float(r) for r in ratios], int(max_epochs),
+                float(opts["goal"]), int(opts["max_fail"]), float(opts["min_grad"]), float(opts["mu"]),
+                float(opts["mu_dec"]), float(opts["mu_inc"]), float(opts["mu_max"]), float(opts["time"]),
+                str(opts["solver"]), callback, int(threads),
+            )
+        finally:
+            if bar is not None:
+                bar.close()
+        if training["interrupted"]:
+            training["stop_reason"] = "interrupted"
+            training["message"] = "Interrupted (Ctrl-C): the best model so far was kept."
+        provenance = {
+            "dataset": dict(metadata or {}),
+            "n_samples": int(len(u)),
+            "n_episodes": len(episodes),
+            "training": {
+                "input_lags": int(input_lags), "output_lags": lags, "hidden": int(hidden), "seed": int(seed),
+                "division": division, "normalization": normalization, "max_epochs": int(max_epochs),
+                "ratios": [float(r) for r in ratios], **{k: (v if isinstance(v, str) else float(v)) for k, v in opts.items()},
+            },
+            "stop_reason": training["stop_reason"],
+            "best_epoch": int(training["best_epoch"]),
+            "counts": list(training["counts"]),
+        }
+        from servo_pendulum import __version__
+
+        provenance["version"] = __version__
+        return cls(net, training, provenance)
+
+    @classmethod
+    def fit_dataset(cls, dataset, **kwargs) -> "NarxModel":
+        """:meth:`fit` on a :class:`~servo_pendulum.identify.Dataset`, episodes and metadata included."""
+        return cls.fit(dataset.u, dataset.y, episode=dataset.episode, metadata=dataset.metadata, **kwargs)
+
+    # Prediction -------------------------------------------------------------------------------
+
+    def predict(self, u, y) -> np.ndarray:
+        """One-step-ahead predictions of ``y[L:]`` (L = :attr:`max_lag`) from measured ``u``, ``y``."""
+        u = _signal("u", u, self.n_inputs)
+        y = _signal("y", y, self.n_outputs)
+        if len(u) != len(y):
+            raise ValueError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}")
+        return self._net.predict(u, y)
+
+    def simulate(self, u, y_init) -> np.ndarray:
+        """Free run: predictions of ``y[L:len(u)]`` fed back, driven by ``u``, from the first L rows of ``y_init``."""
+        u = _signal("u", u, self.n_inputs)
+        y_init = _signal("y_init", y_init, self.n_outputs)
+        if len(y_init) < self.max_lag:
+            raise ValueError(f"y_init needs at least {self.max_lag} rows (the largest lag), got {len(y_init)}")
+        return self._net.simulate(u, y_init)
+
+    def k_step(self, u, y, k: int) -> np.ndarray:
+        """k-step-ahead predictions of ``y[L + k - 1:]``, restarted from measured data at every start."""
+        if int(k) != k or k < 1:
+            raise ValueError(f"k must be a positive integer, got {k}")
+        u = _signal("u", u, self.n_inputs)
+        y = _signal("y", y, self.n_outputs)
+        return self._net.k_step(u, y, int(k))
+
+    def simulate_closed_loop(self, w, y_init, u_init, gain, *, max_voltage: float = np.inf, teacher=None):
+        """Closed-loop free run: ``u[k] = sat(-K y_hat[k] + w[k])`` with the model's own ``y_hat``.
+
+        ``w`` (T,) or (T, n_u): the excitation sequence (for collected data, ``u + K y`` before
+        saturation); ``y_init``, ``u_init``: at least L measured rows to start from; ``gain`` K
+        (n_y,) or (n_u, n_y); ``max_voltage`` [V] the saturation. ``teacher`` (T, n_y): feed the
+        measured states instead (teacher forcing), which reproduces :meth:`predict`.
+        Returns ``(y_hat[L:], u[L:])``.
+        """
+        w = _signal("w", w, self.n_inputs)
+        y_init = _signal("y_init", y_init, self.n_outputs)
+        u_init = _signal("u_init", u_init, self.n_inputs)
+        for name, arr in (("y_init", y_init), ("u_init", u_init)):
+            if len(arr) < self.max_lag:
+                raise ValueError(f"{name} needs at least {self.max_lag} rows (the largest lag), got {len(arr)}")
+        k = np.atleast_2d(np.asarray(gain, dtype=np.float64))
+        t = None if teacher is None else _signal("teacher", teacher, self.n_outputs)
+        return self._net.simulate_closed_loop(w, y_init, u_init, np.ascontiguousarray(k), float(max_voltage), t)
+
+    # Properties -------------------------------------------------------------------------------
+
+    n_params = property(lambda self: self._net.n_params, doc="Number of weights and biases.")
+    hidden = property(lambda self: self._net.hidden, doc="Hidden neurons.")
+    input_lags = property(lambda self: self._net.input_lags, doc="Delays on the inputs.")
+    output_lags = property(lambda self: list(self._net.output_lags), doc="Feedback delays per output.")
+    max_lag = property(lambda self: self._net.max_lag, doc="The largest lag L.")
+    n_inputs = property(lambda self: self._net.n_inputs)
+    n_outputs = property(lambda self: self._net.n_outputs)
+
+    def __repr__(self) -> str:
+        return (
+            f"NarxModel({self.n_inputs} in, {self.n_outputs} out, hidden={self.hidden}, "
+            f"input_lags={self.input_lags}, output_lags={self.output_lags}, {self.n_params} params, "
+            f"stop_reason={self.stop_reason!r}, best_epoch={self.best_epoch})"
+        )
+
+    # Files ------------------------------------------------------------------------------------
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the model as ``.npz`` (format in the module docstring)."""
+        state = self._net.state()
+        arrays = {f"history_{k}": np.asarray(v) for k, v in self.history.items()}
+        with open(path, "wb") as f:
+            np.savez(
+                f,
+                format=np.array(FORMAT_NAME),
+                format_version=np.array(FORMAT_VERSION),
+                weights=np.asarray(state["weights"]),
+                input_lags=np.array(state["input_lags"]),
+                output_lags=np.asarray(state["output_lags"], dtype=np.int64),
+                n_inputs=np.array(state["n_inputs"]),
+                hidden=np.array(state["hidden"]),
+                input_min=np.asarray(state["input_min"]),
+                input_max=np.asarray(state["input_max"]),
+                output_min=np.asarray(state["output_min"]),
+                output_max=np.asarray(state["output_max"]),
+                provenance=np.array(json.dumps(self.provenance)),
+                training=np.array(json.dumps({"stop_reason": self.stop_reason, "message": self.message,
+                                              "best_epoch": self.best_epoch, "counts": self.counts})),
+                **arrays,
+            )
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "NarxModel":
+        """Read a model written by :meth:`save`; raises :class:`ModelFormatError` naming what is wrong."""
+        try:
+            archive = np.load(path, allow_pickle=False)
+        except FileNotFoundError:
+            raise
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+            raise ModelFormatError(f"{path}: not a servo-pendulum NARX model (.npz): {e}") from e
+        if not isinstance(archive, np.lib.npyio.NpzFile):
+            raise ModelFormatError(f"{path}: not a servo-pendulum NARX model: a single .npy array")
+        with archive:
+            keys = set(archive.files)
+            if "format" not in keys or str(archive["format"]) != FORMAT_NAME:
+                found = str(archive["format"]) if "format" in keys else "none"
+                raise ModelFormatError(f"{path}: not a servo-pendulum NARX model (format tag {found!r}, expected {FORMAT_NAME!r})")
+            version = int(archive["format_version"]) if "format_version" in keys else None
+            if version != FORMAT_VERSION:
+                raise ModelFormatError(f"{path}: model format version {version} is not supported (this release reads {FORMAT_VERSION})")
+            needed = {"weights", "input_lags", "output_lags", "n_inputs", "hidden", "input_min", "input_max",
+                      "output_min", "output_max", "provenance", "training"}
+            missing = needed - keys
+            if missing:
+                raise ModelFormatError(f"{path}: model file is missing {sorted(missing)}")
+            try:
+                fields = {k: archive[k] for k in keys}
+                provenance = json.loads(str(fields["provenance"]))
+                training = json.loads(str(fields["training"]))
+            except (ValueError, zipfile.BadZipFile, EOFError, OSError) as e:
+                raise ModelFormatError(f"{path}: model file is corrupt: {e}") from e
+        try:
+            net = _native.NarxNet.from_parts(
+                int(fields["input_lags"]), [int(v) for v in fields["output_lags"]], int(fields["n_inputs"]),
+                int(fields["hidden"]), np.ascontiguousarray(fields["weights"], dtype=np.float64),
+                [float(v) for v in fields["input_min"]], [float(v) for v in fields["input_max"]],
+                [float(v) for v in fields["output_min"]], [float(v) for v in fields["output_max"]],
+            )
+        except (ValueError, TypeError) as e:
+            raise ModelFormatError(f"{path}: model file is inconsistent: {e}") from e
+        training["history"] = {k[len("history_"):]: fields[k] for k in fields if k.startswith("history_")}
+        return cls(net, training, provenance)

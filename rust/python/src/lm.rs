@@ -1,0 +1,107 @@
+use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use pyo3::intern;
+use servo_lm::{ClosureProblem, Options, Solver, TrainError};
+use nalgebra::{DMatrix, DVector};
+
+pub fn parse_solver(name: &str) -> PyResult<Solver> {
+    match name {
+        "cholesky" => Ok(Solver::Cholesky),
+        "qr" => Ok(Solver::Qr),
+        _ => Err(PyValueError::new_err(format!("solver must be \"cholesky\" or \"qr\", got {name:?}"))),
+    }
+}
+
+/// The records of a training run as a dict of lists (epoch, perf, vperf, tperf, mu, gradient, val_fail).
+pub fn history_dict<'py>(py: Python<'py>, history: &[servo_lm::EpochRecord]) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("epoch", history.iter().map(|r| r.epoch).collect::<Vec<_>>())?;
+    d.set_item("perf", history.iter().map(|r| r.perf).collect::<Vec<_>>())?;
+    d.set_item("vperf", history.iter().map(|r| r.vperf).collect::<Vec<_>>())?;
+    d.set_item("tperf", history.iter().map(|r| r.tperf).collect::<Vec<_>>())?;
+    d.set_item("mu", history.iter().map(|r| r.mu).collect::<Vec<_>>())?;
+    d.set_item("gradient", history.iter().map(|r| r.gradient).collect::<Vec<_>>())?;
+    d.set_item("val_fail", history.iter().map(|r| r.val_fail).collect::<Vec<_>>())?;
+    Ok(d)
+}
+
+fn vector_from(py: Python<'_>, value: &Bound<'_, PyAny>, what: &str) -> PyResult<DVector<f64>> {
+    let numpy = py.import(intern!(py, "numpy"))?;
+    let arr = numpy.call_method1(intern!(py, "asarray"), (value, intern!(py, "float64")))?;
+    let arr = arr.cast::<numpy::PyArrayDyn<f64>>().map_err(|_| PyValueError::new_err(format!("{what} must be an array of floats")))?;
+    if arr.ndim() != 1 {
+        return Err(PyValueError::new_err(format!("{what} must be 1-D, got shape {:?}", arr.shape())));
+    }
+    Ok(DVector::from_iterator(arr.len(), arr.readonly().as_array().iter().copied()))
+}
+
+fn matrix_from(py: Python<'_>, value: &Bound<'_, PyAny>, rows: usize, cols: usize) -> PyResult<DMatrix<f64>> {
+    let numpy = py.import(intern!(py, "numpy"))?;
+    let arr = numpy.call_method1(intern!(py, "asarray"), (value, intern!(py, "float64")))?;
+    let arr = arr.cast::<numpy::PyArrayDyn<f64>>().map_err(|_| PyValueError::new_err("jac must return an array of floats"))?;
+    if arr.shape() != [rows, cols] {
+        return Err(PyValueError::new_err(format!("jac must return shape ({rows}, {cols}), got {:?}", arr.shape())));
+    }
+    let view = arr.readonly();
+    let a = view.as_array();
+    Ok(DMatrix::from_fn(rows, cols, |i, j| a[[i, j]]))
+}
+
+/// trainlm on `min ||fun(x)||^2`. Returns a dict: x, sse, stop_reason, message, n_iter, history.
+#[pyfunction]
+#[pyo3(signature = (fun, x0, jac=None, mu=1e-3, mu_dec=0.1, mu_inc=10.0, mu_max=1e10, max_iter=1000, min_grad=1e-7, goal=0.0, solver="cholesky"))]
+#[allow(clippy::too_many_arguments)]
+pub fn least_squares<'py>(
+    py: Python<'py>,
+    fun: Bound<'py, PyAny>,
+    x0: Vec<f64>,
+    jac: Option<Bound<'py, PyAny>>,
+    mu: f64,
+    mu_dec: f64,
+    mu_inc: f64,
+    mu_max: f64,
+    max_iter: usize,
+    min_grad: f64,
+    goal: f64,
+    solver: &str,
+) -> PyResult<Bound<'py, PyDict>> {
+    let options = Options { epochs: max_iter, goal, min_grad, mu, mu_dec, mu_inc, mu_max, solver: parse_solver(solver)?, ..Options::default() };
+    options.validate().map_err(PyValueError::new_err)?;
+    if x0.iter().any(|v| !v.is_finite()) {
+        return Err(PyValueError::new_err("x0 must be finite"));
+    }
+    let n = x0.len();
+    let r0 = vector_from(py, &fun.call1((PyArray1::from_slice(py, &x0),))?, "fun(x0)")?;
+    let m = r0.len();
+    if m == 0 {
+        return Err(PyValueError::new_err("fun(x0) returned no residuals"));
+    }
+    let residuals = |x: &DVector<f64>| -> PyResult<DVector<f64>> {
+        let r = vector_from(py, &fun.call1((PyArray1::from_slice(py, x.as_slice()),))?, "fun(x)")?;
+        if r.len() != m {
+            return Err(PyValueError::new_err(format!("fun returned {} residuals, {m} at x0", r.len())));
+        }
+        Ok(r)
+    };
+    let mut problem = ClosureProblem::new(n, m, residuals);
+    if let Some(jac) = &jac {
+        problem = problem.with_jacobian(move |x: &DVector<f64>| -> PyResult<DMatrix<f64>> {
+            matrix_from(py, &jac.call1((PyArray1::from_slice(py, x.as_slice()),))?, m, n)
+        });
+    }
+    let training = servo_lm::train(&mut problem, DVector::from_vec(x0), &options, &mut ()).map_err(|e| match e {
+        TrainError::Problem(err) => err,
+        TrainError::Invalid(why) => PyValueError::new_err(why),
+    })?;
+    let out = PyDict::new(py);
+    out.set_item("x", PyArray1::from_slice(py, training.x.as_slice()))?;
+    out.set_item("sse", training.best_perf * m as f64)?;
+    out.set_item("m", m)?;
+    out.set_item("stop_reason", training.stop_reason.code())?;
+    out.set_item("message", training.stop_reason.to_string())?;
+    out.set_item("n_iter", training.history.len() - 1)?;
+    out.set_item("history", history_dict(py, &training.history)?)?;
+    Ok(out)
+}

@@ -1,0 +1,298 @@
+use crate::lm::{history_dict, parse_solver};
+use numpy::{ndarray::Array2, IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use servo_lm::{EpochRecord, Options};
+use servo_narx::{ClosedLoop, Division, Episode, FitOptions, Lags, MapMinMax, NarxModel, Network, Normalization, Signal};
+
+fn signal(a: &PyReadonlyArray2<'_, f64>) -> Signal {
+    let cols = a.shape()[1].max(1);
+    Signal::new(a.as_array().iter().copied().collect(), cols)
+}
+
+fn to_py<'py>(py: Python<'py>, s: Signal) -> Bound<'py, PyArray2<f64>> {
+    let rows = s.rows();
+    Array2::from_shape_vec((rows, s.cols), s.data).expect("rows x cols").into_pyarray(py)
+}
+
+fn check_cols(what: &str, a: &PyReadonlyArray2<'_, f64>, cols: usize) -> PyResult<()> {
+    if a.shape()[1] != cols {
+        return Err(PyValueError::new_err(format!("{what} must have {cols} columns, got shape {:?}", a.shape())));
+    }
+    if a.as_array().iter().any(|v| !v.is_finite()) {
+        return Err(PyValueError::new_err(format!("{what} contains NaN or infinite values")));
+    }
+    Ok(())
+}
+
+/// A trained NARX network (the Rust `servo_narx::NarxModel`). Immutable; pickles by state.
+#[pyclass(module = "servo_pendulum._native", name = "NarxNet", frozen)]
+pub struct NarxNet {
+    model: NarxModel,
+}
+
+#[pymethods]
+impl NarxNet {
+    /// Train on episodes `[(u (T, n_u), y (T, n_y)), ...]`. Returns `(net, training dict)`.
+    /// Runs with the GIL released; `progress(epoch, perf, vperf, mu, gradient, val_fail)` is
+    /// called after each epoch (return False to stop); Ctrl-C stops with the best weights so far.
+    #[staticmethod]
+    #[pyo3(signature = (episodes, input_lags, output_lags, hidden, seed, division, normalization, ratios, epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time, solver, progress=None, threads=0))]
+    #[allow(clippy::too_many_arguments)]
+    fn fit<'py>(
+        py: Python<'py>,
+        episodes: Vec<(PyReadonlyArray2<'py, f64>, PyReadonlyArray2<'py, f64>)>,
+        input_lags: usize,
+        output_lags: Vec<usize>,
+        hidden: usize,
+        seed: u64,
+        division: &str,
+        normalization: &str,
+        ratios: [f64; 3],
+        epochs: usize,
+        goal: f64,
+        max_fail: usize,
+        min_grad: f64,
+        mu: f64,
+        mu_dec: f64,
+        mu_inc: f64,
+        mu_max: f64,
+        time: f64,
+        solver: &str,
+        progress: Option<Py<PyAny>>,
+        threads: usize,
+    ) -> PyResult<(NarxNet, Bound<'py, PyDict>)> {
+        let division = match division {
+            "random" => Division::Random,
+            "block" => Division::Block,
+            "none" => Division::None,
+            other => return Err(PyValueError::new_err(format!("division must be \"random\", \"block\" or \"none\", got {other:?}"))),
+        };
+        let normalization = match normalization {
+            "none" => Normalization::None,
+            "standard" => Normalization::Standard,
+            other => return Err(PyValueError::new_err(format!("normalization must be \"none\" or \"standard\", got {other:?}"))),
+        };
+        let eps: Vec<Episode> = episodes.iter().map(|(u, y)| Episode { u: signal(u), y: signal(y) }).collect();
+        let options = FitOptions {
+            lags: Lags { input: input_lags, output: output_lags },
+            hidden,
+            seed,
+            division,
+            ratios,
+            normalization,
+            train: Options { epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time_s: time, solver: parse_solver(solver)? },
+            threads: if threads == 0 { FitOptions::default().threads } else { threads },
+        };
+        let mut interrupted = false;
+        let mut callback_error: Option<PyErr> = None;
+        let result = py.detach(|| {
+            let mut observer = |rec: &EpochRecord| -> bool {
+                Python::attach(|py| {
+                    if let Err(e) = py.check_signals() {
+                        if e.is_instance_of::<PyKeyboardInterrupt>(py) {
+                            interrupted = true;
+                        } else {
+                            callback_error = Some(e);
+                        }
+                        return false;
+                    }
+                    let Some(cb) = &progress else { return true };
+                    match cb.call1(py, (rec.epoch, rec.perf, rec.vperf, rec.mu, rec.gradient, rec.val_fail)) {
+                        Ok(r) => !matches!(r.extract::<bool>(py), Ok(false)),
+                        Err(e) => {
+                            if e.is_instance_of::<PyKeyboardInterrupt>(py) {
+                                interrupted = true;
+                            } else {
+                                callback_error = Some(e);
+                            }
+                            false
+                        }
+                    }
+                })
+            };
+            NarxModel::fit(&eps, &options, &mut observer)
+        });
+        if let Some(e) = callback_error {
+            return Err(e);
+        }
+        let fitted = result.map_err(|e| PyValueError::new_err(e.0))?;
+        let t = &fitted.training;
+        let info = PyDict::new(py);
+        info.set_item("stop_reason", t.stop_reason.code())?;
+        info.set_item("message", t.stop_reason.to_string())?;
+        info.set_item("interrupted", interrupted)?;
+        info.set_item("best_epoch", t.best_epoch)?;
+        info.set_item("best_perf", t.best_perf)?;
+        info.set_item("best_vperf", t.best_vperf)?;
+        info.set_item("history", history_dict(py, &t.history)?)?;
+        info.set_item("counts", fitted.counts.to_vec())?;
+        info.set_item("validation_indices", PyArray1::from_slice(py, &fitted.validation_indices.iter().map(|&i| i as i64).collect::<Vec<_>>()))?;
+        info.set_item("test_indices", PyArray1::from_slice(py, &fitted.test_indices.iter().map(|&i| i as i64).collect::<Vec<_>>()))?;
+        Ok((NarxNet { model: fitted.model }, info))
+    }
+
+    /// Rebuild from the parts `state()` returns; raises ValueError naming any inconsistency.
+    #[staticmethod]
+    #[pyo3(signature = (input_lags, output_lags, n_inputs, hidden, weights, input_min, input_max, output_min, output_max))]
+    #[allow(clippy::too_many_arguments)]
+    fn from_parts(
+        input_lags: usize,
+        output_lags: Vec<usize>,
+        n_inputs: usize,
+        hidden: usize,
+        weights: PyReadonlyArray1<'_, f64>,
+        input_min: Vec<f64>,
+        input_max: Vec<f64>,
+        output_min: Vec<f64>,
+        output_max: Vec<f64>,
+    ) -> PyResult<NarxNet> {
+        let lags = Lags { input: input_lags, output: output_lags };
+        let n_outputs = lags.output.len();
+        let weights = nalgebra::DVector::from_iterator(weights.len(), weights.as_array().iter().copied());
+        let model = NarxModel {
+            n_inputs,
+            n_outputs,
+            input_map: MapMinMax { xmin: input_min, xmax: input_max },
+            output_map: MapMinMax { xmin: output_min, xmax: output_max },
+            network: Network { n_in: lags.n_regressors(n_inputs), hidden, n_out: n_outputs, weights },
+            lags,
+        };
+        model.validate().map_err(|e| PyValueError::new_err(e.0))?;
+        Ok(NarxNet { model })
+    }
+
+    /// Everything needed to rebuild the network (see `from_parts`).
+    fn state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let m = &self.model;
+        let d = PyDict::new(py);
+        d.set_item("input_lags", m.lags.input)?;
+        d.set_item("output_lags", m.lags.output.clone())?;
+        d.set_item("n_inputs", m.n_inputs)?;
+        d.set_item("hidden", m.network.hidden)?;
+        d.set_item("weights", PyArray1::from_slice(py, m.network.weights.as_slice()))?;
+        d.set_item("input_min", m.input_map.xmin.clone())?;
+        d.set_item("input_max", m.input_map.xmax.clone())?;
+        d.set_item("output_min", m.output_map.xmin.clone())?;
+        d.set_item("output_max", m.output_map.xmax.clone())?;
+        Ok(d)
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (Bound<'py, PyDict>,))> {
+        let py = slf.py();
+        let rebuild = py.import("servo_pendulum._native")?.getattr("_narx_from_state")?;
+        Ok((rebuild, (slf.get().state(py)?,)))
+    }
+
+    /// One-step predictions of `y[L:]`.
+    fn predict<'py>(&self, py: Python<'py>, u: PyReadonlyArray2<'py, f64>, y: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        check_cols("u", &u, self.model.n_inputs)?;
+        check_cols("y", &y, self.model.n_outputs)?;
+        let (u, y) = (signal(&u), signal(&y));
+        Ok(to_py(py, py.detach(|| self.model.predict(&u, &y))))
+    }
+
+    /// Free run of `y[L:]` driven by `u`, from the first L rows of `y_init`.
+    fn simulate<'py>(&self, py: Python<'py>, u: PyReadonlyArray2<'py, f64>, y_init: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        check_cols("u", &u, self.model.n_inputs)?;
+        check_cols("y_init", &y_init, self.model.n_outputs)?;
+        let (u, y) = (signal(&u), signal(&y_init));
+        Ok(to_py(py, py.detach(|| self.model.simulate(&u, &y))))
+    }
+
+    /// k-step-ahead predictions of `y[L + k - 1:]`.
+    fn k_step<'py>(&self, py: Python<'py>, u: PyReadonlyArray2<'py, f64>, y: PyReadonlyArray2<'py, f64>, k: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        check_cols("u", &u, self.model.n_inputs)?;
+        check_cols("y", &y, self.model.n_outputs)?;
+        let (u, y) = (signal(&u), signal(&y));
+        Ok(to_py(py, py.detach(|| self.model.k_step(&u, &y, k))))
+    }
+
+    /// Closed-loop free run `u = sat(-K y_hat + w)`; returns `(y_hat[L:], u[L:])`.
+    #[pyo3(signature = (w, y_init, u_init, gain, max_input, teacher=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn simulate_closed_loop<'py>(
+        &self,
+        py: Python<'py>,
+        w: PyReadonlyArray2<'py, f64>,
+        y_init: PyReadonlyArray2<'py, f64>,
+        u_init: PyReadonlyArray2<'py, f64>,
+        gain: PyReadonlyArray2<'py, f64>,
+        max_input: f64,
+        teacher: Option<PyReadonlyArray2<'py, f64>>,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+        let m = &self.model;
+        check_cols("w", &w, m.n_inputs)?;
+        check_cols("y_init", &y_init, m.n_outputs)?;
+        check_cols("u_init", &u_init, m.n_inputs)?;
+        if gain.shape() != [m.n_inputs, m.n_outputs] {
+            return Err(PyValueError::new_err(format!("gain must have shape ({}, {}), got {:?}", m.n_inputs, m.n_outputs, gain.shape())));
+        }
+        let control = ClosedLoop { gain: gain.as_array().iter().copied().collect(), max_input };
+        let (w, yi, ui) = (signal(&w), signal(&y_init), signal(&u_init));
+        let teacher = match &teacher {
+            Some(t) => {
+                check_cols("teacher", t, m.n_outputs)?;
+                Some(signal(t))
+            }
+            None => None,
+        };
+        let (y, u) = py.detach(|| m.simulate_closed_loop(&control, &w, &yi, &ui, teacher.as_ref()));
+        Ok((to_py(py, y), to_py(py, u)))
+    }
+
+    #[getter]
+    fn n_params(&self) -> usize {
+        self.model.n_params()
+    }
+
+    #[getter]
+    fn hidden(&self) -> usize {
+        self.model.network.hidden
+    }
+
+    #[getter]
+    fn input_lags(&self) -> usize {
+        self.model.lags.input
+    }
+
+    #[getter]
+    fn output_lags(&self) -> Vec<usize> {
+        self.model.lags.output.clone()
+    }
+
+    #[getter]
+    fn max_lag(&self) -> usize {
+        self.model.max_lag()
+    }
+
+    #[getter]
+    fn n_inputs(&self) -> usize {
+        self.model.n_inputs
+    }
+
+    #[getter]
+    fn n_outputs(&self) -> usize {
+        self.model.n_outputs
+    }
+}
+
+/// Unpickling entry point for `NarxNet`.
+#[pyfunction]
+pub fn _narx_from_state(state: &Bound<'_, PyDict>) -> PyResult<NarxNet> {
+    let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
+        state.get_item(k)?.ok_or_else(|| PyValueError::new_err(format!("NarxNet state lacks {k:?}")))
+    };
+    NarxNet::from_parts(
+        get("input_lags")?.extract()?,
+        get("output_lags")?.extract()?,
+        get("n_inputs")?.extract()?,
+        get("hidden")?.extract()?,
+        get("weights")?.extract()?,
+        get("input_min")?.extract()?,
+        get("input_max")?.extract()?,
+        get("output_min")?.extract()?,
+        get("output_max")?.extract()?,
+    )
+}
