@@ -1,6 +1,8 @@
 """The ``servo-pendulum`` command line.
 
     servo-pendulum collect --duration 60 --out runs/paper    # closed-loop data + plot
+    servo-pendulum train --hidden 10 --out runs/train         # one NARX network, its figures
+    servo-pendulum sweep --out runs/sweep                     # hidden sizes 10..100 (Table 2)
     servo-pendulum presets                                    # parameters with units
 
 Every subcommand has ``--help``. ``main(argv)`` returns the exit code, so tests call it directly.
@@ -14,6 +16,8 @@ import sys
 import time
 from pathlib import Path
 from typing import Sequence
+
+import numpy as np
 
 
 def _param(text: str) -> tuple[str, float]:
@@ -37,6 +41,16 @@ def _positive(kind):
         return value
 
     return parse
+
+
+def _int_list(text: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not values or any(v < 1 for v in values):
+        raise argparse.ArgumentTypeError(f"hidden sizes must be positive integers, got {text!r}")
+    return values
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -82,6 +96,48 @@ def _parser() -> argparse.ArgumentParser:
     )
     c.add_argument("--out", type=Path, default=Path("runs/collect"), help="output folder")
     c.add_argument("--no-plot", action="store_true", help="skip the PNG (no matplotlib needed)")
+
+    for name, helptext, description in (
+        (
+            "train",
+            "train one NARX network and write its figures",
+            "Train the paper's NARX network (tapped delays of voltage and states, tansig hidden layer, "
+            "linear outputs) by trainlm-faithful Levenberg-Marquardt on closed-loop data, and evaluate it "
+            "one-step and in closed-loop free run on held-out data beside a linear ARX. Writes "
+            "DIR/model.npz, DIR/table.md and .json, DIR/regression.png (Fig. 4 style) and "
+            "DIR/validation.png (Fig. 5 style).",
+        ),
+        (
+            "sweep",
+            "compare hidden sizes (the paper's Table 2)",
+            "Train one network per hidden size on the same data and tabulate parameters, epochs, stop "
+            "reason, train/validation/test one-step MSE and closed-loop free-run fit per state on "
+            "held-out data, with a linear ARX baseline. Writes DIR/table.md and .json, DIR/sweep.png, "
+            "DIR/models/narx_H.npz, and the Fig. 4/5-style plots of the network best on validation.",
+        ),
+    ):
+        t = sub.add_parser(name, help=helptext, description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        if name == "train":
+            t.add_argument("--hidden", type=_positive(int), default=10, help="hidden neurons")
+        else:
+            t.add_argument(
+                "--hidden", type=_int_list, default=list(range(10, 101, 10)), help="comma-separated hidden sizes"
+            )
+        t.add_argument("--data", type=Path, default=None, help="training dataset (.npz from 'collect'); default: collect")
+        t.add_argument("--duration", type=_positive(float), default=60.0, help="seconds to collect when --data is not given")
+        t.add_argument("--noise-std", type=float, default=5.0, help="excitation std [V] when collecting")
+        t.add_argument("--seed", type=int, default=0, help="seed of the collected training data")
+        t.add_argument("--heldout", type=Path, default=None, help="held-out dataset; default: collected with seed + 1000")
+        t.add_argument("--heldout-duration", type=_positive(float), default=20.0, help="seconds of held-out data to collect")
+        t.add_argument("--input-lags", type=int, default=2, help="delays on the voltage")
+        t.add_argument("--output-lags", type=int, default=2, help="feedback delays on each state")
+        t.add_argument("--division", choices=["random", "block", "none"], default="random", help="train/validation/test split")
+        t.add_argument("--normalization", choices=["none", "standard"], default="none", help="error units: target or mapminmax")
+        t.add_argument("--epochs", type=int, default=1000, help="maximum trainlm epochs")
+        t.add_argument("--model-seed", type=int, default=0, help="Nguyen-Widrow and division seed")
+        t.add_argument("--solver", choices=["cholesky", "qr"], default="cholesky", help="damped-step solve")
+        t.add_argument("--no-progress", action="store_true", help="no progress bar")
+        t.add_argument("--out", type=Path, default=Path(f"runs/{name}"), help="output folder")
 
     p = sub.add_parser(
         "presets",
@@ -136,6 +192,72 @@ def _collect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _study_data(args: argparse.Namespace):
+    from servo_pendulum.identify import Dataset, collect
+
+    if args.data is not None:
+        data = Dataset.load(args.data)
+    else:
+        print(f"collecting {args.duration:g} s of closed-loop data (noise {args.noise_std:g} V, seed {args.seed})")
+        data = collect(args.duration, noise_std=args.noise_std, seed=args.seed)
+    if args.heldout is not None:
+        heldout = Dataset.load(args.heldout)
+    else:
+        meta = data.metadata
+        if "gain" not in meta or "preset" not in meta:
+            raise ValueError("--heldout is needed: the training data carries no preset/gain to collect held-out data with")
+        heldout = collect(
+            args.heldout_duration,
+            preset=meta["preset"],
+            noise_std=meta.get("noise_std", 5.0),
+            noise_hold=meta.get("noise_hold", 0.01),
+            gain=meta["gain"],
+            dt=data.dt,
+            max_voltage=meta.get("max_voltage"),
+            seed=int(meta.get("seed", 0)) + 1000,
+            **meta.get("overrides", {}),
+        )
+    if "gain" not in heldout.metadata:
+        raise ValueError("the held-out dataset needs metadata['gain'] (the LSVF) for the closed-loop free run")
+    return data, heldout
+
+
+def _study(args: argparse.Namespace) -> int:
+    from servo_pendulum.identify import study
+
+    if args.epochs < 0:
+        raise ValueError(f"--epochs must be non-negative, got {args.epochs}")
+    data, heldout = _study_data(args)
+    sizes = [args.hidden] if args.command == "train" else args.hidden
+    start = time.perf_counter()
+    rows, models, arx = study.run(
+        data, heldout, sizes, input_lags=args.input_lags, output_lags=args.output_lags, seed=args.model_seed,
+        progress=not args.no_progress, division=args.division, normalization=args.normalization,
+        max_epochs=args.epochs, solver=args.solver,
+    )
+    wall = time.perf_counter() - start
+    heldout_s = len(heldout) * heldout.dt
+    out = args.out
+    extra = {"wall_seconds": wall, "data": data.metadata, "heldout_seconds": heldout_s, "n_samples": len(data)}
+    study.write(rows, out, heldout_s, extra)
+    narx_rows = [r for r in rows if r.hidden is not None]
+    best = min(narx_rows, key=lambda r: r.mse_validation if np.isfinite(r.mse_validation) else r.mse_train)
+    best_model = models[best.hidden]
+    if args.command == "train":
+        best_model.save(out / "model.npz")
+    else:
+        (out / "models").mkdir(exist_ok=True)
+        for h, m in models.items():
+            m.save(out / "models" / f"narx_{h}.npz")
+        study.plot_sweep(rows, out / "sweep.png")
+    study.plot_regression(best_model, data, out / "regression.png")
+    study.plot_validation(best_model, arx, heldout, out / "validation.png")
+    print()
+    print(study.table_markdown(rows, heldout_s))
+    print(f"wall time {wall:.1f} s; wrote {out}/")
+    return 0
+
+
 def _presets(args: argparse.Namespace) -> int:
     from servo_pendulum.envs import PARAMETERS, PRESETS
 
@@ -162,8 +284,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "collect":
             return _collect(args)
+        if args.command in ("train", "sweep"):
+            return _study(args)
         return _presets(args)
-    except ValueError as e:  # bad parameter, preset, noise settings...
+    except (ValueError, FileNotFoundError) as e:  # bad parameter, preset, file...
         print(f"servo-pendulum {args.command}: error: {e}", file=sys.stderr)
         return 2
 

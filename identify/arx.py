@@ -1,0 +1,70 @@
+"""A linear ARX model on the same regressors as the NARX network: the baseline every network must beat."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def regressor_matrix(u: np.ndarray, y: np.ndarray, input_lags: int, output_lags: list[int]):
+    """Regressors in the toolbox's order (delay-major: inputs at k-1, k-2, ..., then outputs) and
+    targets ``y[L:]``: returns ``(X (T-L, r), Y (T-L, n_y))``."""
+    u = np.asarray(u, dtype=np.float64).reshape(len(u), -1)
+    y = np.asarray(y, dtype=np.float64).reshape(len(y), -1)
+    lag = max([input_lags, *output_lags])
+    t = len(y)
+    cols = [u[lag - d : t - d] for d in range(1, input_lags + 1)]
+    for d in range(1, max(output_lags, default=0) + 1):
+        keep = [j for j, n in enumerate(output_lags) if n >= d]
+        if keep:
+            cols.append(y[lag - d : t - d, keep])
+    return np.hstack(cols), y[lag:]
+
+
+class ArxModel:
+    """``y(k) = A x(k) + b`` by least squares, ``x`` the NARX regressors."""
+
+    def __init__(self, coef: np.ndarray, input_lags: int, output_lags: list[int]) -> None:
+        self.coef = coef  # (r + 1, n_y): regressor weights, then the bias row
+        self.input_lags = input_lags
+        self.output_lags = list(output_lags)
+        self.max_lag = max([input_lags, *output_lags])
+        self.n_params = coef.size
+
+    @classmethod
+    def fit(cls, episodes: list[tuple[np.ndarray, np.ndarray]], input_lags: int = 2, output_lags=2) -> "ArxModel":
+        """Fit on ``[(u, y), ...]`` (regressors never cross an episode boundary)."""
+        n_y = np.asarray(episodes[0][1]).reshape(len(episodes[0][1]), -1).shape[1]
+        lags = [int(output_lags)] * n_y if np.isscalar(output_lags) else list(output_lags)
+        xs, ys = zip(*(regressor_matrix(u, y, input_lags, lags) for u, y in episodes))
+        x, t = np.vstack(xs), np.vstack(ys)
+        x1 = np.hstack([x, np.ones((len(x), 1))])
+        coef, *_ = np.linalg.lstsq(x1, t, rcond=None)
+        return cls(coef, input_lags, lags)
+
+    def _step(self, x: np.ndarray) -> np.ndarray:
+        return x @ self.coef[:-1] + self.coef[-1]
+
+    def predict(self, u, y) -> np.ndarray:
+        """One-step predictions of ``y[L:]``."""
+        x, _ = regressor_matrix(u, y, self.input_lags, self.output_lags)
+        return self._step(x)
+
+    def simulate_closed_loop(self, w, y_init, u_init, gain, *, max_voltage: float = np.inf):
+        """Closed-loop free run ``u[k] = sat(-K y_hat[k] + w[k])``, as ``NarxModel.simulate_closed_loop``."""
+        w = np.asarray(w, dtype=np.float64).reshape(len(w), -1)
+        k_gain = np.atleast_2d(np.asarray(gain, dtype=np.float64))
+        lag, t = self.max_lag, len(w)
+        y = np.zeros((t, self.coef.shape[1]))
+        u = np.zeros((t, w.shape[1]))
+        y[:lag] = np.asarray(y_init, dtype=np.float64).reshape(len(y_init), -1)[:lag]
+        u[:lag] = np.asarray(u_init, dtype=np.float64).reshape(len(u_init), -1)[:lag]
+        x = np.empty(self.coef.shape[0] - 1)
+        with np.errstate(over="ignore", invalid="ignore"):
+            for k in range(lag, t):
+                parts = [u[k - d] for d in range(1, self.input_lags + 1)]
+                for d in range(1, max(self.output_lags, default=0) + 1):
+                    parts.append(y[k - d, [j for j, n in enumerate(self.output_lags) if n >= d]])
+                x[:] = np.concatenate(parts)
+                y[k] = self._step(x)
+                u[k] = np.clip(-k_gain @ y[k] + w[k], -max_voltage, max_voltage)
+        return y[lag:], u[lag:]

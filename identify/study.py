@@ -1,0 +1,262 @@
+"""The paper's study: NARX networks of several hidden sizes on the same data (its Table 2),
+regression plots (its Fig. 4) and actual-versus-network curves (its Fig. 5), beside a linear ARX.
+
+Every network is judged two ways: one-step MSE on the training, validation and test samples (what
+the paper reports), and the fit per state of a closed-loop free run on held-out data (what a
+learned-model environment needs: the LSVF acting on the model's own predicted states, driven by
+the held-out excitation ``w = u + K y``).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import metrics
+from .arx import ArxModel
+from .dataset import Dataset
+from .narx import NarxModel
+
+STATE_NAMES = ["x", "x_dot", "theta", "theta_dot"]
+
+
+@dataclass
+class StudyRow:
+    model: str
+    hidden: int | None
+    n_params: int
+    epochs: int | None
+    best_epoch: int | None
+    stop_reason: str
+    mse_train: float
+    mse_validation: float
+    mse_test: float
+    free_run_fit: list[float]
+    train_seconds: float
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _pooled_one_step(predict, dataset: Dataset, lag: int) -> tuple[np.ndarray, np.ndarray]:
+    preds, targets = [], []
+    for ep in dataset.episodes():
+        if len(ep) > lag:
+            preds.append(predict(ep.u, ep.y))
+            targets.append(ep.y[lag:])
+    return np.vstack(preds), np.vstack(targets)
+
+
+def excitation(dataset: Dataset) -> np.ndarray:
+    """The held-out excitation ``w = u + K y`` (exact wherever the amplifier did not saturate)."""
+    k = np.asarray(dataset.metadata["gain"], dtype=np.float64)
+    return dataset.u[:, 0] + dataset.y @ k
+
+
+def free_run(model, heldout: Dataset) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Closed-loop free run on every held-out episode: ``[(y, y_hat, u_hat), ...]`` from ``L`` on."""
+    k = np.asarray(heldout.metadata["gain"], dtype=np.float64)
+    vmax = float(heldout.metadata.get("max_voltage", np.inf))
+    out = []
+    for ep in heldout.episodes():
+        w = excitation(ep)
+        y_hat, u_hat = model.simulate_closed_loop(w, ep.y, ep.u, k, max_voltage=vmax)
+        out.append((ep.y[model.max_lag :], y_hat, u_hat))
+    return out
+
+
+def free_run_fit(runs) -> list[float]:
+    y = np.vstack([r[0] for r in runs])
+    y_hat = np.vstack([r[1] for r in runs])
+    if not np.all(np.isfinite(y_hat)):
+        return [float("-inf")] * y.shape[1]
+    return [float(v) for v in np.atleast_1d(metrics.fit_percent(y, y_hat))]
+
+
+def evaluate_narx(model: NarxModel, data: Dataset, heldout: Dataset, seconds: float) -> StudyRow:
+    pred, target = _pooled_one_step(model.predict, data, model.max_lag)
+    n = len(target)
+    val, test = model.validation_indices, model.test_indices
+    train = np.setdiff1d(np.arange(n), np.concatenate([val, test]))
+    mse = lambda idx: float(np.mean((pred[idx] - target[idx]) ** 2)) if len(idx) else float("nan")  # noqa: E731
+    return StudyRow(
+        model=f"NARX {model.hidden}",
+        hidden=model.hidden,
+        n_params=model.n_params,
+        epochs=int(model.history["epoch"][-1]),
+        best_epoch=model.best_epoch,
+        stop_reason=model.stop_reason,
+        mse_train=mse(train),
+        mse_validation=mse(val),
+        mse_test=mse(test),
+        free_run_fit=free_run_fit(free_run(model, heldout)),
+        train_seconds=seconds,
+    )
+
+
+def evaluate_arx(data: Dataset, heldout: Dataset, input_lags: int, output_lags) -> tuple[ArxModel, StudyRow]:
+    start = time.perf_counter()
+    arx = ArxModel.fit([(e.u, e.y) for e in data.episodes()], input_lags, output_lags)
+    seconds = time.perf_counter() - start
+    pred, target = _pooled_one_step(arx.predict, data, arx.max_lag)
+    m = float(np.mean((pred - target) ** 2))
+    row = StudyRow("ARX (linear)", None, arx.n_params, None, None, "least squares", m, float("nan"), float("nan"),
+                   free_run_fit(free_run(arx, heldout)), seconds, {"note": "one-step MSE over all samples"})
+    return arx, row
+
+
+def run(
+    data: Dataset,
+    heldout: Dataset,
+    hidden_sizes: list[int],
+    *,
+    input_lags: int = 2,
+    output_lags=2,
+    seed: int = 0,
+    progress: bool = True,
+    **fit_options: Any,
+) -> tuple[list[StudyRow], dict[int, NarxModel], ArxModel]:
+    """Fit one network per hidden size and the ARX baseline; evaluate all on ``heldout``."""
+    rows, models = [], {}
+    for h in hidden_sizes:
+        start = time.perf_counter()
+        model = NarxModel.fit_dataset(data, input_lags=input_lags, output_lags=output_lags, hidden=h, seed=seed,
+                                      progress=progress, **fit_options)
+        seconds = time.perf_counter() - start
+        models[h] = model
+        rows.append(evaluate_narx(model, data, heldout, seconds))
+    arx, arx_row = evaluate_arx(data, heldout, input_lags, output_lags)
+    rows.append(arx_row)
+    return rows, models, arx
+
+
+def _fmt_fit(v: float) -> str:
+    return "diverged" if not np.isfinite(v) or v < -999 else f"{v:.2f}"
+
+
+def table_markdown(rows: list[StudyRow], heldout_seconds: float) -> str:
+    head = (
+        "| model | params | epochs (best) | stop | train MSE | val MSE | test MSE | "
+        + " | ".join(f"free-run fit {s} %" for s in STATE_NAMES)
+        + " | train s |\n"
+    )
+    head += "|" + "---|" * (8 + len(STATE_NAMES)) + "\n"
+    lines = []
+    for r in rows:
+        epochs = "-" if r.epochs is None else f"{r.epochs} ({r.best_epoch})"
+        fits = " | ".join(_fmt_fit(v) for v in r.free_run_fit)
+        lines.append(
+            f"| {r.model} | {r.n_params} | {epochs} | {r.stop_reason} | {r.mse_train:.3e} | "
+            f"{r.mse_validation:.3e} | {r.mse_test:.3e} | {fits} | {r.train_seconds:.1f} |"
+        )
+    note = (
+        f"\nOne-step MSE in target units over all four states (trainlm's `perf`). Free-run fit: MATLAB "
+        f"`compare` fit per state of a closed-loop free run (LSVF on the model's own states) over "
+        f"{heldout_seconds:g} s of held-out data; 'diverged' when the run left the finite numbers. "
+        "ARX: least squares on the same regressors; its one-step MSE is over all samples.\n"
+    )
+    return head + "\n".join(lines) + "\n" + note
+
+
+def write(rows: list[StudyRow], out: Path, heldout_seconds: float, extra: dict[str, Any]) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table.md").write_text(table_markdown(rows, heldout_seconds))
+    payload = {"rows": [r.__dict__ for r in rows], **extra}
+    (out / "table.json").write_text(json.dumps(payload, indent=2, default=float))
+
+
+# Figures --------------------------------------------------------------------------------------
+
+
+def _pyplot():
+    from servo_pendulum.plots import _pyplot as get
+
+    return get()
+
+
+def plot_regression(model: NarxModel, data: Dataset, path: Path, max_points: int = 3000) -> None:
+    """Fig. 4 style: one-step network output against target per state, by data set, with R."""
+    plt = _pyplot()
+    pred, target = _pooled_one_step(model.predict, data, model.max_lag)
+    n = len(target)
+    sets = {
+        "validation": model.validation_indices,
+        "test": model.test_indices,
+    }
+    sets = {"training": np.setdiff1d(np.arange(n), np.concatenate(list(sets.values()))), **sets}
+    colors = {"training": "tab:blue", "validation": "tab:green", "test": "tab:red"}
+    rng = np.random.default_rng(0)
+    fig, axes = plt.subplots(2, 2, figsize=(9, 8), constrained_layout=True)
+    for i, ax in enumerate(axes.flat):
+        for name, idx in sets.items():
+            if len(idx) == 0:
+                continue
+            r = np.corrcoef(target[idx, i], pred[idx, i])[0, 1]
+            show = idx if len(idx) <= max_points else rng.choice(idx, max_points, replace=False)
+            ax.scatter(target[show, i], pred[show, i], s=3, alpha=0.5, color=colors[name], label=f"{name}: R={r:.5f}")
+        lo, hi = target[:, i].min(), target[:, i].max()
+        ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
+        ax.set_title(STATE_NAMES[i])
+        ax.set_xlabel("target")
+        ax.set_ylabel("network output (one-step)")
+        ax.legend(fontsize=7, markerscale=3)
+    fig.suptitle(f"Regression, NARX {model.hidden} hidden ({model.n_params} parameters)")
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_validation(model: NarxModel, arx: ArxModel | None, heldout: Dataset, path: Path) -> None:
+    """Fig. 5 style: the four states and the voltage, held-out data against the closed-loop free run."""
+    plt = _pyplot()
+    y, y_hat, u_hat = free_run(model, heldout)[0]
+    ep = next(heldout.episodes())
+    lag = model.max_lag
+    t = ep.t[lag:]
+    fig, axes = plt.subplots(5, 1, figsize=(9, 10), sharex=True, constrained_layout=True)
+    arx_run = free_run(arx, heldout)[0] if arx is not None else None
+    for i in range(4):
+        axes[i].plot(t, y[:, i], color="k", lw=1.0, label="plant (held out)")
+        axes[i].plot(t, y_hat[:, i], color="tab:red", lw=0.9, ls="--", label=f"NARX {model.hidden}")
+        if arx_run is not None:
+            axes[i].plot(t, arx_run[1][:, i], color="tab:blue", lw=0.7, ls=":", label="ARX")
+        finite = y[:, i]
+        span = finite.max() - finite.min()
+        axes[i].set_ylim(finite.min() - 0.5 * span, finite.max() + 0.5 * span)
+        axes[i].set_ylabel(["x [m]", "x_dot [m/s]", "theta [rad]", "theta_dot [rad/s]"][i])
+    axes[0].legend(fontsize=8, loc="upper right")
+    axes[4].plot(t, ep.u[lag:, 0], color="k", lw=0.6, label="plant")
+    axes[4].plot(t, u_hat[:, 0], color="tab:red", lw=0.6, ls="--", label="model loop")
+    axes[4].set_ylabel("V [V]")
+    axes[4].set_xlabel("time [s]")
+    fig.suptitle("Closed-loop free run on held-out data (LSVF on the model's own states)")
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_sweep(rows: list[StudyRow], path: Path) -> None:
+    """One-step test MSE and free-run theta fit against hidden size."""
+    plt = _pyplot()
+    narx = [r for r in rows if r.hidden is not None]
+    arx = next((r for r in rows if r.hidden is None), None)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    hs = [r.hidden for r in narx]
+    a.semilogy(hs, [r.mse_train for r in narx], "o-", label="train")
+    a.semilogy(hs, [r.mse_validation for r in narx], "s-", label="validation")
+    a.semilogy(hs, [r.mse_test for r in narx], "^-", label="test")
+    if arx is not None:
+        a.axhline(arx.mse_train, color="gray", ls="--", label="ARX (all samples)")
+    a.set_xlabel("hidden neurons")
+    a.set_ylabel("one-step MSE")
+    a.legend()
+    fits = [max(r.free_run_fit[2], -100.0) for r in narx]
+    b.plot(hs, fits, "o-", label="NARX")
+    if arx is not None:
+        b.axhline(arx.free_run_fit[2], color="gray", ls="--", label="ARX")
+    b.set_xlabel("hidden neurons")
+    b.set_ylabel("closed-loop free-run fit, theta [%] (clipped at -100)")
+    b.legend()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,78 @@
+"""The paper's study: the train/sweep commands, the ARX baseline and the figures."""
+
+import json
+
+import numpy as np
+import pytest
+
+from servo_pendulum.cli import main
+from servo_pendulum.identify import NarxModel, collect, study
+from servo_pendulum.identify.arx import ArxModel, regressor_matrix
+
+
+def test_regressor_matrix_uses_toolbox_order():
+    u = np.arange(5.0)
+    y = np.column_stack([10 + np.arange(5.0), 20 + np.arange(5.0)])
+    x, t = regressor_matrix(u, y, 2, [2, 1])
+    # k = 2: u(1), u(0), y1(1), y2(1), y1(0)
+    np.testing.assert_array_equal(x[0], [1, 0, 11, 21, 10])
+    np.testing.assert_array_equal(t[0], [12, 22])
+    assert x.shape == (3, 5)
+
+
+def test_arx_holds_the_linear_closed_loop_and_matches_the_narx_interface():
+    data, heldout = collect(20.0, seed=0), collect(10.0, seed=1000)
+    arx = ArxModel.fit([(data.u, data.y)], 2, 2)
+    fit = study.free_run_fit(study.free_run(arx, heldout))
+    assert min(fit) > 99.0, fit  # 5 V data is nearly linear: ARX free run holds
+    # With teacher-forcing-free closed loop the ARX and a NARX run through the same code path.
+    narx = NarxModel.fit_dataset(data, hidden=3, max_epochs=5)
+    runs = study.free_run(narx, heldout)
+    assert runs[0][1].shape == (len(heldout) - 2, 4)
+
+
+def test_train_command_writes_model_table_and_figures(tmp_path, capsys):
+    pytest.importorskip("matplotlib", reason="matplotlib is in the test extra")
+    rc = main(["train", "--duration", "10", "--heldout-duration", "5", "--hidden", "4", "--epochs", "30",
+               "--no-progress", "--out", str(tmp_path)])
+    assert rc == 0
+    model = NarxModel.load(tmp_path / "model.npz")
+    assert model.hidden == 4
+    table = json.loads((tmp_path / "table.json").read_text())
+    names = [r["model"] for r in table["rows"]]
+    assert names == ["NARX 4", "ARX (linear)"]
+    narx = table["rows"][0]
+    assert narx["n_params"] == 4 * 11 + 4 * 5 and narx["mse_train"] > 0 and len(narx["free_run_fit"]) == 4
+    md = (tmp_path / "table.md").read_text()
+    assert "| NARX 4 | 64 |" in md and "free-run fit theta %" in md
+    for png in ("regression.png", "validation.png"):
+        assert (tmp_path / png).read_bytes()[:4] == b"\x89PNG"
+    assert "NARX 4" in capsys.readouterr().out
+
+
+def test_sweep_command_compares_sizes(tmp_path):
+    pytest.importorskip("matplotlib", reason="matplotlib is in the test extra")
+    data = collect(8.0, seed=3)
+    data.save(tmp_path / "d.npz")
+    rc = main(["sweep", "--data", str(tmp_path / "d.npz"), "--heldout-duration", "4", "--hidden", "2,3",
+               "--epochs", "10", "--division", "block", "--no-progress", "--out", str(tmp_path / "s")])
+    assert rc == 0
+    table = json.loads((tmp_path / "s" / "table.json").read_text())
+    assert [r["hidden"] for r in table["rows"]] == [2, 3, None]
+    assert table["data"]["seed"] == 3
+    assert (tmp_path / "s" / "models" / "narx_3.npz").exists() and (tmp_path / "s" / "sweep.png").exists()
+
+
+def test_study_commands_reject_bad_arguments(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["sweep", "--hidden", "10,x"])
+    with pytest.raises(SystemExit):
+        main(["train", "--division", "sometimes"])
+
+
+def test_missing_or_wrong_dataset_file_is_a_clear_error(tmp_path, capsys):
+    assert main(["train", "--data", str(tmp_path / "missing.npz"), "--out", str(tmp_path)]) == 2
+    assert "missing.npz" in capsys.readouterr().err
+    (tmp_path / "bad.npz").write_text("nope")
+    assert main(["train", "--data", str(tmp_path / "bad.npz"), "--out", str(tmp_path)]) == 2
+    assert "not a servo-pendulum dataset" in capsys.readouterr().err
