@@ -16,11 +16,12 @@ from __future__ import annotations
 
 import json
 import os
-import zipfile
 from dataclasses import dataclass, field
 from typing import Any, Iterator
 
 import numpy as np
+
+from ._files import read_npz
 
 FORMAT_NAME = "servo-pendulum-dataset"
 FORMAT_VERSION = 1
@@ -127,31 +128,18 @@ class Dataset:
     @classmethod
     def load(cls, path: str | os.PathLike) -> "Dataset":
         """Read a dataset written by :meth:`save`; raises :class:`DatasetFormatError` otherwise."""
+        fields = read_npz(
+            path,
+            format_name=FORMAT_NAME,
+            version=FORMAT_VERSION,
+            required={"u", "y", "t", "episode", "dt", "metadata"},
+            what="servo-pendulum dataset",
+            error=DatasetFormatError,
+        )
         try:
-            archive = np.load(path, allow_pickle=False)
-        except FileNotFoundError:
-            raise
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-            raise DatasetFormatError(f"{path}: not a servo-pendulum dataset (.npz): {e}") from e
-        if not isinstance(archive, np.lib.npyio.NpzFile):
-            raise DatasetFormatError(f"{path}: not a servo-pendulum dataset: a single .npy array, not an .npz archive")
-        with archive:
-            keys = set(archive.files)
-            if "format" not in keys or str(archive["format"]) != FORMAT_NAME:
-                raise DatasetFormatError(f"{path}: not a servo-pendulum dataset (no format tag {FORMAT_NAME!r})")
-            version = int(archive["format_version"]) if "format_version" in keys else None
-            if version != FORMAT_VERSION:
-                raise DatasetFormatError(
-                    f"{path}: dataset format version {version} is not supported (this release reads {FORMAT_VERSION})"
-                )
-            missing = {"u", "y", "t", "episode", "dt", "metadata"} - keys
-            if missing:
-                raise DatasetFormatError(f"{path}: dataset file is missing {sorted(missing)}")
-            try:
-                fields = {k: archive[k] for k in ("u", "y", "t", "episode", "dt", "metadata")}
-                metadata = json.loads(str(fields["metadata"]))
-            except (ValueError, zipfile.BadZipFile, EOFError, OSError) as e:
-                raise DatasetFormatError(f"{path}: dataset file is corrupt: {e}") from e
+            metadata = json.loads(str(fields["metadata"]))
+        except ValueError as e:
+            raise DatasetFormatError(f"{path}: dataset metadata is not valid JSON: {e}") from e
         try:
             return cls(fields["u"], fields["y"], float(fields["dt"]), fields["t"], fields["episode"], metadata)
         except ValueError as e:

@@ -18,12 +18,13 @@ from __future__ import annotations
 import json
 import os
 import sys
-import zipfile
 from typing import Any, Callable
 
 import numpy as np
 
 from servo_pendulum import _native
+
+from ._files import read_npz
 
 FORMAT_NAME = "servo-pendulum-narx"
 FORMAT_VERSION = 1
@@ -314,33 +315,20 @@ class NarxModel:
     @classmethod
     def load(cls, path: str | os.PathLike) -> "NarxModel":
         """Read a model written by :meth:`save`; raises :class:`ModelFormatError` naming what is wrong."""
+        fields = read_npz(
+            path,
+            format_name=FORMAT_NAME,
+            version=FORMAT_VERSION,
+            required={"weights", "input_lags", "output_lags", "n_inputs", "hidden", "input_min", "input_max",
+                      "output_min", "output_max", "provenance", "training"},
+            what="servo-pendulum NARX model",
+            error=ModelFormatError,
+        )
         try:
-            archive = np.load(path, allow_pickle=False)
-        except FileNotFoundError:
-            raise
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-            raise ModelFormatError(f"{path}: not a servo-pendulum NARX model (.npz): {e}") from e
-        if not isinstance(archive, np.lib.npyio.NpzFile):
-            raise ModelFormatError(f"{path}: not a servo-pendulum NARX model: a single .npy array")
-        with archive:
-            keys = set(archive.files)
-            if "format" not in keys or str(archive["format"]) != FORMAT_NAME:
-                found = str(archive["format"]) if "format" in keys else "none"
-                raise ModelFormatError(f"{path}: not a servo-pendulum NARX model (format tag {found!r}, expected {FORMAT_NAME!r})")
-            version = int(archive["format_version"]) if "format_version" in keys else None
-            if version != FORMAT_VERSION:
-                raise ModelFormatError(f"{path}: model format version {version} is not supported (this release reads {FORMAT_VERSION})")
-            needed = {"weights", "input_lags", "output_lags", "n_inputs", "hidden", "input_min", "input_max",
-                      "output_min", "output_max", "provenance", "training"}
-            missing = needed - keys
-            if missing:
-                raise ModelFormatError(f"{path}: model file is missing {sorted(missing)}")
-            try:
-                fields = {k: archive[k] for k in keys}
-                provenance = json.loads(str(fields["provenance"]))
-                training = json.loads(str(fields["training"]))
-            except (ValueError, zipfile.BadZipFile, EOFError, OSError) as e:
-                raise ModelFormatError(f"{path}: model file is corrupt: {e}") from e
+            provenance = json.loads(str(fields["provenance"]))
+            training = json.loads(str(fields["training"]))
+        except ValueError as e:
+            raise ModelFormatError(f"{path}: model provenance is not valid JSON: {e}") from e
         try:
             net = _native.NarxNet.from_parts(
                 int(fields["input_lags"]), [int(v) for v in fields["output_lags"]], int(fields["n_inputs"]),
