@@ -4,7 +4,9 @@ use nalgebra::{DMatrix, DVector};
 /// How the Jacobian of a [`ClosureProblem`] is obtained when no Jacobian function is given.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FiniteDifference {
-    /// Relative step: `h_i = step * max(|x_i|, 1)`, forward differences.
+    /// Relative step, as MINPACK's lmdif: `h_i = step * |x_i|` (`step` itself where `x_i = 0`),
+    /// forward differences. A step relative to each parameter keeps tiny parameters (1e-7 in NIST
+    /// Hahn1) resolvable, where `step * max(|x_i|, 1)` would swamp them.
     pub step: f64,
 }
 
@@ -72,7 +74,7 @@ impl<E> LeastSquaresProblem for ClosureProblem<'_, E> {
                 let mut out = DMatrix::zeros(r.len(), x.len());
                 let mut xh = x.clone();
                 for i in 0..x.len() {
-                    let h = self.fd.step * x[i].abs().max(1.0);
+                    let h = if x[i] == 0.0 { self.fd.step } else { self.fd.step * x[i].abs() };
                     xh[i] = x[i] + h;
                     let rh = (self.residuals)(&xh)?;
                     xh[i] = x[i];
