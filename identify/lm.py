@@ -50,7 +50,8 @@ def least_squares(
     the MSE strictly decreases (then ``mu *= mu_dec``, floored at 1e-20), else ``mu *= mu_inc``
     until ``mu > mu_max``. Stops, checked in trainlm's order: ``goal`` (MSE), ``max_iter``,
     ``min_grad`` (``2 ||J'r/m||``), ``mu_max``. ``solver="qr"`` solves the same damped step by QR
-    of the augmented system, keeping more digits on ill-conditioned problems.
+    of the augmented system, which never squares the Jacobian's condition number (on the NIST
+    StRD problems both solvers reach the certified values to the same 8-11 digits).
 
     Exceptions raised by ``fun`` or ``jac`` propagate. Non-finite residuals at a trial point are
     a rejected step, not an error; at ``x0`` they are a ``ValueError``.

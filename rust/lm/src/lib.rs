@@ -16,8 +16,9 @@
 //! overrides [`LeastSquaresProblem::normal_equations`] to form `J'J` and `J'e` without `J` (the
 //! NARX network does). The damped step is solved by Cholesky on the normal equations (the
 //! toolbox's behaviour, [`Solver::Cholesky`]) or by QR of the augmented system
-//! `[R; sqrt(N mu) I] dx = -[Q'e; 0]` ([`Solver::Qr`]), which keeps about twice the digits on
-//! ill-conditioned problems.
+//! `[R; sqrt(N mu) I] dx = -[Q'e; 0]` ([`Solver::Qr`]), which never squares `J`'s condition
+//! number. (Measured on the 12 NIST StRD problems in `tests/test_lm.py`, the two reach the
+//! certified values to the same 8-11 digits: neither is consistently ahead.)
 
 mod dense;
 mod linalg;

@@ -1,10 +1,10 @@
+use nalgebra::{DMatrix, DVector};
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
+use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use pyo3::intern;
 use servo_lm::{ClosureProblem, Options, Solver, TrainError};
-use nalgebra::{DMatrix, DVector};
 
 pub fn parse_solver(name: &str) -> PyResult<Solver> {
     match name {
@@ -30,7 +30,9 @@ pub fn history_dict<'py>(py: Python<'py>, history: &[servo_lm::EpochRecord]) -> 
 fn vector_from(py: Python<'_>, value: &Bound<'_, PyAny>, what: &str) -> PyResult<DVector<f64>> {
     let numpy = py.import(intern!(py, "numpy"))?;
     let arr = numpy.call_method1(intern!(py, "asarray"), (value, intern!(py, "float64")))?;
-    let arr = arr.cast::<numpy::PyArrayDyn<f64>>().map_err(|_| PyValueError::new_err(format!("{what} must be an array of floats")))?;
+    let arr = arr
+        .cast::<numpy::PyArrayDyn<f64>>()
+        .map_err(|_| PyValueError::new_err(format!("{what} must be an array of floats")))?;
     if arr.ndim() != 1 {
         return Err(PyValueError::new_err(format!("{what} must be 1-D, got shape {:?}", arr.shape())));
     }
@@ -40,7 +42,9 @@ fn vector_from(py: Python<'_>, value: &Bound<'_, PyAny>, what: &str) -> PyResult
 fn matrix_from(py: Python<'_>, value: &Bound<'_, PyAny>, rows: usize, cols: usize) -> PyResult<DMatrix<f64>> {
     let numpy = py.import(intern!(py, "numpy"))?;
     let arr = numpy.call_method1(intern!(py, "asarray"), (value, intern!(py, "float64")))?;
-    let arr = arr.cast::<numpy::PyArrayDyn<f64>>().map_err(|_| PyValueError::new_err("jac must return an array of floats"))?;
+    let arr = arr
+        .cast::<numpy::PyArrayDyn<f64>>()
+        .map_err(|_| PyValueError::new_err("jac must return an array of floats"))?;
     if arr.shape() != [rows, cols] {
         return Err(PyValueError::new_err(format!("jac must return shape ({rows}, {cols}), got {:?}", arr.shape())));
     }
@@ -67,7 +71,17 @@ pub fn least_squares<'py>(
     goal: f64,
     solver: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let options = Options { epochs: max_iter, goal, min_grad, mu, mu_dec, mu_inc, mu_max, solver: parse_solver(solver)?, ..Options::default() };
+    let options = Options {
+        epochs: max_iter,
+        goal,
+        min_grad,
+        mu,
+        mu_dec,
+        mu_inc,
+        mu_max,
+        solver: parse_solver(solver)?,
+        ..Options::default()
+    };
     options.validate().map_err(PyValueError::new_err)?;
     if x0.iter().any(|v| !v.is_finite()) {
         return Err(PyValueError::new_err("x0 must be finite"));

@@ -1,10 +1,14 @@
 use crate::lm::{history_dict, parse_solver};
-use numpy::{ndarray::Array2, IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{
+    ndarray::Array2, IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use servo_lm::{EpochRecord, Options};
-use servo_narx::{ClosedLoop, Division, Episode, FitOptions, Lags, MapMinMax, NarxModel, Network, Normalization, Signal};
+use servo_narx::{
+    ClosedLoop, Division, Episode, FitOptions, Lags, MapMinMax, NarxModel, Network, Normalization, Signal,
+};
 
 fn signal(a: &PyReadonlyArray2<'_, f64>) -> Signal {
     let cols = a.shape()[1].max(1);
@@ -67,12 +71,20 @@ impl NarxNet {
             "random" => Division::Random,
             "block" => Division::Block,
             "none" => Division::None,
-            other => return Err(PyValueError::new_err(format!("division must be \"random\", \"block\" or \"none\", got {other:?}"))),
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "division must be \"random\", \"block\" or \"none\", got {other:?}"
+                )))
+            }
         };
         let normalization = match normalization {
             "none" => Normalization::None,
             "standard" => Normalization::Standard,
-            other => return Err(PyValueError::new_err(format!("normalization must be \"none\" or \"standard\", got {other:?}"))),
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "normalization must be \"none\" or \"standard\", got {other:?}"
+                )))
+            }
         };
         let eps: Vec<Episode> = episodes.iter().map(|(u, y)| Episode { u: signal(u), y: signal(y) }).collect();
         let options = FitOptions {
@@ -82,7 +94,18 @@ impl NarxNet {
             division,
             ratios,
             normalization,
-            train: Options { epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time_s: time, solver: parse_solver(solver)? },
+            train: Options {
+                epochs,
+                goal,
+                max_fail,
+                min_grad,
+                mu,
+                mu_dec,
+                mu_inc,
+                mu_max,
+                time_s: time,
+                solver: parse_solver(solver)?,
+            },
             threads: if threads == 0 { FitOptions::default().threads } else { threads },
         };
         let mut interrupted = false;
@@ -128,8 +151,14 @@ impl NarxNet {
         info.set_item("best_vperf", t.best_vperf)?;
         info.set_item("history", history_dict(py, &t.history)?)?;
         info.set_item("counts", fitted.counts.to_vec())?;
-        info.set_item("validation_indices", PyArray1::from_slice(py, &fitted.validation_indices.iter().map(|&i| i as i64).collect::<Vec<_>>()))?;
-        info.set_item("test_indices", PyArray1::from_slice(py, &fitted.test_indices.iter().map(|&i| i as i64).collect::<Vec<_>>()))?;
+        info.set_item(
+            "validation_indices",
+            PyArray1::from_slice(py, &fitted.validation_indices.iter().map(|&i| i as i64).collect::<Vec<_>>()),
+        )?;
+        info.set_item(
+            "test_indices",
+            PyArray1::from_slice(py, &fitted.test_indices.iter().map(|&i| i as i64).collect::<Vec<_>>()),
+        )?;
         Ok((NarxNet { model: fitted.model }, info))
     }
 
@@ -186,7 +215,12 @@ impl NarxNet {
     }
 
     /// One-step predictions of `y[L:]`.
-    fn predict<'py>(&self, py: Python<'py>, u: PyReadonlyArray2<'py, f64>, y: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        u: PyReadonlyArray2<'py, f64>,
+        y: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         check_cols("u", &u, self.model.n_inputs)?;
         check_cols("y", &y, self.model.n_outputs)?;
         let (u, y) = (signal(&u), signal(&y));
@@ -194,7 +228,12 @@ impl NarxNet {
     }
 
     /// Free run of `y[L:]` driven by `u`, from the first L rows of `y_init`.
-    fn simulate<'py>(&self, py: Python<'py>, u: PyReadonlyArray2<'py, f64>, y_init: PyReadonlyArray2<'py, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn simulate<'py>(
+        &self,
+        py: Python<'py>,
+        u: PyReadonlyArray2<'py, f64>,
+        y_init: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         check_cols("u", &u, self.model.n_inputs)?;
         check_cols("y_init", &y_init, self.model.n_outputs)?;
         let (u, y) = (signal(&u), signal(&y_init));
@@ -202,7 +241,13 @@ impl NarxNet {
     }
 
     /// k-step-ahead predictions of `y[L + k - 1:]`.
-    fn k_step<'py>(&self, py: Python<'py>, u: PyReadonlyArray2<'py, f64>, y: PyReadonlyArray2<'py, f64>, k: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn k_step<'py>(
+        &self,
+        py: Python<'py>,
+        u: PyReadonlyArray2<'py, f64>,
+        y: PyReadonlyArray2<'py, f64>,
+        k: usize,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         check_cols("u", &u, self.model.n_inputs)?;
         check_cols("y", &y, self.model.n_outputs)?;
         let (u, y) = (signal(&u), signal(&y));
@@ -227,7 +272,12 @@ impl NarxNet {
         check_cols("y_init", &y_init, m.n_outputs)?;
         check_cols("u_init", &u_init, m.n_inputs)?;
         if gain.shape() != [m.n_inputs, m.n_outputs] {
-            return Err(PyValueError::new_err(format!("gain must have shape ({}, {}), got {:?}", m.n_inputs, m.n_outputs, gain.shape())));
+            return Err(PyValueError::new_err(format!(
+                "gain must have shape ({}, {}), got {:?}",
+                m.n_inputs,
+                m.n_outputs,
+                gain.shape()
+            )));
         }
         let control = ClosedLoop { gain: gain.as_array().iter().copied().collect(), max_input };
         let (w, yi, ui) = (signal(&w), signal(&y_init), signal(&u_init));
