@@ -20,6 +20,9 @@
 //! number. (Measured on the 12 NIST StRD problems in `tests/test_lm.py`, the two reach the
 //! certified values to the same 8-11 digits: neither is consistently ahead.)
 
+#![allow(clippy::needless_range_loop)] // index loops read like the equations they implement
+#![allow(clippy::neg_cmp_op_on_partial_ord)] // `!(x > 0)` is meant to reject NaN too
+
 mod dense;
 mod linalg;
 mod problem;

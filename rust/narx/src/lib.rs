@@ -11,6 +11,8 @@
 //!
 //! Signals are `T x n` row-major slices (`Signal`), one row per sample.
 
+#![allow(clippy::needless_range_loop)] // index loops read like the equations they implement
+
 mod mapminmax;
 mod model;
 mod network;
@@ -34,7 +36,7 @@ pub struct Signal {
 
 impl Signal {
     pub fn new(data: Vec<f64>, cols: usize) -> Self {
-        assert!(cols > 0 && data.len() % cols == 0, "signal data must be rows x cols");
+        assert!(cols > 0 && data.len().is_multiple_of(cols), "signal data must be rows x cols");
         Signal { data, cols }
     }
 

@@ -12,11 +12,7 @@ pub struct SampleSet {
 
 impl SampleSet {
     pub fn len(&self, r: usize) -> usize {
-        if r == 0 {
-            0
-        } else {
-            self.x.len() / r
-        }
+        self.x.len().checked_div(r).unwrap_or(0)
     }
 }
 

@@ -170,13 +170,18 @@ fn bad_inputs_are_named() {
     let ep = toy_episode(50, 1);
     let fit = |eps: &[Episode], o: FitOptions| NarxModel::fit(eps, &o, &mut ()).unwrap_err().0;
     let lags2 = Lags { input: 2, output: vec![2, 2] };
-    assert!(fit(&[ep.clone()], FitOptions { lags: Lags { input: 60, output: vec![1, 1] }, ..FitOptions::default() })
-        .contains("not shorter than the data"));
-    assert!(
-        fit(&[ep.clone()], FitOptions { lags: lags2.clone(), hidden: 0, ..FitOptions::default() }).contains("hidden")
-    );
-    assert!(fit(&[ep.clone()], FitOptions { lags: Lags { input: 2, output: vec![2] }, ..FitOptions::default() })
-        .contains("output_lags"));
+    assert!(fit(
+        std::slice::from_ref(&ep),
+        FitOptions { lags: Lags { input: 60, output: vec![1, 1] }, ..FitOptions::default() }
+    )
+    .contains("not shorter than the data"));
+    assert!(fit(std::slice::from_ref(&ep), FitOptions { lags: lags2.clone(), hidden: 0, ..FitOptions::default() })
+        .contains("hidden"));
+    assert!(fit(
+        std::slice::from_ref(&ep),
+        FitOptions { lags: Lags { input: 2, output: vec![2] }, ..FitOptions::default() }
+    )
+    .contains("output_lags"));
     let mut nan = ep.clone();
     nan.y.data[7] = f64::NAN;
     assert!(fit(&[nan], FitOptions { lags: lags2.clone(), ..FitOptions::default() }).contains("NaN"));

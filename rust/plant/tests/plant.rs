@@ -12,7 +12,7 @@ fn rel(a: f64, b: f64) -> f64 {
 fn derived_coefficients_match_model_md() {
     let p = paper();
     assert!(rel(p.reflected_inertia, 130.0) < 1e-12);
-    assert!(rel(p.beta, 2755.714_285_714) < 1e-9, "beta = {}", p.beta);
+    assert!(rel(p.beta, 2_755.714_285_714) < 1e-9, "beta = {}", p.beta);
     assert!(rel(p.alpha, 16.428_571_428) < 1e-9, "alpha = {}", p.alpha);
 
     let q = Plant::new(preset("quanser-ip02").unwrap().params).unwrap();

@@ -2,6 +2,8 @@
 //! calls a pure-Rust crate, and converts results back; no physics lives here.
 //! Errors cross as the Python exceptions defined in `errors.rs`.
 
+#![allow(clippy::type_complexity)] // PyO3 signatures return tuples of Bound arrays
+
 mod collect;
 mod design;
 mod env;
