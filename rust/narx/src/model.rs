@@ -245,15 +245,14 @@ impl NarxModel {
             }
             s
         };
-        let mut problem = NarxProblem {
-            shape: Network { weights: Default::default(), ..model.network.clone() },
-            train: pick(&tr),
-            validation: (!va.is_empty()).then(|| pick(&va)),
-            test: (!te.is_empty()).then(|| pick(&te)),
-            error_scale: model.error_scale(options.normalization),
-            block_samples: 256,
-            threads: options.threads,
-        };
+        let mut problem = NarxProblem::new(
+            Network { weights: Default::default(), ..model.network.clone() },
+            pick(&tr),
+            (!va.is_empty()).then(|| pick(&va)),
+            (!te.is_empty()).then(|| pick(&te)),
+            model.error_scale(options.normalization),
+        );
+        problem.threads = options.threads;
         let training = servo_lm::train(&mut problem, model.network.weights.clone(), &options.train, observer).map_err(
             |e| match e {
                 TrainError::Invalid(why) => NarxError(why),

@@ -38,6 +38,18 @@ pub struct NarxProblem {
     pub block_samples: usize,
     /// Worker threads for the normal equations.
     pub threads: usize,
+    /// The training-set forward pass of the last `sse` call: an accepted trial point is where the
+    /// next normal equations are formed, so its activations need not be computed twice.
+    cache: ForwardCache,
+}
+
+#[derive(Debug, Clone, Default)]
+struct ForwardCache {
+    weights: Vec<f64>,
+    /// Hidden activations, Q x S.
+    a: Vec<f64>,
+    /// Outputs, Q x O.
+    y: Vec<f64>,
 }
 
 /// Packed index of the unordered pair `(i, j)`, `i <= j < n`.
@@ -56,6 +68,26 @@ struct Partial {
 }
 
 impl NarxProblem {
+    /// A problem with 256-sample Jacobian blocks and one worker thread per core.
+    pub fn new(
+        shape: Network,
+        train: SampleSet,
+        validation: Option<SampleSet>,
+        test: Option<SampleSet>,
+        error_scale: Vec<f64>,
+    ) -> Self {
+        NarxProblem {
+            shape,
+            train,
+            validation,
+            test,
+            error_scale,
+            block_samples: 256,
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+            cache: ForwardCache::default(),
+        }
+    }
+
     fn dims(&self) -> (usize, usize, usize) {
         (self.shape.n_in, self.shape.hidden, self.shape.n_out)
     }
@@ -104,6 +136,8 @@ impl NarxProblem {
         let mut a = vec![0.0; s];
         let mut y = vec![0.0; o];
         let mut xt = vec![1.0; r + 1];
+        let (mut g, mut d) = (vec![0.0; s], vec![0.0; s]);
+        let cached = self.cache.weights.as_slice() == ws;
         let mut start = range.start;
         while start < range.end {
             let rows = B.min(range.end - start);
@@ -116,9 +150,14 @@ impl NarxProblem {
                 let k = start + b;
                 let x = &self.train.x[k * r..(k + 1) * r];
                 xt[..r].copy_from_slice(x);
-                self.shape.forward_into(w, x, &mut a, &mut y);
+                if cached {
+                    a.copy_from_slice(&self.cache.a[k * s..(k + 1) * s]);
+                    y.copy_from_slice(&self.cache.y[k * o..(k + 1) * o]);
+                } else {
+                    self.shape.forward_into(w, x, &mut a, &mut y);
+                }
                 // Residuals r = t - y, weighted; g = d o (W2' (c^2 o r)) drives the hidden J'e.
-                let mut g = vec![0.0; s];
+                g.fill(0.0);
                 for j in 0..o {
                     let res = self.train.t[k * o + j] - y[j];
                     out.sse += c2[j] * res * res;
@@ -131,7 +170,9 @@ impl NarxProblem {
                     }
                     out.je[off + j * (s + 1) + s] -= c2[j] * res;
                 }
-                let d: Vec<f64> = a.iter().map(|ai| 1.0 - ai * ai).collect();
+                for (di, ai) in d.iter_mut().zip(&a) {
+                    *di = 1.0 - ai * ai;
+                }
                 let fcol = &mut ft.as_mut_slice()[b * ps..(b + 1) * ps];
                 let dcol = &mut dxt.as_mut_slice()[b * ph..(b + 1) * ph];
                 let mut col = 0;
@@ -222,7 +263,24 @@ impl LeastSquaresProblem for NarxProblem {
     }
 
     fn sse(&mut self, w: &DVector<f64>) -> Result<f64, Infallible> {
-        Ok(self.set_sse(w, &self.train))
+        let (r, s, o) = self.dims();
+        let q = self.train.t.len() / o;
+        let mut cache = std::mem::take(&mut self.cache);
+        cache.weights.clear();
+        cache.weights.extend_from_slice(w.as_slice());
+        cache.a.resize(q * s, 0.0);
+        cache.y.resize(q * o, 0.0);
+        let mut sse = 0.0;
+        for k in 0..q {
+            let (a, y) = (&mut cache.a[k * s..(k + 1) * s], &mut cache.y[k * o..(k + 1) * o]);
+            self.shape.forward_into(w, &self.train.x[k * r..(k + 1) * r], a, y);
+            for j in 0..o {
+                let e = self.error_scale[j] * (self.train.t[k * o + j] - y[j]);
+                sse += e * e;
+            }
+        }
+        self.cache = cache;
+        Ok(sse)
     }
 
     fn normal_equations(

@@ -33,14 +33,11 @@ fn problem(hidden: usize, scale: Vec<f64>) -> (NarxProblem, DVector<f64>) {
     let t: Vec<f64> = (0..q * 2).map(|i| ((i * 104729) % 2000) as f64 / 1000.0 - 1.0).collect();
     let w = net.weights.clone();
     (
-        NarxProblem {
-            shape: net,
-            train: SampleSet { x, t },
-            validation: None,
-            test: None,
-            error_scale: scale,
-            block_samples: 64,
-            threads: 2,
+        {
+            let mut p = NarxProblem::new(net, SampleSet { x, t }, None, None, scale);
+            p.block_samples = 64;
+            p.threads = 2;
+            p
         },
         w,
     )
@@ -87,6 +84,15 @@ fn structured_normal_equations_equal_the_dense_ones() {
         assert!((&je - &je2).amax() < 1e-9 * je2.amax().max(1.0));
         assert!((sse - sse2).abs() < 1e-9 * sse2);
         assert!((sse - p.sse(&w).unwrap()).abs() < 1e-9 * sse);
+        // After sse(w) the forward pass is cached; a stale cache (other weights) must not be used.
+        let (mut jj3, mut je3) = (DMatrix::zeros(n, n), DVector::zeros(n));
+        p.normal_equations(&w, &mut jj3, &mut je3).unwrap();
+        assert_eq!((&jj3, &je3), (&jj, &je), "cached forward pass gives the same normal equations");
+        let mut w2 = w.clone();
+        w2[0] += 0.1;
+        p.sse(&w2).unwrap();
+        p.normal_equations(&w, &mut jj3, &mut je3).unwrap();
+        assert_eq!((&jj3, &je3), (&jj, &je), "a stale cache is ignored");
     }
 }
 
