@@ -2,7 +2,7 @@
 //! 1 input, 4 outputs, 4,200 training samples. Run: `cargo bench -p servo-narx`.
 use nalgebra::{DMatrix, DVector};
 use servo_lm::LeastSquaresProblem;
-use servo_narx::{Lags, NarxModel, NarxProblem, Network};
+use servo_narx::{Lags, NarxProblem, Network, SampleSet};
 
 fn main() {
     divan::main();
