@@ -78,7 +78,6 @@ every run prints its own machine at the top.
 from __future__ import annotations
 
 import argparse
-import gc
 import json
 import math
 import os
@@ -90,6 +89,8 @@ import time
 from typing import Callable
 
 import numpy as np
+
+from _common import cpu_model, gc_off, table, timed  # noqa: E402  (benchmarks/ is on sys.path)
 import scipy
 import scipy.linalg
 from scipy.optimize import least_squares
@@ -106,39 +107,8 @@ LADDER = (1e-4, 1e-6, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12)
 # --- timing helpers ---------------------------------------------------------------------------
 
 
-class gc_off:
-    """The collector off inside, as ``timeit`` does, so a collection does not land in one sample."""
-
-    def __enter__(self):
-        gc.collect()
-        self.was = gc.isenabled()
-        gc.disable()
-
-    def __exit__(self, *exc):
-        if self.was:
-            gc.enable()
-
-
-def timed(fn: Callable[[], object]) -> tuple[float, object]:
-    with gc_off():
-        start = time.perf_counter()
-        result = fn()
-        elapsed = time.perf_counter() - start
-    return elapsed, result
-
-
 def summary(times: list[float]) -> dict:
     return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "repeats": len(times)}
-
-
-def table(headers: list[str], rows: list[list[str]]) -> str:
-    """A plain fixed-width table: first column left-aligned, the figures right-aligned."""
-    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
-
-    def line(cells: list[str]) -> str:
-        return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
-
-    return "\n".join([line(headers), "  ".join("-" * w for w in widths), *(line(r) for r in rows)])
 
 
 class CpuWatch:
@@ -182,15 +152,7 @@ class CpuWatch:
 
 
 def machine() -> dict:
-    model = platform.processor() or "unknown"
-    try:
-        with open("/proc/cpuinfo") as f:
-            for row in f:
-                if row.startswith("model name"):
-                    model = row.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
+    model = cpu_model()
     blas = "unknown"
     try:
         cfg = np.show_config(mode="dicts")["Build Dependencies"]["blas"]
@@ -360,7 +322,8 @@ def numpy_trainlm(
         if accepted:
             perf, jj, je = linearise(x)
             grad = 2.0 * float(np.linalg.norm(je))
-            vperf, tperf = net.mse(x, "val"), net.mse(x, "test")
+            # The test MSE is computed (and dropped) because trainlm records it every epoch: same work as ours.
+            vperf, _tperf = net.mse(x, "val"), net.mse(x, "test")
         if vperf < best_v:
             best_x, best_v, best_epoch, val_fail = x.copy(), vperf, epoch, 0
         elif vperf > best_v or math.isnan(vperf):

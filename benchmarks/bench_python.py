@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import replace
-import gc
 import json
 import math
 import os
@@ -54,10 +53,11 @@ import platform
 import statistics
 import sys
 import time
-from typing import Callable
 
 import gymnasium as gym
 import numpy as np
+
+from _common import cpu_model, table, timed  # noqa: E402  (benchmarks/ is on sys.path)
 
 import servo_pendulum
 import servo_pendulum.envs  # registers ServoPendulum-v0
@@ -78,21 +78,6 @@ EPISODE = 1000  # ServoPendulum-v0's TimeLimit
 # --- timing helpers ---------------------------------------------------------------------------
 
 
-def timed(fn: Callable[[], object]) -> tuple[float, object]:
-    """Wall time of one call, with the collector off so a collection does not land in one sample."""
-    gc.collect()
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        start = time.perf_counter()
-        result = fn()
-        elapsed = time.perf_counter() - start
-    finally:
-        if was_enabled:
-            gc.enable()
-    return elapsed, result
-
-
 def summary(times: list[float], work: float) -> dict:
     """Median, fastest and slowest of the repeats, and the rate of `work` units at the median and
     at the fastest. On a shared VM noise only ever adds time, so the best is shown beside the
@@ -108,26 +93,8 @@ def summary(times: list[float], work: float) -> dict:
     }
 
 
-def table(headers: list[str], rows: list[list[str]]) -> str:
-    """A plain fixed-width table: first column left-aligned, the figures right-aligned."""
-    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
-
-    def line(cells: list[str]) -> str:
-        return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
-
-    return "\n".join([line(headers), "  ".join("-" * w for w in widths), *(line(r) for r in rows)])
-
-
 def machine() -> dict:
-    model = platform.processor() or "unknown"
-    try:
-        with open("/proc/cpuinfo") as f:
-            for row in f:
-                if row.startswith("model name"):
-                    model = row.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
+    model = cpu_model()
     return {
         "cpu": model,
         "logical_cpus": os.cpu_count(),

@@ -132,7 +132,9 @@ impl NarxProblem {
             je: DVector::zeros(self.shape.n_params()),
             sse: 0.0,
         };
-        const B: usize = 256;
+        // Samples per block: long enough for the products to run at gemm speed, short enough that
+        // the packed-pair block (ps x B) stays near 8 MB.
+        let block = ((1 << 20) / ps.max(1)).clamp(256, 4096);
         let mut a = vec![0.0; s];
         let mut y = vec![0.0; o];
         let mut xt = vec![1.0; r + 1];
@@ -140,7 +142,7 @@ impl NarxProblem {
         let cached = self.cache.weights.as_slice() == ws;
         let mut start = range.start;
         while start < range.end {
-            let rows = B.min(range.end - start);
+            let rows = block.min(range.end - start);
             // Per-sample columns (contiguous in column-major storage); products through gemm.
             let mut ft = DMatrix::zeros(ps, rows);
             let mut et = DMatrix::zeros(px, rows);

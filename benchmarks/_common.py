@@ -1,0 +1,53 @@
+"""Timing and reporting helpers shared by the benchmark scripts (run them from the repository root)."""
+
+from __future__ import annotations
+
+import gc
+import platform
+import time
+from typing import Callable
+
+
+class gc_off:
+    """The collector off inside, as ``timeit`` does, so a collection does not land in one sample."""
+
+    def __enter__(self):
+        gc.collect()
+        self.was = gc.isenabled()
+        gc.disable()
+
+    def __exit__(self, *exc):
+        if self.was:
+            gc.enable()
+
+
+def timed(fn: Callable[[], object]) -> tuple[float, object]:
+    """Wall time of one call [s] with the collector off, and its result."""
+    with gc_off():
+        start = time.perf_counter()
+        result = fn()
+        elapsed = time.perf_counter() - start
+    return elapsed, result
+
+
+def table(headers: list[str], rows: list[list[str]]) -> str:
+    """A plain fixed-width table: first column left-aligned, the figures right-aligned."""
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
+
+    def line(cells: list[str]) -> str:
+        return "  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
+
+    return "\n".join([line(headers), "  ".join("-" * w for w in widths), *(line(r) for r in rows)])
+
+
+def cpu_model() -> str:
+    """The processor's marketing name (from /proc/cpuinfo where there is one)."""
+    model = platform.processor() or "unknown"
+    try:
+        with open("/proc/cpuinfo") as f:
+            for row in f:
+                if row.startswith("model name"):
+                    return row.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return model
