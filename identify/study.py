@@ -148,9 +148,9 @@ def table_markdown(rows: list[StudyRow], heldout_seconds: float) -> str:
     for r in rows:
         epochs = "-" if r.epochs is None else f"{r.epochs} ({r.best_epoch})"
         fits = " | ".join(_fmt_fit(v) for v in r.free_run_fit)
+        mse = " | ".join("-" if not np.isfinite(v) else f"{v:.3e}" for v in (r.mse_train, r.mse_validation, r.mse_test))
         lines.append(
-            f"| {r.model} | {r.n_params} | {epochs} | {r.stop_reason} | {r.mse_train:.3e} | "
-            f"{r.mse_validation:.3e} | {r.mse_test:.3e} | {fits} | {r.train_seconds:.1f} |"
+            f"| {r.model} | {r.n_params} | {epochs} | {r.stop_reason} | {mse} | {fits} | {r.train_seconds:.1f} |"
         )
     note = (
         f"\nOne-step MSE in target units over all four states (trainlm's `perf`). Free-run fit: MATLAB "
