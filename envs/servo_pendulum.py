@@ -190,9 +190,10 @@ class ServoPendulumEnv(gym.Env):
 
     def step(self, action):
         out = self._core.step(action)
-        if self.render_mode == "human":
+        if self.render_mode is not None:  # the frame's voltage bar; nothing on the unrendered hot path
             self._last_voltage = out[4]["voltage"]
-            self.render()
+            if self.render_mode == "human":
+                self.render()
         return out
 
     def render(self):

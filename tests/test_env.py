@@ -257,6 +257,13 @@ def test_rgb_array_render_is_headless_and_moves():
         return np.flatnonzero(dark.any(axis=0)).mean()
 
     assert cart_column(left) < 300 < cart_column(right)
+    # The green bar under the track shows the applied voltage: none at reset, full after +24 V.
+    def bar_pixels(frame):
+        return int(np.all(frame[370:380] == [60, 140, 60], axis=2).sum())
+
+    assert bar_pixels(right) == 0
+    env.step(np.array([24.0], np.float32))
+    assert bar_pixels(env.render()) > 1000
 
 
 def test_render_without_mode_warns():
