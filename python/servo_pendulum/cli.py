@@ -57,9 +57,10 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="servo-pendulum",
         description=(
-            "Simulate the DC-servo-driven inverted pendulum of Sutradhar, Sengupta and Challa and "
+            "Simulate the DC-servo-driven inverted pendulum of Sutradhar, Sengupta and Challa, "
             "collect closed-loop identification data (LSVF-stabilised, band-limited white noise on "
-            "the motor voltage)."
+            "the motor voltage), and identify the plant with the paper's NARX network trained by "
+            "trainlm-faithful Levenberg-Marquardt."
         ),
         epilog="Run 'servo-pendulum COMMAND --help' for a command's options.",
     )
@@ -123,11 +124,11 @@ def _parser() -> argparse.ArgumentParser:
             t.add_argument(
                 "--hidden", type=_int_list, default=list(range(10, 101, 10)), help="comma-separated hidden sizes"
             )
-        t.add_argument("--data", type=Path, default=None, help="training dataset (.npz from 'collect'); default: collect")
+        t.add_argument("--data", type=Path, default=None, help="training dataset (.npz from 'collect'); when omitted, --duration seconds are collected")
         t.add_argument("--duration", type=_positive(float), default=60.0, help="seconds to collect when --data is not given")
         t.add_argument("--noise-std", type=float, default=5.0, help="excitation std [V] when collecting")
         t.add_argument("--seed", type=int, default=0, help="seed of the collected training data")
-        t.add_argument("--heldout", type=Path, default=None, help="held-out dataset; default: collected with seed + 1000")
+        t.add_argument("--heldout", type=Path, default=None, help="held-out dataset; when omitted, collected like the training data with seed + 1000")
         t.add_argument("--heldout-duration", type=_positive(float), default=20.0, help="seconds of held-out data to collect")
         t.add_argument("--input-lags", type=int, default=2, help="delays on the voltage")
         t.add_argument("--output-lags", type=int, default=2, help="feedback delays on each state")
