@@ -237,3 +237,29 @@ def test_cascaded_tanks_real_data():
     # IDENTIFICATION.md: about 0.05 V one-step, 0.7-3.4 V free run for a faithful narxnet/trainlm.
     assert rmse_one < 0.1, rmse_one
     assert np.isfinite(rmse_free) and rmse_free > rmse_one
+
+
+def test_real_ctrl_c_stops_training_cleanly(tmp_path):
+    """SIGINT during a long fit with no Python callback: the Rust loop notices it between epochs."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "long_fit.py"
+    script.write_text(
+        "import sys\n"
+        "from servo_pendulum.identify import NarxModel, collect\n"
+        "d = collect(30.0, seed=0)\n"
+        "print('fitting', flush=True)\n"
+        "m = NarxModel.fit_dataset(d, hidden=60, max_epochs=100000, min_grad=0.0, max_fail=100000)\n"
+        "print(m.stop_reason, len(m.history['epoch']), m.predict(d.u[:10], d.y[:10]).shape, flush=True)\n"
+    )
+    child = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert child.stdout.readline().strip() == "fitting"
+    time.sleep(1.0)  # well inside the fit, which would run for minutes
+    child.send_signal(signal.SIGINT)
+    out, err = child.communicate(timeout=120)
+    assert child.returncode == 0, err
+    reason, epochs, shape = out.split(" ", 2)
+    assert reason == "interrupted" and int(epochs) >= 1 and shape.strip() == "(8, 4)"
