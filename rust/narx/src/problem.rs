@@ -94,16 +94,30 @@ impl NarxProblem {
 
     /// Weighted SSE of a sample set.
     pub fn set_sse(&self, w: &DVector<f64>, set: &SampleSet) -> f64 {
+        self.forward_sse(w, set, None)
+    }
+
+    /// Weighted SSE of `set`, keeping the forward pass in `keep` when given.
+    fn forward_sse(&self, w: &DVector<f64>, set: &SampleSet, mut keep: Option<&mut ForwardCache>) -> f64 {
         let (r, s, o) = self.dims();
         let q = set.t.len() / o;
-        let mut a = vec![0.0; s];
-        let mut y = vec![0.0; o];
+        let (mut a, mut y) = (vec![0.0; s], vec![0.0; o]);
+        if let Some(c) = keep.as_deref_mut() {
+            c.weights.clear();
+            c.weights.extend_from_slice(w.as_slice());
+            c.a.resize(q * s, 0.0);
+            c.y.resize(q * o, 0.0);
+        }
         let mut sse = 0.0;
         for k in 0..q {
             self.shape.forward_into(w, &set.x[k * r..(k + 1) * r], &mut a, &mut y);
             for j in 0..o {
                 let e = self.error_scale[j] * (set.t[k * o + j] - y[j]);
                 sse += e * e;
+            }
+            if let Some(c) = keep.as_deref_mut() {
+                c.a[k * s..(k + 1) * s].copy_from_slice(&a);
+                c.y[k * o..(k + 1) * o].copy_from_slice(&y);
             }
         }
         sse
@@ -265,22 +279,8 @@ impl LeastSquaresProblem for NarxProblem {
     }
 
     fn sse(&mut self, w: &DVector<f64>) -> Result<f64, Infallible> {
-        let (r, s, o) = self.dims();
-        let q = self.train.t.len() / o;
         let mut cache = std::mem::take(&mut self.cache);
-        cache.weights.clear();
-        cache.weights.extend_from_slice(w.as_slice());
-        cache.a.resize(q * s, 0.0);
-        cache.y.resize(q * o, 0.0);
-        let mut sse = 0.0;
-        for k in 0..q {
-            let (a, y) = (&mut cache.a[k * s..(k + 1) * s], &mut cache.y[k * o..(k + 1) * o]);
-            self.shape.forward_into(w, &self.train.x[k * r..(k + 1) * r], a, y);
-            for j in 0..o {
-                let e = self.error_scale[j] * (self.train.t[k * o + j] - y[j]);
-                sse += e * e;
-            }
-        }
+        let sse = self.forward_sse(w, &self.train, Some(&mut cache));
         self.cache = cache;
         Ok(sse)
     }
