@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gc
+import os
 import platform
 import time
 from typing import Callable
@@ -51,3 +52,13 @@ def cpu_model() -> str:
     except OSError:
         pass
     return model
+
+
+def machine_base() -> dict:
+    """What every benchmark reports about the machine it ran on."""
+    return {
+        "cpu": cpu_model(),
+        "logical_cpus": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+    }

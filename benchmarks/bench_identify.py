@@ -81,7 +81,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import statistics
 import sys
 import tempfile
@@ -90,7 +89,7 @@ from typing import Callable
 
 import numpy as np
 
-from _common import cpu_model, gc_off, table, timed  # noqa: E402  (benchmarks/ is on sys.path)
+from _common import machine_base, gc_off, table, timed  # noqa: E402  (benchmarks/ is on sys.path)
 import scipy
 import scipy.linalg
 from scipy.optimize import least_squares
@@ -152,7 +151,6 @@ class CpuWatch:
 
 
 def machine() -> dict:
-    model = cpu_model()
     blas = "unknown"
     try:
         cfg = np.show_config(mode="dicts")["Build Dependencies"]["blas"]
@@ -160,10 +158,7 @@ def machine() -> dict:
     except Exception:  # the layout of show_config differs across numpy versions
         pass
     return {
-        "cpu": model,
-        "logical_cpus": os.cpu_count(),
-        "platform": platform.platform(),
-        "python": platform.python_version(),
+        **machine_base(),
         "numpy": np.__version__,
         "numpy_blas": blas,
         "scipy": scipy.__version__,
@@ -282,7 +277,7 @@ def numpy_trainlm(
         return float(e @ e) / n, (jac.T @ jac) / n, (jac.T @ e) / n
 
     perf, jj, je = linearise(x)
-    vperf, tperf = net.mse(x, "val"), net.mse(x, "test")
+    vperf, _tperf = net.mse(x, "val"), net.mse(x, "test")  # test MSE: same work as trainlm
     grad = 2.0 * float(np.linalg.norm(je))
     best_x, best_v, best_epoch = x.copy(), vperf, 0
     val_fail = epoch = 0

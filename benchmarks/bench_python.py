@@ -48,8 +48,6 @@ import argparse
 from dataclasses import replace
 import json
 import math
-import os
-import platform
 import statistics
 import sys
 import time
@@ -57,7 +55,7 @@ import time
 import gymnasium as gym
 import numpy as np
 
-from _common import cpu_model, table, timed  # noqa: E402  (benchmarks/ is on sys.path)
+from _common import machine_base, table, timed  # noqa: E402  (benchmarks/ is on sys.path)
 
 import servo_pendulum
 import servo_pendulum.envs  # registers ServoPendulum-v0
@@ -94,12 +92,8 @@ def summary(times: list[float], work: float) -> dict:
 
 
 def machine() -> dict:
-    model = cpu_model()
     return {
-        "cpu": model,
-        "logical_cpus": os.cpu_count(),
-        "platform": platform.platform(),
-        "python": platform.python_version(),
+        **machine_base(),
         "numpy": np.__version__,
         "gymnasium": gym.__version__,
         "servo_pendulum": servo_pendulum.__version__,
