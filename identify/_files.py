@@ -12,12 +12,14 @@ def read_npz(
     path: str | os.PathLike,
     *,
     format_name: str,
-    version: int,
+    version: int | tuple[int, ...],
     required: set[str],
     what: str,
     error: type[ValueError],
 ) -> dict[str, np.ndarray]:
     """All arrays of the archive at ``path``, once its format tag, version and keys are right.
+
+    ``version`` is the one version this release reads, or a tuple of the versions it reads.
 
     Anything else raises ``error`` with a message that names the file and the problem; a missing
     file stays a ``FileNotFoundError``.
@@ -36,8 +38,10 @@ def read_npz(
         if found != format_name:
             raise error(f"{path}: not a {what} (format tag {found!r}, expected {format_name!r})")
         got = int(archive["format_version"]) if "format_version" in keys else None
-        if got != version:
-            raise error(f"{path}: {what} format version {got} is not supported (this release reads {version})")
+        accepted = (version,) if isinstance(version, int) else tuple(version)
+        if got not in accepted:
+            reads = ", ".join(str(v) for v in accepted)
+            raise error(f"{path}: {what} format version {got} is not supported (this release reads {reads})")
         missing = required - keys
         if missing:
             raise error(f"{path}: {what} file is missing {sorted(missing)}")

@@ -41,6 +41,36 @@ class ArxModel:
         coef, *_ = np.linalg.lstsq(x1, t, rcond=None)
         return cls(coef, input_lags, lags)
 
+    n_outputs = property(lambda self: self.coef.shape[1])
+    n_inputs = property(lambda self: (self.coef.shape[0] - 1 - sum(self.output_lags)) // max(self.input_lags, 1))
+    regressor_sources = property(
+        lambda self: [("u", d, c) for d in range(1, self.input_lags + 1) for c in range(self.n_inputs)]
+        + [("y", d, c) for d in range(1, max(self.output_lags, default=0) + 1) for c, n in enumerate(self.output_lags) if n >= d],
+        doc='Each regressor as ("u" or "y", delay, channel), in regressor order.',
+    )
+
+    def regressor_jacobian(self, x=None) -> np.ndarray:
+        """``dy(k)/dx(k)``, ``(n_outputs, n_regressors)``: the coefficients (the same everywhere)."""
+        return self.coef[:-1].T.copy()
+
+    def k_step(self, u, y, k: int) -> np.ndarray:
+        """k-step-ahead predictions of ``y[L + k - 1:]``, restarted from measured data at every start
+        (as :meth:`NarxModel.k_step`)."""
+        u = np.asarray(u, dtype=np.float64).reshape(len(u), -1)
+        y = np.asarray(y, dtype=np.float64).reshape(len(y), -1)
+        lag, t = self.max_lag, len(y)
+        starts = np.arange(lag, t - k + 1)
+        hist = np.empty((len(starts), lag + k, y.shape[1]))
+        for j in range(lag + k):
+            hist[:, j] = y[starts - lag + j]
+        for step in range(k):
+            i = lag + step
+            parts = [u[starts + step - d] for d in range(1, self.input_lags + 1)]
+            for d in range(1, max(self.output_lags, default=0) + 1):
+                parts.append(hist[:, i - d][:, [j for j, n in enumerate(self.output_lags) if n >= d]])
+            hist[:, i] = self._step(np.hstack(parts))
+        return hist[:, lag + k - 1]
+
     def _step(self, x: np.ndarray) -> np.ndarray:
         return x @ self.coef[:-1] + self.coef[-1]
 

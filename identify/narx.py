@@ -6,11 +6,19 @@ Training is series-parallel (measured past outputs are inputs); prediction is on
 free run (the model's own outputs fed back), k-step-ahead, or closed loop with the LSVF acting
 on the model's predicted states.
 
-Model file format (``.npz``, format version 1): ``format`` = ``"servo-pendulum-narx"``,
-``format_version``, ``weights`` (flat, layout in ``rust/narx/src/network.rs``), ``input_lags``,
-``output_lags``, ``n_inputs``, ``hidden``, ``input_min``/``input_max``/``output_min``/``output_max``
-(mapminmax settings), the training record ``history_*``, and ``provenance``: a JSON string with
-the dataset's metadata, the training options, stop reason and best epoch.
+Beyond the paper: ``structure="linear+tansig"`` adds a linear term over the same regressors in
+parallel with the tansig layer (as MATLAB's ``nlarx`` sigmoid networks have), started from the
+least-squares ARX fit, so training can only improve on ARX; ``increment=True`` predicts
+``y(k) - y(k-1)``; :meth:`NarxModel.refine` retrains on the free-run error over windows of H
+steps (open loop, or closed loop with the LSVF), which is what a learned-model environment needs.
+
+Model file format (``.npz``): ``format`` = ``"servo-pendulum-narx"``, ``format_version``,
+``weights`` (flat, layout in ``rust/narx/src/network.rs``), ``input_lags``, ``output_lags``,
+``n_inputs``, ``hidden``, ``input_min``/``input_max``/``output_min``/``output_max`` (mapminmax
+settings), the training record ``history_*``, and ``provenance``: a JSON string with the
+dataset's metadata, the training options, stop reason and best epoch. Version 2 adds the
+booleans ``linear`` and ``increment``; a paper network (neither) is still written as version 1,
+so earlier releases read it. This release reads both.
 """
 
 from __future__ import annotations
@@ -18,6 +26,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import warnings
 from typing import Any, Callable
 
 import numpy as np
@@ -27,12 +36,56 @@ from servo_pendulum import _native
 from ._files import read_npz
 
 FORMAT_NAME = "servo-pendulum-narx"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READS_VERSIONS = (1, 2)
+STRUCTURES = ("paper", "linear+tansig")
 _TRAINLM_OPTIONS = {"goal", "max_fail", "min_grad", "mu", "mu_dec", "mu_inc", "mu_max", "time", "solver"}
 
 
 class ModelFormatError(ValueError):
     """A model file is not a servo-pendulum NARX model, is corrupt, or is inconsistent."""
+
+
+class RedundantRegressorWarning(UserWarning):
+    """The regressor matrix is numerically rank-deficient: some lags add no information."""
+
+
+#: Singular values of the range-scaled regressor matrix (with a bias column) below this fraction
+#: of the largest count as zero. Measured on this plant's noise-free closed-loop data: lags 2
+#: give ratios of 1e-13..1e-5 (three to four of them), lags 1 give 0.03..0.08.
+RANK_TOLERANCE = 1e-4
+
+
+def check_regressor_rank(episodes, input_lags: int, output_lags: list[int], *, stacklevel: int = 3) -> int:
+    """Warn (:class:`RedundantRegressorWarning`) when the pooled regressor matrix is rank-deficient.
+
+    Returns the number of near-zero singular values (0 when the regressors are independent).
+    """
+    from .arx import regressor_matrix
+
+    lag = max([input_lags, *output_lags])
+    parts = [regressor_matrix(u, y, input_lags, output_lags)[0] for u, y in episodes if len(u) > lag]
+    if not parts:
+        return 0
+    x = np.vstack(parts)
+    if x.shape[1] == 0:
+        return 0
+    lo, hi = x.min(axis=0), x.max(axis=0)
+    span = np.where(hi > lo, hi - lo, 1.0)
+    scaled = np.hstack([2.0 * (x - lo) / span - 1.0, np.ones((len(x), 1))])
+    sv = np.linalg.svd(scaled, compute_uv=False)
+    small = int(np.sum(sv < RANK_TOLERANCE * sv[0]))
+    if small:
+        warnings.warn(
+            f"the regressor matrix (input_lags={input_lags}, output_lags={output_lags}) has {small} "
+            f"singular value(s) below {RANK_TOLERANCE:g} of the largest (smallest ratio {sv[-1] / sv[0]:.1e}): "
+            "some delayed values are (nearly) functions of the others, which leaves the network "
+            "unconstrained in those directions and its free run prone to diverge. With full-state "
+            "outputs use output_lags=1, or train on noisy measurements.",
+            RedundantRegressorWarning,
+            stacklevel=stacklevel,
+        )
+    return small
 
 
 def _signal(name: str, a, cols: int | None = None) -> np.ndarray:
@@ -88,6 +141,41 @@ class _ProgressBar:
             print(file=sys.stderr)
 
 
+def _progress(progress, total: int, desc: str):
+    """``(bar to close or None, callback or None)`` for a ``progress`` argument."""
+    if progress is True:
+        bar = _ProgressBar(total, desc)
+        return bar, bar
+    return None, (progress if callable(progress) else None)
+
+
+def _trainlm_options(trainlm_options: dict[str, Any]) -> dict[str, Any]:
+    unknown = set(trainlm_options) - _TRAINLM_OPTIONS
+    if unknown:
+        raise TypeError(f"unknown trainlm option(s) {sorted(unknown)}; known: {sorted(_TRAINLM_OPTIONS)}")
+    opts = {
+        "goal": 0.0, "max_fail": 6, "min_grad": 1e-7, "mu": 1e-3, "mu_dec": 0.1, "mu_inc": 10.0,
+        "mu_max": 1e10, "time": float("inf"), "solver": "cholesky",
+    }
+    opts.update(trainlm_options)
+    return opts
+
+
+def _trainlm_args(opts: dict[str, Any]) -> list[Any]:
+    return [
+        float(opts["goal"]), int(opts["max_fail"]), float(opts["min_grad"]), float(opts["mu"]),
+        float(opts["mu_dec"]), float(opts["mu_inc"]), float(opts["mu_max"]), float(opts["time"]), str(opts["solver"]),
+    ]
+
+
+def _sources(input_lags: int, output_lags: list[int], n_inputs: int) -> list[tuple[str, int, int]]:
+    """Each regressor as ``(kind "u"/"y", delay, channel)``, in the toolbox's order."""
+    out = [("u", d, c) for d in range(1, input_lags + 1) for c in range(n_inputs)]
+    for d in range(1, max(output_lags, default=0) + 1):
+        out += [("y", d, c) for c, n in enumerate(output_lags) if n >= d]
+    return out
+
+
 class NarxModel:
     """A trained NARX network. Create with :meth:`fit` or :meth:`load`.
 
@@ -128,6 +216,8 @@ class NarxModel:
         ratios: tuple[float, float, float] = (0.70, 0.15, 0.15),
         threads: int = 0,
         metadata: dict[str, Any] | None = None,
+        structure: str = "paper",
+        increment: bool = False,
         **trainlm_options: Any,
     ) -> "NarxModel":
         """Train by series-parallel Levenberg-Marquardt (trainlm), in Rust with the GIL released.
@@ -142,14 +232,21 @@ class NarxModel:
         ``mu_dec`` (0.1), ``mu_inc`` (10), ``mu_max`` (1e10), ``time`` [s], ``solver``
         (``"cholesky"`` or ``"qr"``).
 
+        ``structure``: ``"paper"`` (narxnet's) or ``"linear+tansig"`` (a linear term in parallel,
+        started at the least-squares ARX fit; ``hidden=0`` is then exactly ARX). ``increment``:
+        predict ``y(k) - y(k-1)`` (every output must be fed back).
+
+        A :class:`RedundantRegressorWarning` is raised when the regressor matrix is numerically
+        rank-deficient (with noise-free full-state outputs, lags of 2 make ``y(k-1)`` a function
+        of ``y(k-2)`` and ``u(k-2)``): nothing then constrains the network in those directions,
+        and its free run tends to diverge. Use ``output_lags=1`` or noisy measurements.
+
         ``progress=True`` shows a bar (epoch, perf, vperf, mu); a callable is called as
         ``progress(epoch, perf, vperf, mu, gradient, val_fail)`` and may return False to stop.
         Ctrl-C stops training cleanly: the best model so far is returned with
         ``stop_reason == "interrupted"``.
         """
-        unknown = set(trainlm_options) - _TRAINLM_OPTIONS
-        if unknown:
-            raise TypeError(f"unknown trainlm option(s) {sorted(unknown)}; known: {sorted(_TRAINLM_OPTIONS)}")
+        opts = _trainlm_options(trainlm_options)
         u = _signal("u", u)
         y = _signal("y", y)
         if len(u) != len(y):
@@ -161,8 +258,14 @@ class NarxModel:
         for name, v in [("input_lags", input_lags), *[(f"output_lags[{i}]", v) for i, v in enumerate(lags)]]:
             if int(v) != v or v < 0:
                 raise ValueError(f"{name} must be a non-negative integer, got {v}")
-        if int(hidden) != hidden or hidden < 1:
-            raise ValueError(f"hidden must be a positive integer, got {hidden}")
+        if structure not in STRUCTURES:
+            raise ValueError(f"structure must be one of {STRUCTURES}, got {structure!r}")
+        least_hidden = 0 if structure == "linear+tansig" else 1
+        if int(hidden) != hidden or hidden < least_hidden:
+            what = "a non-negative" if least_hidden == 0 else "a positive"
+            raise ValueError(f"hidden must be {what} integer for structure {structure!r}, got {hidden}")
+        if increment and min(lags, default=0) < 1:
+            raise ValueError(f"increment=True needs every output fed back (all output_lags >= 1), got {lags}")
         if int(max_epochs) != max_epochs or max_epochs < 0:
             raise ValueError(f"max_epochs must be a non-negative integer, got {max_epochs}")
         if int(seed) != seed or not (0 <= seed < 2**64):
@@ -173,27 +276,15 @@ class NarxModel:
             raise ValueError(
                 f"the largest lag ({max_lag}) is not shorter than the data (longest episode {max(len(eu) for eu, _ in episodes)} samples)"
             )
-        opts = {
-            "goal": 0.0, "max_fail": 6, "min_grad": 1e-7, "mu": 1e-3, "mu_dec": 0.1, "mu_inc": 10.0,
-            "mu_max": 1e10, "time": float("inf"), "solver": "cholesky",
-        }
-        opts.update(trainlm_options)
+        check_regressor_rank(episodes, int(input_lags), lags)
 
-        bar = None
-        callback = None
-        if progress is True:
-            bar = _ProgressBar(int(max_epochs), f"trainlm {hidden} hidden")
-            callback = bar
-        elif callable(progress):
-            callback = progress
+        bar, callback = _progress(progress, int(max_epochs), f"trainlm {hidden} hidden")
         try:
             net, training = _native.NarxNet.fit(
                 [(eu, ey) for eu, ey in episodes],
                 int(input_lags), lags, int(hidden), int(seed), division, normalization,
-                [float(r) for r in ratios], int(max_epochs),
-                float(opts["goal"]), int(opts["max_fail"]), float(opts["min_grad"]), float(opts["mu"]),
-                float(opts["mu_dec"]), float(opts["mu_inc"]), float(opts["mu_max"]), float(opts["time"]),
-                str(opts["solver"]), callback, int(threads),
+                [float(r) for r in ratios], int(max_epochs), *_trainlm_args(opts),
+                callback, int(threads), structure, bool(increment),
             )
         finally:
             if bar is not None:
@@ -208,6 +299,7 @@ class NarxModel:
             "training": {
                 "input_lags": int(input_lags), "output_lags": lags, "hidden": int(hidden), "seed": int(seed),
                 "division": division, "normalization": normalization, "max_epochs": int(max_epochs),
+                "structure": structure, "increment": bool(increment),
                 "ratios": [float(r) for r in ratios], **{k: (v if isinstance(v, str) else float(v)) for k, v in opts.items()},
             },
             "stop_reason": training["stop_reason"],
@@ -223,6 +315,123 @@ class NarxModel:
     def fit_dataset(cls, dataset, **kwargs) -> "NarxModel":
         """:meth:`fit` on a :class:`~servo_pendulum.identify.Dataset`, episodes and metadata included."""
         return cls.fit(dataset.u, dataset.y, episode=dataset.episode, metadata=dataset.metadata, **kwargs)
+
+    def refine(
+        self,
+        u,
+        y,
+        *,
+        horizon: int = 50,
+        episode=None,
+        w=None,
+        gain=None,
+        max_voltage: float = np.inf,
+        stride: int = 0,
+        validation_fraction: float = 0.15,
+        seed: int = 0,
+        normalization: str = "standard",
+        max_epochs: int = 100,
+        progress: bool | Callable[..., Any] = False,
+        threads: int = 0,
+        **trainlm_options: Any,
+    ) -> "NarxModel":
+        """A copy of this model retrained by trainlm on the free-run error over windows of ``horizon`` steps.
+
+        Every window starts from measured history and runs ``horizon`` steps on the model's own
+        predictions; the errors of all of them are minimised, with the Jacobian by forward
+        sensitivities (in Rust, GIL released). Open loop (measured ``u``) by default; with ``w``
+        (T, n_u) the excitation and ``gain`` K the windows run closed loop,
+        ``u = sat(-K y_hat + w)`` with saturation ``max_voltage`` [V]: the LSVF acts on the
+        predictions, as in :meth:`simulate_closed_loop`. ``gain`` is (n_y,) or (n_u, n_y) for all
+        episodes, or (n_episodes, n_y) one per episode. Windows start every ``stride`` samples
+        (0: ``horizon``, no overlap); ``validation_fraction`` of them (seeded) drive trainlm's
+        validation stop. ``normalization`` as in :meth:`fit` (default ``"standard"``: every
+        state counts alike). ``trainlm_options`` as in :meth:`fit`; ``progress`` and Ctrl-C too.
+
+        The returned model's ``history`` is the refinement's; ``provenance["refinement"]``
+        records its options and outcome beside the series-parallel training's.
+        """
+        opts = _trainlm_options(trainlm_options)
+        for name, v, least in (("horizon", horizon, 1), ("stride", stride, 0), ("max_epochs", max_epochs, 0)):
+            if int(v) != v or v < least:
+                raise ValueError(f"{name} must be an integer >= {least}, got {v}")
+        if not (0.0 <= float(validation_fraction) < 1.0):
+            raise ValueError(f"validation_fraction must be in [0, 1), got {validation_fraction}")
+        u = _signal("u", u, self.n_inputs)
+        y = _signal("y", y, self.n_outputs)
+        if len(u) != len(y):
+            raise ValueError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}")
+        pieces = _split_episodes(u, y, episode)
+        controls: list[Any] = [None] * len(pieces)
+        if w is not None:
+            w = _signal("w", w, self.n_inputs)
+            if len(w) != len(u):
+                raise ValueError(f"w must have one row per sample ({len(u)}), got {len(w)}")
+            if gain is None:
+                raise ValueError("closed-loop refinement (w given) needs the controller gain")
+            k = np.asarray(gain, dtype=np.float64)
+            if k.ndim == 1:
+                k = k[None, :]
+            if k.shape == (self.n_inputs, self.n_outputs):
+                gains = [k] * len(pieces)
+            elif k.shape == (len(pieces), self.n_outputs) and self.n_inputs == 1:
+                gains = [row[None, :] for row in k]
+            else:
+                raise ValueError(
+                    f"gain must have shape ({self.n_outputs},), ({self.n_inputs}, {self.n_outputs}) or "
+                    f"({len(pieces)}, {self.n_outputs}) (one per episode), got {np.shape(gain)}"
+                )
+            if not np.all(np.isfinite(k)):
+                raise ValueError("gain contains NaN or infinite values")
+            if not float(max_voltage) > 0:
+                raise ValueError(f"max_voltage must be a positive number of volts, got {max_voltage}")
+            w_pieces = [pw for pw, _ in _split_episodes(w, y, episode)]
+            controls = [(np.ascontiguousarray(g), float(max_voltage), pw) for g, pw in zip(gains, w_pieces)]
+        elif gain is not None:
+            raise ValueError("gain was given without w: closed-loop refinement needs the excitation w too")
+        bar, callback = _progress(progress, int(max_epochs), f"refine H={horizon}")
+        try:
+            net, training = self._net.refine(
+                [(pu, py, c) for (pu, py), c in zip(pieces, controls)],
+                int(horizon), int(stride), float(validation_fraction), int(seed), normalization, int(max_epochs),
+                *_trainlm_args(opts), callback, int(threads),
+            )
+        finally:
+            if bar is not None:
+                bar.close()
+        if training["interrupted"]:
+            training["stop_reason"] = "interrupted"
+            training["message"] = "Interrupted (Ctrl-C): the best model so far was kept."
+        provenance = json.loads(json.dumps(self.provenance))
+        provenance["refinement"] = {
+            "horizon": int(horizon), "stride": int(stride), "closed_loop": w is not None,
+            "validation_fraction": float(validation_fraction), "seed": int(seed), "normalization": normalization,
+            "max_epochs": int(max_epochs), "windows": list(training["windows"]),
+            "stop_reason": training["stop_reason"], "best_epoch": int(training["best_epoch"]),
+            "best_perf": float(training["best_perf"]), "best_vperf": float(training["best_vperf"]),
+            **{k: (v if isinstance(v, str) else float(v)) for k, v in opts.items()},
+        }
+        training.setdefault("counts", self.counts)
+        return NarxModel(net, training, provenance)
+
+    def refine_dataset(self, dataset, *, closed_loop: bool = False, **kwargs) -> "NarxModel":
+        """:meth:`refine` on a :class:`~servo_pendulum.identify.Dataset`; with ``closed_loop``, its
+        recorded excitation ``w`` and per-episode LSVF gains drive closed-loop windows."""
+        if closed_loop:
+            w = getattr(dataset, "w", None)
+            gains = dataset.episode_gains() if hasattr(dataset, "episode_gains") else None
+            if w is None or gains is None:
+                raise ValueError("closed-loop refinement needs a dataset with its excitation w and LSVF gains recorded")
+            kwargs.setdefault("max_voltage", float(dataset.metadata.get("max_voltage", np.inf)))
+            return self.refine(dataset.u, dataset.y, episode=dataset.episode, w=w, gain=gains, **kwargs)
+        return self.refine(dataset.u, dataset.y, episode=dataset.episode, **kwargs)
+
+    def regressor_jacobian(self, x=None) -> np.ndarray:
+        """``dy(k)/dx(k)`` of the one-step map in physical units, ``(n_outputs, n_regressors)``, at the
+        regressor ``x`` (physical values in regressor order; default all zero: upright at rest)."""
+        r = len(self.regressor_sources)
+        x = np.zeros(r) if x is None else np.asarray(x, dtype=np.float64).ravel()
+        return self._net.regressor_jacobian([float(v) for v in x])
 
     # Prediction -------------------------------------------------------------------------------
 
@@ -273,6 +482,13 @@ class NarxModel:
 
     n_params = property(lambda self: self._net.n_params, doc="Number of weights and biases.")
     hidden = property(lambda self: self._net.hidden, doc="Hidden neurons.")
+    linear = property(lambda self: self._net.linear, doc="A linear term runs in parallel with the tansig layer.")
+    increment = property(lambda self: self._net.increment, doc="The network predicts y(k) - y(k-1).")
+    structure = property(lambda self: "linear+tansig" if self._net.linear else "paper", doc="paper or linear+tansig.")
+    regressor_sources = property(
+        lambda self: _sources(self.input_lags, self.output_lags, self.n_inputs),
+        doc='Each regressor as ("u" or "y", delay, channel), in regressor order.',
+    )
     input_lags = property(lambda self: self._net.input_lags, doc="Delays on the inputs.")
     output_lags = property(lambda self: list(self._net.output_lags), doc="Feedback delays per output.")
     max_lag = property(lambda self: self._net.max_lag, doc="The largest lag L.")
@@ -280,8 +496,9 @@ class NarxModel:
     n_outputs = property(lambda self: self._net.n_outputs)
 
     def __repr__(self) -> str:
+        extra = (f", structure={self.structure!r}" if self.linear else "") + (", increment=True" if self.increment else "")
         return (
-            f"NarxModel({self.n_inputs} in, {self.n_outputs} out, hidden={self.hidden}, "
+            f"NarxModel({self.n_inputs} in, {self.n_outputs} out, hidden={self.hidden}{extra}, "
             f"input_lags={self.input_lags}, output_lags={self.output_lags}, {self.n_params} params, "
             f"stop_reason={self.stop_reason!r}, best_epoch={self.best_epoch})"
         )
@@ -292,11 +509,16 @@ class NarxModel:
         """Write the model as ``.npz`` (format in the module docstring)."""
         state = self._net.state()
         arrays = {f"history_{k}": np.asarray(v) for k, v in self.history.items()}
+        if state["linear"] or state["increment"]:
+            arrays.update(linear=np.array(bool(state["linear"])), increment=np.array(bool(state["increment"])))
+            version = FORMAT_VERSION
+        else:
+            version = 1  # a paper network: readable by releases that know only version 1
         with open(path, "wb") as f:
             np.savez(
                 f,
                 format=np.array(FORMAT_NAME),
-                format_version=np.array(FORMAT_VERSION),
+                format_version=np.array(version),
                 weights=np.asarray(state["weights"]),
                 input_lags=np.array(state["input_lags"]),
                 output_lags=np.asarray(state["output_lags"], dtype=np.int64),
@@ -318,7 +540,7 @@ class NarxModel:
         fields = read_npz(
             path,
             format_name=FORMAT_NAME,
-            version=FORMAT_VERSION,
+            version=READS_VERSIONS,
             required={"weights", "input_lags", "output_lags", "n_inputs", "hidden", "input_min", "input_max",
                       "output_min", "output_max", "provenance", "training"},
             what="servo-pendulum NARX model",
@@ -329,12 +551,16 @@ class NarxModel:
             training = json.loads(str(fields["training"]))
         except ValueError as e:
             raise ModelFormatError(f"{path}: model provenance is not valid JSON: {e}") from e
+        version = int(fields["format_version"])
+        if version >= 2 and not {"linear", "increment"} <= set(fields):
+            raise ModelFormatError(f"{path}: version {version} model file is missing 'linear' or 'increment'")
         try:
             net = _native.NarxNet.from_parts(
                 int(fields["input_lags"]), [int(v) for v in fields["output_lags"]], int(fields["n_inputs"]),
                 int(fields["hidden"]), np.ascontiguousarray(fields["weights"], dtype=np.float64),
                 [float(v) for v in fields["input_min"]], [float(v) for v in fields["input_max"]],
                 [float(v) for v in fields["output_min"]], [float(v) for v in fields["output_max"]],
+                bool(fields["linear"]) if version >= 2 else False, bool(fields["increment"]) if version >= 2 else False,
             )
         except (ValueError, TypeError) as e:
             raise ModelFormatError(f"{path}: model file is inconsistent: {e}") from e

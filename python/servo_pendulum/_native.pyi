@@ -150,7 +150,31 @@ class NarxNet:
         solver: str,
         progress: Callable[..., Any] | None = None,
         threads: int = 0,
+        structure: str = "paper",
+        increment: bool = False,
     ) -> tuple[NarxNet, dict[str, Any]]: ...
+    def refine(
+        self,
+        episodes: Sequence[tuple[_Array2, _Array2, tuple[_Array2, float, _Array2] | None]],
+        horizon: int,
+        stride: int,
+        validation_fraction: float,
+        seed: int,
+        normalization: str,
+        epochs: int,
+        goal: float,
+        max_fail: int,
+        min_grad: float,
+        mu: float,
+        mu_dec: float,
+        mu_inc: float,
+        mu_max: float,
+        time: float,
+        solver: str,
+        progress: Callable[..., Any] | None = None,
+        threads: int = 0,
+    ) -> tuple[NarxNet, dict[str, Any]]: ...
+    def regressor_jacobian(self, x: Sequence[float]) -> _Array2: ...
     @staticmethod
     def from_parts(
         input_lags: int,
@@ -162,6 +186,8 @@ class NarxNet:
         input_max: Sequence[float],
         output_min: Sequence[float],
         output_max: Sequence[float],
+        linear: bool = False,
+        increment: bool = False,
     ) -> NarxNet: ...
     def state(self) -> dict[str, Any]: ...
     def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]: ...
@@ -175,6 +201,10 @@ class NarxNet:
     def n_params(self) -> int: ...
     @property
     def hidden(self) -> int: ...
+    @property
+    def linear(self) -> bool: ...
+    @property
+    def increment(self) -> bool: ...
     @property
     def input_lags(self) -> int: ...
     @property

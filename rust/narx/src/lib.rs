@@ -17,14 +17,16 @@ mod mapminmax;
 mod model;
 mod network;
 mod problem;
+mod refine;
 mod regressors;
 mod simulate;
 
 pub use mapminmax::MapMinMax;
-pub use model::{Division, Episode, FitOptions, Fitted, NarxError, NarxModel, Normalization};
+pub use model::{Division, Episode, FitOptions, Fitted, NarxError, NarxModel, Normalization, Structure};
 pub use network::Network;
 pub use problem::{NarxProblem, SampleSet};
-pub use regressors::Lags;
+pub use refine::{FreeRunProblem, RefineEpisode, RefineOptions, Refined, Window};
+pub use regressors::{Lags, Source};
 pub use simulate::ClosedLoop;
 
 /// A sampled multichannel signal: `rows` samples of `cols` channels, row-major.

@@ -36,6 +36,19 @@ pub struct Episode {
     pub y: Signal,
 }
 
+/// The network's structure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Structure {
+    /// The paper's (narxnet's): one tansig hidden layer, linear outputs.
+    Paper,
+    /// A linear term over the same regressors in parallel with the tansig layer: the hidden layer
+    /// starts from Nguyen-Widrow with zero output weights and the linear part from least squares,
+    /// so training starts exactly at the least-squares ARX model and (trainlm accepting only
+    /// steps that lower the error) can only improve on it. The first step moves the output
+    /// weights, whose Jacobian `a` is not zero; the hidden weights follow from the next.
+    LinearTansig,
+}
+
 /// Everything [`NarxModel::fit`] needs besides the data.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FitOptions {
@@ -46,6 +59,9 @@ pub struct FitOptions {
     /// Fractions for training, validation, test (validation and test counts are rounded).
     pub ratios: [f64; 3],
     pub normalization: Normalization,
+    pub structure: Structure,
+    /// Predict the increment `y(k) - y(k-1)` (added to the last output); needs every output fed back.
+    pub increment: bool,
     pub train: Options,
     pub threads: usize,
 }
@@ -59,6 +75,8 @@ impl Default for FitOptions {
             division: Division::Random,
             ratios: [0.70, 0.15, 0.15],
             normalization: Normalization::None,
+            structure: Structure::Paper,
+            increment: false,
             train: Options::default(),
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         }
@@ -90,6 +108,8 @@ pub struct NarxModel {
     pub input_map: MapMinMax,
     pub output_map: MapMinMax,
     pub network: Network,
+    /// The network predicts `y(k) - y(k-1)` (normalised); the model adds `y(k-1)`.
+    pub increment: bool,
 }
 
 /// A trained model with its training record.
@@ -139,6 +159,12 @@ impl NarxModel {
         if self.network.weights.iter().any(|w| !w.is_finite()) {
             return err("the network weights are not all finite");
         }
+        if self.network.hidden == 0 && !self.network.linear {
+            return err("a network without a linear term needs at least one hidden neuron");
+        }
+        if self.increment && self.lags.output.contains(&0) {
+            return err("an increment model needs every output fed back (all output lags >= 1)");
+        }
         Ok(())
     }
 
@@ -164,7 +190,11 @@ impl NarxModel {
             for k in l..ep.y.rows() {
                 self.lags.fill(k, |i| un.row(i), |i| yn.row(i), &mut x);
                 set.x.extend_from_slice(&x);
-                set.t.extend_from_slice(yn.row(k));
+                if self.increment {
+                    set.t.extend(yn.row(k).iter().zip(yn.row(k - 1)).map(|(now, last)| now - last));
+                } else {
+                    set.t.extend_from_slice(yn.row(k));
+                }
             }
         }
         set
@@ -191,8 +221,11 @@ impl NarxModel {
         if options.lags.output.len() != n_out {
             return err(format!("output_lags has {} entries for {n_out} outputs", options.lags.output.len()));
         }
-        if options.hidden < 1 {
+        if options.hidden < 1 && options.structure == Structure::Paper {
             return err(format!("hidden must be at least 1, got {}", options.hidden));
+        }
+        if options.increment && options.lags.output.contains(&0) {
+            return err("increment prediction needs every output fed back: all output lags must be >= 1");
         }
         let r = options.lags.n_regressors(n_in);
         if r == 0 {
@@ -213,9 +246,26 @@ impl NarxModel {
 
         let input_map = MapMinMax::fit(n_in, episodes.iter().map(|e| e.u.data.as_slice()));
         let output_map = MapMinMax::fit(n_out, episodes.iter().map(|e| e.y.data.as_slice()));
-        let network = Network::nguyen_widrow(r, options.hidden, n_out, options.seed);
-        let mut model =
-            NarxModel { lags: options.lags.clone(), n_inputs: n_in, n_outputs: n_out, input_map, output_map, network };
+        let mut network = Network::nguyen_widrow(r, options.hidden, n_out, options.seed);
+        if options.structure == Structure::LinearTansig {
+            network = network.with_linear_term();
+            let off = network.output_offset();
+            let width = network.row_width();
+            for o in 0..n_out {
+                for i in 0..network.hidden {
+                    network.weights[off + o * width + i] = 0.0;
+                }
+            }
+        }
+        let mut model = NarxModel {
+            lags: options.lags.clone(),
+            n_inputs: n_in,
+            n_outputs: n_out,
+            input_map,
+            output_map,
+            network,
+            increment: options.increment,
+        };
         let all = model.samples(episodes);
 
         // Division: rounded validation and test counts, the rest trains.
@@ -245,9 +295,13 @@ impl NarxModel {
             }
             s
         };
+        let train_set = pick(&tr);
+        if model.network.linear {
+            least_squares_linear_part(&mut model.network, &train_set);
+        }
         let mut problem = NarxProblem::new(
             Network { weights: Default::default(), ..model.network.clone() },
-            pick(&tr),
+            train_set,
             (!va.is_empty()).then(|| pick(&va)),
             (!te.is_empty()).then(|| pick(&te)),
             model.error_scale(options.normalization),
@@ -261,6 +315,47 @@ impl NarxModel {
         )?;
         model.network.weights = training.x.clone();
         Ok(Fitted { model, training, counts: [n_train, n_val, n_test], test_indices: te, validation_indices: va })
+    }
+}
+
+/// Set the biases and linear weights of the output rows to the least-squares fit of what the
+/// hidden layer leaves of the targets, `t - W2 a = b2 + L x`, over `set` (minimum-norm by SVD, so
+/// redundant regressors do not blow the weights up). With no hidden neurons this is ARX.
+fn least_squares_linear_part(net: &mut Network, set: &SampleSet) {
+    let (r, s, o) = (net.n_in, net.hidden, net.n_out);
+    let q = set.len(r);
+    let (off, width) = (net.output_offset(), net.row_width());
+    let mut design = nalgebra::DMatrix::<f64>::zeros(q, r + 1);
+    let mut rhs = nalgebra::DMatrix::<f64>::zeros(q, o);
+    let (mut a, mut y) = (vec![0.0; s], vec![0.0; o]);
+    let without_linear = {
+        let mut w = net.weights.clone();
+        for j in 0..o {
+            for m in s..width {
+                w[off + j * width + m] = 0.0;
+            }
+        }
+        w
+    };
+    for k in 0..q {
+        let x = &set.x[k * r..(k + 1) * r];
+        net.forward_into(&without_linear, x, &mut a, &mut y);
+        for c in 0..r {
+            design[(k, c)] = x[c];
+        }
+        design[(k, r)] = 1.0;
+        for j in 0..o {
+            rhs[(k, j)] = set.t[k * o + j] - y[j];
+        }
+    }
+    let svd = design.svd(true, true);
+    let cutoff = svd.singular_values.max() * f64::EPSILON * q.max(r + 1) as f64;
+    let coef = svd.solve(&rhs, cutoff).expect("U and V were computed");
+    for j in 0..o {
+        net.weights[off + j * width + s] = coef[(r, j)];
+        for c in 0..r {
+            net.weights[off + j * width + s + 1 + c] = coef[(c, j)];
+        }
     }
 }
 

@@ -25,7 +25,9 @@ impl SampleSet {
 /// `J'J` is formed without `J`: for one hidden layer the hidden-hidden block is
 /// `sum_k (C o d_k d_k') (x) (x_k x_k')` with `C = W2' diag(c^2) W2`, so it costs one product of
 /// the packed pairs `d_ki d_kj` (S(S+1)/2 columns) with the packed pairs `x_ka x_kb`
-/// ((r+1)(r+2)/2 columns) instead of `O` rank-one updates of size `P^2` per sample.
+/// ((r+1)(r+2)/2 columns) instead of `O` rank-one updates of size `P^2` per sample. Each output
+/// row's weights see the features `h = [a; 1; x]` (`x` only with a linear term), so the blocks
+/// that touch them are products of `h` with itself and with the packed `d x`.
 #[derive(Debug, Clone)]
 pub struct NarxProblem {
     pub shape: Network,
@@ -137,12 +139,13 @@ impl NarxProblem {
         let (r, s, o) = self.dims();
         let (ps, px, ph) = (s * (s + 1) / 2, (r + 1) * (r + 2) / 2, s * (r + 1));
         let off = self.shape.output_offset();
+        let width = self.shape.row_width();
         let ws = w.as_slice();
         let c2: Vec<f64> = self.error_scale.iter().map(|c| c * c).collect();
         let mut out = Partial {
             g: DMatrix::zeros(ps, px),
-            cross: DMatrix::zeros(ph, s + 1),
-            hh: DMatrix::zeros(s + 1, s + 1),
+            cross: DMatrix::zeros(ph, width),
+            hh: DMatrix::zeros(width, width),
             je: DVector::zeros(self.shape.n_params()),
             sse: 0.0,
         };
@@ -161,7 +164,7 @@ impl NarxProblem {
             let mut ft = DMatrix::zeros(ps, rows);
             let mut et = DMatrix::zeros(px, rows);
             let mut dxt = DMatrix::zeros(ph, rows);
-            let mut ht = DMatrix::zeros(s + 1, rows);
+            let mut ht = DMatrix::zeros(width, rows);
             for b in 0..rows {
                 let k = start + b;
                 let x = &self.train.x[k * r..(k + 1) * r];
@@ -172,19 +175,23 @@ impl NarxProblem {
                 } else {
                     self.shape.forward_into(w, x, &mut a, &mut y);
                 }
+                // Features h = [a; 1; x] of the output rows.
+                let hcol = &mut ht.as_mut_slice()[b * width..(b + 1) * width];
+                hcol[..s].copy_from_slice(&a);
+                hcol[s] = 1.0;
+                hcol[s + 1..].copy_from_slice(&x[..width - s - 1]);
                 // Residuals r = t - y, weighted; g = d o (W2' (c^2 o r)) drives the hidden J'e.
                 g.fill(0.0);
                 for j in 0..o {
                     let res = self.train.t[k * o + j] - y[j];
                     out.sse += c2[j] * res * res;
-                    let row = &ws[off + j * (s + 1)..off + (j + 1) * (s + 1)];
+                    let row = &ws[off + j * width..off + j * width + s];
                     for i in 0..s {
                         g[i] += row[i] * c2[j] * res;
                     }
-                    for i in 0..s {
-                        out.je[off + j * (s + 1) + i] -= c2[j] * res * a[i];
+                    for (m, hm) in hcol.iter().enumerate() {
+                        out.je[off + j * width + m] -= c2[j] * res * hm;
                     }
-                    out.je[off + j * (s + 1) + s] -= c2[j] * res;
                 }
                 for (di, ai) in d.iter_mut().zip(&a) {
                     *di = 1.0 - ai * ai;
@@ -203,9 +210,6 @@ impl NarxProblem {
                         col += 1;
                     }
                 }
-                let hcol = &mut ht.as_mut_slice()[b * (s + 1)..(b + 1) * (s + 1)];
-                hcol[..s].copy_from_slice(&a);
-                hcol[s] = 1.0;
                 let ecol = &mut et.as_mut_slice()[b * px..(b + 1) * px];
                 let mut col = 0;
                 for al in 0..=r {
@@ -253,6 +257,7 @@ impl LeastSquaresProblem for NarxProblem {
         let start = blk * self.block_samples;
         let end = (start + self.block_samples).min(q);
         let off = self.shape.output_offset();
+        let width = self.shape.row_width();
         let ws = w.as_slice();
         *e = DVector::zeros((end - start) * o);
         *j = DMatrix::zeros((end - start) * o, self.shape.n_params());
@@ -265,14 +270,18 @@ impl LeastSquaresProblem for NarxProblem {
                 let row = (k - start) * o + out;
                 let c = self.error_scale[out];
                 e[row] = c * (self.train.t[k * o + out] - y[out]);
+                let base = off + out * width;
                 for i in 0..s {
-                    let v = -c * ws[off + out * (s + 1) + i] * (1.0 - a[i] * a[i]);
+                    let v = -c * ws[base + i] * (1.0 - a[i] * a[i]);
                     for (al, &xa) in x.iter().chain(std::iter::once(&1.0)).enumerate() {
                         j[(row, i * (r + 1) + al)] = v * xa;
                     }
-                    j[(row, off + out * (s + 1) + i)] = -c * a[i];
+                    j[(row, base + i)] = -c * a[i];
                 }
-                j[(row, off + out * (s + 1) + s)] = -c;
+                j[(row, base + s)] = -c;
+                for m in s + 1..width {
+                    j[(row, base + m)] = -c * x[m - s - 1];
+                }
             }
         }
         Ok(())
@@ -321,10 +330,11 @@ impl LeastSquaresProblem for NarxProblem {
         let off = self.shape.output_offset();
         let ws = w.as_slice();
         let c2: Vec<f64> = self.error_scale.iter().map(|c| c * c).collect();
+        let width = self.shape.row_width();
         // C = W2s' diag(c^2) W2s.
         let mut cmat = DMatrix::<f64>::zeros(s, s);
         for out in 0..o {
-            let row = &ws[off + out * (s + 1)..off + out * (s + 1) + s];
+            let row = &ws[off + out * width..off + out * width + s];
             for i in 0..s {
                 for jn in 0..s {
                     cmat[(i, jn)] += c2[out] * row[i] * row[jn];
@@ -345,20 +355,20 @@ impl LeastSquaresProblem for NarxProblem {
             }
         }
         for out in 0..o {
-            let base = off + out * (s + 1);
+            let base = off + out * width;
             for i in 0..s {
                 let scale = c2[out] * ws[base + i];
                 for al in 0..rp {
                     let hrow = i * rp + al;
-                    for jn in 0..=s {
+                    for jn in 0..width {
                         let v = scale * p.cross[(hrow, jn)];
                         jj[(hrow, base + jn)] = v;
                         jj[(base + jn, hrow)] = v;
                     }
                 }
             }
-            for a in 0..=s {
-                for b in 0..=s {
+            for a in 0..width {
+                for b in 0..width {
                     jj[(base + a, base + b)] = c2[out] * p.hh[(a, b)];
                 }
             }

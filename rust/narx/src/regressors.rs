@@ -22,6 +22,22 @@ impl Lags {
         self.input * n_inputs + self.output.iter().sum::<usize>()
     }
 
+    /// Where each regressor comes from, in regressor order.
+    pub fn sources(&self, n_inputs: usize) -> Vec<Source> {
+        let mut out = Vec::with_capacity(self.n_regressors(n_inputs));
+        for delay in 1..=self.input {
+            out.extend((0..n_inputs).map(|channel| Source::Input { delay, channel }));
+        }
+        for delay in 1..=self.output.iter().copied().max().unwrap_or(0) {
+            for (channel, &lag) in self.output.iter().enumerate() {
+                if lag >= delay {
+                    out.push(Source::Output { delay, channel });
+                }
+            }
+        }
+        out
+    }
+
     /// Write the regressor for target index `k` from normalised histories: `u_at(i)` and
     /// `y_at(i)` give the rows at sample `i < k`.
     #[inline]
@@ -53,6 +69,13 @@ impl Lags {
     }
 }
 
+/// A regressor: input or output `channel`, `delay` samples back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    Input { delay: usize, channel: usize },
+    Output { delay: usize, channel: usize },
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -68,5 +91,9 @@ mod tests {
         lags.fill(2, |i| &u[i][..], |i| &y[i][..], &mut out);
         // u(k-1), u(k-2), y1(k-1), y2(k-1), y1(k-2)
         assert_eq!(out, [11.0, 10.0, 1.0, 101.0, 0.0]);
+        let src = lags.sources(1);
+        assert_eq!(src.len(), 5);
+        assert_eq!(src[1], Source::Input { delay: 2, channel: 0 });
+        assert_eq!(src[4], Source::Output { delay: 2, channel: 0 });
     }
 }

@@ -1,4 +1,5 @@
 use crate::model::{normalise, NarxModel};
+use crate::regressors::Source;
 use crate::Signal;
 
 /// A linear state-feedback loop closed around the model: `u = sat(-K y_hat + w)`.
@@ -15,6 +16,11 @@ impl NarxModel {
     fn step_normalised(&self, k: usize, un: &Signal, yn: &Signal, x: &mut [f64], a: &mut [f64], out: &mut [f64]) {
         self.lags.fill(k, |i| un.row(i), |i| yn.row(i), x);
         self.network.forward_into(&self.network.weights, x, a, out);
+        if self.increment {
+            for (o, last) in out.iter_mut().zip(yn.row(k - 1)) {
+                *o += last;
+            }
+        }
     }
 
     fn buffers(&self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
@@ -145,5 +151,51 @@ impl NarxModel {
             }
         }
         (y_out, u_out)
+    }
+
+    /// The one-step map's Jacobian `dy(k)/dx(k)` in physical units at the regressor `x`
+    /// (physical, regressor order), `n_outputs x n_regressors` row-major: what a linearisation
+    /// around an operating point (upright at rest: `x = 0`) needs.
+    pub fn regressor_jacobian(&self, x: &[f64]) -> Vec<f64> {
+        let net = &self.network;
+        let (r, s, o) = (net.n_in, net.hidden, net.n_out);
+        assert_eq!(x.len(), r, "one value per regressor");
+        let sources = self.lags.sources(self.n_inputs);
+        let gain = |src: &Source| match *src {
+            Source::Input { channel, .. } => self.input_map.coefficients(channel).0,
+            Source::Output { channel, .. } => self.output_map.coefficients(channel).0,
+        };
+        let xn: Vec<f64> = x
+            .iter()
+            .zip(&sources)
+            .map(|(v, src)| match *src {
+                Source::Input { channel, .. } => self.input_map.apply(channel, *v),
+                Source::Output { channel, .. } => self.output_map.apply(channel, *v),
+            })
+            .collect();
+        let w = net.weights.as_slice();
+        let (off, width) = (net.output_offset(), net.row_width());
+        let d: Vec<f64> = (0..s)
+            .map(|h| {
+                let row = &w[h * (r + 1)..(h + 1) * (r + 1)];
+                let n = row[r] + row[..r].iter().zip(&xn).map(|(a, b)| a * b).sum::<f64>();
+                1.0 - n.tanh().powi(2)
+            })
+            .collect();
+        let mut out = vec![0.0; o * r];
+        for c in 0..o {
+            let base = off + c * width;
+            for (m, src) in sources.iter().enumerate() {
+                let mut v = if net.linear { w[base + s + 1 + m] } else { 0.0 };
+                for h in 0..s {
+                    v += w[base + h] * d[h] * w[h * (r + 1) + m];
+                }
+                if self.increment && *src == (Source::Output { delay: 1, channel: c }) {
+                    v += 1.0;
+                }
+                out[c * r + m] = v * gain(src) / self.output_map.coefficients(c).0;
+            }
+        }
+        out
     }
 }

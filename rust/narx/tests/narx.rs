@@ -1,7 +1,8 @@
 use nalgebra::{DMatrix, DVector};
 use servo_lm::{LeastSquaresProblem, Options, StopReason};
 use servo_narx::{
-    ClosedLoop, Division, Episode, FitOptions, Lags, NarxModel, NarxProblem, Network, Normalization, SampleSet, Signal,
+    ClosedLoop, Division, Episode, FitOptions, Lags, NarxModel, NarxProblem, Network, Normalization, RefineEpisode,
+    RefineOptions, SampleSet, Signal, Structure,
 };
 
 /// A small damped second-order system with a tanh nonlinearity, 1 input, 2 outputs.
@@ -24,10 +25,19 @@ fn toy_episode(t: usize, seed: u64) -> Episode {
     Episode { u: Signal::new(u, 1), y: Signal::new(y, 2) }
 }
 
-fn problem(hidden: usize, scale: Vec<f64>) -> (NarxProblem, DVector<f64>) {
+fn problem_with(hidden: usize, scale: Vec<f64>, linear: bool) -> (NarxProblem, DVector<f64>) {
     let lags = Lags { input: 2, output: vec![2, 1] };
     let r = lags.n_regressors(1);
-    let net = Network::nguyen_widrow(r, hidden, 2, 3);
+    let mut net = Network::nguyen_widrow(r, hidden, 2, 3);
+    if linear {
+        net = net.with_linear_term();
+        let (off, width) = (net.output_offset(), net.row_width());
+        for c in 0..2 {
+            for m in hidden + 1..width {
+                net.weights[off + c * width + m] = 0.3 - 0.1 * m as f64 + 0.2 * c as f64;
+            }
+        }
+    }
     let q = 300;
     let x: Vec<f64> = (0..q * r).map(|i| (((i * 7919) % 2000) as f64 / 1000.0 - 1.0) * 0.8).collect();
     let t: Vec<f64> = (0..q * 2).map(|i| ((i * 104729) % 2000) as f64 / 1000.0 - 1.0).collect();
@@ -45,7 +55,13 @@ fn problem(hidden: usize, scale: Vec<f64>) -> (NarxProblem, DVector<f64>) {
 
 #[test]
 fn analytic_jacobian_matches_finite_differences() {
-    let (mut p, w) = problem(5, vec![1.7, 0.4]);
+    for (hidden, linear) in [(5, false), (5, true), (0, true)] {
+        jacobian_check(hidden, linear);
+    }
+}
+
+fn jacobian_check(hidden: usize, linear: bool) {
+    let (mut p, w) = problem_with(hidden, vec![1.7, 0.4], linear);
     let (mut e, mut j) = (DVector::zeros(0), DMatrix::zeros(0, 0));
     p.block(&w, 1, &mut e, &mut j).unwrap();
     let h = 1e-6;
@@ -64,8 +80,8 @@ fn analytic_jacobian_matches_finite_differences() {
 
 #[test]
 fn structured_normal_equations_equal_the_dense_ones() {
-    for threads in [1, 2] {
-        let (mut p, w) = problem(7, vec![2.5, 0.3]);
+    for (threads, hidden, linear) in [(1, 7, false), (2, 7, false), (2, 7, true), (1, 0, true)] {
+        let (mut p, w) = problem_with(hidden, vec![2.5, 0.3], linear);
         p.threads = threads;
         let n = p.n_params();
         let (mut jj, mut je) = (DMatrix::zeros(n, n), DVector::zeros(n));
@@ -194,4 +210,160 @@ fn bad_inputs_are_named() {
     let short = Episode { u: Signal::new(vec![0.0; 10], 1), y: ep.y.clone() };
     assert!(fit(&[short], FitOptions { lags: lags2, ..FitOptions::default() }).contains("samples"));
     let _ = Normalization::Standard;
+}
+
+#[test]
+fn linear_term_alone_is_least_squares_arx() {
+    let data = [toy_episode(400, 5)];
+    let lags = Lags { input: 1, output: vec![1, 1] };
+    let options = FitOptions {
+        lags: lags.clone(),
+        hidden: 0,
+        structure: Structure::LinearTansig,
+        division: Division::None,
+        train: Options { epochs: 0, ..Options::default() },
+        ..FitOptions::default()
+    };
+    let m = NarxModel::fit(&data, &options, &mut ()).unwrap().model;
+    // Least squares in physical units by the normal equations: y(k) = A [u(k-1), y(k-1)] + b.
+    let ep = &data[0];
+    let n = ep.y.rows();
+    let mut x = DMatrix::zeros(n - 1, 4);
+    let mut t = DMatrix::zeros(n - 1, 2);
+    for k in 1..n {
+        x[(k - 1, 0)] = ep.u.row(k - 1)[0];
+        x[(k - 1, 1)] = ep.y.row(k - 1)[0];
+        x[(k - 1, 2)] = ep.y.row(k - 1)[1];
+        x[(k - 1, 3)] = 1.0;
+        t[(k - 1, 0)] = ep.y.row(k)[0];
+        t[(k - 1, 1)] = ep.y.row(k)[1];
+    }
+    let coef = (x.transpose() * &x).cholesky().unwrap().solve(&(x.transpose() * &t));
+    let arx = &x * coef;
+    let pred = m.predict(&ep.u, &ep.y);
+    for k in 0..n - 1 {
+        for c in 0..2 {
+            assert!((pred.row(k)[c] - arx[(k, c)]).abs() < 1e-10, "sample {k} output {c}");
+        }
+    }
+    // Training a linear problem from its optimum cannot improve it: LM stops on min_grad at once.
+    let trained = NarxModel::fit(&data, &FitOptions { train: Options::default(), ..options }, &mut ()).unwrap();
+    assert!(trained.training.history.len() <= 2, "{} epochs", trained.training.history.len());
+}
+
+#[test]
+fn linear_tansig_starts_at_arx_and_improves_on_it() {
+    let data = [toy_episode(600, 1)];
+    let base = FitOptions {
+        lags: Lags { input: 2, output: vec![2, 2] },
+        hidden: 6,
+        structure: Structure::LinearTansig,
+        division: Division::None,
+        ..FitOptions::default()
+    };
+    let start = NarxModel::fit(
+        &data,
+        &FitOptions { train: Options { epochs: 0, ..Options::default() }, ..base.clone() },
+        &mut (),
+    )
+    .unwrap();
+    let arx = NarxModel::fit(
+        &data,
+        &FitOptions { hidden: 0, train: Options { epochs: 0, ..Options::default() }, ..base.clone() },
+        &mut (),
+    )
+    .unwrap();
+    let trained =
+        NarxModel::fit(&data, &FitOptions { train: Options { epochs: 50, ..Options::default() }, ..base }, &mut ())
+            .unwrap();
+    let (p0, parx, p1) = (start.training.best_perf, arx.training.best_perf, trained.training.best_perf);
+    assert!((p0 - parx).abs() < 1e-12 * parx, "start {p0} vs ARX {parx}: the tansig part starts silent");
+    assert!(p1 < 0.1 * parx, "trained {p1} vs ARX {parx}: the toy system's tanh is learnt");
+}
+
+#[test]
+fn increment_models_predict_the_same_system() {
+    let data = [toy_episode(600, 1)];
+    let options = FitOptions {
+        lags: Lags { input: 1, output: vec![1, 1] },
+        hidden: 5,
+        structure: Structure::LinearTansig,
+        increment: true,
+        division: Division::None,
+        train: Options { epochs: 60, ..Options::default() },
+        ..FitOptions::default()
+    };
+    let m = NarxModel::fit(&data, &options, &mut ()).unwrap().model;
+    assert!(m.increment);
+    let test = toy_episode(200, 4);
+    let one = m.predict(&test.u, &test.y);
+    let free = m.simulate(&test.u, &test.y);
+    let err = |a: &Signal| (0..a.rows()).map(|k| (a.row(k)[0] - test.y.row(k + 1)[0]).abs()).fold(0.0, f64::max);
+    // Without y(k-1) added back consistently the errors would be of the order of the signal (1).
+    assert!(err(&one) < 0.03 && err(&free) < 0.05, "one-step {} free run {}", err(&one), err(&free));
+    let bad = FitOptions { lags: Lags { input: 1, output: vec![1, 0] }, ..options };
+    assert!(NarxModel::fit(&data, &bad, &mut ()).unwrap_err().0.contains("increment"));
+}
+
+#[test]
+fn refinement_lowers_the_free_run_error() {
+    let data = [toy_episode(800, 1)];
+    let options = FitOptions {
+        lags: Lags { input: 2, output: vec![2, 2] },
+        hidden: 4,
+        seed: 2,
+        structure: Structure::Paper,
+        train: Options { epochs: 8, ..Options::default() },
+        ..FitOptions::default()
+    };
+    let m = NarxModel::fit(&data, &options, &mut ()).unwrap().model;
+    let episodes = [RefineEpisode { u: data[0].u.clone(), y: data[0].y.clone(), control: None }];
+    let ropts =
+        RefineOptions { horizon: 20, train: Options { epochs: 30, ..Options::default() }, ..RefineOptions::default() };
+    let refined = m.refine(&episodes, &ropts, &mut ()).unwrap();
+    let t = &refined.training;
+    assert!(refined.windows[0] > 20 && refined.windows[1] > 3, "{:?}", refined.windows);
+    assert!(t.best_perf < 0.5 * t.history[0].perf, "windowed free-run MSE {} -> {}", t.history[0].perf, t.best_perf);
+    let test = toy_episode(400, 7);
+    let free_err = |model: &NarxModel| {
+        let s = model.k_step(&test.u, &test.y, 20);
+        (0..s.rows()).map(|k| (s.row(k)[0] - test.y.row(k + 21)[0]).powi(2)).sum::<f64>()
+    };
+    assert!(free_err(&refined.model) < free_err(&m), "20-step error on new data falls");
+    let too_long = RefineOptions { horizon: 900, ..ropts };
+    assert!(m.refine(&episodes, &too_long, &mut ()).unwrap_err().0.contains("long enough"));
+}
+
+#[test]
+fn regressor_jacobian_matches_finite_differences() {
+    let data = [toy_episode(400, 1)];
+    for (structure, increment) in [(Structure::Paper, false), (Structure::LinearTansig, true)] {
+        let options = FitOptions {
+            lags: Lags { input: 1, output: vec![1, 1] },
+            hidden: 4,
+            structure,
+            increment,
+            train: Options { epochs: 10, ..Options::default() },
+            ..FitOptions::default()
+        };
+        let m = NarxModel::fit(&data, &options, &mut ()).unwrap().model;
+        let one_step = |x: &[f64]| {
+            let u = Signal::new(vec![x[0], 0.0], 1);
+            let y = Signal::new(vec![x[1], x[2], 0.0, 0.0], 2);
+            m.predict(&u, &y).data
+        };
+        let x0 = [0.3, -0.2, 0.1];
+        let jac = m.regressor_jacobian(&x0);
+        for col in 0..3 {
+            let h = 1e-6;
+            let (mut xp, mut xm) = (x0, x0);
+            xp[col] += h;
+            xm[col] -= h;
+            let (fp, fm) = (one_step(&xp), one_step(&xm));
+            for c in 0..2 {
+                let fd = (fp[c] - fm[c]) / (2.0 * h);
+                assert!((fd - jac[c * 3 + col]).abs() < 1e-6 * fd.abs().max(1.0), "{structure:?} d y{c} / d x{col}");
+            }
+        }
+    }
 }

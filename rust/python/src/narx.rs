@@ -7,7 +7,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use servo_lm::{EpochRecord, Options};
 use servo_narx::{
-    ClosedLoop, Division, Episode, FitOptions, Lags, MapMinMax, NarxModel, Network, Normalization, Signal,
+    ClosedLoop, Division, Episode, FitOptions, Lags, MapMinMax, NarxModel, Network, Normalization, RefineEpisode,
+    RefineOptions, Signal, Structure,
 };
 
 fn signal(a: &PyReadonlyArray2<'_, f64>) -> Signal {
@@ -42,7 +43,7 @@ impl NarxNet {
     /// Runs with the GIL released; `progress(epoch, perf, vperf, mu, gradient, val_fail)` is
     /// called after each epoch (return False to stop); Ctrl-C stops with the best weights so far.
     #[staticmethod]
-    #[pyo3(signature = (episodes, input_lags, output_lags, hidden, seed, division, normalization, ratios, epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time, solver, progress=None, threads=0))]
+    #[pyo3(signature = (episodes, input_lags, output_lags, hidden, seed, division, normalization, ratios, epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time, solver, progress=None, threads=0, structure="paper", increment=false))]
     #[allow(clippy::too_many_arguments)]
     fn fit<'py>(
         py: Python<'py>,
@@ -66,7 +67,10 @@ impl NarxNet {
         solver: &str,
         progress: Option<Py<PyAny>>,
         threads: usize,
+        structure: &str,
+        increment: bool,
     ) -> PyResult<(NarxNet, Bound<'py, PyDict>)> {
+        let structure = parse_structure(structure)?;
         let division = match division {
             "random" => Division::Random,
             "block" => Division::Block,
@@ -77,15 +81,7 @@ impl NarxNet {
                 )))
             }
         };
-        let normalization = match normalization {
-            "none" => Normalization::None,
-            "standard" => Normalization::Standard,
-            other => {
-                return Err(PyValueError::new_err(format!(
-                    "normalization must be \"none\" or \"standard\", got {other:?}"
-                )))
-            }
-        };
+        let normalization = parse_normalization(normalization)?;
         let eps: Vec<Episode> = episodes.iter().map(|(u, y)| Episode { u: signal(u), y: signal(y) }).collect();
         let options = FitOptions {
             lags: Lags { input: input_lags, output: output_lags },
@@ -94,62 +90,14 @@ impl NarxNet {
             division,
             ratios,
             normalization,
-            train: Options {
-                epochs,
-                goal,
-                max_fail,
-                min_grad,
-                mu,
-                mu_dec,
-                mu_inc,
-                mu_max,
-                time_s: time,
-                solver: parse_solver(solver)?,
-            },
+            structure,
+            increment,
+            train: train_options(epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time, solver)?,
             threads: if threads == 0 { FitOptions::default().threads } else { threads },
         };
-        let mut interrupted = false;
-        let mut callback_error: Option<PyErr> = None;
-        let result = py.detach(|| {
-            let mut observer = |rec: &EpochRecord| -> bool {
-                Python::attach(|py| {
-                    if let Err(e) = py.check_signals() {
-                        if e.is_instance_of::<PyKeyboardInterrupt>(py) {
-                            interrupted = true;
-                        } else {
-                            callback_error = Some(e);
-                        }
-                        return false;
-                    }
-                    let Some(cb) = &progress else { return true };
-                    match cb.call1(py, (rec.epoch, rec.perf, rec.vperf, rec.mu, rec.gradient, rec.val_fail)) {
-                        Ok(r) => !matches!(r.extract::<bool>(py), Ok(false)),
-                        Err(e) => {
-                            if e.is_instance_of::<PyKeyboardInterrupt>(py) {
-                                interrupted = true;
-                            } else {
-                                callback_error = Some(e);
-                            }
-                            false
-                        }
-                    }
-                })
-            };
-            NarxModel::fit(&eps, &options, &mut observer)
-        });
-        if let Some(e) = callback_error {
-            return Err(e);
-        }
+        let (result, interrupted) = run_observed(py, progress, |observer| NarxModel::fit(&eps, &options, observer))?;
         let fitted = result.map_err(|e| PyValueError::new_err(e.0))?;
-        let t = &fitted.training;
-        let info = PyDict::new(py);
-        info.set_item("stop_reason", t.stop_reason.code())?;
-        info.set_item("message", t.stop_reason.to_string())?;
-        info.set_item("interrupted", interrupted)?;
-        info.set_item("best_epoch", t.best_epoch)?;
-        info.set_item("best_perf", t.best_perf)?;
-        info.set_item("best_vperf", t.best_vperf)?;
-        info.set_item("history", history_dict(py, &t.history)?)?;
+        let info = training_dict(py, &fitted.training, interrupted)?;
         info.set_item("counts", fitted.counts.to_vec())?;
         info.set_item(
             "validation_indices",
@@ -162,9 +110,90 @@ impl NarxNet {
         Ok((NarxNet { model: fitted.model }, info))
     }
 
+    /// Refine by trainlm on the windowed free-run error (see `servo_narx::refine`). `episodes`:
+    /// `[(u, y, control), ...]` with `control` None (open loop) or `(gain (n_u, n_y), max_input,
+    /// w (T, n_u))`. Returns `(refined net, training dict)`; progress and Ctrl-C as in `fit`.
+    #[pyo3(signature = (episodes, horizon, stride, validation_fraction, seed, normalization, epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time, solver, progress=None, threads=0))]
+    #[allow(clippy::too_many_arguments)]
+    fn refine<'py>(
+        &self,
+        py: Python<'py>,
+        episodes: Vec<(
+            PyReadonlyArray2<'py, f64>,
+            PyReadonlyArray2<'py, f64>,
+            Option<(PyReadonlyArray2<'py, f64>, f64, PyReadonlyArray2<'py, f64>)>,
+        )>,
+        horizon: usize,
+        stride: usize,
+        validation_fraction: f64,
+        seed: u64,
+        normalization: &str,
+        epochs: usize,
+        goal: f64,
+        max_fail: usize,
+        min_grad: f64,
+        mu: f64,
+        mu_dec: f64,
+        mu_inc: f64,
+        mu_max: f64,
+        time: f64,
+        solver: &str,
+        progress: Option<Py<PyAny>>,
+        threads: usize,
+    ) -> PyResult<(NarxNet, Bound<'py, PyDict>)> {
+        let m = &self.model;
+        let mut eps = Vec::with_capacity(episodes.len());
+        for (i, (u, y, control)) in episodes.iter().enumerate() {
+            check_cols(&format!("episode {i}: u"), u, m.n_inputs)?;
+            check_cols(&format!("episode {i}: y"), y, m.n_outputs)?;
+            let control = match control {
+                None => None,
+                Some((gain, max_input, w)) => {
+                    if gain.shape() != [m.n_inputs, m.n_outputs] {
+                        return Err(PyValueError::new_err(format!(
+                            "episode {i}: gain must have shape ({}, {}), got {:?}",
+                            m.n_inputs,
+                            m.n_outputs,
+                            gain.shape()
+                        )));
+                    }
+                    check_cols(&format!("episode {i}: w"), w, m.n_inputs)?;
+                    let gain = gain.as_array().iter().copied().collect();
+                    Some((ClosedLoop { gain, max_input: *max_input }, signal(w)))
+                }
+            };
+            eps.push(RefineEpisode { u: signal(u), y: signal(y), control });
+        }
+        let options = RefineOptions {
+            horizon,
+            stride,
+            validation_fraction,
+            seed,
+            normalization: parse_normalization(normalization)?,
+            train: train_options(epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time, solver)?,
+            threads: if threads == 0 { RefineOptions::default().threads } else { threads },
+        };
+        let (result, interrupted) = run_observed(py, progress, |observer| m.refine(&eps, &options, observer))?;
+        let refined = result.map_err(|e| PyValueError::new_err(e.0))?;
+        let info = training_dict(py, &refined.training, interrupted)?;
+        info.set_item("windows", refined.windows.to_vec())?;
+        Ok((NarxNet { model: refined.model }, info))
+    }
+
+    /// `dy(k)/dx(k)` of the one-step map in physical units at the regressor `x` (physical,
+    /// regressor order): an `(n_outputs, n_regressors)` array.
+    fn regressor_jacobian<'py>(&self, py: Python<'py>, x: Vec<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let r = self.model.network.n_in;
+        if x.len() != r || x.iter().any(|v| !v.is_finite()) {
+            return Err(PyValueError::new_err(format!("x must be {r} finite numbers (one per regressor)")));
+        }
+        let jac = self.model.regressor_jacobian(&x);
+        Ok(to_py(py, Signal::new(jac, r)))
+    }
+
     /// Rebuild from the parts `state()` returns; raises ValueError naming any inconsistency.
     #[staticmethod]
-    #[pyo3(signature = (input_lags, output_lags, n_inputs, hidden, weights, input_min, input_max, output_min, output_max))]
+    #[pyo3(signature = (input_lags, output_lags, n_inputs, hidden, weights, input_min, input_max, output_min, output_max, linear=false, increment=false))]
     #[allow(clippy::too_many_arguments)]
     fn from_parts(
         input_lags: usize,
@@ -176,6 +205,8 @@ impl NarxNet {
         input_max: Vec<f64>,
         output_min: Vec<f64>,
         output_max: Vec<f64>,
+        linear: bool,
+        increment: bool,
     ) -> PyResult<NarxNet> {
         let lags = Lags { input: input_lags, output: output_lags };
         let n_outputs = lags.output.len();
@@ -185,8 +216,9 @@ impl NarxNet {
             n_outputs,
             input_map: MapMinMax { xmin: input_min, xmax: input_max },
             output_map: MapMinMax { xmin: output_min, xmax: output_max },
-            network: Network { n_in: lags.n_regressors(n_inputs), hidden, n_out: n_outputs, weights },
+            network: Network { n_in: lags.n_regressors(n_inputs), hidden, n_out: n_outputs, linear, weights },
             lags,
+            increment,
         };
         model.validate().map_err(|e| PyValueError::new_err(e.0))?;
         Ok(NarxNet { model })
@@ -205,6 +237,8 @@ impl NarxNet {
         d.set_item("input_max", m.input_map.xmax.clone())?;
         d.set_item("output_min", m.output_map.xmin.clone())?;
         d.set_item("output_max", m.output_map.xmax.clone())?;
+        d.set_item("linear", m.network.linear)?;
+        d.set_item("increment", m.increment)?;
         Ok(d)
     }
 
@@ -302,6 +336,18 @@ impl NarxNet {
         self.model.network.hidden
     }
 
+    /// The network has a linear term in parallel with the tansig layer.
+    #[getter]
+    fn linear(&self) -> bool {
+        self.model.network.linear
+    }
+
+    /// The network predicts the increment `y(k) - y(k-1)`.
+    #[getter]
+    fn increment(&self) -> bool {
+        self.model.increment
+    }
+
     #[getter]
     fn input_lags(&self) -> usize {
         self.model.lags.input
@@ -344,5 +390,105 @@ pub fn _narx_from_state(state: &Bound<'_, PyDict>) -> PyResult<NarxNet> {
         get("input_max")?.extract()?,
         get("output_min")?.extract()?,
         get("output_max")?.extract()?,
+        state.get_item("linear")?.map_or(Ok(false), |v| v.extract())?,
+        state.get_item("increment")?.map_or(Ok(false), |v| v.extract())?,
     )
+}
+
+fn parse_structure(structure: &str) -> PyResult<Structure> {
+    match structure {
+        "paper" => Ok(Structure::Paper),
+        "linear+tansig" => Ok(Structure::LinearTansig),
+        other => Err(PyValueError::new_err(format!("structure must be \"paper\" or \"linear+tansig\", got {other:?}"))),
+    }
+}
+
+fn parse_normalization(normalization: &str) -> PyResult<Normalization> {
+    match normalization {
+        "none" => Ok(Normalization::None),
+        "standard" => Ok(Normalization::Standard),
+        other => Err(PyValueError::new_err(format!("normalization must be \"none\" or \"standard\", got {other:?}"))),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn train_options(
+    epochs: usize,
+    goal: f64,
+    max_fail: usize,
+    min_grad: f64,
+    mu: f64,
+    mu_dec: f64,
+    mu_inc: f64,
+    mu_max: f64,
+    time: f64,
+    solver: &str,
+) -> PyResult<Options> {
+    Ok(Options {
+        epochs,
+        goal,
+        max_fail,
+        min_grad,
+        mu,
+        mu_dec,
+        mu_inc,
+        mu_max,
+        time_s: time,
+        solver: parse_solver(solver)?,
+    })
+}
+
+/// Run `work` with the GIL released, re-attaching after each epoch to check for Ctrl-C and call
+/// `progress`. Returns the result and whether Ctrl-C (or a KeyboardInterrupt from the callback)
+/// stopped it; any other exception from the callback is returned as the error.
+fn run_observed<T: Send>(
+    py: Python<'_>,
+    progress: Option<Py<PyAny>>,
+    work: impl FnOnce(&mut dyn servo_lm::Observer) -> T + Send,
+) -> PyResult<(T, bool)> {
+    let mut interrupted = false;
+    let mut callback_error: Option<PyErr> = None;
+    let result = py.detach(|| {
+        let mut observer = |rec: &EpochRecord| -> bool {
+            Python::attach(|py| {
+                if let Err(e) = py.check_signals() {
+                    if e.is_instance_of::<PyKeyboardInterrupt>(py) {
+                        interrupted = true;
+                    } else {
+                        callback_error = Some(e);
+                    }
+                    return false;
+                }
+                let Some(cb) = &progress else { return true };
+                match cb.call1(py, (rec.epoch, rec.perf, rec.vperf, rec.mu, rec.gradient, rec.val_fail)) {
+                    Ok(r) => !matches!(r.extract::<bool>(py), Ok(false)),
+                    Err(e) => {
+                        if e.is_instance_of::<PyKeyboardInterrupt>(py) {
+                            interrupted = true;
+                        } else {
+                            callback_error = Some(e);
+                        }
+                        false
+                    }
+                }
+            })
+        };
+        work(&mut observer)
+    });
+    match callback_error {
+        Some(e) => Err(e),
+        None => Ok((result, interrupted)),
+    }
+}
+
+fn training_dict<'py>(py: Python<'py>, t: &servo_lm::Training, interrupted: bool) -> PyResult<Bound<'py, PyDict>> {
+    let info = PyDict::new(py);
+    info.set_item("stop_reason", t.stop_reason.code())?;
+    info.set_item("message", t.stop_reason.to_string())?;
+    info.set_item("interrupted", interrupted)?;
+    info.set_item("best_epoch", t.best_epoch)?;
+    info.set_item("best_perf", t.best_perf)?;
+    info.set_item("best_vperf", t.best_vperf)?;
+    info.set_item("history", history_dict(py, &t.history)?)?;
+    Ok(info)
 }
