@@ -12,7 +12,8 @@ from . import metrics
 from .collection import collect
 from .dataset import FORMAT_VERSION, Dataset, DatasetFormatError, FallWarning
 from .lm import LeastSquaresResult, least_squares
-from .narx import ModelFormatError, NarxModel
+from . import stability
+from .narx import ModelFormatError, NarxModel, RedundantRegressorWarning
 
 __all__ = [
     "FORMAT_VERSION",
@@ -22,7 +23,9 @@ __all__ = [
     "LeastSquaresResult",
     "ModelFormatError",
     "NarxModel",
+    "RedundantRegressorWarning",
     "collect",
     "least_squares",
     "metrics",
+    "stability",
 ]
