@@ -1,6 +1,6 @@
 //! One hour of simulated closed-loop data (360,000 samples at 0.01 s), bare Rust.
 //! Run: `cargo bench -p servo-collect`.
-use servo_collect::{collect, CollectConfig};
+use servo_collect::{collect, CollectConfig, Sensor};
 use servo_plant::{Params, Plant};
 
 fn main() {
@@ -21,6 +21,7 @@ fn one_hour() -> usize {
         theta_limit: f64::INFINITY,
         episodes: 1,
         initial_state: [0.0; 4],
+        sensor: Sensor::NONE,
         seed: 0,
     };
     collect(Plant::new(Params::PAPER).unwrap(), &config).unwrap().u.len()
