@@ -60,6 +60,8 @@ def collect(
     episodes: int,
     initial_state: Sequence[float],
     seed: int,
+    measurement_noise_std: Sequence[float] = ...,
+    quantization: Sequence[float] = ...,
 ) -> dict[str, Any]: ...
 
 @final

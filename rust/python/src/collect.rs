@@ -3,12 +3,15 @@ use numpy::{ndarray::Array2, IntoPyArray, PyArray1};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
-use servo_collect::{CollectConfig, FallReason};
+use servo_collect::{CollectConfig, FallReason, Sensor};
 
 /// Closed-loop collection, run with the GIL released. Returns a dict of fresh arrays:
-/// `u` (T, 1) [V], `y` (T, 4), `t` (T,) [s], `episode` (T,) int64, and `falls`, a list of dicts.
+/// `u` (T, 1) applied voltage [V], `w` (T, 1) excitation [V], `y` (T, 4) measured state,
+/// `t` (T,) [s], `episode` (T,) int64, and `falls`, a list of dicts.
+/// `measurement_noise_std` [m, m/s, rad, rad/s] and `quantization` (same units, 0 = none) describe
+/// the sensor; the defaults are a perfect one.
 #[pyfunction]
-#[pyo3(signature = (params, duration_s, dt, substeps, noise_std, noise_hold_s, gain, max_voltage, x_limit, theta_limit, episodes, initial_state, seed))]
+#[pyo3(signature = (params, duration_s, dt, substeps, noise_std, noise_hold_s, gain, max_voltage, x_limit, theta_limit, episodes, initial_state, seed, measurement_noise_std=[0.0; 4], quantization=[0.0; 4]))]
 #[allow(clippy::too_many_arguments)]
 pub fn collect<'py>(
     py: Python<'py>,
@@ -25,6 +28,8 @@ pub fn collect<'py>(
     episodes: u32,
     initial_state: [f64; 4],
     seed: u64,
+    measurement_noise_std: [f64; 4],
+    quantization: [f64; 4],
 ) -> PyResult<Bound<'py, PyDict>> {
     let plant = plant_from(params)?;
     let noise_hold_steps = servo_excitation::hold_steps(noise_hold_s, dt).ok_or_else(|| {
@@ -42,6 +47,7 @@ pub fn collect<'py>(
         theta_limit,
         episodes,
         initial_state,
+        sensor: Sensor { noise_std: measurement_noise_std, quantization },
         seed,
     };
     let data = py.detach(|| servo_collect::collect(plant, &config)).map_err(errors::env)?;
@@ -49,6 +55,7 @@ pub fn collect<'py>(
     let n = data.u.len();
     let out = PyDict::new(py);
     out.set_item("u", Array2::from_shape_vec((n, 1), data.u).expect("n x 1").into_pyarray(py))?;
+    out.set_item("w", Array2::from_shape_vec((n, 1), data.w).expect("n x 1").into_pyarray(py))?;
     let flat: Vec<f64> = data.y.iter().flatten().copied().collect();
     out.set_item("y", Array2::from_shape_vec((n, 4), flat).expect("n x 4").into_pyarray(py))?;
     out.set_item("t", PyArray1::from_vec(py, data.t))?;
