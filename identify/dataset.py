@@ -2,7 +2,10 @@
 
 A :class:`Dataset` holds ``u`` (T, n_u) inputs and ``y`` (T, n_y) outputs sampled every ``dt``
 seconds, with per-sample episode indices. For the pendulum ``u`` is the applied voltage [V] and
-``y`` the state ``[x m, x_dot m/s, theta rad, theta_dot rad/s]``; logged data from any rig fits.
+``y`` the (measured) state ``[x m, x_dot m/s, theta rad, theta_dot rad/s]``; logged data from any
+rig fits. A simulated collection also carries ``w`` (T, n_u), the excitation [V] added to the
+LSVF's voltage before the amplifier's saturation (``u = sat(w - K y)``); it is ``None`` where it
+is unknown (logged rig data).
 
 Alignment: ``u[k]`` is held over the k-th sample period, which starts at ``y[k]``; so ``y[k+1]``
 follows from ``y[k]`` and ``u[k]`` within an episode.
@@ -10,6 +13,8 @@ follows from ``y[k]`` and ``u[k]`` within an episode.
 File format (``.npz``, format version 1): arrays ``u``, ``y``, ``t``, ``episode`` (int64), the
 scalars ``dt`` and ``format_version``, the string ``format`` = ``"servo-pendulum-dataset"``, and
 ``metadata``: a JSON string (preset, parameters, gain, noise settings, seed, falls, ...).
+Optional: the array ``w``, present only when the dataset has one (files without it, including
+those written before it existed, load with ``w = None``).
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass, field
-from typing import Any, Iterator
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 
@@ -57,6 +62,8 @@ class Dataset:
     t: np.ndarray | None = None
     episode: np.ndarray | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
+    #: Excitation [V] (T, n_u) added to the LSVF's voltage before saturation; ``None`` if unknown.
+    w: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.u = _as_2d("u", self.u)
@@ -64,6 +71,10 @@ class Dataset:
         n = len(self.u)
         if len(self.y) != n:
             raise ValueError(f"u and y must have the same number of samples, got {len(self.u)} and {len(self.y)}")
+        if self.w is not None:
+            self.w = _as_2d("w", self.w)
+            if self.w.shape != self.u.shape:
+                raise ValueError(f"w (the excitation) must have the shape of u {self.u.shape}, got {self.w.shape}")
         if n == 0:
             raise ValueError("a dataset needs at least one sample")
         self.dt = float(self.dt)
@@ -98,9 +109,83 @@ class Dataset:
         return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
 
     def episodes(self) -> Iterator["Dataset"]:
-        """Each episode as a dataset of its own (copies)."""
-        for s in self._slices():
-            yield Dataset(self.u[s], self.y[s], self.dt, self.t[s], self.episode[s], self.metadata)
+        """Each episode as a dataset of its own (copies, with ``w`` when known).
+
+        Where the gain varies by episode (``metadata["episode_gains"]``), each episode's metadata
+        carries its own row as ``"gain"`` and as a one-row ``"episode_gains"``.
+        """
+        gains = self.episode_gains()
+        per_episode = "episode_gains" in self.metadata and gains is not None
+        for i, s in enumerate(self._slices()):
+            metadata = self.metadata
+            if per_episode:
+                metadata = {**self.metadata, "gain": gains[i].tolist(), "episode_gains": [gains[i].tolist()]}
+            w = None if self.w is None else self.w[s]
+            yield Dataset(self.u[s], self.y[s], self.dt, self.t[s], self.episode[s], metadata, w)
+
+    def episode_gains(self) -> np.ndarray | None:
+        """The LSVF gain used in each episode, (n_episodes, 4) [V/m, V s/m, V/rad, V s/rad].
+
+        Row ``i`` belongs to the ``i``-th episode in storage order. Read from
+        ``metadata["episode_gains"]`` (a mixture of gains, e.g. :meth:`concatenate`) or else the
+        single ``metadata["gain"]``; ``None`` when the metadata has neither (logged rig data).
+        """
+        rows = self.metadata.get("episode_gains")
+        if rows is not None:
+            gains = np.array(rows, dtype=np.float64)
+            if gains.ndim != 2 or gains.shape[0] != self.n_episodes:
+                raise ValueError(
+                    f'metadata["episode_gains"] must have one row per episode ({self.n_episodes}), '
+                    f"got shape {gains.shape}"
+                )
+            return gains
+        gain = self.metadata.get("gain")
+        if gain is None:
+            return None
+        return np.tile(np.asarray(gain, dtype=np.float64), (self.n_episodes, 1))
+
+    @classmethod
+    def concatenate(cls, datasets: Sequence["Dataset"]) -> "Dataset":
+        """One dataset from several, episode boundaries kept.
+
+        Episodes are renumbered ``0, 1, ...`` in order (an episode never runs across parts);
+        ``dt`` [s] and the numbers of inputs and outputs must match. ``w`` is kept only if every
+        part has it. The metadata is ``{"source": "concatenate", "parts": [each part's
+        metadata], "episode_gains": [one row per episode, or None if any part's gain is
+        unknown]}``.
+        """
+        parts = list(datasets)
+        if not parts:
+            raise ValueError("concatenate needs at least one dataset")
+        first = parts[0]
+        for i, d in enumerate(parts):
+            if not isinstance(d, Dataset):
+                raise TypeError(f"part {i} is a {type(d).__name__}, not a Dataset")
+            if d.dt != first.dt:
+                raise ValueError(f"all parts must share dt: part 0 has dt={first.dt} s, part {i} has dt={d.dt} s")
+            if d.u.shape[1] != first.u.shape[1] or d.y.shape[1] != first.y.shape[1]:
+                raise ValueError(
+                    f"all parts must have the same numbers of inputs and outputs: part 0 has "
+                    f"u {first.u.shape[1]}, y {first.y.shape[1]}; part {i} has u {d.u.shape[1]}, y {d.y.shape[1]}"
+                )
+        episodes, offset = [], 0
+        for d in parts:
+            _, rank = np.unique(d.episode, return_inverse=True)  # 0..n-1 in storage order
+            episodes.append(rank.astype(np.int64) + offset)
+            offset += d.n_episodes
+        gains = [d.episode_gains() for d in parts]
+        episode_gains = None if any(g is None for g in gains) else np.vstack(gains).tolist()
+        w = None if any(d.w is None for d in parts) else np.vstack([d.w for d in parts])
+        metadata = {"source": "concatenate", "parts": [d.metadata for d in parts], "episode_gains": episode_gains}
+        return cls(
+            np.vstack([d.u for d in parts]),
+            np.vstack([d.y for d in parts]),
+            first.dt,
+            np.concatenate([d.t for d in parts]),
+            np.concatenate(episodes),
+            metadata,
+            w,
+        )
 
     def __repr__(self) -> str:
         return (
@@ -112,6 +197,7 @@ class Dataset:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the dataset as ``.npz`` (see the module docstring for the format)."""
+        optional = {} if self.w is None else {"w": self.w}
         with open(path, "wb") as f:
             np.savez(
                 f,
@@ -123,6 +209,7 @@ class Dataset:
                 episode=self.episode,
                 dt=np.array(self.dt),
                 metadata=np.array(json.dumps(self.metadata)),
+                **optional,
             )
 
     @classmethod
@@ -141,6 +228,8 @@ class Dataset:
         except ValueError as e:
             raise DatasetFormatError(f"{path}: dataset metadata is not valid JSON: {e}") from e
         try:
-            return cls(fields["u"], fields["y"], float(fields["dt"]), fields["t"], fields["episode"], metadata)
+            return cls(
+                fields["u"], fields["y"], float(fields["dt"]), fields["t"], fields["episode"], metadata, fields.get("w")
+            )
         except ValueError as e:
             raise DatasetFormatError(f"{path}: dataset content is invalid: {e}") from e

@@ -8,7 +8,14 @@ import pytest
 
 from servo_pendulum import _native
 from servo_pendulum.envs import lsvf_gain, resolve_params
-from servo_pendulum.identify import FORMAT_VERSION, Dataset, DatasetFormatError, FallWarning, collect
+from servo_pendulum.identify import (
+    FORMAT_VERSION,
+    IP02_ENCODER_QUANTIZATION,
+    Dataset,
+    DatasetFormatError,
+    FallWarning,
+    collect,
+)
 
 
 def test_shapes_metadata_and_alignment():
@@ -158,4 +165,206 @@ def test_dataset_from_logged_data_is_validated():
         Dataset(np.zeros((5, 1, 1)), np.zeros(5), 0.1)
     with pytest.raises(ValueError, match="non-decreasing"):
         Dataset(np.zeros(3), np.zeros(3), 0.1, episode=[1, 0, 0])
+
+
+
+# Sensor realism --------------------------------------------------------------------------------
+
+
+def true_states(data: Dataset, preset: str = "paper") -> np.ndarray:
+    """The true states behind a collection: each episode replayed from its initial state with the
+    applied voltages through the env core (no limits, no controller)."""
+    core = _native.EnvCore(resolve_params(preset), x_limit=np.inf, theta_limit=np.inf, max_voltage=np.inf)
+    out = np.empty_like(data.y)
+    state0 = data.metadata["initial_state"]
+    for k in range(len(data)):
+        if k == 0 or data.episode[k] != data.episode[k - 1]:
+            core.reset(state0)
+        out[k] = core.state
+        core.step(float(data.u[k, 0]))
+    return out
+
+
+def lsvf_voltage(gain, y: np.ndarray) -> np.ndarray:
+    """The LSVF's voltage with the Rust core's arithmetic (same order of operations)."""
+    k = np.asarray(gain, dtype=np.float64)
+    return -(k[0] * y[:, 0] + k[1] * y[:, 1] + k[2] * y[:, 2] + k[3] * y[:, 3])
+
+
+def test_measurement_noise_has_the_std_given():
+    std = [1e-3, 2e-3, 5e-4, 4e-3]  # [m, m/s, rad, rad/s]
+    data = collect(100.0, measurement_noise=std, seed=3)
+    assert data.metadata["measurement_noise"] == std and data.metadata["quantization"] == [0.0] * 4
+    error = data.y - true_states(data)
+    np.testing.assert_allclose(error.std(axis=0), std, rtol=0.03)
+    assert np.all(np.abs(error.mean(axis=0)) < 0.05 * np.asarray(std))
+    for i in range(4):  # white, and independent between states
+        assert abs(np.corrcoef(error[1:, i], error[:-1, i])[0, 1]) < 0.03
+    assert abs(np.corrcoef(error[:, 0], error[:, 2])[0, 1]) < 0.03
+    # One number means the same std on all four states.
+    scalar = collect(1.0, measurement_noise=2e-3)
+    assert scalar.metadata["measurement_noise"] == [2e-3] * 4
+    assert np.abs(scalar.y - true_states(scalar)).max() > 1e-3
+
+
+def test_quantised_states_are_multiples_of_the_step():
+    q = np.asarray(IP02_ENCODER_QUANTIZATION)
+    assert q[0] == 22.75e-6 and q[2] == pytest.approx(2 * np.pi / 4096) and q[1] == q[3] == 0.0
+    data = collect(10.0, quantization=IP02_ENCODER_QUANTIZATION, seed=2)
+    truth = true_states(data)
+    for i in (0, 2):
+        counts = data.y[:, i] / q[i]
+        np.testing.assert_allclose(counts, np.round(counts), rtol=0, atol=1e-6)
+        assert np.all(np.abs(data.y[:, i] - truth[:, i]) <= 0.5 * q[i] * (1 + 1e-9))
+        assert len(np.unique(np.round(counts))) > 10, "the state spans many counts"
+    np.testing.assert_array_equal(data.y[:, [1, 3]], truth[:, [1, 3]])  # step 0: not quantised
+    assert not np.array_equal(data.y[:, 2], truth[:, 2])
+    # Noise then quantisation: still on the grid.
+    both = collect(2.0, measurement_noise=[1e-4, 0, 1e-3, 0], quantization=[1e-4, 0, 1e-3, 0])
+    for i, step in ((0, 1e-4), (2, 1e-3)):
+        np.testing.assert_allclose(both.y[:, i] / step, np.round(both.y[:, i] / step), rtol=0, atol=1e-6)
+
+
+def test_the_lsvf_acts_on_the_measured_state():
+    sensor = dict(measurement_noise=[2e-3, 1e-2, 2e-3, 1e-2], quantization=[1e-4, 0.0, 1e-3, 0.0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FallWarning)
+        noisy = collect(10.0, noise_std=15.0, episodes=2, seed=4, **sensor)
+        clean = collect(10.0, noise_std=15.0, episodes=2, seed=4)
+    k = noisy.metadata["gain"]
+    # u = sat(w - K y_meas), exactly, saturated samples included.
+    np.testing.assert_array_equal(noisy.u[:, 0], np.clip(noisy.w[:, 0] + lsvf_voltage(k, noisy.y), -24, 24))
+    saturated = np.abs(noisy.u[:, 0]) == 24.0
+    assert saturated.sum() > 20
+    # Unsaturated, w = u + K y_meas to rounding; saturated, u + K y is not the excitation.
+    np.testing.assert_allclose(noisy.w[~saturated, 0], noisy.u[~saturated, 0] + noisy.y[~saturated] @ k, atol=1e-9)
+    assert np.abs(noisy.w[saturated, 0] - (noisy.u[saturated, 0] + noisy.y[saturated] @ k)).min() > 0
+    # The LSVF did not see the true state: u differs from sat(w - K s_true).
+    truth = true_states(noisy)
+    assert np.abs(noisy.u[:, 0] - np.clip(noisy.w[:, 0] + lsvf_voltage(k, truth), -24, 24)).max() > 1.0
+    # The sensor's noise is a stream of its own: same excitation as the clean run, different data.
+    n = min(len(next(noisy.episodes())), len(next(clean.episodes())))
+    np.testing.assert_array_equal(noisy.w[:n], clean.w[:n])
+    assert not np.array_equal(noisy.y[1:n], clean.y[1:n]) and not np.array_equal(noisy.u[:n], clean.u[:n])
+    assert noisy.w.std() == pytest.approx(15.0, rel=0.1)
+
+
+def test_without_a_sensor_the_data_are_the_env_controllers():
+    """No sensor: bit for bit an env with the LSVF as its inner loop, stepped with the excitation."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FallWarning)
+        data = collect(5.0, noise_std=20.0, episodes=3, seed=0)
+    assert data.metadata["falls"], "the comparison covers falls"
+    assert np.sum(np.abs(data.u) == 24.0) > 20, "and saturation"
+    k = data.metadata["gain"]
+    core = _native.EnvCore(resolve_params("paper"), gain=k)
+    for ep in data.episodes():
+        core.reset(list(ep.y[0]))
+        for j in range(len(ep)):
+            np.testing.assert_array_equal(core.state, ep.y[j])
+            _, _, terminated, _, info = core.step(float(ep.w[j, 0]))
+            assert info["voltage"] == ep.u[j, 0]
+        assert terminated == (len(ep) < 500)
+
+
+def test_bad_sensor_arguments_name_the_state_and_unit():
+    for kwargs, match in [
+        ({"measurement_noise": -1.0}, r"measurement_noise of x \[m\]"),
+        ({"measurement_noise": [0, 0, np.nan, 0]}, r"measurement_noise of theta \[rad\]"),
+        ({"measurement_noise": [1e-3, 1e-3]}, "one per state"),
+        ({"quantization": [0, np.inf, 0, 0]}, r"quantization of x_dot \[m/s\]"),
+        ({"quantization": [0, 0, 0, -1e-3]}, r"quantization of theta_dot \[rad/s\]"),
+        ({"quantization": 1e-3}, "4 numbers"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            collect(1.0, **kwargs)
+    # The Rust core checks too, naming field and unit.
+    with pytest.raises(ValueError, match=r"noise_std of theta \(rad\)"):
+        _native.collect(
+            resolve_params("paper"), 1.0, 0.01, 2, 1.0, 0.01, list(lsvf_gain()), 24.0, 0.5, 0.21, 1, [0.0] * 4, 0,
+            [0.0, 0.0, -1.0, 0.0],
+        )
+
+
+# Dataset: w, concatenate, episode gains -------------------------------------------------------
+
+
+def test_w_round_trips_and_old_files_load_without_it(tmp_path):
+    data = collect(3.0, episodes=2, seed=2, measurement_noise=1e-4)
+    assert data.w.shape == (600, 1)
+    path = tmp_path / "d.npz"
+    data.save(path)
+    back = Dataset.load(path)
+    np.testing.assert_array_equal(back.w, data.w)
+    assert [e.w.shape for e in back.episodes()] == [(300, 1), (300, 1)]
+    np.testing.assert_array_equal(next(back.episodes()).w, data.w[:300])
+    # A file written before w existed (or from logged data) has no w array: it loads with w None.
+    with np.load(path) as raw:
+        fields = {k: raw[k] for k in raw.files if k != "w"}
+    old = tmp_path / "old.npz"
+    np.savez(old, **fields)
+    legacy = Dataset.load(old)
+    assert legacy.w is None and all(e.w is None for e in legacy.episodes())
+    np.testing.assert_array_equal(legacy.u, data.u)
+    legacy.save(tmp_path / "again.npz")
+    with np.load(tmp_path / "again.npz") as raw:
+        assert "w" not in raw.files
+    # w is validated like u.
+    with pytest.raises(ValueError, match="shape of u"):
+        Dataset(np.zeros(5), np.zeros((5, 2)), 0.1, w=np.zeros(4))
+    with pytest.raises(ValueError, match=r"w must be finite"):
+        Dataset(np.zeros(5), np.zeros((5, 2)), 0.1, w=[0, 0, np.inf, 0, 0])
+    fields["w"] = np.zeros((3, 1))
+    np.savez(tmp_path / "bad_w.npz", **fields)
+    with pytest.raises(DatasetFormatError, match="shape of u"):
+        Dataset.load(tmp_path / "bad_w.npz")
+
+
+def test_concatenate_renumbers_episodes_and_keeps_boundaries():
+    a = collect(2.0, episodes=2, seed=1)
+    b = collect(1.0, episodes=3, seed=2, gain=2 * lsvf_gain())
+    c = Dataset.concatenate([a, b])
+    assert len(c) == 700 and c.n_episodes == 5
+    np.testing.assert_array_equal(np.unique(c.episode), np.arange(5))
+    assert [len(e) for e in c.episodes()] == [200, 200, 100, 100, 100]
+    np.testing.assert_array_equal(c.u, np.vstack([a.u, b.u]))
+    np.testing.assert_array_equal(c.w, np.vstack([a.w, b.w]))
+    np.testing.assert_array_equal(c.t, np.concatenate([a.t, b.t]))
+    assert c.metadata["source"] == "concatenate" and c.metadata["parts"] == [a.metadata, b.metadata]
+    gains = c.episode_gains()
+    np.testing.assert_array_equal(gains, [a.metadata["gain"]] * 2 + [b.metadata["gain"]] * 3)
+    assert c.metadata["episode_gains"] == gains.tolist()
+    # Each episode carries its own gain.
+    eps = list(c.episodes())
+    np.testing.assert_array_equal(eps[3].metadata["gain"], b.metadata["gain"])
+    np.testing.assert_array_equal(eps[3].episode_gains(), [b.metadata["gain"]])
+    # Episode indices of a part need not start at 0 or be consecutive.
+    sparse = Dataset(np.zeros(4), np.zeros((4, 4)), 0.01, episode=[3, 3, 7, 9])
+    both = Dataset.concatenate([sparse, a])
+    np.testing.assert_array_equal(both.episode[:4], [0, 0, 1, 2])
+    assert both.n_episodes == 5 and both.episode[4] == 3
+    # Concatenating a concatenation nests it.
+    assert Dataset.concatenate([c, a]).n_episodes == 7
+
+
+def test_concatenate_keeps_w_only_if_all_parts_have_it_and_rejects_mismatches():
+    a = collect(1.0, seed=1)
+    logged = Dataset(np.zeros(10), np.zeros((10, 4)), 0.01)
+    mixed = Dataset.concatenate([a, logged])
+    assert mixed.w is None and mixed.episode_gains() is None and mixed.metadata["episode_gains"] is None
+    with pytest.raises(ValueError, match=r"dt.*0\.01 s.*0\.02 s"):
+        Dataset.concatenate([a, collect(1.0, dt=0.02, noise_hold=0.02)])
+    with pytest.raises(ValueError, match="numbers of inputs and outputs"):
+        Dataset.concatenate([a, Dataset(np.zeros(10), np.zeros((10, 2)), 0.01)])
+    with pytest.raises(ValueError, match="at least one"):
+        Dataset.concatenate([])
+
+
+def test_episode_gains():
+    data = collect(1.0, episodes=3)
+    np.testing.assert_array_equal(data.episode_gains(), np.tile(lsvf_gain(), (3, 1)))
+    assert Dataset(np.zeros(3), np.zeros((3, 4)), 0.01).episode_gains() is None
+    bad = Dataset(np.zeros(3), np.zeros((3, 4)), 0.01, metadata={"episode_gains": [[1, 2, 3, 4]] * 2})
+    with pytest.raises(ValueError, match="one row per episode"):
+        bad.episode_gains()
 
