@@ -1,15 +1,16 @@
 """System identification of the servo pendulum.
 
 - ``collect`` runs the paper's identification experiment (LSVF-stabilised plant, band-limited
-  white noise on the voltage, optionally a noisy, quantising sensor) in Rust; :class:`Dataset`
-  holds the result, or any logged rig data, and saves it as ``.npz``.
+  white noise on the voltage, optionally a noisy, quantising sensor) in Rust; ``collect_wide``
+  mixes it with random gains, larger excitation and uncontrolled falls to cover where an RL
+  agent goes; :class:`Dataset` holds the result, or any logged rig data, and saves it as ``.npz``.
 - :class:`NarxModel` is the paper's NARX network trained by trainlm-faithful
   Levenberg-Marquardt; :func:`least_squares` is that LM for any residual function.
 - :mod:`~servo_pendulum.identify.metrics`: MSE, RMSE, fit percent, range-normalised RMSE.
 """
 
 from . import metrics
-from .collection import IP02_ENCODER_QUANTIZATION, collect
+from .collection import IP02_ENCODER_QUANTIZATION, collect, collect_wide
 from .dataset import FORMAT_VERSION, Dataset, DatasetFormatError, FallWarning
 from .lm import LeastSquaresResult, least_squares
 from .narx import ModelFormatError, NarxModel
@@ -24,6 +25,7 @@ __all__ = [
     "ModelFormatError",
     "NarxModel",
     "collect",
+    "collect_wide",
     "least_squares",
     "metrics",
 ]

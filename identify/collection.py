@@ -168,3 +168,252 @@ def collect(
         )
     return Dataset(raw["u"], raw["y"], dt, raw["t"], raw["episode"], metadata, raw["w"])
 
+
+# collect_wide's recipe -----------------------------------------------------------------------
+# Tuned by measurement on the paper preset (docs/collection.md gives the figures and the command).
+
+#: Share of the duration given to the LSVF episodes (parts "nominal" and "random_gain"); the rest
+#: is filled with uncontrolled falls.
+WIDE_CLOSED_LOOP_SHARE = 0.9
+#: Share of the LSVF episodes that use the nominal gain (at least one).
+WIDE_NOMINAL_SHARE = 0.25
+#: Excitation of the nominal episodes [V]: the paper's experiment (white, held one sample).
+WIDE_NOMINAL_NOISE_STD = 5.0
+#: Each gain component is the nominal one times a factor log-uniform in this range.
+WIDE_GAIN_FACTORS = (0.5, 2.0)
+#: A random gain is kept only if every pole of the linearised closed loop has real part below
+#: minus this [1/s].
+WIDE_STABILITY_MARGIN = 0.1
+#: Random-gain episodes with white excitation: std log-uniform in this range [V].
+WIDE_WHITE_NOISE_STD = (5.0, 15.0)
+#: Random-gain episodes with held excitation: std uniform in this range [V], each value held
+#: for a time uniform in WIDE_NOISE_HOLD [s] (rounded to whole sample periods).
+WIDE_HELD_NOISE_STD = (2.0, 6.0)
+WIDE_NOISE_HOLD = (0.05, 0.2)
+#: Uncontrolled falls: |theta0| uniform in this range [rad] (random sign), theta_dot0 uniform in
+#: +-WIDE_FALL_THETA_DOT [rad/s], x0 uniform in +-WIDE_FALL_X [m]; white excitation with std
+#: uniform in WIDE_FALL_NOISE_STD [V] (not scaled by noise_scale: these fall whatever the rig, and
+#: it is what saturates the amplifier on a rig whose LSVF falls before it saturates); each
+#: episode at most WIDE_FALL_MAX_S [s].
+WIDE_FALL_THETA = (0.005, 0.1)
+WIDE_FALL_THETA_DOT = 0.1
+WIDE_FALL_X = 0.1
+WIDE_FALL_NOISE_STD = (0.0, 24.0)
+WIDE_FALL_MAX_S = 3.0
+#: Default ``noise_scale`` per preset (1.0 for any other): the LSVF episodes' excitation is set in
+#: volts for the paper rig; the Quanser IP02 falls at a fifth of it (docs/collection.md).
+WIDE_NOISE_SCALE = {"paper": 1.0, "quanser-ip02": 0.2}
+
+
+def _random_stable_gain(rng: np.random.Generator, nominal: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    lo, hi = np.log(WIDE_GAIN_FACTORS[0]), np.log(WIDE_GAIN_FACTORS[1])
+    for _ in range(1000):
+        gain = nominal * np.exp(rng.uniform(lo, hi, 4))
+        if np.linalg.eigvals(a - b @ gain[None, :]).real.max() < -WIDE_STABILITY_MARGIN:
+            return gain
+    raise ValueError(
+        f"no closed-loop-stable gain within factors {WIDE_GAIN_FACTORS} of the nominal gain {nominal.tolist()} "
+        "in 1000 draws; pass gain= for a nominal gain that stabilises this plant"
+    )
+
+
+def collect_wide(
+    duration_s: float = 120.0,
+    *,
+    preset: str = "paper",
+    episodes: int = 12,
+    seed: int = 0,
+    dt: float = 0.01,
+    substeps: int = 2,
+    gain: Sequence[float] | None = None,
+    noise_scale: float | None = None,
+    max_voltage: float | None = None,
+    x_limit: float | None = None,
+    theta_limit: float = 0.21,
+    measurement_noise: float | Sequence[float] | None = None,
+    quantization: Sequence[float] | None = None,
+    **overrides: float,
+) -> Dataset:
+    """Training data that covers where an RL agent goes: large angles, saturated voltages, falls.
+
+    The paper's data (the nominal LSVF at 5 V) stays within a few hundredths of a radian and
+    never saturates the amplifier; an agent explores up to the termination limit at +-24 V. This
+    collects a seeded mixture, merged with :meth:`Dataset.concatenate` (episode boundaries kept):
+
+    - ``"nominal"``: a quarter of the ``episodes`` LSVF episodes (at least one), the nominal gain
+      (``gain``, default pole placement) at 5 V white excitation: the paper's experiment.
+    - ``"random_gain"``: the other LSVF episodes, each with the nominal gain scaled per component
+      by a factor log-uniform in [0.5, 2], kept only if the linearised closed loop is stable
+      (every pole left of -0.1 1/s); alternately white excitation of 5-15 V std (log-uniform) and
+      held excitation of 2-6 V std held 0.05-0.2 s (low-frequency, large-angle content).
+    - ``"uncontrolled"``: gain zero from a small random initial state (``|theta0|`` 0.005-0.1
+      rad, ``theta_dot0`` within 0.1 rad/s, ``x0`` within 0.1 m, at most 3 s) with 0-24 V std
+      white excitation. These fall to ``theta_limit`` within about half a second; episodes are
+      added until they fill the last 10 % of ``duration_s``.
+
+    On the paper rig the recipe's angles reach the limit (only falls get there: from rest the
+    LSVF recovers at most about 0.06 rad at +-24 V) and a few percent of samples sit at the
+    amplifier limit; docs/collection.md has the measured figures.
+
+    ``duration_s`` [s]: 90 % goes to the ``episodes`` LSVF episodes in equal lengths, 10 % to the
+    falls. Any episode is cut at a fall (intended here: no :class:`FallWarning`);
+    ``metadata["falls"]`` lists them all with their part, so the data can be shorter than
+    ``duration_s``. The LSVF episodes' excitation voltages are tuned for the paper rig;
+    ``noise_scale`` multiplies them; its default is :data:`WIDE_NOISE_SCALE` for the preset (1 on
+    the paper rig, 0.2 on ``"quanser-ip02"``, which falls at a fifth of the paper's voltages).
+    ``measurement_noise``, ``quantization``, ``dt``, ``substeps``, ``max_voltage``, ``x_limit``,
+    ``theta_limit`` and parameter ``overrides`` pass through to :func:`collect`.
+
+    Deterministic from ``seed`` (numpy's default generator draws the recipe). ``metadata`` extends
+    :meth:`Dataset.concatenate`'s (``"parts"``, ``"episode_gains"``) with the settings, each
+    episode's draw (``"episode_settings"``) and ``"coverage"``: max ``|theta|`` over
+    ``theta_limit``, a histogram of that ratio, the fraction of samples at the amplifier limit
+    (overall and per part), and samples per part, in stabilised and in fallen episodes.
+    """
+    duration_s = float(duration_s)
+    if not (np.isfinite(duration_s) and duration_s > 0):
+        raise ValueError(f"duration_s must be a positive number of seconds, got {duration_s}")
+    if int(episodes) != episodes or episodes < 2:
+        raise ValueError(f"episodes must be an integer >= 2 (nominal and random-gain LSVF episodes), got {episodes}")
+    if int(seed) != seed or not (0 <= seed < 2**64):
+        raise ValueError(f"seed must be an integer in [0, 2**64), got {seed}")
+    noise_scale = float(WIDE_NOISE_SCALE.get(preset, 1.0) if noise_scale is None else noise_scale)
+    if not (np.isfinite(noise_scale) and noise_scale >= 0):
+        raise ValueError(f"noise_scale must be a finite non-negative factor, got {noise_scale}")
+    dt = float(dt)
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive number of seconds, got {dt}")
+    episodes = int(episodes)
+    episode_s = duration_s * WIDE_CLOSED_LOOP_SHARE / episodes
+    if episode_s < dt:
+        raise ValueError(f"duration_s ({duration_s} s) over {episodes} episodes leaves less than one sample period each")
+    fall_budget = int(round((duration_s - episode_s * episodes) / dt))  # samples
+
+    design.resolve_params(preset, **overrides)  # an unknown preset or bad parameter fails here, naming it
+    nominal = np.asarray(design.lsvf_gain(preset, **overrides) if gain is None else gain, dtype=np.float64)
+    if nominal.shape != (4,) or not np.all(np.isfinite(nominal)):
+        raise ValueError(f"gain must be 4 finite numbers [V/m, V s/m, V/rad, V s/rad], got {gain!r}")
+    a, b = design.linearize(preset, **overrides)
+    vmax = float(design.PRESETS[preset].max_voltage if max_voltage is None else max_voltage)
+    common = dict(
+        preset=preset,
+        dt=dt,
+        substeps=substeps,
+        max_voltage=vmax,
+        x_limit=x_limit,
+        theta_limit=theta_limit,
+        measurement_noise=measurement_noise,
+        quantization=quantization,
+        **overrides,
+    )
+    rng = np.random.default_rng(int(seed))
+    n_nominal = max(1, int(round(episodes * WIDE_NOMINAL_SHARE)))
+    hold_steps = (int(round(WIDE_NOISE_HOLD[0] / dt)), int(round(WIDE_NOISE_HOLD[1] / dt)))
+
+    parts: list[Dataset] = []
+    settings: list[dict] = []
+
+    def run(part: str, duration: float, **kwargs) -> Dataset:
+        episode_seed = int(rng.integers(0, 2**63))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FallWarning)
+            d = collect(duration, seed=episode_seed, **kwargs, **common)
+        parts.append(d)
+        settings.append(
+            {
+                "part": part,
+                "gain": list(d.metadata["gain"]),
+                "noise_std": d.metadata["noise_std"],
+                "noise_hold": d.metadata["noise_hold"],
+                "initial_state": d.metadata["initial_state"],
+                "seed": episode_seed,
+                "samples": len(d),
+                "fell": bool(d.metadata["falls"]),
+            }
+        )
+        return d
+
+    for i in range(episodes):
+        if i < n_nominal:
+            run("nominal", episode_s, gain=nominal, noise_std=noise_scale * WIDE_NOMINAL_NOISE_STD)
+            continue
+        k = _random_stable_gain(rng, nominal, a, b)
+        if (i - n_nominal) % 2 == 0:
+            lo, hi = np.log(WIDE_WHITE_NOISE_STD[0]), np.log(WIDE_WHITE_NOISE_STD[1])
+            run("random_gain", episode_s, gain=k, noise_std=noise_scale * float(np.exp(rng.uniform(lo, hi))))
+        else:
+            std = noise_scale * float(rng.uniform(*WIDE_HELD_NOISE_STD))
+            hold = int(rng.integers(hold_steps[0], hold_steps[1] + 1)) * dt
+            run("random_gain", episode_s, gain=k, noise_std=std, noise_hold=hold)
+    fallen = 0
+    while fallen < fall_budget:
+        theta0 = float(rng.choice([-1.0, 1.0]) * rng.uniform(*WIDE_FALL_THETA))
+        x0 = float(rng.uniform(-WIDE_FALL_X, WIDE_FALL_X))
+        state0 = [x0, 0.0, theta0, float(rng.uniform(-WIDE_FALL_THETA_DOT, WIDE_FALL_THETA_DOT))]
+        std = float(rng.uniform(*WIDE_FALL_NOISE_STD))
+        d = run("uncontrolled", WIDE_FALL_MAX_S, gain=np.zeros(4), noise_std=std, initial_state=state0)
+        fallen += len(d)
+
+    data = Dataset.concatenate(parts)
+    from servo_pendulum import __version__
+
+    offsets = np.cumsum([0] + [p.n_episodes for p in parts])
+    falls = [
+        {**f, "episode": int(offsets[i] + f["episode"]), "part": settings[i]["part"]}
+        for i, p in enumerate(parts)
+        for f in p.metadata["falls"]
+    ]
+    part_names = ("nominal", "random_gain", "uncontrolled")
+    sample_part = np.concatenate([[s["part"]] * s["samples"] for s in settings])
+    in_fallen = np.concatenate([[s["fell"]] * s["samples"] for s in settings])
+    saturated = np.abs(data.u[:, 0]) >= vmax if np.isfinite(vmax) else np.zeros(len(data), bool)
+    limit = float(theta_limit)
+    theta_ratio = np.abs(data.y[:, 2]) / limit
+    edges = [0.0, 0.1, 0.25, 0.5, 0.75, 0.9]  # counts[i]: edges[i] <= |theta|/limit < edges[i + 1], last bin open
+    coverage = {
+        "max_abs_theta_over_limit": float(theta_ratio.max()),
+        "abs_theta_over_limit_histogram": {
+            "edges": edges,
+            "counts": np.histogram(theta_ratio, [*edges, np.inf])[0].tolist(),
+        },
+        "saturated_fraction": float(saturated.mean()),
+        "samples": len(data),
+        "samples_in_stabilised_episodes": int(np.sum((sample_part != "uncontrolled") & ~in_fallen)),
+        "samples_per_part": {p: int(np.sum(sample_part == p)) for p in part_names},
+        "episodes_per_part": {p: sum(s["part"] == p for s in settings) for p in part_names},
+        "falls_per_part": {p: sum(f["part"] == p for f in falls) for p in part_names},
+        "samples_in_fallen_episodes": int(in_fallen.sum()),
+        "saturated_fraction_per_part": {
+            p: float(saturated[sample_part == p].mean()) if np.any(sample_part == p) else 0.0 for p in part_names
+        },
+    }
+    first = parts[0].metadata
+    data.metadata.update(
+        {
+            "source": "servo_pendulum.identify.collect_wide",
+            "version": __version__,
+            "preset": preset,
+            "params": first["params"],
+            "overrides": first["overrides"],
+            "nominal_gain": nominal.tolist(),
+            "max_voltage": vmax,
+            "x_limit": first["x_limit"],
+            "theta_limit": limit,
+            "duration_s": duration_s,
+            "episodes": episodes,
+            "episode_s": episode_s,
+            "noise_scale": noise_scale,
+            "substeps": int(substeps),
+            "measurement_noise": first["measurement_noise"],
+            "quantization": first["quantization"],
+            "seed": int(seed),
+            "episode_settings": settings,
+            "falls": falls,
+            "coverage": coverage,
+            "input_names": first["input_names"],
+            "input_units": first["input_units"],
+            "output_names": first["output_names"],
+            "output_units": first["output_units"],
+        }
+    )
+    return data

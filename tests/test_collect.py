@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from servo_pendulum import _native
-from servo_pendulum.envs import lsvf_gain, resolve_params
+from servo_pendulum.envs import linearize, lsvf_gain, resolve_params
 from servo_pendulum.identify import (
     FORMAT_VERSION,
     IP02_ENCODER_QUANTIZATION,
@@ -15,6 +15,7 @@ from servo_pendulum.identify import (
     DatasetFormatError,
     FallWarning,
     collect,
+    collect_wide,
 )
 
 
@@ -368,3 +369,111 @@ def test_episode_gains():
     with pytest.raises(ValueError, match="one row per episode"):
         bad.episode_gains()
 
+
+# collect_wide ---------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def wide():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # its falls are intended: no FallWarning
+        return collect_wide(seed=0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_collect_wide_reaches_the_coverage_targets(seed, wide):
+    data = wide if seed == 0 else collect_wide(seed=seed)
+    limit, vmax = 0.21, 24.0
+    theta = np.abs(data.y[:, 2])
+    assert theta.max() >= 0.9 * limit
+    assert np.sum(theta >= 0.5 * limit) >= 100, "more than a grazing touch of the large angles"
+    saturated = np.mean(np.abs(data.u[:, 0]) == vmax)
+    assert 0.02 <= saturated <= 0.12
+    cov = data.metadata["coverage"]
+    assert cov["max_abs_theta_over_limit"] == pytest.approx(theta.max() / limit)
+    assert cov["saturated_fraction"] == pytest.approx(saturated)
+    assert sum(cov["abs_theta_over_limit_histogram"]["counts"]) == len(data) == cov["samples"]
+    # Enough data, most of it from stabilised LSVF episodes.
+    assert len(data) >= 0.85 * 12_000
+    settings = data.metadata["episode_settings"]
+    per_sample = np.concatenate([[s["part"] != "uncontrolled" and not s["fell"]] * s["samples"] for s in settings])
+    assert per_sample.mean() >= 0.75 and cov["samples_in_stabilised_episodes"] == per_sample.sum()
+    parts = cov["samples_per_part"]
+    assert sum(parts.values()) == len(data) and parts["nominal"] == 2700
+    assert 0.08 * 12_000 <= parts["uncontrolled"] <= 0.15 * 12_000
+    assert np.all(np.abs(data.y[:, 0]) <= 0.5) and np.all(theta <= limit)
+
+
+def test_collect_wide_mixture_is_as_documented(wide):
+    meta = wide.metadata
+    settings = meta["episode_settings"]
+    assert len(settings) == wide.n_episodes and meta["source"] == "servo_pendulum.identify.collect_wide"
+    assert [len(e) for e in wide.episodes()] == [s["samples"] for s in settings]
+    gains = wide.episode_gains()
+    np.testing.assert_array_equal(gains, [s["gain"] for s in settings])
+    nominal = lsvf_gain()
+    a, b = linearize()
+    parts = [s["part"] for s in settings]
+    assert parts == sorted(parts, key=["nominal", "random_gain", "uncontrolled"].index)
+    assert parts.count("nominal") == 3 and parts.count("random_gain") == 9 and parts.count("uncontrolled") > 10
+    for s, k in zip(settings, gains):
+        if s["part"] == "nominal":
+            np.testing.assert_allclose(k, nominal)
+            assert s["noise_std"] == 5.0 and s["noise_hold"] == 0.01
+        elif s["part"] == "random_gain":
+            assert np.all((k / nominal >= 0.5) & (k / nominal <= 2.0)) and not np.allclose(k, nominal)
+            assert np.linalg.eigvals(a - b @ k[None, :]).real.max() < -0.1
+            assert 2.0 <= s["noise_std"] <= 15.0 and 0.01 <= s["noise_hold"] <= 0.2
+        else:
+            assert np.all(k == 0) and s["fell"], "uncontrolled episodes all fall (within their 3 s)"
+            assert 0.005 <= abs(s["initial_state"][2]) <= 0.1
+    fall_s = [s["samples"] * 0.01 for s in settings if s["part"] == "uncontrolled"]
+    assert np.median(fall_s) <= 0.6 and max(fall_s) < 2.0, f"uncontrolled: falls within about a second: {fall_s}"
+    held = [s for s in settings if s["part"] == "random_gain" and s["noise_hold"] > 0.01]
+    assert len(held) == 4 and all(0.05 <= s["noise_hold"] <= 0.2 for s in held)
+    # Falls renumbered into the merged dataset, with their part; u = sat(w - K y) in every episode.
+    assert {f["episode"] for f in meta["falls"]} == {i for i, s in enumerate(settings) if s["fell"]}
+    assert all(f["part"] == settings[f["episode"]]["part"] for f in meta["falls"])
+    for ep, k in zip(wide.episodes(), gains):
+        np.testing.assert_array_equal(ep.u[:, 0], np.clip(ep.w[:, 0] + lsvf_voltage(k, ep.y), -24, 24))
+
+
+def test_collect_wide_is_deterministic_and_seeds_differ(wide):
+    again = collect_wide(seed=0)
+    np.testing.assert_array_equal(again.y, wide.y)
+    np.testing.assert_array_equal(again.w, wide.w)
+    assert again.metadata == wide.metadata
+    other = collect_wide(seed=1)
+    n = min(len(other), len(wide))
+    assert not np.array_equal(other.u[:n], wide.u[:n])
+    assert other.metadata["episode_settings"] != wide.metadata["episode_settings"]
+
+
+def test_collect_wide_passes_settings_through(tmp_path):
+    data = collect_wide(30.0, episodes=4, seed=5, measurement_noise=1e-4, quantization=IP02_ENCODER_QUANTIZATION, M=1.2)
+    meta = data.metadata
+    assert meta["measurement_noise"] == [1e-4] * 4 and meta["quantization"] == list(IP02_ENCODER_QUANTIZATION)
+    assert meta["params"]["M"] == 1.2 and meta["overrides"] == {"M": 1.2}
+    assert all(p["params"]["M"] == 1.2 and p["quantization"] == meta["quantization"] for p in meta["parts"])
+    np.testing.assert_allclose(meta["nominal_gain"], lsvf_gain(M=1.2))
+    counts = data.y[:, 2] / IP02_ENCODER_QUANTIZATION[2]
+    np.testing.assert_allclose(counts, np.round(counts), rtol=0, atol=1e-6)
+    assert meta["episode_s"] == pytest.approx(30.0 * 0.9 / 4)
+    ip02 = collect_wide(30.0, episodes=4, preset="quanser-ip02", seed=5)
+    assert ip02.metadata["noise_scale"] == 0.2 and ip02.metadata["params"]["Beq"] == 4.3
+    assert ip02.metadata["episode_settings"][0]["noise_std"] == pytest.approx(1.0)
+    path = tmp_path / "wide.npz"
+    data.save(path)
+    back = Dataset.load(path)
+    np.testing.assert_array_equal(back.w, data.w)
+    np.testing.assert_array_equal(back.episode_gains(), data.episode_gains())
+    for kwargs, match in [
+        ({"episodes": 1}, "episodes"),
+        ({"duration_s": 0.0}, "duration_s"),
+        ({"noise_scale": -1.0}, "noise_scale"),
+        ({"preset": "nope"}, "unknown preset"),
+        ({"measurement_noise": -1.0}, "measurement_noise"),
+        ({"Bogus": 1.0}, "Bogus"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            collect_wide(**kwargs)
