@@ -45,6 +45,59 @@ def test_collect_writes_dataset_and_plot(tmp_path, capsys):
     assert "collected 1000 samples" in out and "theta" in out
 
 
+def test_collect_wide_and_sensor_flags(tmp_path, capsys):
+    from servo_pendulum.identify import IP02_ENCODER_QUANTIZATION
+
+    rc = main(["collect", "--wide", "--seed", "4", "--no-plot", "--out", str(tmp_path / "wide")])
+    assert rc == 0
+    data = Dataset.load(tmp_path / "wide" / "dataset.npz")
+    meta = data.metadata
+    assert meta["source"] == "servo_pendulum.identify.collect_wide" and meta["seed"] == 4
+    assert meta["duration_s"] == 120.0 and meta["episodes"] == 12 and data.w is not None
+    out = capsys.readouterr().out
+    assert "coverage: max |theta|" in out and "% of samples at +-24 V" in out
+
+    argv = ["collect", "--duration", "2", "--no-plot", "--measurement-noise", "1e-4", "--quantization", "ip02"]
+    assert main([*argv, "--out", str(tmp_path / "ip02")]) == 0
+    meta = Dataset.load(tmp_path / "ip02" / "dataset.npz").metadata
+    assert meta["measurement_noise"] == [1e-4] * 4 and meta["quantization"] == list(IP02_ENCODER_QUANTIZATION)
+    assert "sensor: noise std" in capsys.readouterr().out
+
+    argv = ["collect", "--duration", "2", "--no-plot", "--measurement-noise", "1e-4,2e-4,3e-4,4e-4"]
+    assert main([*argv, "--quantization", "1e-5,0,1e-3,0", "--out", str(tmp_path / "four")]) == 0
+    meta = Dataset.load(tmp_path / "four" / "dataset.npz").metadata
+    assert meta["measurement_noise"] == [1e-4, 2e-4, 3e-4, 4e-4] and meta["quantization"] == [1e-5, 0, 1e-3, 0]
+    argv = ["collect", "--duration", "2", "--no-plot", "--quantization", "none"]
+    assert main([*argv, "--out", str(tmp_path / "none")]) == 0
+    assert Dataset.load(tmp_path / "none" / "dataset.npz").metadata["quantization"] == [0.0] * 4
+
+    wide = ["collect", "--wide", "--duration", "20", "--episodes", "4", "--measurement-noise", "1e-4", "--param", "M=1.2"]
+    assert main([*wide, "--no-plot", "--out", str(tmp_path / "w2")]) == 0
+    meta = Dataset.load(tmp_path / "w2" / "dataset.npz").metadata
+    assert meta["params"]["M"] == 1.2 and meta["measurement_noise"] == [1e-4] * 4 and meta["episodes"] == 4
+
+
+def test_collect_sensor_and_wide_flags_reject_bad_values(tmp_path, capsys):
+    for bad, message in [
+        (["--measurement-noise", "-1"], "non-negative"),
+        (["--measurement-noise", "1e-3,2e-3"], "one number or four"),
+        (["--measurement-noise", "abc"], "comma-separated numbers"),
+        (["--quantization", "1,2"], "four numbers"),
+        (["--quantization", "ip03"], "expected ip02, none or four"),
+        (["--quantization", "0,0,nan,0"], "finite"),
+    ]:
+        with pytest.raises(SystemExit) as e:
+            main(["collect", "--no-plot", "--out", str(tmp_path), *bad])
+        assert e.value.code == 2
+        err = capsys.readouterr().err
+        assert message in err and bad[0] in err, err
+    assert main(["collect", "--wide", "--noise-std", "3", "--no-plot", "--out", str(tmp_path)]) == 2
+    assert "--noise-std does not apply to --wide" in capsys.readouterr().err
+    assert main(["collect", "--wide", "--episodes", "1", "--no-plot", "--out", str(tmp_path)]) == 2
+    assert "episodes" in capsys.readouterr().err
+    assert not (tmp_path / "dataset.npz").exists()
+
+
 def test_help_explains_itself(capsys):
     for argv in (["--help"], ["collect", "--help"], ["presets", "--help"]):
         with pytest.raises(SystemExit) as e:
@@ -53,6 +106,9 @@ def test_help_explains_itself(capsys):
     out = capsys.readouterr().out
     assert "band-limited" in out or "noise" in out
     assert "--noise-std" in out and "[V]" in out
+    for flag in ("--wide", "--measurement-noise", "--quantization"):
+        assert flag in out
+    assert "theta [rad]" in out and "22.75e-6 m" in out and "(default: None)" not in out
 
 
 def test_bad_arguments_fail_with_a_clear_message(tmp_path, capsys):

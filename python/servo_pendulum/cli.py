@@ -43,6 +43,54 @@ def _positive(kind):
     return parse
 
 
+_STATE_UNITS = "x [m], x_dot [m/s], theta [rad], theta_dot [rad/s]"
+
+
+class _DefaultsHelp(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows defaults, except ``None`` ones (their help text says what happens instead)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None:
+            return action.help
+        return super()._get_help_string(action)
+
+
+def _non_negative_floats(text: str, *, allow_one: bool) -> list[float] | float:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+    if len(values) != 4 and not (allow_one and len(values) == 1):
+        what = "one number or four" if allow_one else "four numbers"
+        raise argparse.ArgumentTypeError(f"expected {what} ({_STATE_UNITS}), got {len(values)} in {text!r}")
+    if not all(np.isfinite(v) and v >= 0 for v in values):
+        raise argparse.ArgumentTypeError(f"values must be finite and non-negative, got {text!r}")
+    return values[0] if len(values) == 1 else values
+
+
+def _measurement_noise(text: str) -> list[float] | float:
+    return _non_negative_floats(text, allow_one=True)
+
+
+def _quantization(text: str) -> list[float] | None:
+    from servo_pendulum.identify import IP02_ENCODER_QUANTIZATION
+
+    name = text.strip().lower()
+    if name == "ip02":
+        return list(IP02_ENCODER_QUANTIZATION)
+    if name == "none":
+        return None
+    try:
+        [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected ip02, none or four comma-separated steps ({_STATE_UNITS}), got {text!r}"
+        ) from None
+    values = _non_negative_floats(text, allow_one=False)
+    assert isinstance(values, list)
+    return values
+
+
 def _int_list(text: str) -> list[int]:
     try:
         values = [int(v) for v in text.split(",") if v.strip()]
@@ -72,16 +120,59 @@ def _parser() -> argparse.ArgumentParser:
         description=(
             "Run the paper's identification experiment: the plant stabilised by the pole-placement "
             "LSVF (poles -2+-2j, -6, -8 1/s), excited by Gaussian noise added to the controller's "
-            "voltage. Writes DIR/dataset.npz (see servo_pendulum.identify.Dataset) and "
-            "DIR/collect.png (states and voltage against time), and prints a summary."
+            "voltage. With --wide, collect instead the mixture that covers where an RL agent goes "
+            "(nominal and random LSVF gains, larger and held excitation, uncontrolled falls: angles up "
+            "to the limit, saturated voltages; see docs/collection.md). Writes DIR/dataset.npz (see "
+            "servo_pendulum.identify.Dataset) and DIR/collect.png (states and voltage against time), "
+            "and prints a summary."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_DefaultsHelp,
     )
-    c.add_argument("--duration", type=_positive(float), default=60.0, help="length of each episode [s]")
-    c.add_argument("--episodes", type=_positive(int), default=1, help="number of episodes, each from rest")
+    c.add_argument(
+        "--wide",
+        action="store_true",
+        help="collect_wide's recipe instead of the paper's: LSVF episodes with the nominal and random gains at "
+        "2-15 V std excitation (white, or held 0.05-0.2 s) plus uncontrolled falls, merged into one dataset",
+    )
+    c.add_argument(
+        "--duration",
+        type=_positive(float),
+        default=None,
+        help="length of each episode [s] (default: 60); with --wide, the total length of data [s] (default: 120)",
+    )
+    c.add_argument(
+        "--episodes",
+        type=_positive(int),
+        default=None,
+        help="number of episodes, each from rest (default: 1); with --wide, the number of LSVF episodes (default: 12)",
+    )
     c.add_argument("--preset", default="paper", help="rig: paper (Table 1) or quanser-ip02")
-    c.add_argument("--noise-std", type=float, default=5.0, help="excitation standard deviation [V]")
-    c.add_argument("--noise-hold", type=_positive(float), default=0.01, help="hold time of each noise value [s]")
+    c.add_argument(
+        "--noise-std", type=float, default=None, help="excitation standard deviation [V] (default: 5; not with --wide)"
+    )
+    c.add_argument(
+        "--noise-hold",
+        type=_positive(float),
+        default=None,
+        help="hold time of each noise value [s] (default: 0.01; not with --wide)",
+    )
+    c.add_argument(
+        "--measurement-noise",
+        type=_measurement_noise,
+        default=None,
+        metavar="STD[,STD,STD,STD]",
+        help="Gaussian sensor noise on the measured state, which the LSVF acts on and which is recorded: one "
+        f"standard deviation for all four states or four, in {_STATE_UNITS} (default: none)",
+    )
+    c.add_argument(
+        "--quantization",
+        type=_quantization,
+        default=None,
+        metavar="ip02|none|q1,q2,q3,q4",
+        help="round the measured state to multiples of a step (after the sensor noise): 'ip02' for the "
+        "Quanser IP02's encoders (22.75e-6 m on the cart, 2 pi/4096 rad on the pendulum, velocities not "
+        f"quantised), 'none', or four steps in {_STATE_UNITS}, 0 for none (default: none)",
+    )
     c.add_argument("--dt", type=_positive(float), default=0.01, help="sample period [s]")
     c.add_argument(
         "--max-voltage", type=_positive(float), default=None, help="amplifier limit [V] (default: the preset's, 24 V)"
@@ -154,30 +245,60 @@ def _collect(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from servo_pendulum.identify import FallWarning, collect
+    from servo_pendulum.identify import FallWarning, collect, collect_wide
 
     overrides = dict(args.param)
+    sensor = dict(measurement_noise=args.measurement_noise, quantization=args.quantization)
     start = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", FallWarning)
-        data = collect(
-            args.duration,
-            preset=args.preset,
-            dt=args.dt,
-            noise_std=args.noise_std,
-            noise_hold=args.noise_hold,
-            max_voltage=args.max_voltage,
-            episodes=args.episodes,
-            seed=args.seed,
-            **overrides,
-        )
+        if args.wide:
+            for flag, value in (("--noise-std", args.noise_std), ("--noise-hold", args.noise_hold)):
+                if value is not None:
+                    raise ValueError(f"{flag} does not apply to --wide: its recipe sets the excitation")
+            data = collect_wide(
+                120.0 if args.duration is None else args.duration,
+                preset=args.preset,
+                dt=args.dt,
+                max_voltage=args.max_voltage,
+                episodes=12 if args.episodes is None else args.episodes,
+                seed=args.seed,
+                **sensor,
+                **overrides,
+            )
+        else:
+            data = collect(
+                60.0 if args.duration is None else args.duration,
+                preset=args.preset,
+                dt=args.dt,
+                noise_std=5.0 if args.noise_std is None else args.noise_std,
+                noise_hold=0.01 if args.noise_hold is None else args.noise_hold,
+                max_voltage=args.max_voltage,
+                episodes=1 if args.episodes is None else args.episodes,
+                seed=args.seed,
+                **sensor,
+                **overrides,
+            )
     elapsed = time.perf_counter() - start
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     args.out.mkdir(parents=True, exist_ok=True)
     data.save(args.out / "dataset.npz")
+    meta = data.metadata
     print(f"collected {len(data)} samples ({len(data) * data.dt:.1f} s simulated) in {elapsed * 1e3:.1f} ms")
-    print(f"gain K = {np.array2string(np.asarray(data.metadata['gain']), precision=2)} (V = -K s)")
+    if args.wide:
+        cov = meta["coverage"]
+        per_part = ", ".join(f"{p} {n}" for p, n in cov["samples_per_part"].items())
+        print(f"nominal gain K = {np.array2string(np.asarray(meta['nominal_gain']), precision=2)} (V = -K y)")
+        print(f"{data.n_episodes} episodes; samples per part: {per_part}; {len(meta['falls'])} falls")
+        print(
+            f"coverage: max |theta| = {cov['max_abs_theta_over_limit']:.3f} x theta_limit, "
+            f"{100 * cov['saturated_fraction']:.1f} % of samples at +-{meta['max_voltage']:g} V"
+        )
+    else:
+        print(f"gain K = {np.array2string(np.asarray(meta['gain']), precision=2)} (V = -K y)")
+    if any(meta["measurement_noise"]) or any(meta["quantization"]):
+        print(f"sensor: noise std {meta['measurement_noise']}, quantisation {meta['quantization']} ({_STATE_UNITS})")
     names = data.metadata["output_names"]
     units = data.metadata["output_units"]
     print(f"{'signal':>10} {'unit':>6} {'std':>10} {'max |.|':>10}")
