@@ -286,7 +286,9 @@ def collect_wide(
     episodes = int(episodes)
     episode_s = duration_s * WIDE_CLOSED_LOOP_SHARE / episodes
     if episode_s < dt:
-        raise ValueError(f"duration_s ({duration_s} s) over {episodes} episodes leaves less than one sample period each")
+        raise ValueError(
+            f"duration_s ({duration_s} s) over {episodes} episodes leaves less than one sample period ({dt} s) each"
+        )
     fall_budget = int(round((duration_s - episode_s * episodes) / dt))  # samples
 
     design.resolve_params(preset, **overrides)  # an unknown preset or bad parameter fails here, naming it
