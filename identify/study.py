@@ -51,18 +51,35 @@ def _pooled_one_step(predict, dataset: Dataset, lag: int) -> tuple[np.ndarray, n
 
 
 def excitation(dataset: Dataset) -> np.ndarray:
-    """The held-out excitation ``w = u + K y`` (exact wherever the amplifier did not saturate)."""
+    """The excitation ``w`` (T,) [V] of a single-gain dataset: the recorded one when the dataset
+    has it, else ``u + K y`` (exact wherever the amplifier did not saturate)."""
+    if dataset.w is not None:
+        return dataset.w[:, 0].copy()
     k = np.asarray(dataset.metadata["gain"], dtype=np.float64)
     return dataset.u[:, 0] + dataset.y @ k
 
 
+def episode_controls(data: Dataset) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each episode's ``(w (T, 1) excitation [V], K (4,) LSVF gain)``: the recorded excitation when
+    the dataset has it, else ``u + K y`` (exact wherever the amplifier did not saturate)."""
+    gains = data.episode_gains()
+    if gains is None:
+        raise ValueError("closed-loop evaluation needs the LSVF gain of every episode (dataset metadata 'gain')")
+    out = []
+    for k, ep in zip(gains, data.episodes()):
+        w = ep.w if ep.w is not None else ep.u + (ep.y @ k)[:, None]
+        out.append((np.asarray(w, dtype=np.float64), np.asarray(k, dtype=np.float64)))
+    return out
+
+
 def free_run(model, heldout: Dataset) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Closed-loop free run on every held-out episode: ``[(y, y_hat, u_hat), ...]`` from ``L`` on."""
-    k = np.asarray(heldout.metadata["gain"], dtype=np.float64)
+    """Closed-loop free run on every held-out episode long enough: ``[(y, y_hat, u_hat), ...]``
+    from ``L`` on, each episode with its own LSVF gain and excitation."""
     vmax = float(heldout.metadata.get("max_voltage", np.inf))
     out = []
-    for ep in heldout.episodes():
-        w = excitation(ep)
+    for ep, (w, k) in zip(heldout.episodes(), episode_controls(heldout)):
+        if len(ep) <= model.max_lag:
+            continue
         y_hat, u_hat = model.simulate_closed_loop(w, ep.y, ep.u, k, max_voltage=vmax)
         out.append((ep.y[model.max_lag :], y_hat, u_hat))
     return out
@@ -203,12 +220,13 @@ def plot_regression(model: NarxModel, data: Dataset, path: Path, max_points: int
         ax.set_xlabel("target")
         ax.set_ylabel("network output (one-step)")
         ax.legend(fontsize=7, markerscale=3)
-    fig.suptitle(f"Regression, NARX {model.hidden} hidden ({model.n_params} parameters)")
+    kind = "NARX" if not getattr(model, "linear", False) else f"{model.structure} NARX"
+    fig.suptitle(f"Regression, {kind} {model.hidden} hidden ({model.n_params} parameters)")
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
-def plot_validation(model: NarxModel, arx: ArxModel | None, heldout: Dataset, path: Path) -> None:
+def plot_validation(model, arx, heldout: Dataset, path: Path, label: str | None = None) -> None:
     """Fig. 5 style: the four states and the voltage, held-out data against the closed-loop free run."""
     plt = _pyplot()
     y, y_hat, u_hat = free_run(model, heldout)[0]
@@ -219,7 +237,7 @@ def plot_validation(model: NarxModel, arx: ArxModel | None, heldout: Dataset, pa
     arx_run = free_run(arx, heldout)[0] if arx is not None else None
     for i in range(4):
         axes[i].plot(t, y[:, i], color="k", lw=1.0, label="plant (held out)")
-        axes[i].plot(t, y_hat[:, i], color="tab:red", lw=0.9, ls="--", label=f"NARX {model.hidden}")
+        axes[i].plot(t, y_hat[:, i], color="tab:red", lw=0.9, ls="--", label=label or f"NARX {model.hidden}")
         if arx_run is not None:
             axes[i].plot(t, arx_run[1][:, i], color="tab:blue", lw=0.7, ls=":", label="ARX")
         finite = y[:, i]

@@ -31,23 +31,44 @@ def test_arx_holds_the_linear_closed_loop_and_matches_the_narx_interface():
     assert runs[0][1].shape == (len(heldout) - 2, 4)
 
 
-def test_train_command_writes_model_table_and_figures(tmp_path, capsys):
+def test_train_command_compares_candidates_and_keeps_the_best(tmp_path, capsys):
     pytest.importorskip("matplotlib", reason="matplotlib is in the test extra")
-    rc = main(["train", "--duration", "10", "--heldout-duration", "5", "--hidden", "4", "--epochs", "30",
-               "--no-progress", "--out", str(tmp_path)])
+    rc = main(["train", "--duration", "20", "--validation-duration", "10", "--heldout-duration", "5", "--hidden", "3",
+               "--epochs", "20", "--refine-steps", "10", "--refine-epochs", "3", "--no-progress",
+               "--out", str(tmp_path)])
     assert rc == 0
-    model = NarxModel.load(tmp_path / "model.npz")
-    assert model.hidden == 4
     table = json.loads((tmp_path / "table.json").read_text())
-    names = [r["model"] for r in table["rows"]]
-    assert names == ["NARX 4", "ARX (linear)"]
-    narx = table["rows"][0]
-    assert narx["n_params"] == 4 * 11 + 4 * 5 and narx["mse_train"] > 0 and len(narx["free_run_fit"]) == 4
+    cands = table["candidates"]
+    assert list(cands) == ["arx", "paper", "paper+refined", "linear+tansig", "linear+tansig+refined"]
+    chosen = table["chosen"]
+    assert cands[chosen]["criterion"] == min(c["criterion"] for c in cands.values())
+    assert 0.97 < table["plant_spectral_radius"] < 0.99
+    for name, c in cands.items():
+        assert len(c["closed_loop_fit_test"]) == 4 and c["spectral_radius"] > 0
+        assert set(c["k_step_rmse_wide"]) == {"1", "10", "50"} and all(len(v) == 4 for v in c["k_step_rmse_wide"].values())
+        assert NarxModel.load(tmp_path / "models" / f"{name}.npz").n_params == c["n_params"]
+    assert cands["arx"]["n_params"] == 4 * 6 and cands["paper"]["n_params"] == 3 * 11 + 4 * 4
+    assert cands["linear+tansig"]["n_params"] == 3 * 6 + 4 * (3 + 1 + 5)
+    model = NarxModel.load(tmp_path / "model.npz")
+    same = NarxModel.load(tmp_path / "models" / f"{chosen}.npz")
+    assert np.array_equal(model._net.state()["weights"], same._net.state()["weights"])
     md = (tmp_path / "table.md").read_text()
-    assert "| NARX 4 | 64 |" in md and "free-run fit theta %" in md
-    for png in ("regression.png", "validation.png"):
+    assert f"**{chosen}** (chosen)" in md and "rho (plant 0.97" in md and "50-step RMSE theta [rad]" in md
+    for png in ("regression.png", "validation.png", "kstep.png"):
         assert (tmp_path / png).read_bytes()[:4] == b"\x89PNG"
-    assert "NARX 4" in capsys.readouterr().out
+    assert f"chosen: {chosen}" in capsys.readouterr().out
+
+
+def test_train_command_with_a_named_structure(tmp_path):
+    rc = main(["train", "--structure", "paper", "--recipe", "paper", "--duration", "10", "--validation-duration", "5",
+               "--heldout-duration", "5", "--hidden", "2", "--epochs", "5", "--refine-steps", "0", "--no-progress",
+               "--no-plot", "--out", str(tmp_path)])
+    assert rc == 0
+    table = json.loads((tmp_path / "table.json").read_text())
+    assert list(table["candidates"]) == ["arx", "paper"] and table["chosen"] == "paper"
+    assert table["data"]["source"] == "servo_pendulum.identify.collect"
+    assert NarxModel.load(tmp_path / "model.npz").structure == "paper"
+    assert not (tmp_path / "validation.png").exists()
 
 
 def test_sweep_command_compares_sizes(tmp_path):

@@ -1,7 +1,7 @@
 """The ``servo-pendulum`` command line.
 
     servo-pendulum collect --duration 60 --out runs/paper    # closed-loop data + plot
-    servo-pendulum train --hidden 10 --out runs/train         # one NARX network, its figures
+    servo-pendulum train --out runs/train                     # surrogate: candidates compared, best chosen
     servo-pendulum sweep --out runs/sweep                     # hidden sizes 10..100 (Table 2)
     servo-pendulum presets                                    # parameters with units
 
@@ -189,16 +189,74 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--out", type=Path, default=Path("runs/collect"), help="output folder")
     c.add_argument("--no-plot", action="store_true", help="skip the PNG (no matplotlib needed)")
 
-    for name, helptext, description in (
-        (
-            "train",
-            "train one NARX network and write its figures",
-            "Train the paper's NARX network (tapped delays of voltage and states, tansig hidden layer, "
-            "linear outputs) by trainlm-faithful Levenberg-Marquardt on closed-loop data, and evaluate it "
-            "one-step and in closed-loop free run on held-out data beside a linear ARX. Writes "
-            "DIR/model.npz, DIR/table.md and .json, DIR/regression.png (Fig. 4 style) and "
-            "DIR/validation.png (Fig. 5 style).",
+    t = sub.add_parser(
+        "train",
+        help="train surrogates side by side and keep the one that wins in closed-loop free run",
+        description=(
+            "Identify a surrogate of the plant. Collects training data (default: the wide-range recipe, "
+            "angles to the termination limit and saturated voltages), trains the candidates - ARX "
+            "(least squares, lags 1), the paper's NARX network (lags 2, trainlm, errors in target "
+            "units), a linear+tansig network (a linear term beside the tansig layer, lags 1, "
+            "standardised errors) and that network refined on the free-run error over windows of "
+            "--refine-steps steps - and evaluates each on data of seeds of their own: closed-loop "
+            "free run with the LSVF on the model's own states (validation: the selection criterion; "
+            "test: the reported fit at the paper's 5 V excitation), k-step-ahead errors on wide-range "
+            "test data, and the spectral radius of the model's closed loop at upright beside the "
+            "plant's. Writes DIR/model.npz (the chosen surrogate), DIR/models/NAME.npz (every "
+            "candidate), DIR/table.md and .json, DIR/regression.png (Fig. 4 style), "
+            "DIR/validation.png (Fig. 5 style) and DIR/kstep.png (error growth with horizon)."
         ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    t.add_argument(
+        "--structure",
+        choices=["auto", "paper", "linear+tansig", "arx"],
+        default="auto",
+        help="auto: train every candidate and keep the best on closed-loop free-run validation; otherwise "
+        "train ARX and the named structure and keep the named one",
+    )
+    t.add_argument("--hidden", type=_positive(int), default=10, help="hidden neurons of the networks")
+    t.add_argument(
+        "--refine-steps",
+        type=int,
+        default=50,
+        metavar="H",
+        help="free-run window of the multi-step refinement [samples]; 0: no refined candidate",
+    )
+    t.add_argument("--refine-epochs", type=int, default=100, help="maximum trainlm epochs of the refinement")
+    t.add_argument(
+        "--refine-closed-loop",
+        action="store_true",
+        help="refine on closed-loop windows (LSVF on the predictions, the data's recorded excitation) "
+        "instead of open-loop ones (measured voltages)",
+    )
+    t.add_argument(
+        "--recipe",
+        choices=["wide", "paper"],
+        default="wide",
+        help="training data when --data is not given: wide (collect_wide: random gains, large and held "
+        "excitation, uncontrolled falls) or paper (one LSVF episode at --noise-std)",
+    )
+    t.add_argument("--data", type=Path, default=None, help="training dataset (.npz from 'collect')")
+    t.add_argument("--duration", type=_positive(float), default=None, help="seconds of training data to collect (default: 120 wide, 60 paper)")
+    t.add_argument("--noise-std", type=float, default=5.0, help="excitation std [V] of the paper recipe")
+    t.add_argument("--seed", type=int, default=0, help="seed of the collected training data (validation: +500, test: +1000)")
+    t.add_argument("--validation", type=Path, default=None, help="validation dataset for the selection (default: collected with the training recipe)")
+    t.add_argument("--validation-duration", type=_positive(float), default=60.0, help="seconds of validation data to collect")
+    t.add_argument("--heldout", type=Path, default=None, help="test dataset for the closed-loop fit (default: the paper recipe at 5 V)")
+    t.add_argument("--heldout-duration", type=_positive(float), default=20.0, help="seconds of closed-loop test data to collect")
+    t.add_argument("--input-lags", type=int, default=2, help="the paper network's delays on the voltage")
+    t.add_argument("--output-lags", type=int, default=2, help="the paper network's feedback delays on each state")
+    t.add_argument("--division", choices=["random", "block", "none"], default="random", help="train/validation/test split of the one-step fits")
+    t.add_argument("--normalization", choices=["none", "standard"], default="none", help="the paper network's error units: target or mapminmax")
+    t.add_argument("--epochs", type=int, default=1000, help="maximum trainlm epochs of the one-step fits")
+    t.add_argument("--model-seed", type=int, default=0, help="Nguyen-Widrow, division and window seed")
+    t.add_argument("--solver", choices=["cholesky", "qr"], default="cholesky", help="damped-step solve")
+    t.add_argument("--no-progress", action="store_true", help="no progress bars")
+    t.add_argument("--no-plot", action="store_true", help="skip the PNGs (no matplotlib needed)")
+    t.add_argument("--out", type=Path, default=Path("runs/train"), help="output folder")
+
+    for name, helptext, description in (
         (
             "sweep",
             "compare hidden sizes (the paper's Table 2)",
@@ -209,12 +267,9 @@ def _parser() -> argparse.ArgumentParser:
         ),
     ):
         t = sub.add_parser(name, help=helptext, description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-        if name == "train":
-            t.add_argument("--hidden", type=_positive(int), default=10, help="hidden neurons")
-        else:
-            t.add_argument(
-                "--hidden", type=_int_list, default=list(range(10, 101, 10)), help="comma-separated hidden sizes"
-            )
+        t.add_argument(
+            "--hidden", type=_int_list, default=list(range(10, 101, 10)), help="comma-separated hidden sizes"
+        )
         t.add_argument("--data", type=Path, default=None, help="training dataset (.npz from 'collect'); when omitted, --duration seconds are collected")
         t.add_argument("--duration", type=_positive(float), default=60.0, help="seconds to collect when --data is not given")
         t.add_argument("--noise-std", type=float, default=5.0, help="excitation std [V] when collecting")
@@ -344,13 +399,125 @@ def _study_data(args: argparse.Namespace):
     return data, heldout
 
 
+def _train_data(args: argparse.Namespace):
+    """Training, validation, closed-loop test and wide-range test data for ``train``."""
+    import warnings
+
+    from servo_pendulum.identify import Dataset, FallWarning, collect
+
+    def gather(recipe: str, duration: float, seed: int, preset: str = "paper", overrides=None):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FallWarning)  # falls are reported in the metadata
+            if recipe == "wide":
+                from servo_pendulum.identify import collect_wide
+
+                return collect_wide(duration, preset=preset, seed=seed, **(overrides or {}))
+            return collect(duration, preset=preset, noise_std=args.noise_std, seed=seed, **(overrides or {}))
+
+    if args.data is not None:
+        data = Dataset.load(args.data)
+        recipe = None
+    else:
+        recipe = args.recipe
+        duration = args.duration or (120.0 if recipe == "wide" else 60.0)
+        print(f"collecting {duration:g} s of training data ({recipe} recipe, seed {args.seed})", file=sys.stderr)
+        data = gather(recipe, duration, args.seed)
+    meta = data.metadata
+    preset = meta.get("preset", "paper")
+    overrides = meta.get("overrides", {})
+    can_collect = args.data is None or "preset" in meta
+    if args.validation is not None:
+        validation = Dataset.load(args.validation)
+    elif can_collect:
+        validation = gather(recipe or "wide", args.validation_duration, args.seed + 500, preset, overrides)
+    else:
+        raise ValueError("--validation is needed: the training data carries no preset to collect validation data with")
+    if args.heldout is not None:
+        test = Dataset.load(args.heldout)
+    elif can_collect:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FallWarning)
+            test = collect(args.heldout_duration, preset=preset, noise_std=5.0, seed=args.seed + 1000, **overrides)
+    else:
+        raise ValueError("--heldout is needed: the training data carries no preset to collect test data with")
+    if "gain" not in test.metadata:
+        raise ValueError("the test dataset needs metadata['gain'] (the LSVF) for the closed-loop free run")
+    wide = gather("wide", args.validation_duration, args.seed + 1000, preset, overrides) if can_collect else None
+    return data, validation, test, wide, preset, overrides
+
+
+def _train(args: argparse.Namespace) -> int:
+    from servo_pendulum.identify import surrogate
+    from servo_pendulum.identify.study import plot_regression, plot_validation
+
+    for flag in ("epochs", "refine_steps", "refine_epochs"):
+        if getattr(args, flag) < 0:
+            raise ValueError(f"--{flag.replace('_', '-')} must be non-negative, got {getattr(args, flag)}")
+    data, validation, test, wide, preset, overrides = _train_data(args)
+    names = {
+        "auto": list(surrogate.CANDIDATES),
+        "paper": ["arx", "paper", "paper+refined"],
+        "linear+tansig": ["arx", "linear+tansig", "linear+tansig+refined"],
+        "arx": ["arx"],
+    }[args.structure]
+    if args.refine_steps == 0:
+        names = [n for n in names if not n.endswith("+refined")]
+    start = time.perf_counter()
+    candidates = surrogate.train_candidates(
+        data, names=names, hidden=args.hidden, epochs=args.epochs, refine_steps=args.refine_steps or 1,
+        refine_epochs=args.refine_epochs, refine_closed_loop=args.refine_closed_loop, seed=args.model_seed,
+        progress=not args.no_progress,
+        paper_options={"input_lags": args.input_lags, "output_lags": args.output_lags, "division": args.division,
+                       "normalization": args.normalization, "solver": args.solver},
+    )
+    plant_rho = surrogate.evaluate(candidates, validation=validation, test_closed_loop=test, test_wide=wide,
+                                   preset=preset, overrides=overrides)
+    wall = time.perf_counter() - start
+    if args.structure == "auto":
+        chosen = surrogate.select(candidates)
+    else:
+        wanted = {"paper": "paper", "linear+tansig": "linear+tansig", "arx": "arx"}[args.structure]
+        pool = [c for c in candidates if c.name.startswith(wanted)]
+        chosen = surrogate.select(pool)
+    out = args.out
+    (out / "models").mkdir(parents=True, exist_ok=True)
+    for c in candidates:
+        c.model.save(out / "models" / f"{c.name}.npz")
+    chosen.model.save(out / "model.npz")
+    seconds = {"validation": len(validation) * validation.dt, "test": len(test) * test.dt,
+               "wide": 0.0 if wide is None else len(wide) * wide.dt}
+    table = surrogate.table_markdown(candidates, chosen.name, plant_rho, seconds)
+    (out / "table.md").write_text(table)
+    payload = {
+        "chosen": chosen.name,
+        "plant_spectral_radius": plant_rho,
+        "candidates": {c.name: c.report for c in candidates},
+        "wall_seconds": wall,
+        "data": data.metadata,
+        "n_samples": len(data),
+        "seconds": seconds,
+    }
+    (out / "table.json").write_text(json.dumps(payload, indent=2, default=float))
+    if not args.no_plot:
+        arx = next((c.model for c in candidates if c.name == "arx"), None)
+        plot_regression(chosen.model, data, out / "regression.png")
+        plot_validation(chosen.model, arx if chosen.name != "arx" else None, test, out / "validation.png",
+                        label=chosen.name)
+        if wide is not None:
+            surrogate.plot_k_step(candidates, wide, out / "kstep.png")
+    print()
+    print(table)
+    print(f"chosen: {chosen.name} ({chosen.n_params} parameters); wall time {wall:.1f} s; wrote {out}/")
+    return 0
+
+
 def _study(args: argparse.Namespace) -> int:
     from servo_pendulum.identify import study
 
     if args.epochs < 0:
         raise ValueError(f"--epochs must be non-negative, got {args.epochs}")
     data, heldout = _study_data(args)
-    sizes = [args.hidden] if args.command == "train" else args.hidden
+    sizes = args.hidden
     start = time.perf_counter()
     rows, models, arx = study.run(
         data, heldout, sizes, input_lags=args.input_lags, output_lags=args.output_lags, seed=args.model_seed,
@@ -365,13 +532,10 @@ def _study(args: argparse.Namespace) -> int:
     narx_rows = [r for r in rows if r.hidden is not None]
     best = min(narx_rows, key=lambda r: r.mse_validation if np.isfinite(r.mse_validation) else r.mse_train)
     best_model = models[best.hidden]
-    if args.command == "train":
-        best_model.save(out / "model.npz")
-    else:
-        (out / "models").mkdir(exist_ok=True)
-        for h, m in models.items():
-            m.save(out / "models" / f"narx_{h}.npz")
-        study.plot_sweep(rows, out / "sweep.png")
+    (out / "models").mkdir(exist_ok=True)
+    for h, m in models.items():
+        m.save(out / "models" / f"narx_{h}.npz")
+    study.plot_sweep(rows, out / "sweep.png")
     study.plot_regression(best_model, data, out / "regression.png")
     study.plot_validation(best_model, arx, heldout, out / "validation.png")
     print()
@@ -406,7 +570,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "collect":
             return _collect(args)
-        if args.command in ("train", "sweep"):
+        if args.command == "train":
+            return _train(args)
+        if args.command == "sweep":
             return _study(args)
         return _presets(args)
     except (ValueError, FileNotFoundError) as e:  # bad parameter, preset, file...
