@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from . import metrics
+from . import metrics, stability
 from .arx import ArxModel
 from .dataset import Dataset
 from .narx import NarxModel
@@ -38,6 +38,7 @@ class StudyRow:
     mse_test: float
     free_run_fit: list[float]
     train_seconds: float
+    spectral_radius: float = float("nan")
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -93,6 +94,12 @@ def free_run_fit(runs) -> list[float]:
     return [float(v) for v in np.atleast_1d(metrics.fit_percent(y, y_hat))]
 
 
+def _radius(model, heldout: Dataset) -> float:
+    """Spectral radius of the model's closed loop at upright with the held-out data's (first) gain."""
+    gains = heldout.episode_gains()
+    return float("nan") if gains is None else stability.model_spectral_radius(model, gains[0])
+
+
 def evaluate_narx(model: NarxModel, data: Dataset, heldout: Dataset, seconds: float) -> StudyRow:
     pred, target = _pooled_one_step(model.predict, data, model.max_lag)
     n = len(target)
@@ -111,6 +118,7 @@ def evaluate_narx(model: NarxModel, data: Dataset, heldout: Dataset, seconds: fl
         mse_test=mse(test),
         free_run_fit=free_run_fit(free_run(model, heldout)),
         train_seconds=seconds,
+        spectral_radius=_radius(model, heldout),
     )
 
 
@@ -121,7 +129,8 @@ def evaluate_arx(data: Dataset, heldout: Dataset, input_lags: int, output_lags) 
     pred, target = _pooled_one_step(arx.predict, data, arx.max_lag)
     m = float(np.mean((pred - target) ** 2))
     row = StudyRow("ARX (linear)", None, arx.n_params, None, None, "least squares", m, float("nan"), float("nan"),
-                   free_run_fit(free_run(arx, heldout)), seconds, {"note": "one-step MSE over all samples"})
+                   free_run_fit(free_run(arx, heldout)), seconds, _radius(arx, heldout),
+                   {"note": "one-step MSE over all samples"})
     return arx, row
 
 
@@ -154,33 +163,38 @@ def _fmt_fit(v: float) -> str:
     return "diverged" if not np.isfinite(v) or v < -999 else f"{v:.2f}"
 
 
-def table_markdown(rows: list[StudyRow], heldout_seconds: float) -> str:
+def table_markdown(rows: list[StudyRow], heldout_seconds: float, plant_radius: float | None = None) -> str:
+    rho = "rho" if plant_radius is None else f"rho (plant {plant_radius:.4f})"
     head = (
         "| model | params | epochs (best) | stop | train MSE | val MSE | test MSE | "
         + " | ".join(f"free-run fit {s} %" for s in STATE_NAMES)
-        + " | train s |\n"
+        + f" | {rho} | train s |\n"
     )
-    head += "|" + "---|" * (8 + len(STATE_NAMES)) + "\n"
+    head += "|" + "---|" * (9 + len(STATE_NAMES)) + "\n"
     lines = []
     for r in rows:
         epochs = "-" if r.epochs is None else f"{r.epochs} ({r.best_epoch})"
         fits = " | ".join(_fmt_fit(v) for v in r.free_run_fit)
         mse = " | ".join("-" if not np.isfinite(v) else f"{v:.3e}" for v in (r.mse_train, r.mse_validation, r.mse_test))
         lines.append(
-            f"| {r.model} | {r.n_params} | {epochs} | {r.stop_reason} | {mse} | {fits} | {r.train_seconds:.1f} |"
+            f"| {r.model} | {r.n_params} | {epochs} | {r.stop_reason} | {mse} | {fits} | {r.spectral_radius:.4f} "
+            f"| {r.train_seconds:.1f} |"
         )
     note = (
         f"\nOne-step MSE in target units over all four states (trainlm's `perf`). Free-run fit: MATLAB "
         f"`compare` fit per state of a closed-loop free run (LSVF on the model's own states) over "
         f"{heldout_seconds:g} s of held-out data; 'diverged' when the run left the finite numbers. "
-        "ARX: least squares on the same regressors; its one-step MSE is over all samples.\n"
+        "ARX: least squares on the same regressors; its one-step MSE is over all samples. rho: spectral "
+        "radius of the model's closed loop linearised at upright (above 1: small errors grow in closed-loop "
+        "free run), beside the sampled plant's.\n"
     )
     return head + "\n".join(lines) + "\n" + note
 
 
-def write(rows: list[StudyRow], out: Path, heldout_seconds: float, extra: dict[str, Any]) -> None:
+def write(rows: list[StudyRow], out: Path, heldout_seconds: float, extra: dict[str, Any],
+          plant_radius: float | None = None) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    (out / "table.md").write_text(table_markdown(rows, heldout_seconds))
+    (out / "table.md").write_text(table_markdown(rows, heldout_seconds, plant_radius))
     payload = {"rows": [r.__dict__ for r in rows], **extra}
     (out / "table.json").write_text(json.dumps(payload, indent=2, default=float))
 

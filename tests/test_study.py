@@ -80,6 +80,8 @@ def test_sweep_command_compares_sizes(tmp_path):
     assert rc == 0
     table = json.loads((tmp_path / "s" / "table.json").read_text())
     assert [r["hidden"] for r in table["rows"]] == [2, 3, None]
+    assert all(r["spectral_radius"] > 0 for r in table["rows"]) and 0.97 < table["plant_spectral_radius"] < 0.99
+    assert "rho (plant 0.97" in (tmp_path / "s" / "table.md").read_text()
     assert table["data"]["seed"] == 3
     assert (tmp_path / "s" / "models" / "narx_3.npz").exists() and (tmp_path / "s" / "sweep.png").exists()
 

@@ -527,8 +527,14 @@ def _study(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - start
     heldout_s = len(heldout) * heldout.dt
     out = args.out
-    extra = {"wall_seconds": wall, "data": data.metadata, "heldout_seconds": heldout_s, "n_samples": len(data)}
-    study.write(rows, out, heldout_s, extra)
+    from servo_pendulum.identify import stability
+
+    meta = heldout.metadata
+    plant_rho = stability.plant_spectral_radius(meta.get("preset", "paper"), heldout.episode_gains()[0], heldout.dt,
+                                                **meta.get("overrides", {}))
+    extra = {"wall_seconds": wall, "data": data.metadata, "heldout_seconds": heldout_s, "n_samples": len(data),
+             "plant_spectral_radius": plant_rho}
+    study.write(rows, out, heldout_s, extra, plant_rho)
     narx_rows = [r for r in rows if r.hidden is not None]
     best = min(narx_rows, key=lambda r: r.mse_validation if np.isfinite(r.mse_validation) else r.mse_train)
     best_model = models[best.hidden]
@@ -539,7 +545,7 @@ def _study(args: argparse.Namespace) -> int:
     study.plot_regression(best_model, data, out / "regression.png")
     study.plot_validation(best_model, arx, heldout, out / "validation.png")
     print()
-    print(study.table_markdown(rows, heldout_s))
+    print(study.table_markdown(rows, heldout_s, plant_rho))
     print(f"wall time {wall:.1f} s; wrote {out}/")
     return 0
 
