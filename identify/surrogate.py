@@ -8,9 +8,10 @@ diverges in closed-loop free run on this plant (see ``stability``). The candidat
   as a :class:`NarxModel` with a linear term and no hidden neurons, so it saves, loads and runs
   wherever a network does;
 - ``paper``: the paper's NARX network (input and feedback delays 2, errors in target units);
-- ``paper+refined``: that network refined on closed-loop windows of ``refine_steps`` steps (the
-  LSVF on its predictions, the data's recorded excitation), as MATLAB retrains a closed-loop
-  ``narxnet`` with trainlm;
+- ``paper+refined``: that network refined on closed-loop windows (the LSVF on its predictions,
+  the data's recorded excitation), as MATLAB retrains a closed-loop ``narxnet`` with trainlm,
+  over a curriculum of horizons ending at ``refine_steps`` (:func:`curriculum`): its closed loop
+  is far from stable, and long windows alone cannot get it started;
 - ``linear+tansig``: a linear term in parallel with the tansig layer, lags 1, standardised
   errors, started at the ARX fit so it can only improve on it in training;
 - ``linear+tansig+refined``: that network refined by trainlm on the free-run error over windows
@@ -35,6 +36,12 @@ from . import stability
 from .study import free_run, free_run_fit
 from .dataset import Dataset
 from .narx import NarxModel
+
+def curriculum(horizon: int) -> list[int]:
+    """Horizons for refining a model far from closed-loop stability: a tenth, two fifths, all
+    of ``horizon`` (5, 20, 50 for 50)."""
+    return sorted({max(1, horizon // 10), max(1, 2 * horizon // 5), horizon})
+
 
 CANDIDATES = ("arx", "paper", "paper+refined", "linear+tansig", "linear+tansig+refined")
 K_STEPS = (1, 10, 50)
@@ -123,7 +130,7 @@ def train_candidates(
             out.append(Candidate("paper", m, paper_seconds))
         if "paper+refined" in names:
             start = time.perf_counter()
-            refined = m.refine_dataset(data, closed_loop=True, horizon=refine_steps, max_epochs=refine_epochs,
+            refined = m.refine_dataset(data, closed_loop=True, horizon=curriculum(refine_steps), max_epochs=refine_epochs,
                                        seed=seed, min_grad=0.0, progress=progress)
             out.append(Candidate("paper+refined", refined, paper_seconds + time.perf_counter() - start))
     if "linear+tansig" in names or "linear+tansig+refined" in names:

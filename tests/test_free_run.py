@@ -232,3 +232,18 @@ def test_fall_data_still_refines(data):
     refined = m.refine_dataset(falls, horizon=10, max_epochs=2, validation_fraction=0.0)
     lengths = [len(e) for e in falls.episodes()]
     assert sum(refined.provenance["refinement"]["windows"]) == sum((n - 1) // 10 for n in lengths)
+
+
+def test_a_horizon_curriculum_runs_each_stage_from_the_last(data):
+    m = _fit(data, input_lags=1, output_lags=1, hidden=2, max_epochs=3)
+    k = np.asarray(data.metadata["gain"])
+    staged = m.refine(data.u, data.y, horizon=(2, 5), w=excitation(data), gain=k, max_epochs=3, min_grad=0.0)
+    rec = staged.provenance["refinement"]
+    assert rec["horizon"] == [2, 5] and [s["horizon"] for s in rec["stages"]] == [2, 5]
+    assert rec["stages"][1]["windows"] == [round(0.85 * ((len(data) - 1) // 5)), round(0.15 * ((len(data) - 1) // 5))]
+    one = m.refine(data.u, data.y, horizon=2, w=excitation(data), gain=k, max_epochs=3, min_grad=0.0)
+    two = one.refine(data.u, data.y, horizon=5, w=excitation(data), gain=k, max_epochs=3, min_grad=0.0)
+    assert np.array_equal(two.simulate(data.u[:200], data.y), staged.simulate(data.u[:200], data.y))
+    for bad in ((5, 2), (), (0, 3)):
+        with pytest.raises(ValueError, match="increasing sequence"):
+            m.refine(data.u, data.y, horizon=bad)
