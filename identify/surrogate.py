@@ -44,6 +44,9 @@ def curriculum(horizon: int) -> list[int]:
 
 
 CANDIDATES = ("arx", "paper", "paper+refined", "linear+tansig", "linear+tansig+refined")
+#: What ``servo-pendulum train`` compares by default: ``paper+refined`` is left out because its
+#: curriculum costs more than the rest together (70 s at hidden 10 here) and never wins.
+AUTO_CANDIDATES = ("arx", "paper", "linear+tansig", "linear+tansig+refined")
 K_STEPS = (1, 10, 50)
 
 
@@ -202,7 +205,9 @@ def _fmt_fit(v: float) -> str:
     return "diverged" if not np.isfinite(v) or v < -999 else f"{v:.3f}"
 
 
-def table_markdown(candidates: list[Candidate], chosen: str, plant_rho: float, seconds: dict[str, float]) -> str:
+def table_markdown(
+    candidates: list[Candidate], chosen: str, plant_rho: float, seconds: dict[str, float], test_volts: float = 5.0
+) -> str:
     """The side-by-side table of every candidate (one row each)."""
     states = ["x", "x_dot", "theta", "theta_dot"]
     wide = any("k_step_rmse_wide" in c.report for c in candidates)
@@ -231,7 +236,7 @@ def table_markdown(candidates: list[Candidate], chosen: str, plant_rho: float, s
         f"own states) on validation data ({seconds['validation']:g} s, its own seed); the chosen model has the "
         f"lowest. rho: spectral radius of the model's closed loop linearised at upright (below 1: errors die "
         f"out), beside the sampled plant's. Closed-loop fit: MATLAB `compare` fit per state over "
-        f"{seconds['test']:g} s of test data at the paper's 5 V excitation (independent seed)."
+        f"{seconds['test']:g} s of test data at {test_volts:g} V excitation (independent seed)."
     )
     if wide:
         note += (

@@ -39,7 +39,7 @@ def test_train_command_compares_candidates_and_keeps_the_best(tmp_path, capsys):
     assert rc == 0
     table = json.loads((tmp_path / "table.json").read_text())
     cands = table["candidates"]
-    assert list(cands) == ["arx", "paper", "paper+refined", "linear+tansig", "linear+tansig+refined"]
+    assert list(cands) == ["arx", "paper", "linear+tansig", "linear+tansig+refined"]
     chosen = table["chosen"]
     assert cands[chosen]["criterion"] == min(c["criterion"] for c in cands.values())
     assert 0.97 < table["plant_spectral_radius"] < 0.99
@@ -61,13 +61,18 @@ def test_train_command_compares_candidates_and_keeps_the_best(tmp_path, capsys):
 
 def test_train_command_with_a_named_structure(tmp_path):
     rc = main(["train", "--structure", "paper", "--recipe", "paper", "--duration", "10", "--validation-duration", "5",
-               "--heldout-duration", "5", "--hidden", "2", "--epochs", "5", "--refine-steps", "0", "--no-progress",
-               "--no-plot", "--out", str(tmp_path)])
+               "--heldout-duration", "5", "--hidden", "2", "--epochs", "5", "--refine-steps", "10", "--refine-epochs", "2",
+               "--no-progress", "--no-plot", "--out", str(tmp_path)])
     assert rc == 0
     table = json.loads((tmp_path / "table.json").read_text())
-    assert list(table["candidates"]) == ["arx", "paper"] and table["chosen"] == "paper"
+    assert list(table["candidates"]) == ["arx", "paper", "paper+refined"] and table["chosen"].startswith("paper")
+    stages = NarxModel.load(tmp_path / "models" / "paper+refined.npz").provenance["refinement"]["stages"]
+    assert [s["horizon"] for s in stages] == [1, 4, 10] and all(s["closed_loop"] for s in stages)
+    assert main(["train", "--structure", "arx", "--recipe", "paper", "--duration", "5", "--validation-duration", "5",
+                 "--heldout-duration", "5", "--refine-steps", "0", "--no-progress", "--no-plot",
+                 "--out", str(tmp_path / "a")]) == 0
+    assert json.loads((tmp_path / "a" / "table.json").read_text())["chosen"] == "arx"
     assert table["data"]["source"] == "servo_pendulum.identify.collect"
-    assert NarxModel.load(tmp_path / "model.npz").structure == "paper"
     assert not (tmp_path / "validation.png").exists()
 
 

@@ -212,8 +212,10 @@ def _parser() -> argparse.ArgumentParser:
         "--structure",
         choices=["auto", "paper", "linear+tansig", "arx"],
         default="auto",
-        help="auto: train every candidate and keep the best on closed-loop free-run validation; otherwise "
-        "train ARX and the named structure and keep the named one",
+        help="auto: train ARX, the paper's network, linear+tansig and its refinement, and keep the best on "
+        "closed-loop free-run validation; paper: ARX, the paper's network and its closed-loop refinement "
+        "over a horizon curriculum (slow: about a minute more), keeping the paper's; linear+tansig or arx: "
+        "ARX and the named structure (refined too), keeping the named one",
     )
     t.add_argument("--hidden", type=_positive(int), default=10, help="hidden neurons of the networks")
     t.add_argument(
@@ -236,6 +238,22 @@ def _parser() -> argparse.ArgumentParser:
         default="wide",
         help="training data when --data is not given: wide (collect_wide: random gains, large and held "
         "excitation, uncontrolled falls) or paper (one LSVF episode at --noise-std)",
+    )
+    t.add_argument("--preset", default="paper", help="rig to collect from: paper (Table 1) or quanser-ip02")
+    t.add_argument(
+        "--measurement-noise",
+        type=_measurement_noise,
+        default=None,
+        metavar="STD[,STD,STD,STD]",
+        help=f"sensor noise on the collected training and validation states, in {_STATE_UNITS} (test data stays "
+        "the true state, to judge the surrogate against the plant)",
+    )
+    t.add_argument(
+        "--quantization",
+        type=_quantization,
+        default=None,
+        metavar="ip02|none|q1,q2,q3,q4",
+        help="encoder quantisation of the collected training and validation states (see 'collect --help')",
     )
     t.add_argument("--data", type=Path, default=None, help="training dataset (.npz from 'collect')")
     t.add_argument("--duration", type=_positive(float), default=None, help="seconds of training data to collect (default: 120 wide, 60 paper)")
@@ -405,14 +423,17 @@ def _train_data(args: argparse.Namespace):
 
     from servo_pendulum.identify import Dataset, FallWarning, collect
 
-    def gather(recipe: str, duration: float, seed: int, preset: str = "paper", overrides=None):
+    sensor = dict(measurement_noise=args.measurement_noise, quantization=args.quantization)
+
+    def gather(recipe: str, duration: float, seed: int, preset: str, overrides=None, measured: bool = True):
+        extra = dict(sensor if measured else {}, **(overrides or {}))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", FallWarning)  # falls are reported in the metadata
             if recipe == "wide":
                 from servo_pendulum.identify import collect_wide
 
-                return collect_wide(duration, preset=preset, seed=seed, **(overrides or {}))
-            return collect(duration, preset=preset, noise_std=args.noise_std, seed=seed, **(overrides or {}))
+                return collect_wide(duration, preset=preset, seed=seed, **extra)
+            return collect(duration, preset=preset, noise_std=args.noise_std, seed=seed, **extra)
 
     if args.data is not None:
         data = Dataset.load(args.data)
@@ -421,7 +442,7 @@ def _train_data(args: argparse.Namespace):
         recipe = args.recipe
         duration = args.duration or (120.0 if recipe == "wide" else 60.0)
         print(f"collecting {duration:g} s of training data ({recipe} recipe, seed {args.seed})", file=sys.stderr)
-        data = gather(recipe, duration, args.seed)
+        data = gather(recipe, duration, args.seed, args.preset)
     meta = data.metadata
     preset = meta.get("preset", "paper")
     overrides = meta.get("overrides", {})
@@ -435,14 +456,18 @@ def _train_data(args: argparse.Namespace):
     if args.heldout is not None:
         test = Dataset.load(args.heldout)
     elif can_collect:
+        from servo_pendulum.identify.collection import WIDE_NOISE_SCALE
+
+        # The paper's 5 V on the paper rig; the same fraction of what the rig's LSVF tolerates elsewhere.
+        volts = 5.0 * WIDE_NOISE_SCALE.get(preset, 1.0)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", FallWarning)
-            test = collect(args.heldout_duration, preset=preset, noise_std=5.0, seed=args.seed + 1000, **overrides)
+            test = collect(args.heldout_duration, preset=preset, noise_std=volts, seed=args.seed + 1000, **overrides)
     else:
         raise ValueError("--heldout is needed: the training data carries no preset to collect test data with")
     if "gain" not in test.metadata:
         raise ValueError("the test dataset needs metadata['gain'] (the LSVF) for the closed-loop free run")
-    wide = gather("wide", args.validation_duration, args.seed + 1000, preset, overrides) if can_collect else None
+    wide = gather("wide", args.validation_duration, args.seed + 1000, preset, overrides, False) if can_collect else None
     return data, validation, test, wide, preset, overrides
 
 
@@ -455,7 +480,7 @@ def _train(args: argparse.Namespace) -> int:
             raise ValueError(f"--{flag.replace('_', '-')} must be non-negative, got {getattr(args, flag)}")
     data, validation, test, wide, preset, overrides = _train_data(args)
     names = {
-        "auto": list(surrogate.CANDIDATES),
+        "auto": list(surrogate.AUTO_CANDIDATES),
         "paper": ["arx", "paper", "paper+refined"],
         "linear+tansig": ["arx", "linear+tansig", "linear+tansig+refined"],
         "arx": ["arx"],
@@ -486,7 +511,8 @@ def _train(args: argparse.Namespace) -> int:
     chosen.model.save(out / "model.npz")
     seconds = {"validation": len(validation) * validation.dt, "test": len(test) * test.dt,
                "wide": 0.0 if wide is None else len(wide) * wide.dt}
-    table = surrogate.table_markdown(candidates, chosen.name, plant_rho, seconds)
+    table = surrogate.table_markdown(candidates, chosen.name, plant_rho, seconds,
+                                     float(test.metadata.get("noise_std", float("nan"))))
     (out / "table.md").write_text(table)
     payload = {
         "chosen": chosen.name,
