@@ -29,6 +29,6 @@ mod problem;
 mod trainlm;
 
 pub use dense::{ClosureProblem, FiniteDifference};
-pub use linalg::{cholesky_in_place, cholesky_solve};
+pub use linalg::{add_gram_lower, cholesky_in_place, cholesky_solve, mirror_lower};
 pub use problem::LeastSquaresProblem;
 pub use trainlm::{train, EpochRecord, Observer, Options, Solver, StopReason, TrainError, Training};

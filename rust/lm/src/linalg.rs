@@ -6,6 +6,30 @@ use nalgebra::{DMatrix, DVector};
 
 const BLOCK: usize = 96;
 
+/// `jj += J' J` on the lower triangle (and the diagonal blocks' upper parts) only: about half the
+/// multiply-adds of a full `gemm_tr`, block column by block column through matrix products.
+/// Finish with [`mirror_lower`] before reading the upper triangle.
+pub fn add_gram_lower(jj: &mut DMatrix<f64>, j: &DMatrix<f64>) {
+    let p = j.ncols();
+    assert_eq!((jj.nrows(), jj.ncols()), (p, p), "J'J must be P x P for J with P columns");
+    let mut k = 0;
+    while k < p {
+        let kb = BLOCK.min(p - k);
+        jj.view_mut((k, k), (p - k, kb)).gemm_tr(1.0, &j.columns(k, p - k), &j.columns(k, kb), 1.0);
+        k += kb;
+    }
+}
+
+/// Copy the strict lower triangle onto the upper one.
+pub fn mirror_lower(a: &mut DMatrix<f64>) {
+    let n = a.nrows();
+    for c in 0..n {
+        for r in c + 1..n {
+            a[(c, r)] = a[(r, c)];
+        }
+    }
+}
+
 /// Factor the symmetric positive definite `a` in place: on success its lower triangle holds `L`
 /// with `a = L L'` (the strict upper triangle is left as it was). Returns `false` if a pivot is
 /// not positive and finite (the matrix is not numerically positive definite).
@@ -111,5 +135,22 @@ mod tests {
         assert!(!cholesky_in_place(&mut a));
         let mut nan = DMatrix::from_element(3, 3, f64::NAN);
         assert!(!cholesky_in_place(&mut nan));
+    }
+}
+
+#[cfg(test)]
+mod gram_tests {
+    use super::*;
+
+    #[test]
+    fn lower_gram_equals_the_full_product() {
+        for p in [1, 5, 96, 97, 250] {
+            let j = DMatrix::from_fn(300, p, |r, c| ((r * 31 + c * 17) % 23) as f64 / 7.0 - 1.3);
+            let mut jj = DMatrix::from_element(p, p, 0.5);
+            add_gram_lower(&mut jj, &j);
+            mirror_lower(&mut jj);
+            let full = j.transpose() * &j + DMatrix::from_element(p, p, 0.5);
+            assert!((&jj - &full).amax() <= 1e-9 * full.amax(), "P = {p}");
+        }
     }
 }

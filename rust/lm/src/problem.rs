@@ -47,10 +47,11 @@ pub trait LeastSquaresProblem {
         let mut j = DMatrix::zeros(0, p);
         for b in 0..self.n_blocks() {
             self.block(x, b, &mut e, &mut j)?;
-            jj.gemm_tr(1.0, &j, &j, 1.0);
+            crate::linalg::add_gram_lower(jj, &j);
             je.gemv_tr(1.0, &j, &e, 1.0);
             sse += e.norm_squared();
         }
+        crate::linalg::mirror_lower(jj);
         Ok(sse)
     }
 

@@ -409,7 +409,7 @@ impl LeastSquaresProblem for FreeRunProblem {
             let mut sse = 0.0;
             for block in part.chunks(n) {
                 this.fill_block(w, block, &mut e, &mut j);
-                jj.gemm_tr(1.0, &j, &j, 1.0);
+                servo_lm::add_gram_lower(&mut jj, &j);
                 je.gemv_tr(1.0, &j, &e, 1.0);
                 sse += e.norm_squared();
             }
@@ -423,6 +423,7 @@ impl LeastSquaresProblem for FreeRunProblem {
             *je += pe;
             sse += ps;
         }
+        servo_lm::mirror_lower(jj);
         Ok(sse)
     }
 
