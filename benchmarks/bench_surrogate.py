@@ -7,12 +7,12 @@ For each hidden size, one series-parallel fit (``NarxModel.fit_dataset``) and re
 same start over windows of H steps (open loop, and closed loop with the LSVF on the predictions),
 each forced to run ``EPOCHS`` epochs (``min_grad=0``, ``max_fail`` large). Time per epoch is
 ``(t_N - t_1) / (N - 1)`` from the ``progress`` callback's timestamps, so epoch 0's set-up is left
-out; an epoch is the damped solve(s), trial evaluation, normal equations and validation pass.
+out, best of two runs; an epoch is the damped solve(s), trial evaluation, normal equations and validation pass.
 The series-parallel epoch forms J'J from packed products without J; the refinement forms J by
 forward sensitivities (each window's H steps carry an O x P sensitivity through the fed-back
 regressors) and accumulates J'J block by block on two threads.
 
-    python benchmarks/bench_surrogate.py            # about a minute
+    python benchmarks/bench_surrogate.py            # about two minutes
 """
 
 from __future__ import annotations
@@ -32,16 +32,20 @@ from servo_pendulum.identify import NarxModel, collect_wide  # noqa: E402
 EPOCHS = 12
 
 
-def per_epoch(run) -> tuple[float, int]:
-    stamps: list[float] = []
+def per_epoch(run, repeats: int = 2) -> tuple[float, int]:
+    """Best over ``repeats`` runs of the time per epoch (noise on a shared VM only adds time)."""
+    best, n = float("inf"), 0
+    for _ in range(repeats):
+        stamps: list[float] = []
 
-    def progress(epoch, *rest):
-        stamps.append(time.perf_counter())
-        return True
+        def progress(epoch, *rest):
+            stamps.append(time.perf_counter())
+            return True
 
-    run(progress)
-    n = len(stamps)
-    return (stamps[-1] - stamps[0]) / max(n - 1, 1), n
+        run(progress)
+        n = len(stamps)
+        best = min(best, (stamps[-1] - stamps[0]) / max(n - 1, 1))
+    return best, n
 
 
 def main() -> int:
