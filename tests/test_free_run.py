@@ -247,3 +247,22 @@ def test_a_horizon_curriculum_runs_each_stage_from_the_last(data):
     for bad in ((5, 2), (), (0, 3)):
         with pytest.raises(ValueError, match="increasing sequence"):
             m.refine(data.u, data.y, horizon=bad)
+
+
+def test_refinement_progress_can_stop_it_and_keeps_the_best(data):
+    m = _fit(data, input_lags=1, output_lags=1, hidden=3, max_epochs=3)
+    seen = []
+
+    def progress(epoch, perf, vperf, mu, gradient, val_fail):
+        seen.append((epoch, perf))
+        return epoch < 2
+
+    r = m.refine_dataset(data, horizon=10, max_epochs=50, min_grad=0.0, progress=progress)
+    assert r.stop_reason == "interrupted" and [e for e, _ in seen] == [0, 1, 2]
+    assert r.history["perf"][r.best_epoch] <= r.history["perf"][0]
+
+    def boom(*args):
+        raise RuntimeError("callback failed")
+
+    with pytest.raises(RuntimeError, match="callback failed"):
+        m.refine_dataset(data, horizon=10, max_epochs=5, progress=boom)
