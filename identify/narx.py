@@ -141,6 +141,13 @@ class _ProgressBar:
             print(file=sys.stderr)
 
 
+def _mark_interrupted(training: dict[str, Any]) -> None:
+    """Name a stop by Ctrl-C (or a progress callback returning False) in the training record."""
+    if training["interrupted"]:
+        training["stop_reason"] = "interrupted"
+        training["message"] = "Interrupted (Ctrl-C): the best model so far was kept."
+
+
 def _progress(progress, total: int, desc: str):
     """``(bar to close or None, callback or None)`` for a ``progress`` argument."""
     if progress is True:
@@ -289,9 +296,7 @@ class NarxModel:
         finally:
             if bar is not None:
                 bar.close()
-        if training["interrupted"]:
-            training["stop_reason"] = "interrupted"
-            training["message"] = "Interrupted (Ctrl-C): the best model so far was kept."
+        _mark_interrupted(training)
         provenance = {
             "dataset": dict(metadata or {}),
             "n_samples": int(len(u)),
@@ -423,9 +428,7 @@ class NarxModel:
         finally:
             if bar is not None:
                 bar.close()
-        if training["interrupted"]:
-            training["stop_reason"] = "interrupted"
-            training["message"] = "Interrupted (Ctrl-C): the best model so far was kept."
+        _mark_interrupted(training)
         provenance = json.loads(json.dumps(self.provenance))
         provenance.pop("refinement", None)
         provenance["refinement"] = {

@@ -101,6 +101,18 @@ def _int_list(text: str) -> list[int]:
     return values
 
 
+def _paper_network_arguments(t: argparse.ArgumentParser, whose: str) -> None:
+    """The paper network's training options, shared by ``train`` and ``sweep``."""
+    t.add_argument("--input-lags", type=int, default=2, help=f"{whose}delays on the voltage")
+    t.add_argument("--output-lags", type=int, default=2, help=f"{whose}feedback delays on each state")
+    t.add_argument("--division", choices=["random", "block", "none"], default="random", help="train/validation/test split of the one-step fits")
+    t.add_argument("--normalization", choices=["none", "standard"], default="none", help=f"{whose}error units: target or mapminmax")
+    t.add_argument("--epochs", type=int, default=1000, help="maximum trainlm epochs of the one-step fits")
+    t.add_argument("--model-seed", type=int, default=0, help="Nguyen-Widrow, division and window seed")
+    t.add_argument("--solver", choices=["cholesky", "qr"], default="cholesky", help="damped-step solve")
+    t.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="servo-pendulum",
@@ -263,46 +275,31 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--validation-duration", type=_positive(float), default=60.0, help="seconds of validation data to collect")
     t.add_argument("--heldout", type=Path, default=None, help="test dataset for the closed-loop fit (default: the paper recipe at 5 V)")
     t.add_argument("--heldout-duration", type=_positive(float), default=20.0, help="seconds of closed-loop test data to collect")
-    t.add_argument("--input-lags", type=int, default=2, help="the paper network's delays on the voltage")
-    t.add_argument("--output-lags", type=int, default=2, help="the paper network's feedback delays on each state")
-    t.add_argument("--division", choices=["random", "block", "none"], default="random", help="train/validation/test split of the one-step fits")
-    t.add_argument("--normalization", choices=["none", "standard"], default="none", help="the paper network's error units: target or mapminmax")
-    t.add_argument("--epochs", type=int, default=1000, help="maximum trainlm epochs of the one-step fits")
-    t.add_argument("--model-seed", type=int, default=0, help="Nguyen-Widrow, division and window seed")
-    t.add_argument("--solver", choices=["cholesky", "qr"], default="cholesky", help="damped-step solve")
-    t.add_argument("--no-progress", action="store_true", help="no progress bars")
+    _paper_network_arguments(t, "the paper network's ")
     t.add_argument("--no-plot", action="store_true", help="skip the PNGs (no matplotlib needed)")
     t.add_argument("--out", type=Path, default=Path("runs/train"), help="output folder")
 
-    for name, helptext, description in (
-        (
-            "sweep",
-            "compare hidden sizes (the paper's Table 2)",
+    t = sub.add_parser(
+        "sweep",
+        help="compare hidden sizes (the paper's Table 2)",
+        description=(
             "Train one network per hidden size on the same data and tabulate parameters, epochs, stop "
-            "reason, train/validation/test one-step MSE and closed-loop free-run fit per state on "
-            "held-out data, with a linear ARX baseline. Writes DIR/table.md and .json, DIR/sweep.png, "
-            "DIR/models/narx_H.npz, and the Fig. 4/5-style plots of the network best on validation.",
+            "reason, train/validation/test one-step MSE, closed-loop free-run fit per state on held-out "
+            "data and the closed-loop spectral radius at upright, with a linear ARX baseline. Writes "
+            "DIR/table.md and .json, DIR/sweep.png, DIR/models/narx_H.npz, and the Fig. 4/5-style plots "
+            "of the network best on validation."
         ),
-    ):
-        t = sub.add_parser(name, help=helptext, description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-        t.add_argument(
-            "--hidden", type=_int_list, default=list(range(10, 101, 10)), help="comma-separated hidden sizes"
-        )
-        t.add_argument("--data", type=Path, default=None, help="training dataset (.npz from 'collect'); when omitted, --duration seconds are collected")
-        t.add_argument("--duration", type=_positive(float), default=60.0, help="seconds to collect when --data is not given")
-        t.add_argument("--noise-std", type=float, default=5.0, help="excitation std [V] when collecting")
-        t.add_argument("--seed", type=int, default=0, help="seed of the collected training data")
-        t.add_argument("--heldout", type=Path, default=None, help="held-out dataset; when omitted, collected like the training data with seed + 1000")
-        t.add_argument("--heldout-duration", type=_positive(float), default=20.0, help="seconds of held-out data to collect")
-        t.add_argument("--input-lags", type=int, default=2, help="delays on the voltage")
-        t.add_argument("--output-lags", type=int, default=2, help="feedback delays on each state")
-        t.add_argument("--division", choices=["random", "block", "none"], default="random", help="train/validation/test split")
-        t.add_argument("--normalization", choices=["none", "standard"], default="none", help="error units: target or mapminmax")
-        t.add_argument("--epochs", type=int, default=1000, help="maximum trainlm epochs")
-        t.add_argument("--model-seed", type=int, default=0, help="Nguyen-Widrow and division seed")
-        t.add_argument("--solver", choices=["cholesky", "qr"], default="cholesky", help="damped-step solve")
-        t.add_argument("--no-progress", action="store_true", help="no progress bar")
-        t.add_argument("--out", type=Path, default=Path(f"runs/{name}"), help="output folder")
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    t.add_argument("--hidden", type=_int_list, default=list(range(10, 101, 10)), help="comma-separated hidden sizes")
+    t.add_argument("--data", type=Path, default=None, help="training dataset (.npz from 'collect'); when omitted, --duration seconds are collected")
+    t.add_argument("--duration", type=_positive(float), default=60.0, help="seconds to collect when --data is not given")
+    t.add_argument("--noise-std", type=float, default=5.0, help="excitation std [V] when collecting")
+    t.add_argument("--seed", type=int, default=0, help="seed of the collected training data")
+    t.add_argument("--heldout", type=Path, default=None, help="held-out dataset; when omitted, collected like the training data with seed + 1000")
+    t.add_argument("--heldout-duration", type=_positive(float), default=20.0, help="seconds of held-out data to collect")
+    _paper_network_arguments(t, "")
+    t.add_argument("--out", type=Path, default=Path("runs/sweep"), help="output folder")
 
     p = sub.add_parser(
         "presets",
