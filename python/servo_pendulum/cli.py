@@ -101,6 +101,27 @@ def _int_list(text: str) -> list[int]:
     return values
 
 
+def _sensor_arguments(p: argparse.ArgumentParser, scope: str) -> None:
+    """The sensor model of ``collect``: noise and quantisation of the measured (recorded) state."""
+    p.add_argument(
+        "--measurement-noise",
+        type=_measurement_noise,
+        default=None,
+        metavar="STD[,STD,STD,STD]",
+        help="Gaussian sensor noise on the measured state, which the LSVF acts on and which is recorded: one "
+        f"standard deviation for all four states or four, in {_STATE_UNITS}{scope} (default: none)",
+    )
+    p.add_argument(
+        "--quantization",
+        type=_quantization,
+        default=None,
+        metavar="ip02|none|q1,q2,q3,q4",
+        help="round the measured state to multiples of a step (after the sensor noise): 'ip02' for the "
+        "Quanser IP02's encoders (22.75e-6 m on the cart, 2 pi/4096 rad on the pendulum, velocities not "
+        f"quantised), 'none', or four steps in {_STATE_UNITS}, 0 for none{scope} (default: none)",
+    )
+
+
 def _paper_network_arguments(t: argparse.ArgumentParser, whose: str) -> None:
     """The paper network's training options, shared by ``train`` and ``sweep``."""
     t.add_argument("--input-lags", type=int, default=2, help=f"{whose}delays on the voltage")
@@ -168,23 +189,7 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="hold time of each noise value [s] (default: 0.01; not with --wide)",
     )
-    c.add_argument(
-        "--measurement-noise",
-        type=_measurement_noise,
-        default=None,
-        metavar="STD[,STD,STD,STD]",
-        help="Gaussian sensor noise on the measured state, which the LSVF acts on and which is recorded: one "
-        f"standard deviation for all four states or four, in {_STATE_UNITS} (default: none)",
-    )
-    c.add_argument(
-        "--quantization",
-        type=_quantization,
-        default=None,
-        metavar="ip02|none|q1,q2,q3,q4",
-        help="round the measured state to multiples of a step (after the sensor noise): 'ip02' for the "
-        "Quanser IP02's encoders (22.75e-6 m on the cart, 2 pi/4096 rad on the pendulum, velocities not "
-        f"quantised), 'none', or four steps in {_STATE_UNITS}, 0 for none (default: none)",
-    )
+    _sensor_arguments(c, "")
     c.add_argument("--dt", type=_positive(float), default=0.01, help="sample period [s]")
     c.add_argument(
         "--max-voltage", type=_positive(float), default=None, help="amplifier limit [V] (default: the preset's, 24 V)"
@@ -218,7 +223,7 @@ def _parser() -> argparse.ArgumentParser:
             "candidate), DIR/table.md and .json, DIR/regression.png (Fig. 4 style), "
             "DIR/validation.png (Fig. 5 style) and DIR/kstep.png (error growth with horizon)."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_DefaultsHelp,
     )
     t.add_argument(
         "--structure",
@@ -252,21 +257,7 @@ def _parser() -> argparse.ArgumentParser:
         "excitation, uncontrolled falls) or paper (one LSVF episode at --noise-std)",
     )
     t.add_argument("--preset", default="paper", help="rig to collect from: paper (Table 1) or quanser-ip02")
-    t.add_argument(
-        "--measurement-noise",
-        type=_measurement_noise,
-        default=None,
-        metavar="STD[,STD,STD,STD]",
-        help=f"sensor noise on the collected training and validation states, in {_STATE_UNITS} (test data stays "
-        "the true state, to judge the surrogate against the plant)",
-    )
-    t.add_argument(
-        "--quantization",
-        type=_quantization,
-        default=None,
-        metavar="ip02|none|q1,q2,q3,q4",
-        help="encoder quantisation of the collected training and validation states (see 'collect --help')",
-    )
+    _sensor_arguments(t, " (training and validation data only: the test data stays the true state, to judge the surrogate against the plant)")
     t.add_argument("--data", type=Path, default=None, help="training dataset (.npz from 'collect')")
     t.add_argument("--duration", type=_positive(float), default=None, help="seconds of training data to collect (default: 120 wide, 60 paper)")
     t.add_argument("--noise-std", type=float, default=5.0, help="excitation std [V] of the paper recipe")
@@ -289,7 +280,7 @@ def _parser() -> argparse.ArgumentParser:
             "DIR/table.md and .json, DIR/sweep.png, DIR/models/narx_H.npz, and the Fig. 4/5-style plots "
             "of the network best on validation."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_DefaultsHelp,
     )
     t.add_argument("--hidden", type=_int_list, default=list(range(10, 101, 10)), help="comma-separated hidden sizes")
     t.add_argument("--data", type=Path, default=None, help="training dataset (.npz from 'collect'); when omitted, --duration seconds are collected")
