@@ -5,15 +5,19 @@
   mixes it with random gains, larger excitation and uncontrolled falls to cover where an RL
   agent goes; :class:`Dataset` holds the result, or any logged rig data, and saves it as ``.npz``.
 - :class:`NarxModel` is the paper's NARX network trained by trainlm-faithful
-  Levenberg-Marquardt; :func:`least_squares` is that LM for any residual function.
+  Levenberg-Marquardt, plus the linear+tansig structure and :meth:`NarxModel.refine` (LM on
+  windowed free-run errors) for surrogates that survive free run; :func:`least_squares` is that
+  LM for any residual function.
+- :mod:`~servo_pendulum.identify.stability`: the spectral radius of a model's closed loop at
+  upright, beside the plant's; :mod:`~servo_pendulum.identify.surrogate`: the candidates of
+  ``servo-pendulum train``, their report and the choice.
 - :mod:`~servo_pendulum.identify.metrics`: MSE, RMSE, fit percent, range-normalised RMSE.
 """
 
-from . import metrics
+from . import metrics, stability
 from .collection import IP02_ENCODER_QUANTIZATION, collect, collect_wide
 from .dataset import FORMAT_VERSION, Dataset, DatasetFormatError, FallWarning
 from .lm import LeastSquaresResult, least_squares
-from . import stability
 from .narx import ModelFormatError, NarxModel, RedundantRegressorWarning
 
 __all__ = [

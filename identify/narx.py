@@ -189,7 +189,9 @@ class NarxModel:
     Attributes: ``history`` (per-epoch arrays ``epoch``, ``perf``, ``vperf``, ``tperf``, ``mu``,
     ``gradient``, ``val_fail``), ``best_epoch``, ``stop_reason`` (``"validation"``, ``"min_grad"``,
     ``"mu_max"``, ``"epochs"``, ``"goal"``, ``"time"``, ``"interrupted"``), ``n_params``,
-    ``input_lags``, ``output_lags``, ``hidden``, ``max_lag``, ``provenance``.
+    ``input_lags``, ``output_lags``, ``hidden``, ``max_lag``, ``structure`` (``"paper"`` or
+    ``"linear+tansig"``), ``linear``, ``increment``, ``regressor_sources``, ``provenance`` (with
+    ``"refinement"`` after :meth:`refine`).
     """
 
     def __init__(self, net: "_native.NarxNet", training: dict[str, Any], provenance: dict[str, Any]) -> None:
