@@ -1,5 +1,6 @@
 """The NARX identifier through the Python API: training, prediction modes, files, errors."""
 
+import os
 import pickle
 from pathlib import Path
 
@@ -8,7 +9,16 @@ import pytest
 
 from servo_pendulum.identify import ModelFormatError, NarxModel, collect, metrics
 
-TANKS = Path(__file__).resolve().parents[2] / "shared" / "data" / "cascaded_tanks.csv"
+
+def _tanks_path() -> Path:
+    """The shared benchmark file: $SERVO_PENDULUM_SHARED, the checkout's sibling ``shared/``, or the
+    team's /work/shared (a clone elsewhere on the machine still finds it)."""
+    roots = [os.environ.get("SERVO_PENDULUM_SHARED"), Path(__file__).resolve().parents[2] / "shared", "/work/shared"]
+    paths = [Path(r) / "data" / "cascaded_tanks.csv" for r in roots if r]
+    return next((p for p in paths if p.exists()), paths[0])
+
+
+TANKS = _tanks_path()
 
 
 @pytest.fixture(scope="module")
