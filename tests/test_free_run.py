@@ -266,3 +266,15 @@ def test_refinement_progress_can_stop_it_and_keeps_the_best(data):
 
     with pytest.raises(RuntimeError, match="callback failed"):
         m.refine_dataset(data, horizon=10, max_epochs=5, progress=boom)
+
+
+def test_seeded_fits_and_refinements_repeat_bit_for_bit(data):
+    def run():
+        m = _fit(data, input_lags=1, output_lags=1, hidden=4, structure="linear+tansig", normalization="standard",
+                 max_epochs=5, seed=7)
+        return m.refine(data.u, data.y, horizon=10, w=excitation(data), gain=data.metadata["gain"], max_epochs=3,
+                        seed=7, threads=2)
+
+    a, b = run(), run()
+    assert np.array_equal(a._net.state()["weights"], b._net.state()["weights"])
+    assert np.array_equal(a.history["perf"], b.history["perf"])
