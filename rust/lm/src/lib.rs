@@ -29,6 +29,6 @@ mod problem;
 mod trainlm;
 
 pub use dense::{ClosureProblem, FiniteDifference};
-pub use linalg::{add_gram_lower, cholesky_in_place, cholesky_solve, mirror_lower};
+pub use linalg::{add_gram_lower, add_gram_lower_rows, cholesky_in_place, cholesky_solve, mirror_lower};
 pub use problem::LeastSquaresProblem;
 pub use trainlm::{train, EpochRecord, Observer, Options, Solver, StopReason, TrainError, Training};

@@ -20,6 +20,44 @@ pub fn add_gram_lower(jj: &mut DMatrix<f64>, j: &DMatrix<f64>) {
     }
 }
 
+/// [`add_gram_lower`] for a Jacobian stored row by row (`rows x P`, row-major: each row of `J`
+/// contiguous, as a problem that computes one error's derivatives at a time writes it), without
+/// copying it into a column-major matrix first.
+pub fn add_gram_lower_rows(jj: &mut DMatrix<f64>, j: &[f64], p: usize) {
+    assert_eq!((jj.nrows(), jj.ncols()), (p, p), "J'J must be P x P");
+    assert!(p > 0 && j.len().is_multiple_of(p), "J must be rows x P");
+    let rows = j.len() / p;
+    if rows == 0 {
+        return;
+    }
+    let c = jj.as_mut_slice();
+    let mut k = 0;
+    while k < p {
+        let kb = BLOCK.min(p - k);
+        // C[k.., k..k+kb] += A B with A = J[:, k..]' ((p - k) x rows) and B = J[:, k..k+kb].
+        // Safety: every pointer and stride stays inside `j` (rows x p) and `c` (p x p).
+        unsafe {
+            matrixmultiply::dgemm(
+                p - k,
+                rows,
+                kb,
+                1.0,
+                j.as_ptr().add(k),
+                1,
+                p as isize,
+                j.as_ptr().add(k),
+                p as isize,
+                1,
+                1.0,
+                c.as_mut_ptr().add(k + k * p),
+                1,
+                p as isize,
+            );
+        }
+        k += kb;
+    }
+}
+
 /// Copy the strict lower triangle onto the upper one.
 pub fn mirror_lower(a: &mut DMatrix<f64>) {
     let n = a.nrows();
@@ -151,6 +189,11 @@ mod gram_tests {
             mirror_lower(&mut jj);
             let full = j.transpose() * &j + DMatrix::from_element(p, p, 0.5);
             assert!((&jj - &full).amax() <= 1e-9 * full.amax(), "P = {p}");
+            let rows: Vec<f64> = (0..300).flat_map(|r| (0..p).map(move |c| (r, c))).map(|(r, c)| j[(r, c)]).collect();
+            let mut jj2 = DMatrix::from_element(p, p, 0.5);
+            add_gram_lower_rows(&mut jj2, &rows, p);
+            mirror_lower(&mut jj2);
+            assert!((&jj2 - &full).amax() <= 1e-9 * full.amax(), "rows, P = {p}");
         }
     }
 }

@@ -170,16 +170,9 @@ impl FreeRunProblem {
         }
     }
 
-    /// Free-run errors of one window into `e` (H x O); with `jac` (H O x P, column-major, rows
-    /// from `row0`), their Jacobian.
-    fn run_window(
-        &self,
-        w: &[f64],
-        win: Window,
-        sc: &mut Scratch,
-        e: &mut [f64],
-        mut jac: Option<(&mut DMatrix<f64>, usize)>,
-    ) {
+    /// Free-run errors of one window into `e` (H x O); with `jac` (H O rows of P, row-major),
+    /// their Jacobian.
+    fn run_window(&self, w: &[f64], win: Window, sc: &mut Scratch, e: &mut [f64], mut jac: Option<&mut [f64]>) {
         let m = &self.model;
         let net = &m.network;
         let (r, s, o, nu) = (net.n_in, net.hidden, net.n_out, m.n_inputs);
@@ -272,12 +265,12 @@ impl FreeRunProblem {
                         }
                     }
                 }
-                if let Some((j, row0)) = jac.as_mut() {
+                if let Some(j) = jac.as_mut() {
                     for c in 0..o {
-                        let rr = *row0 + (i - l) * o + c;
+                        let rr = (i - l) * o + c;
                         let scale = -self.error_scale[c];
-                        for (q, v) in sy_now[c * p..(c + 1) * p].iter().enumerate() {
-                            j[(rr, q)] = scale * v;
+                        for (jv, v) in j[rr * p..(rr + 1) * p].iter_mut().zip(&sy_now[c * p..(c + 1) * p]) {
+                            *jv = scale * v;
                         }
                     }
                 }
@@ -343,15 +336,16 @@ impl FreeRunProblem {
         })
     }
 
-    fn fill_block(&self, w: &DVector<f64>, windows: &[Window], e: &mut DVector<f64>, j: &mut DMatrix<f64>) {
+    /// Errors and Jacobian rows (row-major, `windows x H O` rows of P) of `windows`.
+    fn fill_rows(&self, w: &DVector<f64>, windows: &[Window], sc: &mut Scratch, e: &mut Vec<f64>, j: &mut Vec<f64>) {
         let rows = self.horizon * self.model.n_outputs;
         let p = self.model.network.n_params();
-        *e = DVector::zeros(rows * windows.len());
-        *j = DMatrix::zeros(rows * windows.len(), p);
-        let mut sc = self.scratch(true);
+        e.resize(rows * windows.len(), 0.0);
+        j.resize(rows * windows.len() * p, 0.0);
         for (b, &win) in windows.iter().enumerate() {
-            let (e_part, _) = e.as_mut_slice()[b * rows..].split_at_mut(rows);
-            self.run_window(w.as_slice(), win, &mut sc, e_part, Some((j, b * rows)));
+            let e_part = &mut e[b * rows..(b + 1) * rows];
+            let j_part = &mut j[b * rows * p..(b + 1) * rows * p];
+            self.run_window(w.as_slice(), win, sc, e_part, Some(j_part));
         }
     }
 
@@ -385,7 +379,11 @@ impl LeastSquaresProblem for FreeRunProblem {
     ) -> Result<(), Infallible> {
         let n = self.windows_per_block.max(1);
         let part = &self.train[b * n..((b + 1) * n).min(self.train.len())];
-        self.fill_block(w, part, e, j);
+        let (mut ev, mut jv) = (Vec::new(), Vec::new());
+        self.fill_rows(w, part, &mut self.scratch(true), &mut ev, &mut jv);
+        let p = self.model.network.n_params();
+        *e = DVector::from_vec(ev);
+        *j = DMatrix::from_row_slice(e.len(), p, &jv);
         Ok(())
     }
 
@@ -404,14 +402,19 @@ impl LeastSquaresProblem for FreeRunProblem {
         let this = &*self;
         let parts = this.split(&this.train, |part: &[Window]| {
             let mut jj = DMatrix::zeros(p, p);
-            let mut je = DVector::zeros(p);
-            let (mut e, mut j) = (DVector::zeros(0), DMatrix::zeros(0, p));
+            let mut je = DVector::<f64>::zeros(p);
+            let (mut e, mut j) = (Vec::new(), Vec::new());
+            let mut sc = this.scratch(true);
             let mut sse = 0.0;
             for block in part.chunks(n) {
-                this.fill_block(w, block, &mut e, &mut j);
-                servo_lm::add_gram_lower(&mut jj, &j);
-                je.gemv_tr(1.0, &j, &e, 1.0);
-                sse += e.norm_squared();
+                this.fill_rows(w, block, &mut sc, &mut e, &mut j);
+                servo_lm::add_gram_lower_rows(&mut jj, &j, p);
+                for (row, ev) in j.chunks_exact(p).zip(&e) {
+                    for (g, jv) in je.iter_mut().zip(row) {
+                        *g += jv * ev;
+                    }
+                }
+                sse += e.iter().map(|v| v * v).sum::<f64>();
             }
             (jj, je, sse)
         });
