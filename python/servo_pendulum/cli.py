@@ -231,7 +231,7 @@ def _parser() -> argparse.ArgumentParser:
         default="auto",
         help="auto: train ARX, the paper's network, linear+tansig and its refinement, and keep the best on "
         "closed-loop free-run validation; paper: ARX, the paper's network and its closed-loop refinement "
-        "over a horizon curriculum (slow: about a minute more), keeping the paper's; linear+tansig or arx: "
+        "over a horizon curriculum (slower: about 20 s more), keeping the better of the two; linear+tansig or arx: "
         "ARX and the named structure (refined too), keeping the named one",
     )
     t.add_argument("--hidden", type=_positive(int), default=10, help="hidden neurons of the networks")
