@@ -45,7 +45,7 @@ def curriculum(horizon: int) -> list[int]:
 
 CANDIDATES = ("arx", "paper", "paper+refined", "linear+tansig", "linear+tansig+refined")
 #: What ``servo-pendulum train`` compares by default: ``paper+refined`` is left out because its
-#: curriculum costs more than the rest together (17 s at hidden 10 here, after a 29 s fit) and never wins.
+#: curriculum adds about 17 s at hidden 10 here (the default run takes 34-40 s) and never wins.
 AUTO_CANDIDATES = ("arx", "paper", "linear+tansig", "linear+tansig+refined")
 K_STEPS = (1, 10, 50)
 
