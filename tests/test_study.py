@@ -104,3 +104,25 @@ def test_missing_or_wrong_dataset_file_is_a_clear_error(tmp_path, capsys):
     (tmp_path / "bad.npz").write_text("nope")
     assert main(["train", "--data", str(tmp_path / "bad.npz"), "--out", str(tmp_path)]) == 2
     assert "not a servo-pendulum dataset" in capsys.readouterr().err
+
+
+def test_train_on_logged_data_needs_its_own_validation_and_test_data(tmp_path, capsys):
+    d = collect(6.0, seed=4)
+    from servo_pendulum.identify import Dataset
+
+    Dataset(d.u, d.y, d.dt).save(tmp_path / "rig.npz")  # logged data: no preset, no gain
+    assert main(["train", "--data", str(tmp_path / "rig.npz"), "--no-progress", "--out", str(tmp_path / "o")]) == 2
+    assert "--validation is needed" in capsys.readouterr().err
+    d.save(tmp_path / "val.npz")
+    assert main(["train", "--data", str(tmp_path / "rig.npz"), "--validation", str(tmp_path / "val.npz"),
+                 "--no-progress", "--out", str(tmp_path / "o")]) == 2
+    assert "--heldout is needed" in capsys.readouterr().err
+    collect(4.0, seed=5).save(tmp_path / "test.npz")
+    rc = main(["train", "--data", str(tmp_path / "rig.npz"), "--validation", str(tmp_path / "val.npz"),
+               "--heldout", str(tmp_path / "test.npz"), "--structure", "linear+tansig", "--hidden", "2",
+               "--epochs", "3", "--refine-steps", "5", "--refine-epochs", "1", "--no-progress", "--no-plot",
+               "--out", str(tmp_path / "o")])
+    assert rc == 0
+    table = json.loads((tmp_path / "o" / "table.json").read_text())
+    assert list(table["candidates"]) == ["arx", "linear+tansig", "linear+tansig+refined"]
+    assert "k_step_rmse_wide" not in table["candidates"]["arx"]  # no wide-range test data to judge on
