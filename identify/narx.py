@@ -360,7 +360,7 @@ class NarxModel:
         stable has free-run errors and gradients that explode over long windows; short windows
         first bring it to where the long ones can be trained (measured: the paper's network at
         spectral radius 4.6 stays diverged after ``horizon=50`` and reaches 0.978, the plant's
-        value, after ``(5, 20, 50)``).
+        value, after ``(5, 20, 50)``: ``experiments/curriculum.py``).
 
         The returned model's ``history`` is the last stage's; ``provenance["refinement"]``
         records the options and each stage's outcome beside the series-parallel training's.
