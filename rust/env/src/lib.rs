@@ -113,6 +113,38 @@ impl EnvConfig {
         }
         Ok(())
     }
+
+    /// The voltage the amplifier applies for `action` [V] in `state`: the LSVF output added when
+    /// there is one, then the saturation at `+-max_voltage`. The one rule [`EnvCore`] and the
+    /// batch of `servo-vector` both use.
+    #[inline]
+    pub fn applied_voltage(&self, state: &State, action: f64) -> f64 {
+        let commanded = match &self.controller {
+            Some(k) => action + lsvf_voltage(k, state),
+            None => action,
+        };
+        commanded.clamp(-self.max_voltage, self.max_voltage)
+    }
+
+    /// Reward and termination of a step that applied `voltage` [V] and ended in `state`.
+    #[inline]
+    pub fn outcome(&self, state: &State, voltage: f64) -> (f64, bool) {
+        let [x, _, theta, _] = *state;
+        let terminated = !(x.abs() <= self.x_limit && theta.abs() <= self.theta_limit);
+        let reward = match self.reward {
+            Reward::Alive => 1.0,
+            Reward::Quadratic => {
+                let r = |v: f64, lim: f64| {
+                    let q = if lim.is_finite() { (v / lim).clamp(-1.0, 1.0) } else { 0.0 };
+                    q * q
+                };
+                1.0 - (0.25 * r(x, self.x_limit)
+                    + 0.5 * r(theta, self.theta_limit)
+                    + 0.25 * r(voltage, self.max_voltage))
+            }
+        };
+        (reward, terminated)
+    }
 }
 
 /// What one step produced.
@@ -181,11 +213,7 @@ impl EnvCore {
     /// The voltage the amplifier would apply for `action` [V] in the current state.
     #[inline]
     pub fn applied_voltage(&self, action: f64) -> f64 {
-        let commanded = match &self.config.controller {
-            Some(k) => action + lsvf_voltage(k, &self.state),
-            None => action,
-        };
-        commanded.clamp(-self.config.max_voltage, self.config.max_voltage)
+        self.config.applied_voltage(&self.state, action)
     }
 
     /// Advance one sample period. A non-finite action is rejected and leaves the state unchanged.
@@ -198,18 +226,7 @@ impl EnvCore {
         let c = &self.config;
         self.state = self.plant.step(&self.state, voltage, c.dt, c.substeps);
         self.time += c.dt;
-        let [x, _, theta, _] = self.state;
-        let terminated = !(x.abs() <= c.x_limit && theta.abs() <= c.theta_limit);
-        let reward = match c.reward {
-            Reward::Alive => 1.0,
-            Reward::Quadratic => {
-                let r = |v: f64, lim: f64| {
-                    let q = if lim.is_finite() { (v / lim).clamp(-1.0, 1.0) } else { 0.0 };
-                    q * q
-                };
-                1.0 - (0.25 * r(x, c.x_limit) + 0.5 * r(theta, c.theta_limit) + 0.25 * r(voltage, c.max_voltage))
-            }
-        };
+        let (reward, terminated) = c.outcome(&self.state, voltage);
         Ok(Transition { state: self.state, reward, terminated, voltage, time: self.time })
     }
 }
