@@ -13,6 +13,9 @@
 
 mod model;
 mod params;
+mod simd;
+pub mod trig;
 
 pub use model::{Plant, State};
 pub use params::{preset, Bound, ParamError, ParamInfo, Params, Preset, PARAM_INFO, PRESETS};
+pub use simd::{step_many, step_many_with, Simd};

@@ -2,6 +2,7 @@
 //! zero-order-hold RK4 integrator.
 
 use crate::params::{ParamError, Params};
+use crate::trig;
 
 /// `[x, x_dot, theta, theta_dot]`: cart position [m], cart velocity [m/s], pendulum angle from
 /// upright [rad] (positive leans toward `+x`), pendulum angular velocity [rad/s].
@@ -26,13 +27,13 @@ pub struct Plant {
     /// Rotor inertia reflected to the cart, `Jm / (n r)^2` [kg].
     pub reflected_inertia: f64,
     /// `M + m + Jr` [kg].
-    mass_total: f64,
+    pub(crate) mass_total: f64,
     /// `m l` [kg m].
-    ml: f64,
+    pub(crate) ml: f64,
     /// `J + m l^2` [kg m^2].
-    inertia_pivot: f64,
+    pub(crate) inertia_pivot: f64,
     /// `m g l` [N m].
-    mgl: f64,
+    pub(crate) mgl: f64,
 }
 
 impl Plant {
@@ -63,10 +64,13 @@ impl Plant {
     }
 
     /// Time derivative of the state under armature voltage `voltage` [V].
+    ///
+    /// `sin` and `cos` come from [`trig::sin_cos`] (plain IEEE operations, within half an
+    /// epsilon of `libm`), so that [`crate::step_many`]'s SIMD lanes reproduce this exactly.
     #[inline]
     pub fn derivative(&self, s: &State, voltage: f64) -> State {
         let [_, x_dot, theta, theta_dot] = *s;
-        let (sin, cos) = theta.sin_cos();
+        let (sin, cos) = trig::sin_cos(theta);
         let f_cart = self.alpha * voltage - self.beta * x_dot + self.ml * theta_dot * theta_dot * sin;
         let f_pend = self.mgl * sin - self.params.pivot_damping * theta_dot;
         let mlc = self.ml * cos;

@@ -113,3 +113,53 @@ fn get_and_set_round_trip_every_parameter() {
     }
     assert_eq!(p.to_vec().len(), 14);
 }
+
+/// `step_many` on every instruction set gives `Plant::step`'s bits, for mixed parameters, states
+/// (angles past the reduction limit included) and voltages, at sizes that leave remainders.
+#[test]
+fn step_many_is_plant_step_bit_for_bit() {
+    use servo_plant::{step_many, step_many_with, Simd};
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut uniform = |lo: f64, hi: f64| {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        lo + (hi - lo) * (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for n in [1, 3, 4, 7, 8, 13, 37] {
+        let plants: Vec<Plant> = (0..n)
+            .map(|i| {
+                let mut p = PRESETS[i % 2].params;
+                p.set("M", uniform(0.5, 2.0)).unwrap();
+                p.set("Bp", uniform(0.0, 0.01)).unwrap();
+                p.set("J", uniform(0.0, 0.01)).unwrap();
+                Plant::new(p).unwrap()
+            })
+            .collect();
+        let states: Vec<[f64; 4]> = (0..n)
+            .map(|i| {
+                let theta = match i % 9 {
+                    0 => uniform(-2e5, 2e5),
+                    1 => uniform(-50.0, 50.0),
+                    _ => uniform(-0.3, 0.3),
+                };
+                [uniform(-0.5, 0.5), uniform(-1.0, 1.0), theta, uniform(-3.0, 3.0)]
+            })
+            .collect();
+        let voltages: Vec<f64> = (0..n).map(|_| uniform(-24.0, 24.0)).collect();
+        for substeps in [1, 2, 3] {
+            let expected: Vec<[f64; 4]> =
+                (0..n).map(|i| plants[i].step(&states[i], voltages[i], 0.01, substeps)).collect();
+            for simd in [Simd::Scalar, Simd::Avx, Simd::Avx512] {
+                let mut got = states.clone();
+                step_many_with(simd, &plants, &mut got, &voltages, 0.01, substeps);
+                for (g, e) in got.iter().zip(&expected) {
+                    assert_eq!(g.map(f64::to_bits), e.map(f64::to_bits), "{simd:?}, n = {n}, substeps = {substeps}");
+                }
+            }
+            let mut got = states.clone();
+            step_many(&plants, &mut got, &voltages, 0.01, substeps);
+            assert_eq!(got, expected);
+        }
+    }
+}

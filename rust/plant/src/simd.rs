@@ -1,0 +1,373 @@
+//! Many plants stepped at once: [`step_many`] is [`Plant::step`] on every plant, bit for bit,
+//! four (AVX) or eight (AVX-512) at a time.
+//!
+//! The lanes run the scalar code's operations in the scalar code's order (no fused
+//! multiply-add, the same [`crate::trig`] functions), and IEEE-754 rounds each `+ - * /` and
+//! `floor` the same way in a vector lane as in a scalar register, so the results are identical,
+//! not merely close. The instruction set is picked at run time; without AVX (or off x86-64)
+//! everything takes the scalar path.
+
+use crate::model::{Plant, State};
+
+/// Which code [`step_many_with`] may use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Simd {
+    /// One plant at a time (`Plant::step`).
+    Scalar,
+    /// Four at a time with 256-bit AVX (x86-64).
+    Avx,
+    /// Eight at a time with AVX-512F (x86-64), the remainder with AVX.
+    Avx512,
+}
+
+impl Simd {
+    /// The widest this CPU supports.
+    pub fn detect() -> Simd {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f") {
+                return Simd::Avx512;
+            }
+            if std::is_x86_feature_detected!("avx") {
+                return Simd::Avx;
+            }
+        }
+        Simd::Scalar
+    }
+
+    /// `self`, or the widest supported below it.
+    fn supported(self) -> Simd {
+        match (self, Simd::detect()) {
+            (Simd::Avx512, best) => best,
+            (Simd::Avx, Simd::Scalar) => Simd::Scalar,
+            (wanted, _) => wanted,
+        }
+    }
+}
+
+/// `states[i] = plants[i].step(&states[i], voltages[i], dt, substeps)` for every `i`, with the
+/// widest SIMD the CPU has. Panics if the slices differ in length.
+#[inline]
+pub fn step_many(plants: &[Plant], states: &mut [State], voltages: &[f64], dt: f64, substeps: u32) {
+    step_many_with(Simd::detect(), plants, states, voltages, dt, substeps)
+}
+
+/// [`step_many`] with at most the instruction set `simd` (falls back to what the CPU supports):
+/// every choice gives the same bits, so this is for tests and benchmarks.
+pub fn step_many_with(simd: Simd, plants: &[Plant], states: &mut [State], voltages: &[f64], dt: f64, substeps: u32) {
+    assert!(plants.len() == states.len() && states.len() == voltages.len(), "one plant, state and voltage each");
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    {
+        let simd = simd.supported();
+        if simd == Simd::Avx512 {
+            // SAFETY: AVX-512F is present (checked by `supported`).
+            done = unsafe { x86::avx512(plants, states, voltages, dt, substeps) };
+        }
+        if simd != Simd::Scalar {
+            // SAFETY: AVX is present (AVX-512F implies it).
+            done += unsafe { x86::avx(&plants[done..], &mut states[done..], &voltages[done..], dt, substeps) };
+        }
+    }
+    let _ = simd;
+    for ((p, s), &v) in plants[done..].iter().zip(&mut states[done..]).zip(&voltages[done..]) {
+        *s = p.step(s, v, dt, substeps);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::*;
+    use crate::trig::{self, COS, PIO2_1, PIO2_2, PIO2_3, REDUCE_LIMIT, SIN, TWO_OVER_PI};
+    use std::arch::x86_64::*;
+
+    /// One vector of `LANES` f64s. Every method is one correctly rounded IEEE operation per
+    /// lane (or an exact bit operation), the same as the scalar code's.
+    pub(super) trait Lanes: Copy {
+        const LANES: usize;
+        unsafe fn splat(v: f64) -> Self;
+        unsafe fn from_slice(v: &[f64]) -> Self;
+        unsafe fn write(self, out: &mut [f64]);
+        unsafe fn add(self, o: Self) -> Self;
+        unsafe fn sub(self, o: Self) -> Self;
+        unsafe fn mul(self, o: Self) -> Self;
+        unsafe fn div(self, o: Self) -> Self;
+        unsafe fn floor(self) -> Self;
+        /// `(if odd { c } else { s } with its sign flipped where neg_s, ..)`: the quadrant step.
+        unsafe fn rotate(s: Self, c: Self, q: Self) -> (Self, Self);
+        /// Every lane satisfies `|x| <= REDUCE_LIMIT` (false for NaN).
+        unsafe fn all_reducible(self) -> bool;
+    }
+
+    #[derive(Clone, Copy)]
+    pub(super) struct Avx(__m256d);
+
+    impl Lanes for Avx {
+        const LANES: usize = 4;
+        #[inline(always)]
+        unsafe fn splat(v: f64) -> Self {
+            unsafe { Avx(_mm256_set1_pd(v)) }
+        }
+        #[inline(always)]
+        unsafe fn from_slice(v: &[f64]) -> Self {
+            unsafe { Avx(_mm256_loadu_pd(v.as_ptr())) }
+        }
+        #[inline(always)]
+        unsafe fn write(self, out: &mut [f64]) {
+            unsafe { _mm256_storeu_pd(out.as_mut_ptr(), self.0) }
+        }
+        #[inline(always)]
+        unsafe fn add(self, o: Self) -> Self {
+            unsafe { Avx(_mm256_add_pd(self.0, o.0)) }
+        }
+        #[inline(always)]
+        unsafe fn sub(self, o: Self) -> Self {
+            unsafe { Avx(_mm256_sub_pd(self.0, o.0)) }
+        }
+        #[inline(always)]
+        unsafe fn mul(self, o: Self) -> Self {
+            unsafe { Avx(_mm256_mul_pd(self.0, o.0)) }
+        }
+        #[inline(always)]
+        unsafe fn div(self, o: Self) -> Self {
+            unsafe { Avx(_mm256_div_pd(self.0, o.0)) }
+        }
+        #[inline(always)]
+        unsafe fn floor(self) -> Self {
+            unsafe { Avx(_mm256_floor_pd(self.0)) }
+        }
+        #[inline(always)]
+        unsafe fn rotate(s: Self, c: Self, q: Self) -> (Self, Self) {
+            unsafe {
+                let eq = |v: f64| _mm256_cmp_pd::<_CMP_EQ_OQ>(q.0, _mm256_set1_pd(v));
+                let odd = _mm256_or_pd(eq(1.0), eq(3.0));
+                let neg_s = _mm256_or_pd(eq(2.0), eq(3.0));
+                let neg_c = _mm256_or_pd(eq(1.0), eq(2.0));
+                let sign = _mm256_set1_pd(-0.0);
+                let so = _mm256_blendv_pd(s.0, c.0, odd);
+                let co = _mm256_blendv_pd(c.0, s.0, odd);
+                (Avx(_mm256_xor_pd(so, _mm256_and_pd(neg_s, sign))), Avx(_mm256_xor_pd(co, _mm256_and_pd(neg_c, sign))))
+            }
+        }
+        #[inline(always)]
+        unsafe fn all_reducible(self) -> bool {
+            unsafe {
+                let abs = _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0);
+                _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(abs, _mm256_set1_pd(REDUCE_LIMIT))) == 0b1111
+            }
+        }
+    }
+
+    #[derive(Clone, Copy)]
+    pub(super) struct Avx512(__m512d);
+
+    impl Lanes for Avx512 {
+        const LANES: usize = 8;
+        #[inline(always)]
+        unsafe fn splat(v: f64) -> Self {
+            unsafe { Avx512(_mm512_set1_pd(v)) }
+        }
+        #[inline(always)]
+        unsafe fn from_slice(v: &[f64]) -> Self {
+            unsafe { Avx512(_mm512_loadu_pd(v.as_ptr())) }
+        }
+        #[inline(always)]
+        unsafe fn write(self, out: &mut [f64]) {
+            unsafe { _mm512_storeu_pd(out.as_mut_ptr(), self.0) }
+        }
+        #[inline(always)]
+        unsafe fn add(self, o: Self) -> Self {
+            unsafe { Avx512(_mm512_add_pd(self.0, o.0)) }
+        }
+        #[inline(always)]
+        unsafe fn sub(self, o: Self) -> Self {
+            unsafe { Avx512(_mm512_sub_pd(self.0, o.0)) }
+        }
+        #[inline(always)]
+        unsafe fn mul(self, o: Self) -> Self {
+            unsafe { Avx512(_mm512_mul_pd(self.0, o.0)) }
+        }
+        #[inline(always)]
+        unsafe fn div(self, o: Self) -> Self {
+            unsafe { Avx512(_mm512_div_pd(self.0, o.0)) }
+        }
+        #[inline(always)]
+        unsafe fn floor(self) -> Self {
+            unsafe { Avx512(_mm512_roundscale_pd::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(self.0)) }
+        }
+        #[inline(always)]
+        unsafe fn rotate(s: Self, c: Self, q: Self) -> (Self, Self) {
+            unsafe {
+                let eq = |v: f64| _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(q.0, _mm512_set1_pd(v));
+                let (q1, q2, q3) = (eq(1.0), eq(2.0), eq(3.0));
+                let so = _mm512_mask_blend_pd(q1 | q3, s.0, c.0);
+                let co = _mm512_mask_blend_pd(q1 | q3, c.0, s.0);
+                let sign = _mm512_set1_epi64(i64::MIN);
+                let flip = |v: __m512d, m: __mmask8| {
+                    _mm512_castsi512_pd(_mm512_mask_xor_epi64(_mm512_castpd_si512(v), m, _mm512_castpd_si512(v), sign))
+                };
+                (Avx512(flip(so, q2 | q3)), Avx512(flip(co, q1 | q2)))
+            }
+        }
+        #[inline(always)]
+        unsafe fn all_reducible(self) -> bool {
+            unsafe {
+                let abs = _mm512_abs_pd(self.0);
+                _mm512_cmp_pd_mask::<_CMP_LE_OQ>(abs, _mm512_set1_pd(REDUCE_LIMIT)) == 0xff
+            }
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn horner<L: Lanes>(z: L, c: &[f64; 8]) -> L {
+        unsafe {
+            let mut p = L::splat(c[7]);
+            for &ck in c[..7].iter().rev() {
+                p = p.mul(z).add(L::splat(ck));
+            }
+            p
+        }
+    }
+
+    /// `trig::sin_cos` lane by lane, the same operations.
+    #[inline(always)]
+    unsafe fn sin_cos<L: Lanes>(x: L) -> (L, L) {
+        unsafe {
+            if !x.all_reducible() {
+                let mut xs = [0.0; 8];
+                x.write(&mut xs);
+                let (mut s, mut c) = ([0.0; 8], [0.0; 8]);
+                for i in 0..L::LANES {
+                    (s[i], c[i]) = trig::sin_cos(xs[i]);
+                }
+                return (L::from_slice(&s), L::from_slice(&c));
+            }
+            let k = x.mul(L::splat(TWO_OVER_PI)).add(L::splat(0.5)).floor();
+            let r = x.sub(k.mul(L::splat(PIO2_1))).sub(k.mul(L::splat(PIO2_2))).sub(k.mul(L::splat(PIO2_3)));
+            let z = r.mul(r);
+            let s = r.add(r.mul(z).mul(horner(z, &SIN)));
+            let c = L::splat(1.0).sub(L::splat(0.5).mul(z)).add(z.mul(z).mul(horner(z, &COS)));
+            let q = k.sub(L::splat(4.0).mul(k.mul(L::splat(0.25)).floor()));
+            L::rotate(s, c, q)
+        }
+    }
+
+    /// The plant's coefficients, one lane per plant.
+    #[derive(Clone, Copy)]
+    struct Coefficients<L> {
+        alpha: L,
+        beta: L,
+        mass_total: L,
+        ml: L,
+        inertia_pivot: L,
+        mgl: L,
+        pivot_damping: L,
+    }
+
+    /// `Plant::derivative`, the same operations in the same order.
+    #[inline(always)]
+    unsafe fn derivative<L: Lanes>(p: &Coefficients<L>, s: &[L; 4], v: L) -> [L; 4] {
+        unsafe {
+            let (x_dot, theta, theta_dot) = (s[1], s[2], s[3]);
+            let (sin, cos) = sin_cos(theta);
+            let f_cart = p.alpha.mul(v).sub(p.beta.mul(x_dot)).add(p.ml.mul(theta_dot).mul(theta_dot).mul(sin));
+            let f_pend = p.mgl.mul(sin).sub(p.pivot_damping.mul(theta_dot));
+            let mlc = p.ml.mul(cos);
+            let det = p.mass_total.mul(p.inertia_pivot).sub(mlc.mul(mlc));
+            let x_acc = p.inertia_pivot.mul(f_cart).sub(mlc.mul(f_pend)).div(det);
+            let theta_acc = p.mass_total.mul(f_pend).sub(mlc.mul(f_cart)).div(det);
+            [x_dot, x_acc, theta_dot, theta_acc]
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn axpy<L: Lanes>(y: &[L; 4], a: L, k: &[L; 4]) -> [L; 4] {
+        unsafe { [y[0].add(a.mul(k[0])), y[1].add(a.mul(k[1])), y[2].add(a.mul(k[2])), y[3].add(a.mul(k[3]))] }
+    }
+
+    /// `Plant::step` for `L::LANES` plants, `Plant::rk4`'s operations in its order.
+    #[inline(always)]
+    unsafe fn step<L: Lanes>(p: &Coefficients<L>, s: [L; 4], v: L, dt: f64, substeps: u32) -> [L; 4] {
+        unsafe {
+            let h = dt / substeps as f64;
+            let (half_h, h6, two) = (L::splat(0.5 * h), L::splat(h / 6.0), L::splat(2.0));
+            let mut y = s;
+            for _ in 0..substeps {
+                let k1 = derivative(p, &y, v);
+                let k2 = derivative(p, &axpy(&y, half_h, &k1), v);
+                let k3 = derivative(p, &axpy(&y, half_h, &k2), v);
+                let k4 = derivative(p, &axpy(&y, L::splat(h), &k3), v);
+                for i in 0..4 {
+                    y[i] = y[i].add(h6.mul(k1[i].add(two.mul(k2[i])).add(two.mul(k3[i])).add(k4[i])));
+                }
+            }
+            y
+        }
+    }
+
+    /// Step the largest multiple of `L::LANES` plants; returns how many.
+    #[inline(always)]
+    unsafe fn step_groups<L: Lanes>(
+        plants: &[Plant],
+        states: &mut [State],
+        voltages: &[f64],
+        dt: f64,
+        substeps: u32,
+    ) -> usize {
+        unsafe {
+            let n = L::LANES;
+            let groups = plants.len() / n;
+            let mut buf = [0.0f64; 8];
+            for g in 0..groups {
+                let (ps, ss, vs) = (&plants[g * n..][..n], &mut states[g * n..][..n], &voltages[g * n..][..n]);
+                let mut gather = |f: &dyn Fn(usize) -> f64| {
+                    for (i, b) in buf[..n].iter_mut().enumerate() {
+                        *b = f(i);
+                    }
+                    L::from_slice(&buf)
+                };
+                let coef = Coefficients {
+                    alpha: gather(&|i| ps[i].alpha),
+                    beta: gather(&|i| ps[i].beta),
+                    mass_total: gather(&|i| ps[i].mass_total),
+                    ml: gather(&|i| ps[i].ml),
+                    inertia_pivot: gather(&|i| ps[i].inertia_pivot),
+                    mgl: gather(&|i| ps[i].mgl),
+                    pivot_damping: gather(&|i| ps[i].params().pivot_damping),
+                };
+                let s = [gather(&|i| ss[i][0]), gather(&|i| ss[i][1]), gather(&|i| ss[i][2]), gather(&|i| ss[i][3])];
+                let v = L::from_slice(vs);
+                let out = step(&coef, s, v, dt, substeps);
+                for (j, lane) in out.iter().enumerate() {
+                    lane.write(&mut buf);
+                    for (i, st) in ss.iter_mut().enumerate() {
+                        st[j] = buf[i];
+                    }
+                }
+            }
+            groups * n
+        }
+    }
+
+    #[target_feature(enable = "avx")]
+    pub(super) unsafe fn avx(
+        plants: &[Plant],
+        states: &mut [State],
+        voltages: &[f64],
+        dt: f64,
+        substeps: u32,
+    ) -> usize {
+        unsafe { step_groups::<Avx>(plants, states, voltages, dt, substeps) }
+    }
+
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn avx512(
+        plants: &[Plant],
+        states: &mut [State],
+        voltages: &[f64],
+        dt: f64,
+        substeps: u32,
+    ) -> usize {
+        unsafe { step_groups::<Avx512>(plants, states, voltages, dt, substeps) }
+    }
+}
