@@ -1,0 +1,766 @@
+//! The batch: n sub-environments over one flat state array, stepped in one call.
+
+use crate::numpy_rng::Pcg64;
+use crate::randomize::{self, Randomization, Ranges};
+use crate::{Dynamics, TruePlant, VecError};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use servo_env::EnvConfig;
+use servo_plant::{Params, Plant, State};
+
+/// Starting states are uniform in `[-START_HALF_WIDTH, START_HALF_WIDTH]` per component (SI
+/// units: m, m/s, rad, rad/s), drawn in the order x, x_dot, theta, theta_dot: the box and the
+/// order of `ServoPendulum-v0`'s `np_random.uniform(-0.05, 0.05, size=4)`.
+pub const START_HALF_WIDTH: f64 = 0.05;
+
+/// Smallest batch stepped on more than one thread; smaller ones run on the caller's thread.
+///
+/// PROVISIONAL (to be replaced by the measured crossover): spawning the scoped threads costs
+/// tens of microseconds per step on the development VM, about what 1,000 sub-env steps cost.
+pub const PARALLEL_MIN_ENVS: usize = 8192;
+
+/// What happens to a sub-env whose episode ended (Gymnasium's `AutoresetMode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Autoreset {
+    /// The step after the one that ended resets it: that step ignores its action and returns the
+    /// new episode's first observation with reward 0, not terminated, not truncated.
+    NextStep,
+    /// The step that ends it also resets it: the returned observation is the new episode's first,
+    /// the ended episode's last one goes to the step's `final_*` buffers.
+    SameStep,
+    /// Never: stepping an ended sub-env is an error until it is reset.
+    Disabled,
+}
+
+impl Autoreset {
+    pub fn parse(name: &str) -> Option<Autoreset> {
+        match name {
+            "next_step" => Some(Autoreset::NextStep),
+            "same_step" => Some(Autoreset::SameStep),
+            "disabled" => Some(Autoreset::Disabled),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Autoreset::NextStep => "next_step",
+            Autoreset::SameStep => "same_step",
+            Autoreset::Disabled => "disabled",
+        }
+    }
+}
+
+/// Where a sub-env is in its episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Never reset: it cannot be stepped.
+    NeedsReset,
+    Running,
+    /// Its last step terminated or truncated it (`NextStep` resets it at the next step).
+    Ended,
+}
+
+/// Everything about a batch that is not per sub-env.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BatchOptions {
+    /// Truncate an episode after this many steps (Gymnasium's `TimeLimit`); `None`: never.
+    pub max_episode_steps: Option<u64>,
+    pub autoreset: Autoreset,
+    /// Parameters redrawn at every reset of every sub-env (empty: none).
+    pub randomization: Randomization,
+    /// Sub-env `i`'s generators start from `seed + i` until the first seeded reset.
+    pub seed: u64,
+    /// Threads for batches of at least [`PARALLEL_MIN_ENVS`] (0: one per core).
+    pub threads: usize,
+}
+
+impl Default for BatchOptions {
+    fn default() -> Self {
+        BatchOptions {
+            max_episode_steps: Some(1000),
+            autoreset: Autoreset::NextStep,
+            randomization: Randomization::new(),
+            seed: 0,
+            threads: 0,
+        }
+    }
+}
+
+/// A sub-env's episode bookkeeping.
+#[derive(Debug, Clone, Copy)]
+struct Counter {
+    /// Simulated time since reset [s], accumulated as `EnvCore` does.
+    time: f64,
+    steps: u64,
+    phase: Phase,
+    /// Voltage applied over the last step [V] (0 after a reset): the frame's voltage bar.
+    last_voltage: f64,
+}
+
+const FRESH: Counter = Counter { time: 0.0, steps: 0, phase: Phase::NeedsReset, last_voltage: 0.0 };
+
+/// The cold part: what only resets touch.
+#[derive(Debug, Clone)]
+struct Seeding {
+    /// NumPy's stream of the single env with the same seed: starting states.
+    start: Pcg64,
+    /// ChaCha8 seeded with the same seed: randomised parameters (only when randomising).
+    params: Option<ChaCha8Rng>,
+    /// The parameters randomisation draws around (the constructor's), when the dynamics has any.
+    nominal: Option<Params>,
+    ranges: Ranges,
+}
+
+impl Seeding {
+    fn reseed(&mut self, seed: u64) {
+        self.start = Pcg64::from_seed(seed);
+        if let Some(rng) = self.params.as_mut() {
+            *rng = ChaCha8Rng::seed_from_u64(seed);
+        }
+    }
+}
+
+/// The output buffers of one [`Batch::step`], all caller-provided (the Python binding hands in
+/// fresh numpy arrays). `n` is the batch size.
+pub struct StepOut<'a> {
+    /// `n * 4` observations `[x, x_dot, theta, theta_dot]` as `f32`, row-major.
+    pub obs: &'a mut [f32],
+    pub reward: &'a mut [f64],
+    pub terminated: &'a mut [bool],
+    pub truncated: &'a mut [bool],
+    /// Voltage applied over the step [V] (0 for a sub-env that was reset instead of stepped).
+    pub voltage: &'a mut [f64],
+    /// Simulated time since the episode's reset [s] (0 likewise).
+    pub time: &'a mut [f64],
+    /// `Autoreset::SameStep` only (`n * 4`, `n`, `n`; empty otherwise): where a sub-env ended this
+    /// step, its last observation, voltage and time, before the reset. Other entries are untouched.
+    pub final_obs: &'a mut [f32],
+    pub final_voltage: &'a mut [f64],
+    pub final_time: &'a mut [f64],
+}
+
+fn split<T>(s: &mut [T], at: usize) -> (&mut [T], &mut [T]) {
+    if s.is_empty() {
+        (&mut [], &mut [])
+    } else {
+        s.split_at_mut(at)
+    }
+}
+
+impl<'a> StepOut<'a> {
+    fn split_at(self, k: usize) -> (StepOut<'a>, StepOut<'a>) {
+        let (obs, obs2) = split(self.obs, 4 * k);
+        let (reward, reward2) = split(self.reward, k);
+        let (terminated, terminated2) = split(self.terminated, k);
+        let (truncated, truncated2) = split(self.truncated, k);
+        let (voltage, voltage2) = split(self.voltage, k);
+        let (time, time2) = split(self.time, k);
+        let (final_obs, final_obs2) = split(self.final_obs, 4 * k);
+        let (final_voltage, final_voltage2) = split(self.final_voltage, k);
+        let (final_time, final_time2) = split(self.final_time, k);
+        (
+            StepOut { obs, reward, terminated, truncated, voltage, time, final_obs, final_voltage, final_time },
+            StepOut {
+                obs: obs2,
+                reward: reward2,
+                terminated: terminated2,
+                truncated: truncated2,
+                voltage: voltage2,
+                time: time2,
+                final_obs: final_obs2,
+                final_voltage: final_voltage2,
+                final_time: final_time2,
+            },
+        )
+    }
+}
+
+/// Which sub-envs to reset and how. Every slice has one entry per sub-env.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Reset<'a> {
+    /// Reset only where `true` (all when `None`).
+    pub mask: Option<&'a [bool]>,
+    /// Reseed a sub-env's generators with this seed before drawing (`None`: continue its streams).
+    pub seeds: Option<&'a [Option<u64>]>,
+    /// Start here instead of drawing a state (no draw is made from the start stream then).
+    pub states: Option<&'a [State]>,
+}
+
+/// `[seed, seed + 1, ..., seed + n - 1]`, as Gymnasium's vector envs seed their sub-envs.
+pub fn consecutive_seeds(seed: u64, n: usize) -> Result<Vec<Option<u64>>, VecError> {
+    (0..n).map(|i| seed.checked_add(i as u64).map(Some).ok_or(VecError::SeedOverflow { seed, index: i })).collect()
+}
+
+/// ChaCha8's position, as `rand_chacha` exposes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ChaChaPosition {
+    pub seed: [u8; 32],
+    pub stream: u64,
+    pub word_pos: u128,
+}
+
+/// Everything that changes while a batch runs: enough to continue it exactly (pickling).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Snapshot {
+    /// The flat state array (`n * state_len`).
+    pub states: Vec<f64>,
+    pub times: Vec<f64>,
+    pub steps: Vec<u64>,
+    pub phases: Vec<Phase>,
+    pub last_voltages: Vec<f64>,
+    /// The parameters in use (randomised ones as drawn), for dynamics that have them.
+    pub params: Vec<Option<Params>>,
+    /// NumPy PCG64 `(state, increment)` of each start stream.
+    pub start_rngs: Vec<(u128, u128)>,
+    /// Each parameter generator's position (`None` without randomisation).
+    pub param_rngs: Vec<Option<ChaChaPosition>>,
+}
+
+/// `n` servo-pendulum environments over one flat `f64` state array.
+///
+/// Each sub-env is what [`servo_env::EnvCore`] is (its own model and [`EnvConfig`]: saturation,
+/// optional LSVF, termination, reward) plus a step counter with truncation at
+/// `max_episode_steps`, autoreset, and its own generators. Sub-env `i` stepped with the same
+/// actions from the same start gives bit for bit the single env's trajectory, whatever the
+/// thread count: each sub-env's arithmetic is the single env's, and threads only split the batch.
+///
+/// Seeding is Gymnasium's: a reset with seed `s` reseeds sub-env `i` with `s + i`. Its starting
+/// states then come from NumPy's `PCG64(SeedSequence(s + i))`, the generator a single
+/// `ServoPendulum-v0` reset with `seed = s + i` draws from ([`crate::numpy_rng`]), and its
+/// randomised parameters from a separate `ChaCha8Rng::seed_from_u64(s + i)`, so turning
+/// randomisation on does not move the starting states.
+#[derive(Clone)]
+pub struct Batch<D: Dynamics = TruePlant> {
+    dynamics: D,
+    state_len: usize,
+    /// Per sub-env, in parallel vectors so that the dynamics sees contiguous models and states.
+    states: Vec<f64>,
+    models: Vec<D::Model>,
+    configs: Vec<EnvConfig>,
+    counters: Vec<Counter>,
+    seeding: Vec<Seeding>,
+    /// Scratch: the voltages of the step in progress.
+    voltages: Vec<f64>,
+    randomization: Randomization,
+    max_episode_steps: Option<u64>,
+    autoreset: Autoreset,
+    threads: usize,
+    parallel_min: usize,
+}
+
+impl Batch<TruePlant> {
+    /// The true plant with one parameter set per sub-env and one configuration for all.
+    pub fn plant(params: &[Params], config: EnvConfig, options: BatchOptions) -> Result<Self, VecError> {
+        let plants = params.iter().map(|p| Plant::new(*p)).collect::<Result<Vec<_>, _>>()?;
+        let configs = vec![config; params.len()];
+        Batch::new(TruePlant, plants, configs, options)
+    }
+}
+
+struct Shared<'d, D> {
+    dynamics: &'d D,
+    state_len: usize,
+    max_steps: Option<u64>,
+    autoreset: Autoreset,
+}
+
+#[inline]
+fn observed(state: &[f64]) -> State {
+    [state[0], state[1], state[2], state[3]]
+}
+
+#[inline]
+fn write_obs(obs: &mut [f32], i: usize, s: &State) {
+    obs[4 * i..4 * i + 4].copy_from_slice(&[s[0] as f32, s[1] as f32, s[2] as f32, s[3] as f32]);
+}
+
+fn reset_sub<D: Dynamics>(
+    dynamics: &D,
+    model: &mut D::Model,
+    counter: &mut Counter,
+    seeding: &mut Seeding,
+    state: &mut [f64],
+    seed: Option<u64>,
+    start: Option<&State>,
+) {
+    if let Some(seed) = seed {
+        seeding.reseed(seed);
+    }
+    let s0 = match start {
+        Some(s) => *s,
+        // `from_fn` calls in index order: x, x_dot, theta, theta_dot, as NumPy fills size=4.
+        None => std::array::from_fn(|_| seeding.start.uniform(-START_HALF_WIDTH, START_HALF_WIDTH)),
+    };
+    if let (Some(rng), Some(nominal)) = (seeding.params.as_mut(), seeding.nominal.as_ref()) {
+        let drawn = randomize::sample(nominal, &seeding.ranges, rng);
+        // Drawn inside ranges checked against the parameter bounds, which is all `with_params`
+        // of a physical model checks.
+        *model = dynamics.with_params(model, &drawn).expect("randomised parameters are within their bounds");
+    }
+    dynamics.start(model, &s0, state);
+    *counter = Counter { phase: Phase::Running, ..FRESH };
+}
+
+/// One thread's share of a step: consecutive sub-envs and their slices of every buffer.
+struct Part<'a, M> {
+    models: &'a mut [M],
+    configs: &'a [EnvConfig],
+    counters: &'a mut [Counter],
+    seeding: &'a mut [Seeding],
+    states: &'a mut [f64],
+    voltages: &'a mut [f64],
+    actions: &'a [f64],
+    out: StepOut<'a>,
+}
+
+impl<'a, M> Part<'a, M> {
+    fn split_at(self, k: usize, state_len: usize) -> (Part<'a, M>, Part<'a, M>) {
+        let (models, models2) = self.models.split_at_mut(k);
+        let (configs, configs2) = self.configs.split_at(k);
+        let (counters, counters2) = self.counters.split_at_mut(k);
+        let (seeding, seeding2) = self.seeding.split_at_mut(k);
+        let (states, states2) = self.states.split_at_mut(k * state_len);
+        let (voltages, voltages2) = self.voltages.split_at_mut(k);
+        let (actions, actions2) = self.actions.split_at(k);
+        let (out, out2) = self.out.split_at(k);
+        (
+            Part { models, configs, counters, seeding, states, voltages, actions, out },
+            Part {
+                models: models2,
+                configs: configs2,
+                counters: counters2,
+                seeding: seeding2,
+                states: states2,
+                voltages: voltages2,
+                actions: actions2,
+                out: out2,
+            },
+        )
+    }
+}
+
+fn step_part<D: Dynamics>(sh: &Shared<'_, D>, part: Part<'_, D::Model>) {
+    let l = sh.state_len;
+    let Part { models, configs, counters, seeding, states, voltages, actions, out } = part;
+    // 1. The voltage each sub-env applies (an ended one, reset below, gets a placeholder 0).
+    for (i, state) in states.chunks_exact(l).enumerate() {
+        voltages[i] = match counters[i].phase {
+            Phase::Ended => 0.0,
+            _ => configs[i].applied_voltage(&observed(state), actions[i]),
+        };
+    }
+    // 2. Every sub-env advances in one call (the dynamics may use SIMD lanes across them). The
+    // ended ones advance too, for the lanes' sake, and are overwritten by their reset in 3.
+    sh.dynamics.advance_many(models, configs, states, voltages);
+    // 3. Time, reward, termination, truncation, autoreset, outputs.
+    for (i, state) in states.chunks_exact_mut(l).enumerate() {
+        let counter = &mut counters[i];
+        if counter.phase == Phase::Ended {
+            // NextStep (validated: Disabled never gets here with an ended sub-env).
+            reset_sub(sh.dynamics, &mut models[i], counter, &mut seeding[i], state, None, None);
+            write_obs(out.obs, i, &observed(state));
+            out.reward[i] = 0.0;
+            out.terminated[i] = false;
+            out.truncated[i] = false;
+            out.voltage[i] = 0.0;
+            out.time[i] = 0.0;
+            continue;
+        }
+        let (config, voltage) = (&configs[i], voltages[i]);
+        counter.time += config.dt;
+        counter.steps += 1;
+        counter.last_voltage = voltage;
+        let after = observed(state);
+        let (reward, terminated) = config.outcome(&after, voltage);
+        // As Gymnasium's TimeLimit: truncated at the limit whether or not it also terminated.
+        let truncated = sh.max_steps.is_some_and(|m| counter.steps >= m);
+        out.reward[i] = reward;
+        out.terminated[i] = terminated;
+        out.truncated[i] = truncated;
+        if (terminated || truncated) && sh.autoreset == Autoreset::SameStep {
+            write_obs(out.final_obs, i, &after);
+            out.final_voltage[i] = voltage;
+            out.final_time[i] = counter.time;
+            reset_sub(sh.dynamics, &mut models[i], counter, &mut seeding[i], state, None, None);
+            write_obs(out.obs, i, &observed(state));
+            out.voltage[i] = 0.0;
+            out.time[i] = 0.0;
+        } else {
+            if terminated || truncated {
+                counter.phase = Phase::Ended;
+            }
+            write_obs(out.obs, i, &after);
+            out.voltage[i] = voltage;
+            out.time[i] = counter.time;
+        }
+    }
+}
+
+fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), VecError> {
+    if expected == got {
+        Ok(())
+    } else {
+        Err(VecError::Length { what, expected, got })
+    }
+}
+
+impl<D: Dynamics> Batch<D> {
+    /// One model and one configuration per sub-env. Validates every configuration, the
+    /// randomisation against every sub-env's nominal parameters, and the seeds.
+    pub fn new(
+        dynamics: D,
+        models: Vec<D::Model>,
+        configs: Vec<EnvConfig>,
+        options: BatchOptions,
+    ) -> Result<Self, VecError> {
+        let n = models.len();
+        if n == 0 {
+            return Err(VecError::Empty);
+        }
+        check_len("configs", n, configs.len())?;
+        for (index, c) in configs.iter().enumerate() {
+            c.validate().map_err(|error| VecError::Config { index, error })?;
+        }
+        let state_len = dynamics.state_len();
+        if state_len < 4 {
+            return Err(VecError::Unsupported(format!(
+                "a sub-env's state must start with the four observed values, state_len is {state_len}"
+            )));
+        }
+        let seeds = consecutive_seeds(options.seed, n)?;
+        let randomized = !options.randomization.is_empty();
+        let seeding = models
+            .iter()
+            .zip(&seeds)
+            .map(|(m, seed)| {
+                let seed = seed.expect("consecutive seeds are all set");
+                let nominal = dynamics.params(m);
+                let ranges = match (randomized, nominal) {
+                    (false, _) => Vec::new(),
+                    (true, Some(p)) => options.randomization.resolve(&p)?,
+                    (true, None) => {
+                        return Err(VecError::Unsupported(
+                            "these dynamics have no physical parameters to randomise".into(),
+                        ))
+                    }
+                };
+                Ok(Seeding {
+                    start: Pcg64::from_seed(seed),
+                    params: randomized.then(|| ChaCha8Rng::seed_from_u64(seed)),
+                    nominal,
+                    ranges,
+                })
+            })
+            .collect::<Result<Vec<_>, VecError>>()?;
+        let mut batch = Batch {
+            dynamics,
+            state_len,
+            states: vec![0.0; n * state_len],
+            models,
+            configs,
+            counters: vec![FRESH; n],
+            seeding,
+            voltages: vec![0.0; n],
+            randomization: options.randomization,
+            max_episode_steps: options.max_episode_steps,
+            autoreset: options.autoreset,
+            threads: 1,
+            parallel_min: PARALLEL_MIN_ENVS,
+        };
+        batch.set_threads(options.threads);
+        Ok(batch)
+    }
+
+    /// Number of sub-envs.
+    pub fn len(&self) -> usize {
+        self.models.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.models.is_empty()
+    }
+
+    pub fn dynamics(&self) -> &D {
+        &self.dynamics
+    }
+
+    /// `f64`s per sub-env in [`Batch::states`].
+    pub fn state_len(&self) -> usize {
+        self.state_len
+    }
+
+    /// The flat state array, `n * state_len`; each sub-env's first four are `[x, x_dot, theta, theta_dot]`.
+    pub fn states(&self) -> &[f64] {
+        &self.states
+    }
+
+    pub fn state(&self, i: usize) -> &[f64] {
+        &self.states[i * self.state_len..(i + 1) * self.state_len]
+    }
+
+    pub fn time(&self, i: usize) -> f64 {
+        self.counters[i].time
+    }
+
+    pub fn steps(&self, i: usize) -> u64 {
+        self.counters[i].steps
+    }
+
+    pub fn phase(&self, i: usize) -> Phase {
+        self.counters[i].phase
+    }
+
+    /// Voltage applied over sub-env `i`'s last step [V] (0 after a reset).
+    pub fn last_voltage(&self, i: usize) -> f64 {
+        self.counters[i].last_voltage
+    }
+
+    pub fn model(&self, i: usize) -> &D::Model {
+        &self.models[i]
+    }
+
+    pub fn config(&self, i: usize) -> &EnvConfig {
+        &self.configs[i]
+    }
+
+    /// Sub-env `i`'s physical parameters in use (randomised ones as last drawn).
+    pub fn params(&self, i: usize) -> Option<Params> {
+        self.dynamics.params(&self.models[i])
+    }
+
+    /// Sub-env `i`'s parameters as constructed: what randomisation draws around.
+    pub fn nominal_params(&self, i: usize) -> Option<Params> {
+        self.seeding[i].nominal
+    }
+
+    pub fn randomization(&self) -> &Randomization {
+        &self.randomization
+    }
+
+    pub fn autoreset(&self) -> Autoreset {
+        self.autoreset
+    }
+
+    pub fn max_episode_steps(&self) -> Option<u64> {
+        self.max_episode_steps
+    }
+
+    /// Threads used for batches of at least [`Batch::parallel_min`] sub-envs.
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// `0`: one per core (`std::thread::available_parallelism`).
+    pub fn set_threads(&mut self, threads: usize) {
+        self.threads =
+            if threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { threads };
+    }
+
+    pub fn parallel_min(&self) -> usize {
+        self.parallel_min
+    }
+
+    /// Override [`PARALLEL_MIN_ENVS`] (for measuring the crossover).
+    pub fn set_parallel_min(&mut self, n: usize) {
+        self.parallel_min = n.max(1);
+    }
+
+    /// Write every sub-env's observation (`n * 4` `f32`s).
+    pub fn observe(&self, obs: &mut [f32]) -> Result<(), VecError> {
+        check_len("observation buffer (n * 4)", 4 * self.len(), obs.len())?;
+        for (i, s) in self.states.chunks_exact(self.state_len).enumerate() {
+            write_obs(obs, i, &observed(s));
+        }
+        Ok(())
+    }
+
+    /// Reset the sub-envs `request` selects, then write every sub-env's observation into `obs`.
+    /// Resetting redraws randomised parameters. Nothing changes on error.
+    pub fn reset(&mut self, request: &Reset<'_>, obs: &mut [f32]) -> Result<(), VecError> {
+        let n = self.len();
+        check_len("observation buffer (n * 4)", 4 * n, obs.len())?;
+        if let Some(m) = request.mask {
+            check_len("reset mask", n, m.len())?;
+        }
+        if let Some(s) = request.seeds {
+            check_len("seeds", n, s.len())?;
+        }
+        if let Some(states) = request.states {
+            check_len("starting states", n, states.len())?;
+        }
+        let selected = |i: usize| request.mask.is_none_or(|m| m[i]);
+        if let Some(states) = request.states {
+            if let Some((index, s)) =
+                states.iter().enumerate().find(|(i, s)| selected(*i) && s.iter().any(|v| !v.is_finite()))
+            {
+                return Err(VecError::NonFiniteState { index, state: *s });
+            }
+        }
+        let l = self.state_len;
+        for (i, state) in self.states.chunks_exact_mut(l).enumerate() {
+            if selected(i) {
+                let seed = request.seeds.and_then(|s| s[i]);
+                let (model, counter, seeding) = (&mut self.models[i], &mut self.counters[i], &mut self.seeding[i]);
+                reset_sub(&self.dynamics, model, counter, seeding, state, seed, request.states.map(|s| &s[i]));
+            }
+        }
+        self.observe(obs)
+    }
+
+    /// Step every sub-env with its action (`n` values, [V]: voltage, or excitation under the LSVF).
+    ///
+    /// Validates everything first (action count and finiteness, buffer sizes, every sub-env
+    /// reset, none ended under `Autoreset::Disabled`): on error nothing has changed. Batches of at
+    /// least [`Batch::parallel_min`] sub-envs are split across [`Batch::threads`] scoped threads.
+    pub fn step(&mut self, actions: &[f64], out: StepOut<'_>) -> Result<(), VecError> {
+        let n = self.len();
+        check_len("actions", n, actions.len())?;
+        check_len("observation buffer (n * 4)", 4 * n, out.obs.len())?;
+        for (what, len) in [
+            ("reward buffer", out.reward.len()),
+            ("voltage buffer", out.voltage.len()),
+            ("time buffer", out.time.len()),
+            ("terminated buffer", out.terminated.len()),
+            ("truncated buffer", out.truncated.len()),
+        ] {
+            check_len(what, n, len)?;
+        }
+        if self.autoreset == Autoreset::SameStep {
+            check_len("final observation buffer (n * 4)", 4 * n, out.final_obs.len())?;
+            check_len("final voltage buffer", n, out.final_voltage.len())?;
+            check_len("final time buffer", n, out.final_time.len())?;
+        }
+        if let Some((index, &value)) = actions.iter().enumerate().find(|(_, a)| !a.is_finite()) {
+            return Err(VecError::NonFiniteAction { index, value });
+        }
+        for (index, counter) in self.counters.iter().enumerate() {
+            match counter.phase {
+                Phase::NeedsReset => return Err(VecError::NeedsReset { index }),
+                Phase::Ended if self.autoreset == Autoreset::Disabled => return Err(VecError::Ended { index }),
+                _ => {}
+            }
+        }
+        let shared = Shared {
+            dynamics: &self.dynamics,
+            state_len: self.state_len,
+            max_steps: self.max_episode_steps,
+            autoreset: self.autoreset,
+        };
+        let threads = if n >= self.parallel_min { self.threads.min(n) } else { 1 };
+        let l = self.state_len;
+        let part = Part {
+            models: &mut self.models,
+            configs: &self.configs,
+            counters: &mut self.counters,
+            seeding: &mut self.seeding,
+            states: &mut self.states,
+            voltages: &mut self.voltages,
+            actions,
+            out,
+        };
+        if threads <= 1 {
+            step_part(&shared, part);
+            return Ok(());
+        }
+        // Chunks in whole SIMD groups (8) so that no thread's lanes straddle another's.
+        let chunk = n.div_ceil(threads).next_multiple_of(8);
+        std::thread::scope(|scope| {
+            let shared = &shared;
+            let mut rest = part;
+            while rest.models.len() > chunk {
+                let (head, tail) = rest.split_at(chunk, l);
+                scope.spawn(move || step_part(shared, head));
+                rest = tail;
+            }
+            step_part(shared, rest);
+        });
+        Ok(())
+    }
+
+    /// Everything that changes while the batch runs.
+    pub fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            states: self.states.clone(),
+            times: self.counters.iter().map(|c| c.time).collect(),
+            steps: self.counters.iter().map(|c| c.steps).collect(),
+            phases: self.counters.iter().map(|c| c.phase).collect(),
+            last_voltages: self.counters.iter().map(|c| c.last_voltage).collect(),
+            params: self.models.iter().map(|m| self.dynamics.params(m)).collect(),
+            start_rngs: self.seeding.iter().map(|g| g.start.to_parts()).collect(),
+            param_rngs: self
+                .seeding
+                .iter()
+                .map(|g| {
+                    g.params.as_ref().map(|r| ChaChaPosition {
+                        seed: r.get_seed(),
+                        stream: r.get_stream(),
+                        word_pos: r.get_word_pos(),
+                    })
+                })
+                .collect(),
+        }
+    }
+
+    /// Continue exactly from a [`Snapshot`] of a batch built the same way. Checked whole first:
+    /// on error nothing has changed.
+    pub fn restore(&mut self, snap: &Snapshot) -> Result<(), VecError> {
+        let n = self.len();
+        let bad = |why: String| VecError::Snapshot(why);
+        check_len("snapshot states (n * state_len)", n * self.state_len, snap.states.len())?;
+        for (what, len) in [
+            ("snapshot times", snap.times.len()),
+            ("snapshot steps", snap.steps.len()),
+            ("snapshot phases", snap.phases.len()),
+            ("snapshot voltages", snap.last_voltages.len()),
+            ("snapshot params", snap.params.len()),
+            ("snapshot start generators", snap.start_rngs.len()),
+            ("snapshot parameter generators", snap.param_rngs.len()),
+        ] {
+            check_len(what, n, len)?;
+        }
+        let mut models = Vec::with_capacity(n);
+        for (i, model) in self.models.iter().enumerate() {
+            models.push(match (self.dynamics.params(model), snap.params[i]) {
+                (Some(_), Some(p)) => self.dynamics.with_params(model, &p)?,
+                (None, None) => model.clone(),
+                _ => return Err(bad(format!("sub-env {i}: parameters given where the dynamics has none, or missing"))),
+            });
+        }
+        let mut starts = Vec::with_capacity(n);
+        for (i, &(state, inc)) in snap.start_rngs.iter().enumerate() {
+            starts.push(
+                Pcg64::from_parts(state, inc)
+                    .ok_or_else(|| bad(format!("sub-env {i}: PCG64 increment must be odd")))?,
+            );
+        }
+        for (i, (g, p)) in self.seeding.iter().zip(&snap.param_rngs).enumerate() {
+            if g.params.is_some() != p.is_some() {
+                return Err(bad(format!("sub-env {i}: parameter generator present in one but not the other")));
+            }
+        }
+        if let Some(i) = snap.states.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!("state entry {i} is not finite")));
+        }
+        self.states.copy_from_slice(&snap.states);
+        self.models = models;
+        for (i, counter) in self.counters.iter_mut().enumerate() {
+            *counter = Counter {
+                time: snap.times[i],
+                steps: snap.steps[i],
+                phase: snap.phases[i],
+                last_voltage: snap.last_voltages[i],
+            };
+        }
+        for ((g, start), p) in self.seeding.iter_mut().zip(starts).zip(&snap.param_rngs) {
+            g.start = start;
+            if let (Some(rng), Some(pos)) = (g.params.as_mut(), p) {
+                let mut r = ChaCha8Rng::from_seed(pos.seed);
+                r.set_stream(pos.stream);
+                r.set_word_pos(pos.word_pos);
+                *rng = r;
+            }
+        }
+        Ok(())
+    }
+}
