@@ -11,6 +11,7 @@ mod errors;
 mod lm;
 mod narx;
 mod params;
+mod vector;
 
 use pyo3::prelude::*;
 
@@ -32,5 +33,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(lm::least_squares, m)?)?;
     m.add_class::<narx::NarxNet>()?;
     m.add_function(wrap_pyfunction!(narx::_narx_from_state, m)?)?;
+    m.add_class::<vector::VectorCore>()?;
     Ok(())
 }

@@ -1,0 +1,583 @@
+//! `VectorCore`: the native batch of `ServoPendulum-v0` sub-envs (the `servo-vector` crate).
+
+use crate::errors;
+use numpy::ndarray::{Array1, Array2};
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
+    PyUntypedArrayMethods,
+};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
+use pyo3::{intern, IntoPyObjectExt};
+use servo_env::{EnvConfig, Reward};
+use servo_plant::{Params, Plant, State, PARAM_INFO};
+use servo_vector::{
+    Autoreset, Batch, BatchOptions, ChaChaPosition, Phase, Randomization, Reset, Snapshot, Spread, StepOut, VecError,
+};
+
+fn vec_error(py: Python<'_>, e: VecError) -> PyErr {
+    match e {
+        VecError::Param(p) => errors::param(p),
+        VecError::Randomization { .. } => errors::ParameterError::new_err(e.to_string()),
+        VecError::NeedsReset { .. } => match py
+            .import(intern!(py, "gymnasium.error"))
+            .and_then(|m| m.getattr(intern!(py, "ResetNeeded")))
+            .and_then(|cls| cls.call1((e.to_string(),)))
+        {
+            Ok(err) => PyErr::from_value(err),
+            Err(import_failed) => import_failed,
+        },
+        other => PyValueError::new_err(other.to_string()),
+    }
+}
+
+fn params_row(p: &Params) -> [f64; 14] {
+    std::array::from_fn(|j| p.get(PARAM_INFO[j].name).expect("table names are fields"))
+}
+
+fn params_from_row(row: &[f64]) -> Result<Params, servo_plant::ParamError> {
+    let mut p = Params::PAPER;
+    for (info, &v) in PARAM_INFO.iter().zip(row) {
+        p.set(info.name, v)?;
+    }
+    Ok(p)
+}
+
+fn phase_code(p: Phase) -> u8 {
+    match p {
+        Phase::NeedsReset => 0,
+        Phase::Running => 1,
+        Phase::Ended => 2,
+    }
+}
+
+fn phase_from(code: u8) -> PyResult<Phase> {
+    match code {
+        0 => Ok(Phase::NeedsReset),
+        1 => Ok(Phase::Running),
+        2 => Ok(Phase::Ended),
+        c => Err(PyValueError::new_err(format!("VectorCore state: unknown phase code {c}"))),
+    }
+}
+
+/// Actions `(n, 1)` or `(n,)` of voltages [V] from a float32/float64 array, or anything numpy can
+/// convert; anything else is a `ValueError` naming the shape.
+fn parse_actions(actions: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<f64>> {
+    let shape_error = |shape: &[usize]| {
+        PyValueError::new_err(format!(
+            "actions must have shape ({n}, 1) or ({n},): one voltage [V] per sub-env, got an array of shape {shape:?}"
+        ))
+    };
+    let fits = |shape: &[usize]| matches!(shape, [m] if *m == n) || matches!(shape, [m, 1] if *m == n);
+    if let Ok(a) = actions.cast::<PyArrayDyn<f32>>() {
+        if !fits(a.shape()) {
+            return Err(shape_error(a.shape()));
+        }
+        return Ok(a.readonly().as_array().iter().map(|&v| v as f64).collect());
+    }
+    if let Ok(a) = actions.cast::<PyArrayDyn<f64>>() {
+        if !fits(a.shape()) {
+            return Err(shape_error(a.shape()));
+        }
+        return Ok(a.readonly().as_array().iter().copied().collect());
+    }
+    let py = actions.py();
+    let converted = py
+        .import(intern!(py, "numpy"))?
+        .call_method1(intern!(py, "asarray"), (actions, intern!(py, "float64")))
+        .map_err(|_| PyValueError::new_err(format!("actions must be voltages [V], got {actions}")))?;
+    match converted.cast::<PyArrayDyn<f64>>() {
+        Ok(a) if fits(a.shape()) => Ok(a.readonly().as_array().iter().copied().collect()),
+        Ok(a) => Err(shape_error(a.shape())),
+        Err(_) => Err(PyValueError::new_err(format!("actions must be voltages [V], got {actions}"))),
+    }
+}
+
+/// The native batch behind `ServoPendulumVectorEnv` and the SB3 adapter: `n` sub-envs, each a
+/// `ServoPendulum-v0` episode with its own physical parameters, stepped in one call with the GIL
+/// released (threads across cores from `PARALLEL_MIN_ENVS` sub-envs up).
+///
+/// `params` is `(n, 14)` in `param_info()` order. `randomize` lists `(name, "range", lo, hi)` or
+/// `(name, "relative", spread, 0.0)`. `step` returns fresh arrays `(obs float32 (n, 4), reward
+/// float64 (n,), terminated bool (n,), truncated bool (n,), voltage (n,), time (n,), final_obs,
+/// final_voltage, final_time)`; the last three are `None` unless `autoreset="same_step"`, and then
+/// hold, where `terminated | truncated`, the ended episode's last observation, voltage and time.
+#[pyclass(module = "servo_pendulum._native", name = "VectorCore")]
+pub struct VectorCore {
+    batch: Batch,
+    randomize: Vec<(String, String, f64, f64)>,
+    seed: u64,
+}
+
+type StepResult<'py> = (
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Option<Bound<'py, PyArray2<f32>>>,
+    Option<Bound<'py, PyArray1<f64>>>,
+    Option<Bound<'py, PyArray1<f64>>>,
+);
+
+#[pymethods]
+impl VectorCore {
+    #[new]
+    #[pyo3(signature = (
+        params, dt=0.01, substeps=2, max_voltage=24.0, x_limit=0.5, theta_limit=0.21, gains=None,
+        reward="alive", max_episode_steps=Some(1000), autoreset="next_step", randomize=Vec::new(), seed=0, threads=0
+    ))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        params: PyReadonlyArray2<'_, f64>,
+        dt: f64,
+        substeps: u32,
+        max_voltage: f64,
+        x_limit: f64,
+        theta_limit: f64,
+        gains: Option<PyReadonlyArray2<'_, f64>>,
+        reward: &str,
+        max_episode_steps: Option<u64>,
+        autoreset: &str,
+        randomize: Vec<(String, String, f64, f64)>,
+        seed: u64,
+        threads: usize,
+    ) -> PyResult<Self> {
+        let table = params.as_array();
+        if table.ncols() != PARAM_INFO.len() {
+            return Err(PyValueError::new_err(format!(
+                "params must have shape (n, {}) in param_info() order, got {:?}",
+                PARAM_INFO.len(),
+                table.shape()
+            )));
+        }
+        let n = table.nrows();
+        let plants = table
+            .rows()
+            .into_iter()
+            .enumerate()
+            .map(|(i, row)| {
+                params_from_row(&row.to_vec())
+                    .and_then(Plant::new)
+                    .map_err(|e| errors::ParameterError::new_err(format!("sub-env {i}: {e}")))
+            })
+            .collect::<PyResult<Vec<_>>>()?;
+        let reward = Reward::parse(reward).ok_or_else(|| {
+            PyValueError::new_err(format!("reward must be \"alive\" or \"quadratic\", got {reward:?}"))
+        })?;
+        let autoreset_mode = Autoreset::parse(autoreset).ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "autoreset must be \"next_step\", \"same_step\" or \"disabled\", got {autoreset:?}"
+            ))
+        })?;
+        let gains: Option<Vec<[f64; 4]>> = match gains {
+            None => None,
+            Some(g) => {
+                let g = g.as_array();
+                if g.shape() != [n, 4] {
+                    return Err(PyValueError::new_err(format!(
+                        "gains must have shape ({n}, 4): one LSVF gain per sub-env, got {:?}",
+                        g.shape()
+                    )));
+                }
+                Some(g.rows().into_iter().map(|r| [r[0], r[1], r[2], r[3]]).collect())
+            }
+        };
+        let configs = (0..n)
+            .map(|i| EnvConfig {
+                dt,
+                substeps,
+                max_voltage,
+                x_limit,
+                theta_limit,
+                controller: gains.as_ref().map(|g| g[i]),
+                reward,
+            })
+            .collect();
+        let mut r = Randomization::new();
+        for (name, kind, a, b) in &randomize {
+            let spread = match kind.as_str() {
+                "range" => Spread::Range { lo: *a, hi: *b },
+                "relative" => Spread::Relative(*a),
+                other => {
+                    return Err(PyValueError::new_err(format!(
+                        "randomize kind must be \"range\" or \"relative\", got {other:?}"
+                    )))
+                }
+            };
+            r = r.with(name, spread).map_err(|e| vec_error(py, e))?;
+        }
+        let options = BatchOptions { max_episode_steps, autoreset: autoreset_mode, randomization: r, seed, threads };
+        let batch = Batch::new(servo_vector::TruePlant, plants, configs, options).map_err(|e| vec_error(py, e))?;
+        Ok(VectorCore { batch, randomize, seed })
+    }
+
+    /// Reset the sub-envs `mask` selects (all by default); returns every sub-env's observation.
+    /// `seeds[i]` reseeds sub-env i first (None: continue its streams); `states` (n, 4) starts
+    /// there instead of drawing.
+    #[pyo3(signature = (seeds=None, states=None, mask=None))]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seeds: Option<Vec<Option<u64>>>,
+        states: Option<PyReadonlyArray2<'py, f64>>,
+        mask: Option<PyReadonlyArray1<'py, bool>>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let n = self.batch.len();
+        let states: Option<Vec<State>> = match states {
+            None => None,
+            Some(s) => {
+                let s = s.as_array();
+                if s.shape() != [n, 4] {
+                    return Err(PyValueError::new_err(format!(
+                        "states must have shape ({n}, 4) [x m, x_dot m/s, theta rad, theta_dot rad/s], got {:?}",
+                        s.shape()
+                    )));
+                }
+                Some(s.rows().into_iter().map(|r| [r[0], r[1], r[2], r[3]]).collect())
+            }
+        };
+        let mask: Option<Vec<bool>> = mask.map(|m| m.as_array().to_vec());
+        let request = Reset { mask: mask.as_deref(), seeds: seeds.as_deref(), states: states.as_deref() };
+        let mut obs = vec![0.0f32; 4 * n];
+        self.batch.reset(&request, &mut obs).map_err(|e| vec_error(py, e))?;
+        Ok(Array2::from_shape_vec((n, 4), obs).expect("n * 4 values").into_pyarray(py))
+    }
+
+    /// Step every sub-env with its action; see the class docstring for what comes back.
+    fn step<'py>(&mut self, py: Python<'py>, actions: &Bound<'py, PyAny>) -> PyResult<StepResult<'py>> {
+        let n = self.batch.len();
+        let actions = parse_actions(actions, n)?;
+        let same_step = self.batch.autoreset() == Autoreset::SameStep;
+        let obs = PyArray2::<f32>::zeros(py, [n, 4], false);
+        let reward = PyArray1::<f64>::zeros(py, n, false);
+        let terminated = PyArray1::<bool>::zeros(py, n, false);
+        let truncated = PyArray1::<bool>::zeros(py, n, false);
+        let voltage = PyArray1::<f64>::zeros(py, n, false);
+        let time = PyArray1::<f64>::zeros(py, n, false);
+        let finals = same_step.then(|| {
+            (
+                PyArray2::<f32>::zeros(py, [n, 4], false),
+                PyArray1::<f64>::zeros(py, n, false),
+                PyArray1::<f64>::zeros(py, n, false),
+            )
+        });
+        {
+            // SAFETY: every array was created above, is C-contiguous, and nothing else refers to
+            // it yet, so these are the only views of their memory until `step` returns. (Skips
+            // rust-numpy's dynamic borrow bookkeeping, a measurable part of a small step.)
+            let fresh = |e| PyValueError::new_err(format!("internal: fresh array not contiguous ({e})"));
+            let mut empty = ([0f32; 0], [0f64; 0], [0f64; 0]);
+            let (final_obs, final_voltage, final_time): (&mut [f32], &mut [f64], &mut [f64]) = match &finals {
+                Some((fo, fv, ft)) => unsafe {
+                    (
+                        fo.as_slice_mut().map_err(fresh)?,
+                        fv.as_slice_mut().map_err(fresh)?,
+                        ft.as_slice_mut().map_err(fresh)?,
+                    )
+                },
+                None => (&mut empty.0, &mut empty.1, &mut empty.2),
+            };
+            let out = unsafe {
+                StepOut {
+                    obs: obs.as_slice_mut().map_err(fresh)?,
+                    reward: reward.as_slice_mut().map_err(fresh)?,
+                    terminated: terminated.as_slice_mut().map_err(fresh)?,
+                    truncated: truncated.as_slice_mut().map_err(fresh)?,
+                    voltage: voltage.as_slice_mut().map_err(fresh)?,
+                    time: time.as_slice_mut().map_err(fresh)?,
+                    final_obs,
+                    final_voltage,
+                    final_time,
+                }
+            };
+            let batch = &mut self.batch;
+            py.detach(|| batch.step(&actions, out)).map_err(|e| vec_error(py, e))?;
+        }
+        let (fo, fv, ft) = match finals {
+            Some((fo, fv, ft)) => (Some(fo), Some(fv), Some(ft)),
+            None => (None, None, None),
+        };
+        Ok((obs, reward, terminated, truncated, voltage, time, fo, fv, ft))
+    }
+
+    /// Every sub-env's observation (float32 (n, 4), fresh).
+    fn observations<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let n = self.batch.len();
+        let mut obs = vec![0.0f32; 4 * n];
+        self.batch.observe(&mut obs).map_err(|e| vec_error(py, e))?;
+        Ok(Array2::from_shape_vec((n, 4), obs).expect("n * 4 values").into_pyarray(py))
+    }
+
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.batch.len()
+    }
+
+    /// The exact states (float64 (n, 4), a copy).
+    #[getter]
+    fn states<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        let (n, l) = (self.batch.len(), self.batch.state_len());
+        Array2::from_shape_vec((n, l), self.batch.states().to_vec()).expect("n * state_len").into_pyarray(py)
+    }
+
+    /// Physical parameters in use, (n, 14) in `param_info()` order (randomised ones as drawn).
+    #[getter]
+    fn params<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        self.param_table(py, |i| self.batch.params(i))
+    }
+
+    /// Parameters as constructed (what randomisation draws around), (n, 14).
+    #[getter]
+    fn nominal_params<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        self.param_table(py, |i| self.batch.nominal_params(i))
+    }
+
+    /// Simulated time since each sub-env's reset [s], (n,).
+    #[getter]
+    fn times<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        Array1::from_iter((0..self.batch.len()).map(|i| self.batch.time(i))).into_pyarray(py)
+    }
+
+    /// Steps since each sub-env's reset, (n,).
+    #[getter]
+    fn steps<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
+        Array1::from_iter((0..self.batch.len()).map(|i| self.batch.steps(i))).into_pyarray(py)
+    }
+
+    /// Voltage applied over each sub-env's last step [V] (0 after a reset), (n,).
+    #[getter]
+    fn last_voltages<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        Array1::from_iter((0..self.batch.len()).map(|i| self.batch.last_voltage(i))).into_pyarray(py)
+    }
+
+    /// Sub-envs whose last step ended their episode (autoreset pending, or refused when disabled), (n,).
+    #[getter]
+    fn ended<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        Array1::from_iter((0..self.batch.len()).map(|i| self.batch.phase(i) == Phase::Ended)).into_pyarray(py)
+    }
+
+    /// Sub-envs never reset, (n,).
+    #[getter]
+    fn needs_reset<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        Array1::from_iter((0..self.batch.len()).map(|i| self.batch.phase(i) == Phase::NeedsReset)).into_pyarray(py)
+    }
+
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.batch.config(0).dt
+    }
+
+    #[getter]
+    fn substeps(&self) -> u32 {
+        self.batch.config(0).substeps
+    }
+
+    #[getter]
+    fn max_voltage(&self) -> f64 {
+        self.batch.config(0).max_voltage
+    }
+
+    #[getter]
+    fn x_limit(&self) -> f64 {
+        self.batch.config(0).x_limit
+    }
+
+    #[getter]
+    fn theta_limit(&self) -> f64 {
+        self.batch.config(0).theta_limit
+    }
+
+    #[getter]
+    fn reward(&self) -> &'static str {
+        self.batch.config(0).reward.name()
+    }
+
+    /// LSVF gains (n, 4), or None without the inner loop.
+    #[getter]
+    fn gains<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
+        let n = self.batch.len();
+        self.batch.config(0).controller?;
+        let flat: Vec<f64> =
+            (0..n).flat_map(|i| self.batch.config(i).controller.expect("all sub-envs share the loop")).collect();
+        Some(Array2::from_shape_vec((n, 4), flat).expect("n * 4").into_pyarray(py))
+    }
+
+    #[getter]
+    fn autoreset(&self) -> &'static str {
+        self.batch.autoreset().name()
+    }
+
+    #[getter]
+    fn max_episode_steps(&self) -> Option<u64> {
+        self.batch.max_episode_steps()
+    }
+
+    #[getter]
+    fn randomize(&self) -> Vec<(String, String, f64, f64)> {
+        self.randomize.clone()
+    }
+
+    /// Worker threads for batches of at least `parallel_min` sub-envs (settable; 0 = one per core).
+    #[getter]
+    fn threads(&self) -> usize {
+        self.batch.threads()
+    }
+
+    #[setter]
+    fn set_threads(&mut self, threads: usize) {
+        self.batch.set_threads(threads);
+    }
+
+    /// Smallest batch stepped on several threads (settable; default `PARALLEL_MIN_ENVS`).
+    #[getter]
+    fn parallel_min(&self) -> usize {
+        self.batch.parallel_min()
+    }
+
+    #[setter]
+    fn set_parallel_min(&mut self, n: usize) {
+        self.batch.set_parallel_min(n);
+    }
+
+    /// Pickling: rebuild from the configuration, then restore states, counters and generators.
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+        let py = slf.py();
+        let this = slf.borrow();
+        let b = &this.batch;
+        let c = b.config(0);
+        let args = PyTuple::new(
+            py,
+            [
+                this.nominal_params(py).into_any(),
+                c.dt.into_bound_py_any(py)?,
+                c.substeps.into_bound_py_any(py)?,
+                c.max_voltage.into_bound_py_any(py)?,
+                c.x_limit.into_bound_py_any(py)?,
+                c.theta_limit.into_bound_py_any(py)?,
+                this.gains(py).into_bound_py_any(py)?,
+                c.reward.name().into_bound_py_any(py)?,
+                b.max_episode_steps().into_bound_py_any(py)?,
+                b.autoreset().name().into_bound_py_any(py)?,
+                this.randomize.clone().into_bound_py_any(py)?,
+                this.seed.into_bound_py_any(py)?,
+                b.threads().into_bound_py_any(py)?,
+            ],
+        )?;
+        Ok((slf.get_type().into_any(), args, this.snapshot_dict(py)?))
+    }
+
+    fn __setstate__(&mut self, py: Python<'_>, state: &Bound<'_, PyDict>) -> PyResult<()> {
+        let snap = self.snapshot_from(state)?;
+        self.batch.restore(&snap).map_err(|e| vec_error(py, e))?;
+        if let Some(p) = state.get_item("parallel_min")? {
+            self.batch.set_parallel_min(p.extract()?);
+        }
+        Ok(())
+    }
+
+    fn __repr__(&self) -> String {
+        let c = self.batch.config(0);
+        format!(
+            "VectorCore(num_envs={}, dt={}, substeps={}, max_voltage={}, reward={:?}, lsvf={}, autoreset={:?}, randomized={})",
+            self.batch.len(),
+            c.dt,
+            c.substeps,
+            c.max_voltage,
+            c.reward.name(),
+            c.controller.is_some(),
+            self.batch.autoreset().name(),
+            self.randomize.iter().map(|r| r.0.as_str()).collect::<Vec<_>>().join(",")
+        )
+    }
+}
+
+impl VectorCore {
+    fn param_table<'py>(&self, py: Python<'py>, f: impl Fn(usize) -> Option<Params>) -> Bound<'py, PyArray2<f64>> {
+        let n = self.batch.len();
+        let flat: Vec<f64> = (0..n).flat_map(|i| params_row(&f(i).expect("the true plant has parameters"))).collect();
+        Array2::from_shape_vec((n, PARAM_INFO.len()), flat).expect("n * 14").into_pyarray(py)
+    }
+
+    fn snapshot_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = self.batch.snapshot();
+        let n = self.batch.len();
+        let d = PyDict::new(py);
+        d.set_item("states", s.states.into_pyarray(py))?;
+        d.set_item("times", s.times.into_pyarray(py))?;
+        d.set_item("steps", s.steps.into_pyarray(py))?;
+        d.set_item("phases", s.phases.iter().map(|&p| phase_code(p)).collect::<Vec<u8>>().into_pyarray(py))?;
+        d.set_item("last_voltages", s.last_voltages.into_pyarray(py))?;
+        let params: Vec<f64> = s.params.iter().flat_map(|p| params_row(&p.expect("plant parameters"))).collect();
+        d.set_item("params", Array2::from_shape_vec((n, 14), params).expect("n * 14").into_pyarray(py))?;
+        let split = |v: u128| [(v >> 64) as u64, v as u64];
+        let pcg: Vec<u64> = s.start_rngs.iter().flat_map(|&(st, inc)| [split(st), split(inc)].concat()).collect();
+        d.set_item("start_rngs", Array2::from_shape_vec((n, 4), pcg).expect("n * 4").into_pyarray(py))?;
+        // Every sub-env has a parameter generator when randomising, none otherwise.
+        let pos: Vec<ChaChaPosition> = s.param_rngs.into_iter().flatten().collect();
+        if pos.len() == n {
+            let seeds: Vec<u8> = pos.iter().flat_map(|p| p.seed).collect();
+            d.set_item("param_rng_seeds", Array2::from_shape_vec((n, 32), seeds).expect("n * 32").into_pyarray(py))?;
+            d.set_item("param_rng_streams", pos.iter().map(|p| p.stream).collect::<Vec<u64>>().into_pyarray(py))?;
+            let words: Vec<u64> = pos.iter().flat_map(|p| split(p.word_pos)).collect();
+            d.set_item("param_rng_words", Array2::from_shape_vec((n, 2), words).expect("n * 2").into_pyarray(py))?;
+        }
+        d.set_item("parallel_min", self.batch.parallel_min())?;
+        Ok(d)
+    }
+
+    fn snapshot_from(&self, d: &Bound<'_, PyDict>) -> PyResult<Snapshot> {
+        let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
+            d.get_item(k)?.ok_or_else(|| PyValueError::new_err(format!("VectorCore state lacks {k:?}")))
+        };
+        let join = |hi: u64, lo: u64| ((hi as u128) << 64) | lo as u128;
+        let params: PyReadonlyArray2<'_, f64> = get("params")?.extract()?;
+        let params = params
+            .as_array()
+            .rows()
+            .into_iter()
+            .map(|r| params_from_row(&r.to_vec()).map(Some))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(errors::param)?;
+        let pcg: PyReadonlyArray2<'_, u64> = get("start_rngs")?.extract()?;
+        let start_rngs = pcg.as_array().rows().into_iter().map(|r| (join(r[0], r[1]), join(r[2], r[3]))).collect();
+        let n = self.batch.len();
+        let param_rngs = match d.get_item("param_rng_seeds")? {
+            None => vec![None; n],
+            Some(seeds) => {
+                let seeds: PyReadonlyArray2<'_, u8> = seeds.extract()?;
+                let streams: Vec<u64> = get("param_rng_streams")?.extract()?;
+                let words: PyReadonlyArray2<'_, u64> = get("param_rng_words")?.extract()?;
+                let (seeds, words) = (seeds.as_array(), words.as_array());
+                if seeds.shape() != [n, 32] || words.shape() != [n, 2] || streams.len() != n {
+                    return Err(PyValueError::new_err("VectorCore state: parameter generators do not match num_envs"));
+                }
+                (0..n)
+                    .map(|i| {
+                        Some(ChaChaPosition {
+                            seed: std::array::from_fn(|j| seeds[[i, j]]),
+                            stream: streams[i],
+                            word_pos: join(words[[i, 0]], words[[i, 1]]),
+                        })
+                    })
+                    .collect()
+            }
+        };
+        let phases: Vec<u8> = get("phases")?.extract()?;
+        Ok(Snapshot {
+            states: get("states")?.extract()?,
+            times: get("times")?.extract()?,
+            steps: get("steps")?.extract()?,
+            phases: phases.into_iter().map(phase_from).collect::<PyResult<_>>()?,
+            last_voltages: get("last_voltages")?.extract()?,
+            params,
+            start_rngs,
+            param_rngs,
+        })
+    }
+}
