@@ -75,8 +75,11 @@ impl Plant {
         let f_pend = self.mgl * sin - self.params.pivot_damping * theta_dot;
         let mlc = self.ml * cos;
         let det = self.mass_total * self.inertia_pivot - mlc * mlc;
-        let x_acc = (self.inertia_pivot * f_cart - mlc * f_pend) / det;
-        let theta_acc = (self.mass_total * f_pend - mlc * f_cart) / det;
+        // One division and two products (not two divisions): a division costs several products
+        // in a SIMD lane, and this is evaluated eight times a step.
+        let inv_det = 1.0 / det;
+        let x_acc = (self.inertia_pivot * f_cart - mlc * f_pend) * inv_det;
+        let theta_acc = (self.mass_total * f_pend - mlc * f_cart) * inv_det;
         [x_dot, x_acc, theta_dot, theta_acc]
     }
 

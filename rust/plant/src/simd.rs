@@ -78,8 +78,11 @@ pub fn step_many_with(simd: Simd, plants: &[Plant], states: &mut [State], voltag
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use super::*;
-    use crate::trig::{self, COS, PIO2_1, PIO2_2, PIO2_3, REDUCE_LIMIT, SIN, TWO_OVER_PI};
+    use crate::trig::{self, COS, NO_REDUCTION, PIO2_1, PIO2_2, PIO2_3, REDUCE_LIMIT, SIN, TWO_OVER_PI};
     use std::arch::x86_64::*;
+
+    /// The widest lane set below (`Pair<Avx512>`).
+    const MAX_LANES: usize = 16;
 
     /// One vector of `LANES` f64s. Every method is one correctly rounded IEEE operation per
     /// lane (or an exact bit operation), the same as the scalar code's.
@@ -95,8 +98,8 @@ mod x86 {
         unsafe fn floor(self) -> Self;
         /// `(if odd { c } else { s } with its sign flipped where neg_s, ..)`: the quadrant step.
         unsafe fn rotate(s: Self, c: Self, q: Self) -> (Self, Self);
-        /// Every lane satisfies `|x| <= REDUCE_LIMIT` (false for NaN).
-        unsafe fn all_reducible(self) -> bool;
+        /// Every lane satisfies `|x| <= limit` (false for NaN).
+        unsafe fn all_within(self, limit: f64) -> bool;
     }
 
     #[derive(Clone, Copy)]
@@ -150,10 +153,10 @@ mod x86 {
             }
         }
         #[inline(always)]
-        unsafe fn all_reducible(self) -> bool {
+        unsafe fn all_within(self, limit: f64) -> bool {
             unsafe {
                 let abs = _mm256_andnot_pd(_mm256_set1_pd(-0.0), self.0);
-                _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(abs, _mm256_set1_pd(REDUCE_LIMIT))) == 0b1111
+                _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(abs, _mm256_set1_pd(limit))) == 0b1111
             }
         }
     }
@@ -210,11 +213,67 @@ mod x86 {
             }
         }
         #[inline(always)]
-        unsafe fn all_reducible(self) -> bool {
+        unsafe fn all_within(self, limit: f64) -> bool {
             unsafe {
                 let abs = _mm512_abs_pd(self.0);
-                _mm512_cmp_pd_mask::<_CMP_LE_OQ>(abs, _mm512_set1_pd(REDUCE_LIMIT)) == 0xff
+                _mm512_cmp_pd_mask::<_CMP_LE_OQ>(abs, _mm512_set1_pd(limit)) == 0xff
             }
+        }
+    }
+
+    /// Two vectors side by side: the same operations on twice the plants, in two independent
+    /// dependency chains. The RK4 stages, the Horner polynomials and the division are chains of
+    /// dependent operations, so one vector leaves the core waiting on latencies; two fill it.
+    #[derive(Clone, Copy)]
+    pub(super) struct Pair<L>(L, L);
+
+    impl<L: Lanes> Lanes for Pair<L> {
+        const LANES: usize = 2 * L::LANES;
+        #[inline(always)]
+        unsafe fn splat(v: f64) -> Self {
+            unsafe { Pair(L::splat(v), L::splat(v)) }
+        }
+        #[inline(always)]
+        unsafe fn from_slice(v: &[f64]) -> Self {
+            unsafe { Pair(L::from_slice(v), L::from_slice(&v[L::LANES..])) }
+        }
+        #[inline(always)]
+        unsafe fn write(self, out: &mut [f64]) {
+            unsafe {
+                self.0.write(out);
+                self.1.write(&mut out[L::LANES..]);
+            }
+        }
+        #[inline(always)]
+        unsafe fn add(self, o: Self) -> Self {
+            unsafe { Pair(self.0.add(o.0), self.1.add(o.1)) }
+        }
+        #[inline(always)]
+        unsafe fn sub(self, o: Self) -> Self {
+            unsafe { Pair(self.0.sub(o.0), self.1.sub(o.1)) }
+        }
+        #[inline(always)]
+        unsafe fn mul(self, o: Self) -> Self {
+            unsafe { Pair(self.0.mul(o.0), self.1.mul(o.1)) }
+        }
+        #[inline(always)]
+        unsafe fn div(self, o: Self) -> Self {
+            unsafe { Pair(self.0.div(o.0), self.1.div(o.1)) }
+        }
+        #[inline(always)]
+        unsafe fn floor(self) -> Self {
+            unsafe { Pair(self.0.floor(), self.1.floor()) }
+        }
+        #[inline(always)]
+        unsafe fn rotate(s: Self, c: Self, q: Self) -> (Self, Self) {
+            unsafe {
+                let ((s0, c0), (s1, c1)) = (L::rotate(s.0, c.0, q.0), L::rotate(s.1, c.1, q.1));
+                (Pair(s0, s1), Pair(c0, c1))
+            }
+        }
+        #[inline(always)]
+        unsafe fn all_within(self, limit: f64) -> bool {
+            unsafe { self.0.all_within(limit) && self.1.all_within(limit) }
         }
     }
 
@@ -229,14 +288,21 @@ mod x86 {
         }
     }
 
-    /// `trig::sin_cos` lane by lane, the same operations.
+    /// `trig::sin_cos` lane by lane, the same operations (a group with any lane beyond the
+    /// reduction limit or not finite goes lane by lane through the scalar function itself).
     #[inline(always)]
     unsafe fn sin_cos<L: Lanes>(x: L) -> (L, L) {
         unsafe {
-            if !x.all_reducible() {
-                let mut xs = [0.0; 8];
+            if x.all_within(NO_REDUCTION) {
+                let z = x.mul(x);
+                let s = x.add(x.mul(z).mul(horner(z, &SIN)));
+                let c = L::splat(1.0).sub(L::splat(0.5).mul(z)).add(z.mul(z).mul(horner(z, &COS)));
+                return (s, c);
+            }
+            if !x.all_within(REDUCE_LIMIT) {
+                let mut xs = [0.0; MAX_LANES];
                 x.write(&mut xs);
-                let (mut s, mut c) = ([0.0; 8], [0.0; 8]);
+                let (mut s, mut c) = ([0.0; MAX_LANES], [0.0; MAX_LANES]);
                 for i in 0..L::LANES {
                     (s[i], c[i]) = trig::sin_cos(xs[i]);
                 }
@@ -274,8 +340,9 @@ mod x86 {
             let f_pend = p.mgl.mul(sin).sub(p.pivot_damping.mul(theta_dot));
             let mlc = p.ml.mul(cos);
             let det = p.mass_total.mul(p.inertia_pivot).sub(mlc.mul(mlc));
-            let x_acc = p.inertia_pivot.mul(f_cart).sub(mlc.mul(f_pend)).div(det);
-            let theta_acc = p.mass_total.mul(f_pend).sub(mlc.mul(f_cart)).div(det);
+            let inv_det = L::splat(1.0).div(det);
+            let x_acc = p.inertia_pivot.mul(f_cart).sub(mlc.mul(f_pend)).mul(inv_det);
+            let theta_acc = p.mass_total.mul(f_pend).sub(mlc.mul(f_cart)).mul(inv_det);
             [x_dot, x_acc, theta_dot, theta_acc]
         }
     }
@@ -317,7 +384,7 @@ mod x86 {
         unsafe {
             let n = L::LANES;
             let groups = plants.len() / n;
-            let mut buf = [0.0f64; 8];
+            let mut buf = [0.0f64; MAX_LANES];
             for g in 0..groups {
                 let (ps, ss, vs) = (&plants[g * n..][..n], &mut states[g * n..][..n], &voltages[g * n..][..n]);
                 let mut gather = |f: &dyn Fn(usize) -> f64| {
@@ -357,7 +424,10 @@ mod x86 {
         dt: f64,
         substeps: u32,
     ) -> usize {
-        unsafe { step_groups::<Avx>(plants, states, voltages, dt, substeps) }
+        unsafe {
+            let done = step_groups::<Pair<Avx>>(plants, states, voltages, dt, substeps);
+            done + step_groups::<Avx>(&plants[done..], &mut states[done..], &voltages[done..], dt, substeps)
+        }
     }
 
     #[target_feature(enable = "avx512f")]
@@ -368,6 +438,9 @@ mod x86 {
         dt: f64,
         substeps: u32,
     ) -> usize {
-        unsafe { step_groups::<Avx512>(plants, states, voltages, dt, substeps) }
+        unsafe {
+            let done = step_groups::<Pair<Avx512>>(plants, states, voltages, dt, substeps);
+            done + step_groups::<Avx512>(&plants[done..], &mut states[done..], &voltages[done..], dt, substeps)
+        }
     }
 }

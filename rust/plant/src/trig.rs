@@ -11,11 +11,17 @@
 //! Method: Cody-Waite reduction by pi/2 split into three parts of 33, 33 and 53 bits (so that
 //! `k * part` is exact for `|k| < 2^20`), Taylor series of sin and cos on `[-pi/4, pi/4]` to
 //! degree 17 and 18 (truncation below 1e-19 there), evaluated by Horner's rule, then the
-//! quadrant's rotation. Angles beyond `REDUCE_LIMIT` rad (or not finite) go to `libm`; the vector
-//! lanes fall back to this scalar function then, so every path agrees.
+//! quadrant's rotation (skipped below pi/4, where it changes nothing). Angles beyond
+//! `REDUCE_LIMIT` rad (or not finite) go to `libm`; the vector lanes fall back to this scalar
+//! function then, so every path agrees.
 
 /// Largest `|x|` [rad] reduced here (about 16,000 turns); beyond it `f64::sin_cos` is used.
 pub(crate) const REDUCE_LIMIT: f64 = 1.0e5;
+
+/// Up to this `|x|` [rad] (just below pi/4) the reduction is the identity (`k = 0`, `r = x`, first
+/// quadrant): the SIMD lanes skip it when every lane is below (the same bits, fewer operations,
+/// and where an upright pendulum is). The scalar code does not branch on it: measured slower.
+pub(crate) const NO_REDUCTION: f64 = 0.78;
 
 /// `2 / pi`, rounded.
 pub(crate) const TWO_OVER_PI: f64 = std::f64::consts::FRAC_2_PI;
@@ -58,7 +64,7 @@ fn horner(z: f64, c: &[f64; 8]) -> f64 {
 }
 
 /// `(sin x, cos x)`; see the module documentation for why not `f64::sin_cos`.
-#[inline]
+#[inline(always)]
 pub fn sin_cos(x: f64) -> (f64, f64) {
     if x.is_nan() || x.abs() > REDUCE_LIMIT {
         return x.sin_cos();
@@ -106,6 +112,22 @@ mod tests {
         assert!(grid <= 1.0 && near <= 1.0 && small <= 1.0, "{grid} {near} {small}");
         assert!(worst([0.0, -0.0, 1e-300, 0.21, -0.3, 99_999.9].into_iter()) <= 1.0);
         assert_eq!(sin_cos(0.0), (0.0, 1.0));
+    }
+
+    /// What the SIMD lanes compute when every angle is below `NO_REDUCTION`: the polynomials on
+    /// `x` itself, no reduction, no rotation.
+    fn unreduced(x: f64) -> (f64, f64) {
+        let z = x * x;
+        (x + x * z * horner(z, &SIN), (1.0 - 0.5 * z) + z * z * horner(z, &COS))
+    }
+
+    #[test]
+    fn skipping_the_reduction_below_pi_over_4_changes_no_bit() {
+        for i in 0..200_001 {
+            let x = (i as f64 / 100_000.0 - 1.0) * NO_REDUCTION;
+            let ((s, c), (s1, c1)) = (sin_cos(x), unreduced(x));
+            assert_eq!((s.to_bits(), c.to_bits()), (s1.to_bits(), c1.to_bits()), "{x}");
+        }
     }
 
     #[test]
