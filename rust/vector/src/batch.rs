@@ -87,18 +87,62 @@ impl Default for BatchOptions {
     }
 }
 
-/// A sub-env's episode bookkeeping.
-#[derive(Debug, Clone, Copy)]
-struct Counter {
+/// Every sub-env's episode bookkeeping, one vector per field (the step's loops over them vectorise).
+#[derive(Debug, Clone)]
+struct Counters {
     /// Simulated time since reset [s], accumulated as `EnvCore` does.
-    time: f64,
-    steps: u64,
-    phase: Phase,
+    time: Vec<f64>,
+    steps: Vec<u64>,
+    phase: Vec<Phase>,
     /// Voltage applied over the last step [V] (0 after a reset): the frame's voltage bar.
-    last_voltage: f64,
+    last_voltage: Vec<f64>,
 }
 
-const FRESH: Counter = Counter { time: 0.0, steps: 0, phase: Phase::NeedsReset, last_voltage: 0.0 };
+/// A run of sub-envs' bookkeeping.
+struct CountersMut<'a> {
+    time: &'a mut [f64],
+    steps: &'a mut [u64],
+    phase: &'a mut [Phase],
+    last_voltage: &'a mut [f64],
+}
+
+impl Counters {
+    fn new(n: usize) -> Self {
+        Counters {
+            time: vec![0.0; n],
+            steps: vec![0; n],
+            phase: vec![Phase::NeedsReset; n],
+            last_voltage: vec![0.0; n],
+        }
+    }
+
+    fn view(&mut self) -> CountersMut<'_> {
+        CountersMut {
+            time: &mut self.time,
+            steps: &mut self.steps,
+            phase: &mut self.phase,
+            last_voltage: &mut self.last_voltage,
+        }
+    }
+}
+
+impl<'a> CountersMut<'a> {
+    fn split_at(self, k: usize) -> (CountersMut<'a>, CountersMut<'a>) {
+        let (time, time2) = self.time.split_at_mut(k);
+        let (steps, steps2) = self.steps.split_at_mut(k);
+        let (phase, phase2) = self.phase.split_at_mut(k);
+        let (last_voltage, last_voltage2) = self.last_voltage.split_at_mut(k);
+        (
+            CountersMut { time, steps, phase, last_voltage },
+            CountersMut { time: time2, steps: steps2, phase: phase2, last_voltage: last_voltage2 },
+        )
+    }
+
+    /// Sub-env `i` starts an episode.
+    fn start(&mut self, i: usize) {
+        (self.time[i], self.steps[i], self.phase[i], self.last_voltage[i]) = (0.0, 0, Phase::Running, 0.0);
+    }
+}
 
 /// The cold part: what only resets touch.
 #[derive(Debug, Clone)]
@@ -238,10 +282,15 @@ pub struct Batch<D: Dynamics = TruePlant> {
     states: Vec<f64>,
     models: Vec<D::Model>,
     configs: Vec<EnvConfig>,
-    counters: Vec<Counter>,
+    /// All sub-envs' configurations are this one but for the LSVF gains (the usual case; the
+    /// step's bookkeeping then reads the limits, period and reward once).
+    uniform: Option<EnvConfig>,
+    counters: Counters,
     seeding: Vec<Seeding>,
     /// Scratch: the voltages of the step in progress.
     voltages: Vec<f64>,
+    /// Every sub-env has been reset at least once (`step` then skips that check).
+    all_started: bool,
     randomization: Randomization,
     max_episode_steps: Option<u64>,
     autoreset: Autoreset,
@@ -260,7 +309,7 @@ impl Batch<TruePlant> {
 
 struct Shared<'d, D> {
     dynamics: &'d D,
-    state_len: usize,
+    uniform: Option<&'d EnvConfig>,
     max_steps: Option<u64>,
     autoreset: Autoreset,
 }
@@ -275,10 +324,12 @@ fn write_obs(obs: &mut [f32], i: usize, s: &State) {
     obs[4 * i..4 * i + 4].copy_from_slice(&[s[0] as f32, s[1] as f32, s[2] as f32, s[3] as f32]);
 }
 
+#[allow(clippy::too_many_arguments)]
 fn reset_sub<D: Dynamics>(
     dynamics: &D,
     model: &mut D::Model,
-    counter: &mut Counter,
+    counters: &mut CountersMut<'_>,
+    i: usize,
     seeding: &mut Seeding,
     state: &mut [f64],
     seed: Option<u64>,
@@ -299,14 +350,14 @@ fn reset_sub<D: Dynamics>(
         *model = dynamics.with_params(model, &drawn).expect("randomised parameters are within their bounds");
     }
     dynamics.start(model, &s0, state);
-    *counter = Counter { phase: Phase::Running, ..FRESH };
+    counters.start(i);
 }
 
 /// One thread's share of a step: consecutive sub-envs and their slices of every buffer.
 struct Part<'a, M> {
     models: &'a mut [M],
     configs: &'a [EnvConfig],
-    counters: &'a mut [Counter],
+    counters: CountersMut<'a>,
     seeding: &'a mut [Seeding],
     states: &'a mut [f64],
     voltages: &'a mut [f64],
@@ -318,7 +369,7 @@ impl<'a, M> Part<'a, M> {
     fn split_at(self, k: usize, state_len: usize) -> (Part<'a, M>, Part<'a, M>) {
         let (models, models2) = self.models.split_at_mut(k);
         let (configs, configs2) = self.configs.split_at(k);
-        let (counters, counters2) = self.counters.split_at_mut(k);
+        let (counters, counters2) = self.counters.split_at(k);
         let (seeding, seeding2) = self.seeding.split_at_mut(k);
         let (states, states2) = self.states.split_at_mut(k * state_len);
         let (voltages, voltages2) = self.voltages.split_at_mut(k);
@@ -341,60 +392,115 @@ impl<'a, M> Part<'a, M> {
 }
 
 fn step_part<D: Dynamics>(sh: &Shared<'_, D>, part: Part<'_, D::Model>) {
-    let l = sh.state_len;
-    let Part { models, configs, counters, seeding, states, voltages, actions, out } = part;
-    // 1. The voltage each sub-env applies (an ended one, reset below, gets a placeholder 0).
-    for (i, state) in states.chunks_exact(l).enumerate() {
-        voltages[i] = match counters[i].phase {
-            Phase::Ended => 0.0,
-            _ => configs[i].applied_voltage(&observed(state), actions[i]),
-        };
+    let Part { models, configs, mut counters, seeding, states, voltages, actions, out } = part;
+    // Every slice re-cut to the part's exact length once, so the loops below index without checks.
+    let n = models.len();
+    let l = sh.dynamics.state_len();
+    let (configs, seeding, voltages, actions) = (&configs[..n], &mut seeding[..n], &mut voltages[..n], &actions[..n]);
+    let states = &mut states[..n * l];
+    let StepOut {
+        obs,
+        reward,
+        terminated,
+        truncated,
+        voltage: volts,
+        time: times,
+        final_obs,
+        final_voltage,
+        final_time,
+    } = out;
+    let (obs, reward, terminated, truncated, volts, times) = (
+        &mut obs[..4 * n],
+        &mut reward[..n],
+        &mut terminated[..n],
+        &mut truncated[..n],
+        &mut volts[..n],
+        &mut times[..n],
+    );
+    let (time, steps, last_voltage) =
+        (&mut counters.time[..n], &mut counters.steps[..n], &mut counters.last_voltage[..n]);
+
+    // 1. The voltage each sub-env applies. (An ended sub-env's is computed too and thrown away
+    // with its state at its reset in 4: the loop stays branch-free.)
+    for i in 0..n {
+        voltages[i] = configs[i].applied_voltage(&observed(&states[i * l..]), actions[i]);
     }
-    // 2. Every sub-env advances in one call (the dynamics may use SIMD lanes across them). The
-    // ended ones advance too, for the lanes' sake, and are overwritten by their reset in 3.
+    // 2. Every sub-env advances in one call (the dynamics may use SIMD lanes across them).
     sh.dynamics.advance_many(models, configs, states, voltages);
-    // 3. Time, reward, termination, truncation, autoreset, outputs.
-    for (i, state) in states.chunks_exact_mut(l).enumerate() {
-        let counter = &mut counters[i];
-        if counter.phase == Phase::Ended {
-            // NextStep (validated: Disabled never gets here with an ended sub-env).
-            reset_sub(sh.dynamics, &mut models[i], counter, &mut seeding[i], state, None, None);
-            write_obs(out.obs, i, &observed(state));
-            out.reward[i] = 0.0;
-            out.terminated[i] = false;
-            out.truncated[i] = false;
-            out.voltage[i] = 0.0;
-            out.time[i] = 0.0;
+    // 3. Everyone as if still running, in plain loops the compiler vectorises.
+    if l == 4 {
+        for (o, &x) in obs.iter_mut().zip(states.iter()) {
+            *o = x as f32;
+        }
+    } else {
+        for i in 0..n {
+            write_obs(obs, i, &observed(&states[i * l..]));
+        }
+    }
+    volts.copy_from_slice(voltages);
+    last_voltage.copy_from_slice(voltages);
+    for s in steps.iter_mut() {
+        *s += 1;
+    }
+    match sh.uniform {
+        Some(c) => {
+            for t in time.iter_mut() {
+                *t += c.dt;
+            }
+            for i in 0..n {
+                (reward[i], terminated[i]) = c.outcome(&observed(&states[i * l..]), voltages[i]);
+            }
+        }
+        None => {
+            for i in 0..n {
+                time[i] += configs[i].dt;
+                (reward[i], terminated[i]) = configs[i].outcome(&observed(&states[i * l..]), voltages[i]);
+            }
+        }
+    }
+    times.copy_from_slice(time);
+    // As Gymnasium's TimeLimit: truncated at the limit whether or not it also terminated.
+    match sh.max_steps {
+        Some(m) => {
+            for i in 0..n {
+                truncated[i] = steps[i] >= m;
+            }
+        }
+        None => truncated.fill(false),
+    }
+    // 4. The exceptions: resets due from the last step, and episodes that ended in this one.
+    for i in 0..n {
+        let ended_before = counters.phase[i] == Phase::Ended;
+        if !(ended_before || terminated[i] || truncated[i]) {
             continue;
         }
-        let (config, voltage) = (&configs[i], voltages[i]);
-        counter.time += config.dt;
-        counter.steps += 1;
-        counter.last_voltage = voltage;
-        let after = observed(state);
-        let (reward, terminated) = config.outcome(&after, voltage);
-        // As Gymnasium's TimeLimit: truncated at the limit whether or not it also terminated.
-        let truncated = sh.max_steps.is_some_and(|m| counter.steps >= m);
-        out.reward[i] = reward;
-        out.terminated[i] = terminated;
-        out.truncated[i] = truncated;
-        if (terminated || truncated) && sh.autoreset == Autoreset::SameStep {
-            write_obs(out.final_obs, i, &after);
-            out.final_voltage[i] = voltage;
-            out.final_time[i] = counter.time;
-            reset_sub(sh.dynamics, &mut models[i], counter, &mut seeding[i], state, None, None);
-            write_obs(out.obs, i, &observed(state));
-            out.voltage[i] = 0.0;
-            out.time[i] = 0.0;
+        let state = &mut states[i * l..(i + 1) * l];
+        if ended_before {
+            // NextStep (validated: Disabled never gets here with an ended sub-env): this step
+            // resets instead of stepping.
+            reset_sub(sh.dynamics, &mut models[i], &mut counters, i, &mut seeding[i], state, None, None);
+            write_obs(obs, i, &observed(state));
+            (reward[i], terminated[i], truncated[i], volts[i], times[i]) = (0.0, false, false, 0.0, 0.0);
+        } else if sh.autoreset == Autoreset::SameStep {
+            final_obs[4 * i..4 * i + 4].copy_from_slice(&obs[4 * i..4 * i + 4]);
+            (final_voltage[i], final_time[i]) = (volts[i], times[i]);
+            reset_sub(sh.dynamics, &mut models[i], &mut counters, i, &mut seeding[i], state, None, None);
+            write_obs(obs, i, &observed(state));
+            (volts[i], times[i]) = (0.0, 0.0);
         } else {
-            if terminated || truncated {
-                counter.phase = Phase::Ended;
-            }
-            write_obs(out.obs, i, &after);
-            out.voltage[i] = voltage;
-            out.time[i] = counter.time;
+            counters.phase[i] = Phase::Ended;
         }
     }
+}
+
+/// The configuration all of `configs` share but for their LSVF gains, if they do.
+fn uniform_config(configs: &[EnvConfig]) -> Option<EnvConfig> {
+    let first = configs.first()?;
+    let same = |c: &EnvConfig| {
+        EnvConfig { controller: first.controller, ..*c } == *first
+            && c.controller.is_some() == first.controller.is_some()
+    };
+    configs.iter().all(same).then_some(*first)
 }
 
 fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), VecError> {
@@ -457,11 +563,13 @@ impl<D: Dynamics> Batch<D> {
             dynamics,
             state_len,
             states: vec![0.0; n * state_len],
+            uniform: uniform_config(&configs),
             models,
             configs,
-            counters: vec![FRESH; n],
+            counters: Counters::new(n),
             seeding,
             voltages: vec![0.0; n],
+            all_started: false,
             randomization: options.randomization,
             max_episode_steps: options.max_episode_steps,
             autoreset: options.autoreset,
@@ -500,20 +608,20 @@ impl<D: Dynamics> Batch<D> {
     }
 
     pub fn time(&self, i: usize) -> f64 {
-        self.counters[i].time
+        self.counters.time[i]
     }
 
     pub fn steps(&self, i: usize) -> u64 {
-        self.counters[i].steps
+        self.counters.steps[i]
     }
 
     pub fn phase(&self, i: usize) -> Phase {
-        self.counters[i].phase
+        self.counters.phase[i]
     }
 
     /// Voltage applied over sub-env `i`'s last step [V] (0 after a reset).
     pub fn last_voltage(&self, i: usize) -> f64 {
-        self.counters[i].last_voltage
+        self.counters.last_voltage[i]
     }
 
     pub fn model(&self, i: usize) -> &D::Model {
@@ -598,13 +706,15 @@ impl<D: Dynamics> Batch<D> {
             }
         }
         let l = self.state_len;
+        let mut counters = self.counters.view();
         for (i, state) in self.states.chunks_exact_mut(l).enumerate() {
             if selected(i) {
                 let seed = request.seeds.and_then(|s| s[i]);
-                let (model, counter, seeding) = (&mut self.models[i], &mut self.counters[i], &mut self.seeding[i]);
-                reset_sub(&self.dynamics, model, counter, seeding, state, seed, request.states.map(|s| &s[i]));
+                let (model, seeding) = (&mut self.models[i], &mut self.seeding[i]);
+                reset_sub(&self.dynamics, model, &mut counters, i, seeding, state, seed, request.states.map(|s| &s[i]));
             }
         }
+        self.all_started = self.all_started || self.counters.phase.iter().all(|&p| p != Phase::NeedsReset);
         self.observe(obs)
     }
 
@@ -631,19 +741,23 @@ impl<D: Dynamics> Batch<D> {
             check_len("final voltage buffer", n, out.final_voltage.len())?;
             check_len("final time buffer", n, out.final_time.len())?;
         }
-        if let Some((index, &value)) = actions.iter().enumerate().find(|(_, a)| !a.is_finite()) {
+        // A vectorisable test first; the offender is looked for only when there is one.
+        if !actions.iter().fold(true, |ok, a| ok & a.is_finite()) {
+            let (index, &value) = actions.iter().enumerate().find(|(_, a)| !a.is_finite()).expect("one is not finite");
             return Err(VecError::NonFiniteAction { index, value });
         }
-        for (index, counter) in self.counters.iter().enumerate() {
-            match counter.phase {
-                Phase::NeedsReset => return Err(VecError::NeedsReset { index }),
-                Phase::Ended if self.autoreset == Autoreset::Disabled => return Err(VecError::Ended { index }),
-                _ => {}
+        if !self.all_started || self.autoreset == Autoreset::Disabled {
+            for (index, phase) in self.counters.phase.iter().enumerate() {
+                match phase {
+                    Phase::NeedsReset => return Err(VecError::NeedsReset { index }),
+                    Phase::Ended if self.autoreset == Autoreset::Disabled => return Err(VecError::Ended { index }),
+                    _ => {}
+                }
             }
         }
         let shared = Shared {
             dynamics: &self.dynamics,
-            state_len: self.state_len,
+            uniform: self.uniform.as_ref(),
             max_steps: self.max_episode_steps,
             autoreset: self.autoreset,
         };
@@ -652,7 +766,7 @@ impl<D: Dynamics> Batch<D> {
         let part = Part {
             models: &mut self.models,
             configs: &self.configs,
-            counters: &mut self.counters,
+            counters: self.counters.view(),
             seeding: &mut self.seeding,
             states: &mut self.states,
             voltages: &mut self.voltages,
@@ -682,10 +796,10 @@ impl<D: Dynamics> Batch<D> {
     pub fn snapshot(&self) -> Snapshot {
         Snapshot {
             states: self.states.clone(),
-            times: self.counters.iter().map(|c| c.time).collect(),
-            steps: self.counters.iter().map(|c| c.steps).collect(),
-            phases: self.counters.iter().map(|c| c.phase).collect(),
-            last_voltages: self.counters.iter().map(|c| c.last_voltage).collect(),
+            times: self.counters.time.clone(),
+            steps: self.counters.steps.clone(),
+            phases: self.counters.phase.clone(),
+            last_voltages: self.counters.last_voltage.clone(),
             params: self.models.iter().map(|m| self.dynamics.params(m)).collect(),
             start_rngs: self.seeding.iter().map(|g| g.start.to_parts()).collect(),
             param_rngs: self
@@ -744,14 +858,13 @@ impl<D: Dynamics> Batch<D> {
         }
         self.states.copy_from_slice(&snap.states);
         self.models = models;
-        for (i, counter) in self.counters.iter_mut().enumerate() {
-            *counter = Counter {
-                time: snap.times[i],
-                steps: snap.steps[i],
-                phase: snap.phases[i],
-                last_voltage: snap.last_voltages[i],
-            };
-        }
+        self.all_started = snap.phases.iter().all(|&p| p != Phase::NeedsReset);
+        self.counters = Counters {
+            time: snap.times.clone(),
+            steps: snap.steps.clone(),
+            phase: snap.phases.clone(),
+            last_voltage: snap.last_voltages.clone(),
+        };
         for ((g, start), p) in self.seeding.iter_mut().zip(starts).zip(&snap.param_rngs) {
             g.start = start;
             if let (Some(rng), Some(pos)) = (g.params.as_mut(), p) {
