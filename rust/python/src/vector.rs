@@ -74,13 +74,21 @@ fn parse_actions(actions: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<f64>> {
         if !fits(a.shape()) {
             return Err(shape_error(a.shape()));
         }
-        return Ok(a.readonly().as_array().iter().map(|&v| v as f64).collect());
+        let a = a.readonly();
+        return Ok(match a.as_slice() {
+            Ok(s) => s.iter().map(|&v| v as f64).collect(),
+            Err(_) => a.as_array().iter().map(|&v| v as f64).collect(),
+        });
     }
     if let Ok(a) = actions.cast::<PyArrayDyn<f64>>() {
         if !fits(a.shape()) {
             return Err(shape_error(a.shape()));
         }
-        return Ok(a.readonly().as_array().iter().copied().collect());
+        let a = a.readonly();
+        return Ok(match a.as_slice() {
+            Ok(s) => s.to_vec(),
+            Err(_) => a.as_array().iter().copied().collect(),
+        });
     }
     let py = actions.py();
     let converted = py
