@@ -69,7 +69,7 @@ fn step(bencher: divan::Bencher, n: usize) {
 }
 
 /// One step on exactly `THREADS` threads, whatever the size (the crossover measurement).
-#[divan::bench(consts = [1, 2], args = [64, 256, 1024, 2048, 4096, 8192, 16384])]
+#[divan::bench(consts = [1, 2], args = [1024, 4096, 8192, 16384, 32768, 65536])]
 fn crossover<const THREADS: usize>(bencher: divan::Bencher, n: usize) {
     let mut b = batch(n, THREADS);
     b.set_parallel_min(1);
