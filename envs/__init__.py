@@ -25,11 +25,14 @@ from .design import (
     resolve_params,
 )
 from .servo_pendulum import ServoPendulumEnv
+from .vector import ServoPendulumVectorEnv
 
 if "ServoPendulum-v0" not in _gym.registry:
     _gym.register(
         id="ServoPendulum-v0",
         entry_point="servo_pendulum.envs.servo_pendulum:ServoPendulumEnv",
+        # gym.make_vec(..., vectorization_mode="vector_entry_point"): all sub-envs in one Rust call.
+        vector_entry_point="servo_pendulum.envs.vector:ServoPendulumVectorEnv",
         max_episode_steps=1000,
         # The native core enforces reset-before-step itself; the checkers run in the test suite.
         order_enforce=False,
@@ -45,8 +48,18 @@ __all__ = [
     "ParameterError",
     "Preset",
     "ServoPendulumEnv",
+    "ServoPendulumVectorEnv",
     "linearize",
     "lqr_gain",
     "lsvf_gain",
     "resolve_params",
 ]
+
+
+def __getattr__(name: str):
+    # The stable-baselines3 adapter imports SB3 (and torch): only when asked for.
+    if name == "ServoPendulumSB3VecEnv":
+        from .sb3 import ServoPendulumSB3VecEnv
+
+        return ServoPendulumSB3VecEnv
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
