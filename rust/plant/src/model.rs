@@ -19,7 +19,7 @@ pub type State = [f64; 4];
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Plant {
-    params: Params,
+    pub(crate) params: Params,
     /// Voltage-to-force gain `Ki / (Ra n r)` [N/V].
     pub alpha: f64,
     /// Total viscous drag on the cart, motor and back-EMF reflected, plus track friction [N s/m].

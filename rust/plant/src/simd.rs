@@ -78,8 +78,10 @@ pub fn step_many_with(simd: Simd, plants: &[Plant], states: &mut [State], voltag
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use super::*;
+    use crate::params::Params;
     use crate::trig::{self, COS, NO_REDUCTION, PIO2_1, PIO2_2, PIO2_3, REDUCE_LIMIT, SIN, TWO_OVER_PI};
     use std::arch::x86_64::*;
+    use std::mem::offset_of;
 
     /// The widest lane set below (`Pair<Avx512>`).
     const MAX_LANES: usize = 16;
@@ -100,6 +102,17 @@ mod x86 {
         unsafe fn rotate(s: Self, c: Self, q: Self) -> (Self, Self);
         /// Every lane satisfies `|x| <= limit` (false for NaN).
         unsafe fn all_within(self, limit: f64) -> bool;
+        /// Lane `i` = `*(base + i * stride)` (`stride` in bytes): one field of consecutive structs.
+        #[inline(always)]
+        unsafe fn gather(base: *const f64, stride: usize) -> Self {
+            unsafe {
+                let mut buf = [0.0; MAX_LANES];
+                for (i, b) in buf[..Self::LANES].iter_mut().enumerate() {
+                    *b = *base.byte_add(i * stride);
+                }
+                Self::from_slice(&buf)
+            }
+        }
     }
 
     #[derive(Clone, Copy)]
@@ -213,6 +226,14 @@ mod x86 {
             }
         }
         #[inline(always)]
+        unsafe fn gather(base: *const f64, stride: usize) -> Self {
+            unsafe {
+                let s = stride as i64;
+                let index = _mm512_set_epi64(7 * s, 6 * s, 5 * s, 4 * s, 3 * s, 2 * s, s, 0);
+                Avx512(_mm512_i64gather_pd::<1>(index, base))
+            }
+        }
+        #[inline(always)]
         unsafe fn all_within(self, limit: f64) -> bool {
             unsafe {
                 let abs = _mm512_abs_pd(self.0);
@@ -274,6 +295,10 @@ mod x86 {
         #[inline(always)]
         unsafe fn all_within(self, limit: f64) -> bool {
             unsafe { self.0.all_within(limit) && self.1.all_within(limit) }
+        }
+        #[inline(always)]
+        unsafe fn gather(base: *const f64, stride: usize) -> Self {
+            unsafe { Pair(L::gather(base, stride), L::gather(base.byte_add(L::LANES * stride), stride)) }
         }
     }
 
@@ -386,23 +411,23 @@ mod x86 {
             let groups = plants.len() / n;
             let mut buf = [0.0f64; MAX_LANES];
             for g in 0..groups {
+                // `ps`, `ss`, `vs`: exactly `n` each, so every lane's address below is in bounds.
                 let (ps, ss, vs) = (&plants[g * n..][..n], &mut states[g * n..][..n], &voltages[g * n..][..n]);
-                let mut gather = |f: &dyn Fn(usize) -> f64| {
-                    for (i, b) in buf[..n].iter_mut().enumerate() {
-                        *b = f(i);
-                    }
-                    L::from_slice(&buf)
-                };
+                // One field of `n` consecutive plants (or states) per vector. The pointers derive
+                // from the slices, so they may address all `n` elements.
+                let (plant, state) = (std::mem::size_of::<Plant>(), std::mem::size_of::<State>());
+                let base = ps.as_ptr().cast::<u8>();
+                let field = |offset: usize| L::gather(base.add(offset).cast::<f64>(), plant);
                 let coef = Coefficients {
-                    alpha: gather(&|i| ps[i].alpha),
-                    beta: gather(&|i| ps[i].beta),
-                    mass_total: gather(&|i| ps[i].mass_total),
-                    ml: gather(&|i| ps[i].ml),
-                    inertia_pivot: gather(&|i| ps[i].inertia_pivot),
-                    mgl: gather(&|i| ps[i].mgl),
-                    pivot_damping: gather(&|i| ps[i].params().pivot_damping),
+                    alpha: field(offset_of!(Plant, alpha)),
+                    beta: field(offset_of!(Plant, beta)),
+                    mass_total: field(offset_of!(Plant, mass_total)),
+                    ml: field(offset_of!(Plant, ml)),
+                    inertia_pivot: field(offset_of!(Plant, inertia_pivot)),
+                    mgl: field(offset_of!(Plant, mgl)),
+                    pivot_damping: field(offset_of!(Plant, params) + offset_of!(Params, pivot_damping)),
                 };
-                let s = [gather(&|i| ss[i][0]), gather(&|i| ss[i][1]), gather(&|i| ss[i][2]), gather(&|i| ss[i][3])];
+                let s: [L; 4] = std::array::from_fn(|j| L::gather(ss.as_ptr().cast::<f64>().add(j), state));
                 let v = L::from_slice(vs);
                 let out = step(&coef, s, v, dt, substeps);
                 for (j, lane) in out.iter().enumerate() {
