@@ -2,6 +2,7 @@
 //! zero-order-hold RK4 integrator.
 
 use crate::params::{ParamError, Params};
+use crate::trig;
 
 /// `[x, x_dot, theta, theta_dot]`: cart position [m], cart velocity [m/s], pendulum angle from
 /// upright [rad] (positive leans toward `+x`), pendulum angular velocity [rad/s].
@@ -18,7 +19,7 @@ pub type State = [f64; 4];
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Plant {
-    params: Params,
+    pub(crate) params: Params,
     /// Voltage-to-force gain `Ki / (Ra n r)` [N/V].
     pub alpha: f64,
     /// Total viscous drag on the cart, motor and back-EMF reflected, plus track friction [N s/m].
@@ -26,13 +27,13 @@ pub struct Plant {
     /// Rotor inertia reflected to the cart, `Jm / (n r)^2` [kg].
     pub reflected_inertia: f64,
     /// `M + m + Jr` [kg].
-    mass_total: f64,
+    pub(crate) mass_total: f64,
     /// `m l` [kg m].
-    ml: f64,
+    pub(crate) ml: f64,
     /// `J + m l^2` [kg m^2].
-    inertia_pivot: f64,
+    pub(crate) inertia_pivot: f64,
     /// `m g l` [N m].
-    mgl: f64,
+    pub(crate) mgl: f64,
 }
 
 impl Plant {
@@ -63,16 +64,22 @@ impl Plant {
     }
 
     /// Time derivative of the state under armature voltage `voltage` [V].
+    ///
+    /// `sin` and `cos` come from [`trig::sin_cos`] (plain IEEE operations, within half an
+    /// epsilon of `libm`), so that [`crate::step_many`]'s SIMD lanes reproduce this exactly.
     #[inline]
     pub fn derivative(&self, s: &State, voltage: f64) -> State {
         let [_, x_dot, theta, theta_dot] = *s;
-        let (sin, cos) = theta.sin_cos();
+        let (sin, cos) = trig::sin_cos(theta);
         let f_cart = self.alpha * voltage - self.beta * x_dot + self.ml * theta_dot * theta_dot * sin;
         let f_pend = self.mgl * sin - self.params.pivot_damping * theta_dot;
         let mlc = self.ml * cos;
         let det = self.mass_total * self.inertia_pivot - mlc * mlc;
-        let x_acc = (self.inertia_pivot * f_cart - mlc * f_pend) / det;
-        let theta_acc = (self.mass_total * f_pend - mlc * f_cart) / det;
+        // One division and two products (not two divisions): a division costs several products
+        // in a SIMD lane, and this is evaluated eight times a step.
+        let inv_det = 1.0 / det;
+        let x_acc = (self.inertia_pivot * f_cart - mlc * f_pend) * inv_det;
+        let theta_acc = (self.mass_total * f_pend - mlc * f_cart) * inv_det;
         [x_dot, x_acc, theta_dot, theta_acc]
     }
 
