@@ -302,14 +302,15 @@ mod x86 {
         }
     }
 
+    /// `trig::poly` lane by lane: Estrin's scheme, the same operations in the same order.
     #[inline(always)]
-    unsafe fn horner<L: Lanes>(z: L, c: &[f64; 8]) -> L {
+    unsafe fn poly<L: Lanes>(z: L, c: &[f64; 8]) -> L {
         unsafe {
-            let mut p = L::splat(c[7]);
-            for &ck in c[..7].iter().rev() {
-                p = p.mul(z).add(L::splat(ck));
-            }
-            p
+            let z2 = z.mul(z);
+            let z4 = z2.mul(z2);
+            let pair = |i: usize| L::splat(c[i]).add(L::splat(c[i + 1]).mul(z));
+            let (a0, a1, a2, a3) = (pair(0), pair(2), pair(4), pair(6));
+            a0.add(a1.mul(z2)).add(a2.add(a3.mul(z2)).mul(z4))
         }
     }
 
@@ -320,8 +321,8 @@ mod x86 {
         unsafe {
             if x.all_within(NO_REDUCTION) {
                 let z = x.mul(x);
-                let s = x.add(x.mul(z).mul(horner(z, &SIN)));
-                let c = L::splat(1.0).sub(L::splat(0.5).mul(z)).add(z.mul(z).mul(horner(z, &COS)));
+                let s = x.add(x.mul(z).mul(poly(z, &SIN)));
+                let c = L::splat(1.0).sub(L::splat(0.5).mul(z)).add(z.mul(z).mul(poly(z, &COS)));
                 return (s, c);
             }
             if !x.all_within(REDUCE_LIMIT) {
@@ -336,8 +337,8 @@ mod x86 {
             let k = x.mul(L::splat(TWO_OVER_PI)).add(L::splat(0.5)).floor();
             let r = x.sub(k.mul(L::splat(PIO2_1))).sub(k.mul(L::splat(PIO2_2))).sub(k.mul(L::splat(PIO2_3)));
             let z = r.mul(r);
-            let s = r.add(r.mul(z).mul(horner(z, &SIN)));
-            let c = L::splat(1.0).sub(L::splat(0.5).mul(z)).add(z.mul(z).mul(horner(z, &COS)));
+            let s = r.add(r.mul(z).mul(poly(z, &SIN)));
+            let c = L::splat(1.0).sub(L::splat(0.5).mul(z)).add(z.mul(z).mul(poly(z, &COS)));
             let q = k.sub(L::splat(4.0).mul(k.mul(L::splat(0.25)).floor()));
             L::rotate(s, c, q)
         }

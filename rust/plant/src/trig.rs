@@ -10,7 +10,7 @@
 //!
 //! Method: Cody-Waite reduction by pi/2 split into three parts of 33, 33 and 53 bits (so that
 //! `k * part` is exact for `|k| < 2^20`), Taylor series of sin and cos on `[-pi/4, pi/4]` to
-//! degree 17 and 18 (truncation below 1e-19 there), evaluated by Horner's rule, then the
+//! degree 17 and 18 (truncation below 1e-19 there), evaluated by Estrin's scheme, then the
 //! quadrant's rotation (skipped below pi/4, where it changes nothing). Angles beyond
 //! `REDUCE_LIMIT` rad (or not finite) go to `libm`; the vector lanes fall back to this scalar
 //! function then, so every path agrees.
@@ -19,8 +19,9 @@
 pub(crate) const REDUCE_LIMIT: f64 = 1.0e5;
 
 /// Up to this `|x|` [rad] (just below pi/4) the reduction is the identity (`k = 0`, `r = x`, first
-/// quadrant): the SIMD lanes skip it when every lane is below (the same bits, fewer operations,
-/// and where an upright pendulum is). The scalar code does not branch on it: measured slower.
+/// quadrant): the SIMD lanes skip it when every lane is below, the scalar code when its angle is
+/// (the same bits, fewer operations, and where an upright pendulum is: with the reduction a
+/// closed-loop collection ran at half the speed of `libm`).
 pub(crate) const NO_REDUCTION: f64 = 0.78;
 
 /// `2 / pi`, rounded.
@@ -54,26 +55,35 @@ pub(crate) const COS: [f64; 8] = [
     -1.0 / 6_402_373_705_728_000.0,
 ];
 
+/// `c[0] + c[1] z + ... + c[7] z^7` by Estrin's scheme: pairs first, then pairs of pairs. The
+/// same products and sums as the lanes of `simd.rs` do, in the same order; three levels of
+/// dependent multiply-adds instead of Horner's seven, which halves the latency of a step on an
+/// upright pendulum (where `libm` is fast and this has to keep up).
 #[inline(always)]
-fn horner(z: f64, c: &[f64; 8]) -> f64 {
-    let mut p = c[7];
-    for &ck in c[..7].iter().rev() {
-        p = p * z + ck;
-    }
-    p
+fn poly(z: f64, c: &[f64; 8]) -> f64 {
+    let z2 = z * z;
+    let z4 = z2 * z2;
+    let (a0, a1, a2, a3) = (c[0] + c[1] * z, c[2] + c[3] * z, c[4] + c[5] * z, c[6] + c[7] * z);
+    (a0 + a1 * z2) + (a2 + a3 * z2) * z4
 }
 
 /// `(sin x, cos x)`; see the module documentation for why not `f64::sin_cos`.
 #[inline(always)]
 pub fn sin_cos(x: f64) -> (f64, f64) {
-    if x.is_nan() || x.abs() > REDUCE_LIMIT {
+    let ax = x.abs();
+    if ax < NO_REDUCTION {
+        // Where an upright pendulum lives: no reduction, no rotation (the same bits, tested).
+        let z = x * x;
+        return (x + x * z * poly(z, &SIN), (1.0 - 0.5 * z) + z * z * poly(z, &COS));
+    }
+    if x.is_nan() || ax > REDUCE_LIMIT {
         return x.sin_cos();
     }
     let k = (x * TWO_OVER_PI + 0.5).floor();
     let r = ((x - k * PIO2_1) - k * PIO2_2) - k * PIO2_3;
     let z = r * r;
-    let s = r + r * z * horner(z, &SIN);
-    let c = (1.0 - 0.5 * z) + z * z * horner(z, &COS);
+    let s = r + r * z * poly(z, &SIN);
+    let c = (1.0 - 0.5 * z) + z * z * poly(z, &COS);
     // The quadrant k mod 4, exactly (k is an integer below 2^17 here).
     let q = k - 4.0 * (k * 0.25).floor();
     if q == 0.0 {
@@ -118,7 +128,7 @@ mod tests {
     /// `x` itself, no reduction, no rotation.
     fn unreduced(x: f64) -> (f64, f64) {
         let z = x * x;
-        (x + x * z * horner(z, &SIN), (1.0 - 0.5 * z) + z * z * horner(z, &COS))
+        (x + x * z * poly(z, &SIN), (1.0 - 0.5 * z) + z * z * poly(z, &COS))
     }
 
     #[test]
