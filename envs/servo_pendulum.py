@@ -98,6 +98,7 @@ class ServoPendulumEnv(gym.Env):
     | `lsvf_gain`    | `None`         | K (4,) [V/m, V s/m, V/rad, V s/rad]; default by pole placement|
     | `lsvf_poles`   | MODEL.md's     | poles [1/s] for the default gain                             |
     | `reward`       | `"alive"`      | `"alive"` or `"quadratic"`                                   |
+    | `portable_trig`| `False`        | sin/cos of the vector env's SIMD lanes instead of `libm`: then sub-env `i` of `make_vec` repeats this env bit for bit (otherwise to ~1e-16); `libm` is twice as fast near upright |
     | `render_mode`  | `None`         | `"rgb_array"` (headless) or `"human"` (needs matplotlib)     |
 
     `gym.make` registers this env with the passive env checker and the order enforcer off: the
@@ -125,6 +126,7 @@ class ServoPendulumEnv(gym.Env):
         lsvf_gain: Sequence[float] | None = None,
         lsvf_poles: Sequence[complex] | None = None,
         reward: str = "alive",
+        portable_trig: bool = False,
         **overrides: float,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -155,7 +157,8 @@ class ServoPendulumEnv(gym.Env):
         self.lsvf_gain = None if gain is None else np.array(gain)
 
         self._core = _native.EnvCore(
-            params, float(dt), int(substeps), self.max_voltage, self.x_limit, self.theta_limit, gain, reward
+            params, float(dt), int(substeps), self.max_voltage, self.x_limit, self.theta_limit, gain, reward,
+            bool(portable_trig),
         )
         self.action_space = spaces.Box(-self.max_voltage, self.max_voltage, (1,), np.float32)
         # As CartPole: x and theta bounded by twice their limits (the terminating step may land

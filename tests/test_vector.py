@@ -28,7 +28,8 @@ def singles(n, autoreset_mode=AutoresetMode.NEXT_STEP, per_env=None, **kwargs):
     per_env = per_env or {}
 
     def factory(i):
-        return lambda: gym.make("ServoPendulum-v0", **kwargs, **{k: v[i] for k, v in per_env.items()})
+        # portable_trig: the vector env's sine and cosine, which makes the single env its exact twin.
+        return lambda: gym.make("ServoPendulum-v0", portable_trig=True, **kwargs, **{k: v[i] for k, v in per_env.items()})
 
     return SyncVectorEnv([factory(i) for i in range(n)], autoreset_mode=autoreset_mode)
 
@@ -122,7 +123,8 @@ def test_trajectories_equal_n_single_envs_next_step(kwargs):
     ref = singles(n, **single_kwargs)
     if "max_episode_steps" in kwargs:
         ref = SyncVectorEnv(
-            [lambda: gym.make("ServoPendulum-v0", max_episode_steps=kwargs["max_episode_steps"], **single_kwargs)] * n
+            [lambda: gym.make("ServoPendulum-v0", max_episode_steps=kwargs["max_episode_steps"], portable_trig=True,
+                              **single_kwargs)] * n
         )
     ends, truncations = run_side_by_side(make_vec(n, **kwargs), ref, 400, seed=11, low=-6.0, high=6.0)
     assert ends + truncations > 10, "the run should include autoresets"
@@ -134,7 +136,8 @@ def test_trajectories_equal_n_single_envs_same_step_with_final_observations():
     n = 4
     ours = make_vec(n, autoreset_mode="same_step", max_episode_steps=45)
     ref = SyncVectorEnv(
-        [lambda: gym.make("ServoPendulum-v0", max_episode_steps=45)] * n, autoreset_mode=AutoresetMode.SAME_STEP
+        [lambda: gym.make("ServoPendulum-v0", max_episode_steps=45, portable_trig=True)] * n,
+        autoreset_mode=AutoresetMode.SAME_STEP
     )
     ends, truncations = run_side_by_side(ours, ref, 300, seed=3, low=-24.0, high=24.0)
     assert truncations > 0 and ends > 0
@@ -479,8 +482,25 @@ def test_factories_pickle_into_spawned_worker_processes():
     np.testing.assert_array_equal(m, [1.0, 1.2, 1.4])
 
 
+def test_default_single_env_agrees_to_rounding_and_portable_one_exactly():
+    """With libm's sine and cosine (the default) a single env differs from its sub-env only by
+    rounding; with portable_trig it is the same bits."""
+    vec = make_vec(1, controller="lsvf")
+    libm = gym.make("ServoPendulum-v0", controller="lsvf")
+    portable = gym.make("ServoPendulum-v0", controller="lsvf", portable_trig=True)
+    assert not libm.unwrapped._core.portable_trig and portable.unwrapped._core.portable_trig
+    vec.reset(seed=3), libm.reset(seed=3), portable.reset(seed=3)
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        a = rng.uniform(-5, 5, (1, 1)).astype(np.float32)
+        vec.step(a), libm.step(a[0]), portable.step(a[0])
+    np.testing.assert_array_equal(vec.states[0], portable.unwrapped.state)
+    np.testing.assert_allclose(vec.states[0], libm.unwrapped.state, rtol=1e-12, atol=1e-14)
+    assert pickle.loads(pickle.dumps(portable.unwrapped))._core.portable_trig
+
+
 def test_async_vector_env_of_single_envs_matches():
-    asynchronous = gym.make_vec("ServoPendulum-v0", num_envs=2, vectorization_mode="async")
+    asynchronous = gym.make_vec("ServoPendulum-v0", num_envs=2, vectorization_mode="async", portable_trig=True)
     try:
         run_side_by_side(asynchronous, make_vec(2), 60, seed=6, low=-10.0, high=10.0)
     finally:
@@ -505,7 +525,7 @@ def test_sb3_adapter_equals_dummy_vec_env_of_single_envs(sb3):
 
     def single():
         # normalize_actions' documented scaling, a * max_voltage (in float64), on each single env.
-        env = gym.make("ServoPendulum-v0", controller="lsvf", max_episode_steps=20)
+        env = gym.make("ServoPendulum-v0", controller="lsvf", max_episode_steps=20, portable_trig=True)
         box = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
         return gym.wrappers.TransformAction(env, lambda a: np.asarray(a, np.float64) * 24.0, box)
 

@@ -34,6 +34,8 @@ pub struct Plant {
     pub(crate) inertia_pivot: f64,
     /// `m g l` [N m].
     pub(crate) mgl: f64,
+    /// `sin`/`cos` from [`trig::sin_cos`] instead of `libm` (see [`Plant::with_portable_trig`]).
+    portable_trig: bool,
 }
 
 impl Plant {
@@ -56,7 +58,23 @@ impl Plant {
             ml,
             inertia_pivot: p.pendulum_inertia + ml * p.length,
             mgl: ml * p.gravity,
+            portable_trig: false,
         })
+    }
+
+    /// This plant with `sin`/`cos` from [`trig::sin_cos`] (plain IEEE operations, within an
+    /// epsilon of `libm`) rather than `libm`: what [`crate::step_many`]'s SIMD lanes compute, so a
+    /// portable plant's [`step`](Self::step) is theirs bit for bit. `libm` stays the default
+    /// because it is about twice as fast near upright (a closed-loop collection runs at half the
+    /// speed with the portable functions); states agree to about 1e-16 either way.
+    pub fn with_portable_trig(mut self, on: bool) -> Self {
+        self.portable_trig = on;
+        self
+    }
+
+    /// Whether [`Plant::with_portable_trig`] is on.
+    pub fn portable_trig(&self) -> bool {
+        self.portable_trig
     }
 
     pub fn params(&self) -> &Params {
@@ -65,21 +83,38 @@ impl Plant {
 
     /// Time derivative of the state under armature voltage `voltage` [V].
     ///
-    /// `sin` and `cos` come from [`trig::sin_cos`] (plain IEEE operations, within half an
-    /// epsilon of `libm`), so that [`crate::step_many`]'s SIMD lanes reproduce this exactly.
+    /// `sin` and `cos` come from `libm`, or with [`Plant::with_portable_trig`] from
+    /// [`trig::sin_cos`], which [`crate::step_many`]'s SIMD lanes reproduce exactly.
     #[inline]
     pub fn derivative(&self, s: &State, voltage: f64) -> State {
+        if self.portable_trig {
+            self.derivative_with::<true>(s, voltage)
+        } else {
+            self.derivative_with::<false>(s, voltage)
+        }
+    }
+
+    /// [`derivative`](Self::derivative) with the sine and cosine chosen at compile time, so the
+    /// choice is made once per step rather than eight times (measured: a run-time branch in
+    /// here halved the speed of a closed-loop collection).
+    #[inline(always)]
+    fn derivative_with<const PORTABLE: bool>(&self, s: &State, voltage: f64) -> State {
         let [_, x_dot, theta, theta_dot] = *s;
-        let (sin, cos) = trig::sin_cos(theta);
+        let (sin, cos) = if PORTABLE { trig::sin_cos(theta) } else { theta.sin_cos() };
         let f_cart = self.alpha * voltage - self.beta * x_dot + self.ml * theta_dot * theta_dot * sin;
         let f_pend = self.mgl * sin - self.params.pivot_damping * theta_dot;
         let mlc = self.ml * cos;
         let det = self.mass_total * self.inertia_pivot - mlc * mlc;
-        // One division and two products (not two divisions): a division costs several products
-        // in a SIMD lane, and this is evaluated eight times a step.
-        let inv_det = 1.0 / det;
-        let x_acc = (self.inertia_pivot * f_cart - mlc * f_pend) * inv_det;
-        let theta_acc = (self.mass_total * f_pend - mlc * f_cart) * inv_det;
+        let (num_x, num_theta) = (self.inertia_pivot * f_cart - mlc * f_pend, self.mass_total * f_pend - mlc * f_cart);
+        let (x_acc, theta_acc) = if PORTABLE {
+            // One division and two products, as the SIMD lanes do it (a division costs several
+            // products there, and this is evaluated eight times a step).
+            let inv_det = 1.0 / det;
+            (num_x * inv_det, num_theta * inv_det)
+        } else {
+            // The default path's arithmetic is unchanged since the figures in the docs were taken.
+            (num_x / det, num_theta / det)
+        };
         [x_dot, x_acc, theta_dot, theta_acc]
     }
 
@@ -87,20 +122,29 @@ impl Plant {
     /// classic RK4 steps of `dt / substeps` each.
     #[inline]
     pub fn step(&self, s: &State, voltage: f64, dt: f64, substeps: u32) -> State {
+        if self.portable_trig {
+            self.step_with::<true>(s, voltage, dt, substeps)
+        } else {
+            self.step_with::<false>(s, voltage, dt, substeps)
+        }
+    }
+
+    #[inline(always)]
+    fn step_with<const PORTABLE: bool>(&self, s: &State, voltage: f64, dt: f64, substeps: u32) -> State {
         let h = dt / substeps as f64;
         let mut y = *s;
         for _ in 0..substeps {
-            y = self.rk4(&y, voltage, h);
+            y = self.rk4::<PORTABLE>(&y, voltage, h);
         }
         y
     }
 
-    #[inline]
-    fn rk4(&self, y: &State, voltage: f64, h: f64) -> State {
-        let k1 = self.derivative(y, voltage);
-        let k2 = self.derivative(&axpy(y, 0.5 * h, &k1), voltage);
-        let k3 = self.derivative(&axpy(y, 0.5 * h, &k2), voltage);
-        let k4 = self.derivative(&axpy(y, h, &k3), voltage);
+    #[inline(always)]
+    fn rk4<const PORTABLE: bool>(&self, y: &State, voltage: f64, h: f64) -> State {
+        let k1 = self.derivative_with::<PORTABLE>(y, voltage);
+        let k2 = self.derivative_with::<PORTABLE>(&axpy(y, 0.5 * h, &k1), voltage);
+        let k3 = self.derivative_with::<PORTABLE>(&axpy(y, 0.5 * h, &k2), voltage);
+        let k4 = self.derivative_with::<PORTABLE>(&axpy(y, h, &k3), voltage);
         let mut out = *y;
         for i in 0..4 {
             out[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);

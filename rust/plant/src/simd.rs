@@ -1,5 +1,5 @@
-//! Many plants stepped at once: [`step_many`] is [`Plant::step`] on every plant, bit for bit,
-//! four (AVX) or eight (AVX-512) at a time.
+//! Many plants stepped at once: [`step_many`] is [`Plant::step`] of every plant made portable
+//! ([`Plant::with_portable_trig`]), bit for bit, four (AVX) or eight (AVX-512) at a time.
 //!
 //! The lanes run the scalar code's operations in the scalar code's order (no fused
 //! multiply-add, the same [`crate::trig`] functions), and IEEE-754 rounds each `+ - * /` and
@@ -71,7 +71,7 @@ pub fn step_many_with(simd: Simd, plants: &[Plant], states: &mut [State], voltag
     }
     let _ = simd;
     for ((p, s), &v) in plants[done..].iter().zip(&mut states[done..]).zip(&voltages[done..]) {
-        *s = p.step(s, v, dt, substeps);
+        *s = p.with_portable_trig(true).step(s, v, dt, substeps);
     }
 }
 

@@ -133,7 +133,7 @@ fn step_many_is_plant_step_bit_for_bit() {
                 p.set("M", uniform(0.5, 2.0)).unwrap();
                 p.set("Bp", uniform(0.0, 0.01)).unwrap();
                 p.set("J", uniform(0.0, 0.01)).unwrap();
-                Plant::new(p).unwrap()
+                Plant::new(p).unwrap().with_portable_trig(i % 3 != 0) // step_many is portable either way
             })
             .collect();
         let states: Vec<[f64; 4]> = (0..n)
@@ -148,8 +148,9 @@ fn step_many_is_plant_step_bit_for_bit() {
             .collect();
         let voltages: Vec<f64> = (0..n).map(|_| uniform(-24.0, 24.0)).collect();
         for substeps in [1, 2, 3] {
-            let expected: Vec<[f64; 4]> =
-                (0..n).map(|i| plants[i].step(&states[i], voltages[i], 0.01, substeps)).collect();
+            let expected: Vec<[f64; 4]> = (0..n)
+                .map(|i| plants[i].with_portable_trig(true).step(&states[i], voltages[i], 0.01, substeps))
+                .collect();
             for simd in [Simd::Scalar, Simd::Avx, Simd::Avx512] {
                 let mut got = states.clone();
                 step_many_with(simd, &plants, &mut got, &voltages, 0.01, substeps);
@@ -161,5 +162,22 @@ fn step_many_is_plant_step_bit_for_bit() {
             step_many(&plants, &mut got, &voltages, 0.01, substeps);
             assert_eq!(got, expected);
         }
+    }
+}
+
+/// The default (`libm`) and the portable sine and cosine give the same trajectory to rounding.
+#[test]
+fn portable_trig_agrees_with_libm_to_rounding() {
+    let libm = paper();
+    let portable = paper().with_portable_trig(true);
+    assert!(!libm.portable_trig() && portable.portable_trig());
+    let (mut a, mut b) = ([0.0, 0.0, 0.05, 0.0], [0.0, 0.0, 0.05, 0.0]);
+    for k in 0..500 {
+        let v = 5.0 * ((k as f64) * 0.37).sin();
+        a = libm.step(&a, v, 0.01, 2);
+        b = portable.step(&b, v, 0.01, 2);
+    }
+    for i in 0..4 {
+        assert!((a[i] - b[i]).abs() <= 1e-12 * a[i].abs().max(1.0), "state {i}: {} vs {}", a[i], b[i]);
     }
 }

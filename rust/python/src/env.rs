@@ -60,7 +60,7 @@ fn parse_action(action: &Bound<'_, PyAny>) -> PyResult<f64> {
 #[pymethods]
 impl EnvCore {
     #[new]
-    #[pyo3(signature = (params, dt=0.01, substeps=2, max_voltage=24.0, x_limit=0.5, theta_limit=0.21, gain=None, reward="alive"))]
+    #[pyo3(signature = (params, dt=0.01, substeps=2, max_voltage=24.0, x_limit=0.5, theta_limit=0.21, gain=None, reward="alive", portable_trig=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         params: &Bound<'_, PyDict>,
@@ -71,8 +71,9 @@ impl EnvCore {
         theta_limit: f64,
         gain: Option<[f64; 4]>,
         reward: &str,
+        portable_trig: bool,
     ) -> PyResult<Self> {
-        let plant = params::plant_from(params)?;
+        let plant = params::plant_from(params)?.with_portable_trig(portable_trig);
         let reward = Reward::parse(reward).ok_or_else(|| {
             PyValueError::new_err(format!("reward must be \"alive\" or \"quadratic\", got {reward:?}"))
         })?;
@@ -173,6 +174,12 @@ impl EnvCore {
         self.core.config().reward.name()
     }
 
+    /// The plant's sine and cosine are the portable ones of the vector env (not `libm`).
+    #[getter]
+    fn portable_trig(&self) -> bool {
+        self.core.plant().portable_trig()
+    }
+
     /// Pickling: rebuild from the configuration, then restore state, time and the reset flag.
     fn __reduce__<'py>(
         slf: &Bound<'py, Self>,
@@ -191,6 +198,7 @@ impl EnvCore {
                 c.theta_limit.into_bound_py_any(py)?,
                 c.controller.into_bound_py_any(py)?,
                 c.reward.name().into_bound_py_any(py)?,
+                this.core.plant().portable_trig().into_bound_py_any(py)?,
             ],
         )?;
         let state = (this.core.state(), this.core.time(), this.needs_reset).into_pyobject(py)?;

@@ -61,7 +61,9 @@ pub trait Dynamics: Sync {
 }
 
 /// The true plant: `servo-plant`'s nonlinear equations, RK4 with `config.substeps` steps per period.
-/// Stepping a sub-env is exactly what [`servo_env::EnvCore::step`] does (same calls, same order).
+/// Stepping a sub-env is exactly what [`servo_env::EnvCore::step`] does (same calls, same order)
+/// for a plant with the portable sine and cosine ([`Plant::with_portable_trig`]), which the SIMD
+/// lanes need; a batch always steps its plants that way, whatever they were built with.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct TruePlant;
 
@@ -81,7 +83,7 @@ impl Dynamics for TruePlant {
     #[inline]
     fn advance(&self, plant: &Plant, config: &EnvConfig, state: &mut [f64], voltage: f64) {
         let s: &mut State = state.try_into().expect("the plant's state is four numbers");
-        *s = plant.step(s, voltage, config.dt, config.substeps);
+        *s = plant.with_portable_trig(true).step(s, voltage, config.dt, config.substeps);
     }
 
     /// Four or eight sub-envs per instruction ([`servo_plant::step_many`], AVX / AVX-512 when the

@@ -97,8 +97,12 @@ struct Single {
 
 impl Single {
     fn new(plant: Plant, config: EnvConfig, seed: u64) -> Self {
-        let mut s =
-            Single { core: EnvCore::new(plant, config).unwrap(), rng: Pcg64::from_seed(seed), steps: 0, done: false };
+        let mut s = Single {
+            core: EnvCore::new(plant.with_portable_trig(true), config).unwrap(),
+            rng: Pcg64::from_seed(seed),
+            steps: 0,
+            done: false,
+        };
         s.reset();
         s
     }
