@@ -74,9 +74,10 @@ class ServoPendulumVectorEnv(VectorEnv):
 
     Every sub-env is exactly :class:`ServoPendulumEnv` in a ``TimeLimit`` (same dynamics,
     saturation, optional LSVF, termination, rewards, starting box; see its docstring), and sub-env
-    ``i`` reset with ``seed`` repeats, bit for bit, a single env reset with ``seed + i`` given
-    the same actions, autoresets included: ``gym.make_vec(..., vectorization_mode="sync")``
-    and this class return the same arrays. One ``step`` runs all sub-envs in one native call with
+    ``i`` reset with ``seed`` repeats, bit for bit, a single env made with ``portable_trig=True``
+    and reset with ``seed + i`` given the same actions, autoresets included (a default single env,
+    with ``libm``'s sine and cosine, to about 1e-16): ``gym.make_vec(..., vectorization_mode="sync",
+    portable_trig=True)`` and this class return the same arrays. One ``step`` runs all sub-envs in one native call with
     the GIL released, four to sixteen sub-envs per instruction (AVX, AVX-512), and on every core
     from 16,384 sub-envs up (`servo_vector::PARALLEL_MIN_ENVS`, measured).
 

@@ -272,8 +272,9 @@ pub struct Snapshot {
 /// Each sub-env is what [`servo_env::EnvCore`] is (its own model and [`EnvConfig`]: saturation,
 /// optional LSVF, termination, reward) plus a step counter with truncation at
 /// `max_episode_steps`, autoreset, and its own generators. Sub-env `i` stepped with the same
-/// actions from the same start gives bit for bit the single env's trajectory, whatever the
-/// thread count: each sub-env's arithmetic is the single env's, and threads only split the batch.
+/// actions from the same start gives bit for bit the trajectory of the single env with the portable
+/// sine and cosine ([`servo_plant::Plant::with_portable_trig`]), whatever the thread count: each
+/// sub-env's arithmetic is that env's, and threads only split the batch.
 ///
 /// Seeding is Gymnasium's: a reset with seed `s` reseeds sub-env `i` with `s + i`. Its starting
 /// states then come from NumPy's `PCG64(SeedSequence(s + i))`, the generator a single
