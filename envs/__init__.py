@@ -1,11 +1,13 @@
 """Gymnasium environments of the servo-driven inverted pendulum.
 
-Importing this package registers ``ServoPendulum-v0``::
+Importing this package registers ``ServoPendulum-v0`` and ``ServoPendulumSurrogate-v0`` (a
+trained NARX model in place of the plant)::
 
     import gymnasium as gym
     import servo_pendulum.envs
 
     env = gym.make("ServoPendulum-v0")
+    surrogate = gym.make("ServoPendulumSurrogate-v0", model="runs/train/model.npz")
     # or, without the import: gym.make("servo_pendulum.envs:ServoPendulum-v0")
 """
 
@@ -25,6 +27,7 @@ from .design import (
     resolve_params,
 )
 from .servo_pendulum import ServoPendulumEnv
+from .surrogate import ServoPendulumSurrogateEnv
 from .vector import ServoPendulumVectorEnv
 
 if "ServoPendulum-v0" not in _gym.registry:
@@ -39,6 +42,16 @@ if "ServoPendulum-v0" not in _gym.registry:
         disable_env_checker=True,
     )
 
+if "ServoPendulumSurrogate-v0" not in _gym.registry:
+    _gym.register(
+        id="ServoPendulumSurrogate-v0",
+        entry_point="servo_pendulum.envs.surrogate:ServoPendulumSurrogateEnv",
+        max_episode_steps=1000,
+        # As ServoPendulum-v0: the native core enforces reset-before-step; the checkers run in the tests.
+        order_enforce=False,
+        disable_env_checker=True,
+    )
+
 __all__ = [
     "DEFAULT_POLES",
     "PARAMETERS",
@@ -48,6 +61,7 @@ __all__ = [
     "ParameterError",
     "Preset",
     "ServoPendulumEnv",
+    "ServoPendulumSurrogateEnv",
     "ServoPendulumVectorEnv",
     "linearize",
     "lqr_gain",

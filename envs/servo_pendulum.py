@@ -24,7 +24,136 @@ def _pyplot():
     return plt
 
 
-class ServoPendulumEnv(gym.Env):
+class PendulumEnvBase(gym.Env):
+    """What ``ServoPendulum-v0`` and ``ServoPendulumSurrogate-v0`` share: spaces, the LSVF option,
+    starting states, rendering and pickling. Subclasses set ``self._core`` (a native core with
+    ``state``, ``dt``, ``reset`` and ``step``) and ``self._pole_length`` [m] (for the drawing)."""
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
+
+    def _configure(
+        self,
+        render_mode: str | None,
+        preset: str,
+        max_voltage: float | None,
+        x_limit: float | None,
+        theta_limit: float,
+        controller: str | None,
+        lsvf_gain: Sequence[float] | None,
+        lsvf_poles: Sequence[complex] | None,
+        overrides: dict[str, float],
+    ) -> list[float] | None:
+        """Check the shared arguments, set the limits and spaces; returns the LSVF gain (or None)."""
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        if controller not in (None, "lsvf"):
+            raise ValueError(f'controller must be None or "lsvf", got {controller!r}')
+        if controller is None and (lsvf_gain is not None or lsvf_poles is not None):
+            raise ValueError('lsvf_gain / lsvf_poles need controller="lsvf"')
+        if lsvf_gain is not None and lsvf_poles is not None:
+            raise ValueError("give lsvf_gain or lsvf_poles, not both")
+        design.resolve_params(preset, **overrides)  # names a bad preset or parameter
+        defaults = design.PRESETS[preset]
+        self.preset = preset
+        self.max_voltage = float(defaults.max_voltage if max_voltage is None else max_voltage)
+        self.x_limit = float(defaults.x_limit if x_limit is None else x_limit)
+        self.theta_limit = float(theta_limit)
+
+        gain = None
+        if controller == "lsvf":
+            if lsvf_gain is None:
+                gain = design.lsvf_gain(preset, poles=lsvf_poles or design.DEFAULT_POLES, **overrides)
+            else:
+                gain = np.asarray(lsvf_gain, dtype=np.float64)
+                if gain.shape != (4,) or not np.all(np.isfinite(gain)):
+                    raise ValueError(f"lsvf_gain must be 4 finite numbers, got {lsvf_gain!r}")
+            gain = [float(k) for k in gain]
+        self.controller = controller
+        self.lsvf_gain = None if gain is None else np.array(gain)
+
+        self.action_space = spaces.Box(-self.max_voltage, self.max_voltage, (1,), np.float32)
+        # As CartPole: x and theta bounded by twice their limits (the terminating step may land
+        # just past one), velocities by the largest float32.
+        big = float(np.finfo(np.float32).max)
+        high = np.array([2 * self.x_limit, big, 2 * self.theta_limit, big], dtype=np.float64)
+        high = np.minimum(high, big).astype(np.float32)
+        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
+        if render_mode == "human":
+            _pyplot()  # fail now, with what to install, rather than at the first frame
+        self.render_mode = render_mode
+        self._last_voltage = 0.0
+        self._figure = None
+        return gain
+
+    def _start_state(self, options: dict[str, Any] | None) -> np.ndarray:
+        """``options["state"]`` checked, or a draw from the starting box."""
+        if options is not None and "state" in options:
+            state = np.asarray(options["state"], dtype=np.float64)
+            if state.shape != (4,) or not np.all(np.isfinite(state)):
+                raise ValueError(
+                    f'options["state"] must be 4 finite numbers [x m, x_dot m/s, theta rad, theta_dot rad/s], got {options["state"]!r}'
+                )
+            return state
+        return self.np_random.uniform(-0.05, 0.05, size=4)
+
+    def _after_reset(self):
+        self._last_voltage = 0.0
+        if self.render_mode == "human":
+            self.render()
+
+    def step(self, action):
+        out = self._core.step(action)
+        if self.render_mode is not None:  # the frame's voltage bar; nothing on the unrendered hot path
+            self._last_voltage = out[4]["voltage"]
+            if self.render_mode == "human":
+                self.render()
+        return out
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn('render() called without a render_mode; pass render_mode="rgb_array" or "human".')
+            return None
+        frame = rendering.draw(self._core.state, self.x_limit, self._pole_length, self._last_voltage, self.max_voltage)
+        if self.render_mode == "rgb_array":
+            return frame
+        return self._show(frame)
+
+    def close(self):
+        if self._figure is not None:
+            _pyplot().close(self._figure)
+            self._figure = None
+
+    @property
+    def state(self) -> np.ndarray:
+        """The exact state ``[x m, x_dot m/s, theta rad, theta_dot rad/s]`` (float64, a copy)."""
+        return self._core.state
+
+    @property
+    def dt(self) -> float:
+        """Sample period [s]."""
+        return self._core.dt
+
+    def _show(self, frame: np.ndarray) -> None:
+        plt = _pyplot()
+        if self._figure is None:
+            plt.ion()
+            self._figure, ax = plt.subplots()
+            ax.set_axis_off()
+            self._image = ax.imshow(frame)
+        else:
+            self._image.set_data(frame)
+        self._figure.canvas.draw_idle()
+        plt.pause(1.0 / self.metadata["render_fps"])
+        return None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_figure"] = None  # windows do not travel
+        state.pop("_image", None)
+        return state
+
+
+class ServoPendulumEnv(PendulumEnvBase):
     r"""
     ## Description
 
@@ -129,124 +258,27 @@ class ServoPendulumEnv(gym.Env):
         portable_trig: bool = False,
         **overrides: float,
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        if controller not in (None, "lsvf"):
-            raise ValueError(f'controller must be None or "lsvf", got {controller!r}')
-        if controller is None and (lsvf_gain is not None or lsvf_poles is not None):
-            raise ValueError('lsvf_gain / lsvf_poles need controller="lsvf"')
-        if lsvf_gain is not None and lsvf_poles is not None:
-            raise ValueError("give lsvf_gain or lsvf_poles, not both")
+        gain = self._configure(
+            render_mode, preset, max_voltage, x_limit, theta_limit, controller, lsvf_gain, lsvf_poles, overrides
+        )
         params = design.resolve_params(preset, **overrides)
-        defaults = design.PRESETS[preset]
-        self.preset = preset
-        self.max_voltage = float(defaults.max_voltage if max_voltage is None else max_voltage)
-        self.x_limit = float(defaults.x_limit if x_limit is None else x_limit)
-        self.theta_limit = float(theta_limit)
-
-        gain = None
-        if controller == "lsvf":
-            if lsvf_gain is None:
-                gain = design.lsvf_gain(preset, poles=lsvf_poles or design.DEFAULT_POLES, **overrides)
-            else:
-                gain = np.asarray(lsvf_gain, dtype=np.float64)
-                if gain.shape != (4,) or not np.all(np.isfinite(gain)):
-                    raise ValueError(f"lsvf_gain must be 4 finite numbers, got {lsvf_gain!r}")
-            gain = [float(k) for k in gain]
-        self.controller = controller
-        self.lsvf_gain = None if gain is None else np.array(gain)
-
         self._core = _native.EnvCore(
             params, float(dt), int(substeps), self.max_voltage, self.x_limit, self.theta_limit, gain, reward,
             bool(portable_trig),
         )
-        self.action_space = spaces.Box(-self.max_voltage, self.max_voltage, (1,), np.float32)
-        # As CartPole: x and theta bounded by twice their limits (the terminating step may land
-        # just past one), velocities by the largest float32.
-        big = float(np.finfo(np.float32).max)
-        high = np.array([2 * self.x_limit, big, 2 * self.theta_limit, big], dtype=np.float64)
-        high = np.minimum(high, big).astype(np.float32)
-        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
-        if render_mode == "human":
-            _pyplot()  # fail now, with what to install, rather than at the first frame
-        self.render_mode = render_mode
-        self._last_voltage = 0.0
-        self._figure = None
+        self._pole_length = float(params["l"])
 
     # Gymnasium API ---------------------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        if options is not None and "state" in options:
-            state = np.asarray(options["state"], dtype=np.float64)
-            if state.shape != (4,) or not np.all(np.isfinite(state)):
-                raise ValueError(
-                    f'options["state"] must be 4 finite numbers [x m, x_dot m/s, theta rad, theta_dot rad/s], got {options["state"]!r}'
-                )
-        else:
-            state = self.np_random.uniform(-0.05, 0.05, size=4)
-        obs = self._core.reset([float(v) for v in state])
-        self._last_voltage = 0.0
-        if self.render_mode == "human":
-            self.render()
+        obs = self._core.reset([float(v) for v in self._start_state(options)])
+        self._after_reset()
         return obs, {"voltage": 0.0, "time": 0.0}
 
-    def step(self, action):
-        out = self._core.step(action)
-        if self.render_mode is not None:  # the frame's voltage bar; nothing on the unrendered hot path
-            self._last_voltage = out[4]["voltage"]
-            if self.render_mode == "human":
-                self.render()
-        return out
-
-    def render(self):
-        if self.render_mode is None:
-            gym.logger.warn('render() called without a render_mode; pass render_mode="rgb_array" or "human".')
-            return None
-        frame = rendering.draw(
-            self._core.state, self.x_limit, self._core.params["l"], self._last_voltage, self.max_voltage
-        )
-        if self.render_mode == "rgb_array":
-            return frame
-        return self._show(frame)
-
-    def close(self):
-        if self._figure is not None:
-            _pyplot().close(self._figure)
-            self._figure = None
-
     # Extras -----------------------------------------------------------------------------------
-
-    @property
-    def state(self) -> np.ndarray:
-        """The exact state ``[x m, x_dot m/s, theta rad, theta_dot rad/s]`` (float64, a copy)."""
-        return self._core.state
 
     @property
     def params(self) -> dict[str, float]:
         """The physical parameters in use (a copy)."""
         return dict(self._core.params)
-
-    @property
-    def dt(self) -> float:
-        """Sample period [s]."""
-        return self._core.dt
-
-    def _show(self, frame: np.ndarray) -> None:
-        plt = _pyplot()
-        if self._figure is None:
-            plt.ion()
-            self._figure, ax = plt.subplots()
-            ax.set_axis_off()
-            self._image = ax.imshow(frame)
-        else:
-            self._image.set_data(frame)
-        self._figure.canvas.draw_idle()
-        plt.pause(1.0 / self.metadata["render_fps"])
-        return None
-
-    def __getstate__(self):
-        state = self.__dict__.copy()
-        state["_figure"] = None  # windows do not travel
-        state.pop("_image", None)
-        return state

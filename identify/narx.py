@@ -16,7 +16,8 @@ Model file format (``.npz``): ``format`` = ``"servo-pendulum-narx"``, ``format_v
 ``weights`` (flat, layout in ``rust/narx/src/network.rs``), ``input_lags``, ``output_lags``,
 ``n_inputs``, ``hidden``, ``input_min``/``input_max``/``output_min``/``output_max`` (mapminmax
 settings), the training record ``history_*``, and ``provenance``: a JSON string with the
-dataset's metadata, the training options, stop reason and best epoch. Version 2 adds the
+dataset's metadata (with its sample period ``dt`` [s] when fitted on a Dataset), the training options,
+stop reason and best epoch. Version 2 adds the
 booleans ``linear`` and ``increment``; a paper network (neither) is still written as version 1,
 so earlier releases read it. This release reads both.
 """
@@ -321,7 +322,9 @@ class NarxModel:
     @classmethod
     def fit_dataset(cls, dataset, **kwargs) -> "NarxModel":
         """:meth:`fit` on a :class:`~servo_pendulum.identify.Dataset`, episodes and metadata included."""
-        return cls.fit(dataset.u, dataset.y, episode=dataset.episode, metadata=dataset.metadata, **kwargs)
+        # The sample period travels with the model: a surrogate env must step at it.
+        metadata = {**dataset.metadata, "dt": float(dataset.dt)}
+        return cls.fit(dataset.u, dataset.y, episode=dataset.episode, metadata=metadata, **kwargs)
 
     def refine(
         self,

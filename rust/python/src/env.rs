@@ -17,7 +17,7 @@ pub struct EnvCore {
     needs_reset: bool,
 }
 
-fn observation<'py>(py: Python<'py>, s: &State) -> Bound<'py, PyArray1<f32>> {
+pub(crate) fn observation<'py>(py: Python<'py>, s: &State) -> Bound<'py, PyArray1<f32>> {
     PyArray1::from_slice(py, &[s[0] as f32, s[1] as f32, s[2] as f32, s[3] as f32])
 }
 
@@ -29,7 +29,7 @@ fn shape_error(shape: &[usize]) -> PyErr {
 
 /// One voltage from a float32/float64 array of shape (1,) or (), a Python or numpy scalar, or a
 /// one-element sequence. Anything else is a `ValueError`.
-fn parse_action(action: &Bound<'_, PyAny>) -> PyResult<f64> {
+pub(crate) fn parse_action(action: &Bound<'_, PyAny>) -> PyResult<f64> {
     if let Ok(a) = action.cast::<PyArrayDyn<f32>>() {
         if a.ndim() > 1 || a.len() != 1 {
             return Err(shape_error(a.shape()));
@@ -57,6 +57,28 @@ fn parse_action(action: &Bound<'_, PyAny>) -> PyResult<f64> {
     }
 }
 
+/// The episode rules of both env cores; the reward mode by name.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn config_from(
+    dt: f64,
+    substeps: u32,
+    max_voltage: f64,
+    x_limit: f64,
+    theta_limit: f64,
+    gain: Option<[f64; 4]>,
+    reward: &str,
+) -> PyResult<EnvConfig> {
+    let reward = Reward::parse(reward)
+        .ok_or_else(|| PyValueError::new_err(format!("reward must be \"alive\" or \"quadratic\", got {reward:?}")))?;
+    Ok(EnvConfig { dt, substeps, max_voltage, x_limit, theta_limit, controller: gain, reward })
+}
+
+/// Gymnasium's `ResetNeeded`, for a step before the first reset.
+pub(crate) fn reset_needed(py: Python<'_>) -> PyResult<PyErr> {
+    let error = py.import(intern!(py, "gymnasium.error"))?.getattr(intern!(py, "ResetNeeded"))?;
+    Ok(PyErr::from_value(error.call1(("Cannot call env.step() before calling env.reset()",))?))
+}
+
 #[pymethods]
 impl EnvCore {
     #[new]
@@ -74,10 +96,7 @@ impl EnvCore {
         portable_trig: bool,
     ) -> PyResult<Self> {
         let plant = params::plant_from(params)?.with_portable_trig(portable_trig);
-        let reward = Reward::parse(reward).ok_or_else(|| {
-            PyValueError::new_err(format!("reward must be \"alive\" or \"quadratic\", got {reward:?}"))
-        })?;
-        let config = EnvConfig { dt, substeps, max_voltage, x_limit, theta_limit, controller: gain, reward };
+        let config = config_from(dt, substeps, max_voltage, x_limit, theta_limit, gain, reward)?;
         let core = servo_env::EnvCore::new(plant, config).map_err(errors::env)?;
         Ok(EnvCore { core, needs_reset: true })
     }
@@ -96,8 +115,7 @@ impl EnvCore {
         action: &Bound<'py, PyAny>,
     ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool, Bound<'py, PyDict>)> {
         if self.needs_reset {
-            let error = py.import(intern!(py, "gymnasium.error"))?.getattr(intern!(py, "ResetNeeded"))?;
-            return Err(PyErr::from_value(error.call1(("Cannot call env.step() before calling env.reset()",))?));
+            return Err(reset_needed(py)?);
         }
         let voltage = parse_action(action)?;
         let t = self.core.step(voltage).map_err(errors::env)?;

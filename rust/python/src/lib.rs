@@ -11,6 +11,7 @@ mod errors;
 mod lm;
 mod narx;
 mod params;
+mod surrogate;
 mod vector;
 
 use pyo3::prelude::*;
@@ -34,5 +35,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<narx::NarxNet>()?;
     m.add_function(wrap_pyfunction!(narx::_narx_from_state, m)?)?;
     m.add_class::<vector::VectorCore>()?;
+    m.add_class::<surrogate::SurrogateCore>()?;
     Ok(())
 }

@@ -34,7 +34,7 @@ fn check_cols(what: &str, a: &PyReadonlyArray2<'_, f64>, cols: usize) -> PyResul
 /// A trained NARX network (the Rust `servo_narx::NarxModel`). Immutable; pickles by state.
 #[pyclass(module = "servo_pendulum._native", name = "NarxNet", frozen)]
 pub struct NarxNet {
-    model: NarxModel,
+    pub(crate) model: NarxModel,
 }
 
 #[pymethods]

@@ -1,0 +1,217 @@
+"""``ServoPendulumSurrogate-v0``: the servo pendulum with a trained NARX model in place of the plant."""
+
+from __future__ import annotations
+
+import os
+import warnings
+from typing import Any, Sequence
+
+import numpy as np
+
+from servo_pendulum import _native
+
+from . import design
+from .servo_pendulum import PendulumEnvBase
+
+#: The default starting box of both envs: each state uniform in [-START_HALF_WIDTH, START_HALF_WIDTH].
+START_HALF_WIDTH = 0.05
+
+
+def _load_model(model):
+    """A :class:`~servo_pendulum.identify.NarxModel` from a model or a path to one."""
+    from servo_pendulum.identify import NarxModel
+
+    if isinstance(model, NarxModel):
+        return model
+    if isinstance(model, (str, os.PathLike)):
+        return NarxModel.load(model)  # FileNotFoundError / ModelFormatError name the file
+    raise TypeError(f"model must be a NarxModel or the path of a saved one (.npz), got {type(model).__name__}")
+
+
+class ServoPendulumSurrogateEnv(PendulumEnvBase):
+    r"""
+    ## Description
+
+    `ServoPendulum-v0` with its plant replaced by a learned model: a NARX network trained on
+    closed-loop data of the plant (`servo-pendulum train` writes one to `DIR/model.npz`), run in
+    free run (its own predictions fed back through its tapped delay lines) and stepped in Rust.
+    Everything around the dynamics is the true env's, through the same native rules: the
+    amplifier's saturation, the optional LSVF inner loop, termination, rewards, the spaces and
+    `info`. An RL script swaps one env for the other by changing the id and naming a model.
+
+    ## Action Space
+
+    `Box(-max_voltage, max_voltage, (1,), float32)`: the armature voltage [V], as in
+    `ServoPendulum-v0` (with ``controller="lsvf"`` an excitation added to `-K s`).
+
+    ## Observation Space
+
+    `ndarray` of shape `(4,)`, float32: `[x m, x_dot m/s, theta rad, theta_dot rad/s]`, as in
+    `ServoPendulum-v0` (the exact float64 prediction is `env.unwrapped.state`).
+
+    ## Rewards
+
+    As `ServoPendulum-v0` (``reward="alive"`` or ``"quadratic"``); a step refused for leaving
+    the model's domain earns 0.
+
+    ## Starting State
+
+    As `ServoPendulum-v0`: each state uniform in [-0.05, 0.05], or exactly
+    `options={"state": [x, x_dot, theta, theta_dot]}`. A model with lags above 1 also needs the
+    past: its delay lines are filled with the states extrapolated back at the start's velocities
+    (`x(k-j) = x(k) - j dt x_dot(k)`, the same for `theta`, velocities held), which keeps positions
+    and velocities consistent as they are in every training sample (repeating the start instead
+    would feed the network `x(k) - x(k-1) = 0` at non-zero speed, a direction of regressor space it
+    never saw), and the past voltages are what the LSVF would have applied there (0 without
+    it). To start from recorded data instead,
+    `options={"history": {"y": states (n, 4), "u": voltages (n - 1,)}}` with `n` =
+    `env.unwrapped.history_len` (the model's largest lag), oldest first and the current state last,
+    `u[i]` the voltage [V] applied between `y[i]` and `y[i + 1]`. A start outside the model's domain
+    is a `ValueError` (the episode unchanged).
+
+    ## Episode End
+
+    1. Termination: `|x| > x_limit` or `|theta| > theta_limit`, as in `ServoPendulum-v0`.
+    2. Truncation: 1000 steps (`TimeLimit`), or **the model leaving its domain**: the applied
+       voltage or a predicted state outside the training data's range widened by `domain_margin`
+       times its span on each side, or a prediction that is not finite. A network extrapolates
+       badly, so the step is refused (the returned observation is the last state inside the domain,
+       time unchanged, reward 0), `truncated` is True and `info["out_of_domain"]` says which value
+       left and where the bounds are. It is a truncation, not a termination: the episode was cut
+       because the model stops being trustworthy, not because the pendulum fell.
+
+    ## Arguments
+
+    ```python
+    import gymnasium as gym
+    import servo_pendulum.envs
+    env = gym.make("ServoPendulumSurrogate-v0", model="runs/train/model.npz", controller="lsvf")
+    ```
+
+    | Argument        | Default              | Meaning                                               |
+    |-----------------|----------------------|-------------------------------------------------------|
+    | `model`         | (required)           | a `NarxModel` or the path of a saved one (`.npz`)     |
+    | `preset`        | the model's training preset | rig whose limits and LSVF gain are used (`"paper"` when unrecorded) |
+    | `dt`            | the model's sample period | sample period [s]; a NARX model steps at the period it was trained at, so another value is an error |
+    | `max_voltage`   | preset's (24)        | amplifier limit [V]                                   |
+    | `x_limit`       | preset's (0.5)       | track limit [m]                                       |
+    | `theta_limit`   | 0.21                 | angle limit [rad]                                     |
+    | `controller`    | `None`               | `None`, or `"lsvf"`: action = excitation added to `-K s` |
+    | `lsvf_gain`     | `None`               | K (4,) [V/m, V s/m, V/rad, V s/rad]; default by pole placement on the preset (with the training data's parameter overrides) |
+    | `lsvf_poles`    | MODEL.md's           | poles [1/s] for the default gain                      |
+    | `reward`        | `"alive"`            | `"alive"` or `"quadratic"`                            |
+    | `domain_margin` | 0.1                  | fraction of each training span allowed beyond it; `float("inf")` checks only for non-finite predictions |
+    | `render_mode`   | `None`               | `"rgb_array"` or `"human"`, as `ServoPendulum-v0`     |
+
+    Physical parameters (`Bm=...`) are a `TypeError`: the dynamics are the model's. A model that
+    cannot stand in for the pendulum (not 1 voltage input and 4 state outputs, inconsistent lags
+    or weights, a missing or corrupt file) is an error at construction, naming the problem; so is
+    a model whose domain does not hold the starting box (the default starts would fail).
+
+    ## Version History
+
+    * v0: initial release.
+    """
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        *,
+        model,
+        preset: str | None = None,
+        dt: float | None = None,
+        max_voltage: float | None = None,
+        x_limit: float | None = None,
+        theta_limit: float = 0.21,
+        controller: str | None = None,
+        lsvf_gain: Sequence[float] | None = None,
+        lsvf_poles: Sequence[complex] | None = None,
+        reward: str = "alive",
+        domain_margin: float = 0.1,
+        **unexpected: Any,
+    ) -> None:
+        if unexpected:
+            raise TypeError(
+                f"ServoPendulumSurrogate-v0 takes no physical parameters or substeps ({', '.join(sorted(unexpected))}): "
+                "its dynamics are the model's; retrain the model on data of the rig you want"
+            )
+        self.model = _load_model(model)
+        trained_on = dict(self.model.provenance.get("dataset", {}))
+        if preset is None:
+            preset = str(trained_on.get("preset", "paper"))
+        overrides = {k: float(v) for k, v in trained_on.get("overrides", {}).items()} if preset == trained_on.get(
+            "preset"
+        ) else {}
+        model_dt = trained_on.get("dt")
+        if dt is None:
+            dt = 0.01 if model_dt is None else float(model_dt)
+        elif model_dt is not None and not np.isclose(float(dt), float(model_dt), rtol=1e-12, atol=0.0):
+            raise ValueError(
+                f"dt = {dt} s, but the model was trained on data sampled every {model_dt} s: a NARX model steps at "
+                "its training sample period"
+            )
+        gain = self._configure(
+            render_mode, preset, max_voltage, x_limit, theta_limit, controller, lsvf_gain, lsvf_poles, overrides
+        )
+        self._pole_length = float(design.resolve_params(preset, **overrides)["l"])
+        self.domain_margin = float(domain_margin)
+        self._core = _native.SurrogateCore(
+            self.model._net, float(dt), self.max_voltage, self.x_limit, self.theta_limit, gain, reward,
+            self.domain_margin,
+        )
+        low, high = self.domain["state_low"], self.domain["state_high"]
+        outside = [i for i in range(4) if not (low[i] <= -START_HALF_WIDTH and START_HALF_WIDTH <= high[i])]
+        if outside:
+            names = ["x", "x_dot", "theta", "theta_dot"]
+            which = ", ".join(f"{names[i]} in [{low[i]:.4g}, {high[i]:.4g}]" for i in outside)
+            raise ValueError(
+                f"the model's domain ({which}, margin {self.domain_margin:g}) does not hold the starting box "
+                f"+-{START_HALF_WIDTH}: it was trained on too narrow data; collect wider data or raise domain_margin"
+            )
+        if self.max_voltage > self.domain["voltage_high"] or -self.max_voltage < self.domain["voltage_low"]:
+            warnings.warn(
+                f"max_voltage {self.max_voltage:g} V exceeds the model's voltage domain "
+                f"[{self.domain['voltage_low']:.4g}, {self.domain['voltage_high']:.4g}] V: steps at larger "
+                "voltages end the episode out of domain",
+                stacklevel=2,
+            )
+
+    # Gymnasium API ---------------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if options is not None and "history" in options:
+            if "state" in options:
+                raise ValueError('give options["state"] or options["history"], not both')
+            obs = self._reset_history(options["history"])
+        else:
+            obs = self._core.reset([float(v) for v in self._start_state(options)])
+        self._after_reset()
+        return obs, {"voltage": 0.0, "time": 0.0}
+
+    def _reset_history(self, history) -> np.ndarray:
+        n = self.history_len
+        if not isinstance(history, dict) or set(history) != {"y", "u"}:
+            raise ValueError(
+                f'options["history"] must be a dict {{"y": states ({n}, 4), "u": voltages ({n - 1},)}}, got {history!r}'
+            )
+        y = np.ascontiguousarray(history["y"], dtype=np.float64)
+        u = np.ascontiguousarray(history["u"], dtype=np.float64).reshape(-1)
+        if y.shape != (n, 4):
+            raise ValueError(f'options["history"]["y"] must have shape ({n}, 4) (this model\'s largest lag), got {y.shape}')
+        if u.shape != (n - 1,):
+            raise ValueError(f'options["history"]["u"] must hold {n - 1} voltage(s) [V], got shape {u.shape}')
+        return self._core.reset_history(y, u)
+
+    # Extras -----------------------------------------------------------------------------------
+
+    @property
+    def domain(self) -> dict[str, Any]:
+        """Where the model is trusted: ``state_low``/``state_high`` [m, m/s, rad, rad/s],
+        ``voltage_low``/``voltage_high`` [V], ``margin``."""
+        return self._core.domain
+
+    @property
+    def history_len(self) -> int:
+        """States an ``options["history"]`` start needs (the model's largest lag, at least 1)."""
+        return self._core.history_len

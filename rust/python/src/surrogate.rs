@@ -1,0 +1,194 @@
+use crate::env::{config_from, observation, parse_action, reset_needed};
+use crate::errors;
+use crate::narx::NarxNet;
+use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
+use pyo3::{intern, IntoPyObjectExt};
+use servo_plant::State;
+use servo_surrogate::{Surrogate, SurrogateEnvCore};
+use std::sync::Arc;
+
+/// The native core of `ServoPendulumSurrogate-v0`: a NARX model in free run with the true env's
+/// saturation, LSVF option, termination and rewards.
+///
+/// `step` returns the Gymnasium tuple `(obs float32 (4,), reward float, terminated bool,
+/// truncated bool, info)`; `truncated` is True only when the step left the model's domain, which
+/// `info["out_of_domain"]` then explains (the step is refused: state and time unchanged, reward 0).
+#[pyclass(module = "servo_pendulum._native", name = "SurrogateCore")]
+pub struct SurrogateCore {
+    core: SurrogateEnvCore,
+    net: Py<NarxNet>,
+    needs_reset: bool,
+}
+
+#[pymethods]
+impl SurrogateCore {
+    #[new]
+    #[pyo3(signature = (net, dt=0.01, max_voltage=24.0, x_limit=0.5, theta_limit=0.21, gain=None, reward="alive", domain_margin=0.1))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        net: Bound<'_, NarxNet>,
+        dt: f64,
+        max_voltage: f64,
+        x_limit: f64,
+        theta_limit: f64,
+        gain: Option<[f64; 4]>,
+        reward: &str,
+        domain_margin: f64,
+    ) -> PyResult<Self> {
+        let surrogate =
+            Surrogate::new(net.get().model.clone(), domain_margin).map_err(|e| PyValueError::new_err(e.0))?;
+        let config = config_from(dt, 1, max_voltage, x_limit, theta_limit, gain, reward)?;
+        let core = SurrogateEnvCore::new(Arc::new(surrogate), config).map_err(errors::env)?;
+        Ok(SurrogateCore { core, net: net.unbind(), needs_reset: true })
+    }
+
+    /// Start an episode at `state` [x m, x_dot m/s, theta rad, theta_dot rad/s] (delay lines
+    /// extrapolated back at its velocities); returns the observation. ValueError if it is not
+    /// finite or outside the model's domain (the episode unchanged).
+    fn reset<'py>(&mut self, py: Python<'py>, state: [f64; 4]) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        self.core.reset(state).map_err(errors::env)?;
+        self.needs_reset = false;
+        Ok(observation(py, &state))
+    }
+
+    /// Start from recorded data: `y` (history_len, 4) states, oldest first, the current one
+    /// last; `u` (history_len - 1,) the voltages [V] applied between them.
+    fn reset_history<'py>(
+        &mut self,
+        py: Python<'py>,
+        y: PyReadonlyArray2<'py, f64>,
+        u: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        if y.shape()[1] != 4 {
+            return Err(PyValueError::new_err(format!("history y must have 4 columns, got shape {:?}", y.shape())));
+        }
+        let rows: Vec<State> = y.as_array().rows().into_iter().map(|r| [r[0], r[1], r[2], r[3]]).collect();
+        let volts: Vec<f64> = u.as_array().iter().copied().collect();
+        self.core.reset_from_history(&rows, &volts).map_err(errors::env)?;
+        self.needs_reset = false;
+        Ok(observation(py, &self.core.state()))
+    }
+
+    /// Apply `action` (voltage [V], or excitation added to the LSVF output) for one period.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: &Bound<'py, PyAny>,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool, Bound<'py, PyDict>)> {
+        if self.needs_reset {
+            return Err(reset_needed(py)?);
+        }
+        let t = self.core.step(parse_action(action)?).map_err(errors::env)?;
+        let info = PyDict::new(py);
+        info.set_item(intern!(py, "voltage"), t.voltage)?;
+        info.set_item(intern!(py, "time"), t.time)?;
+        let truncated = match &t.out_of_domain {
+            Some(exit) => {
+                info.set_item(intern!(py, "out_of_domain"), exit.to_string())?;
+                true
+            }
+            None => false,
+        };
+        Ok((observation(py, &t.state), t.reward, t.terminated, truncated, info))
+    }
+
+    /// The observed state (float64, a fresh array).
+    #[getter]
+    fn state<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.core.state())
+    }
+
+    /// The whole episode state: the observed state, then the normalised delay lines.
+    #[getter]
+    fn delay_lines<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.core.delay_lines())
+    }
+
+    /// Simulated time since reset [s].
+    #[getter]
+    fn time(&self) -> f64 {
+        self.core.time()
+    }
+
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.core.config().dt
+    }
+
+    #[getter]
+    fn needs_reset(&self) -> bool {
+        self.needs_reset
+    }
+
+    /// States and voltages [V] `reset_history` needs.
+    #[getter]
+    fn history_len(&self) -> usize {
+        self.core.surrogate().history_len()
+    }
+
+    /// The domain: `state_low`, `state_high` [m, m/s, rad, rad/s], `voltage_low`,
+    /// `voltage_high` [V], `margin` (fraction of each training span added on both sides).
+    #[getter]
+    fn domain<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = self.core.surrogate().domain();
+        let out = PyDict::new(py);
+        out.set_item("state_low", PyArray1::from_slice(py, &d.state_low))?;
+        out.set_item("state_high", PyArray1::from_slice(py, &d.state_high))?;
+        out.set_item("voltage_low", d.voltage_low)?;
+        out.set_item("voltage_high", d.voltage_high)?;
+        out.set_item("margin", d.margin)?;
+        Ok(out)
+    }
+
+    /// The voltage [V] the amplifier would apply for `action` in the current state.
+    fn applied_voltage(&self, action: &Bound<'_, PyAny>) -> PyResult<f64> {
+        Ok(self.core.config().applied_voltage(&self.core.state(), parse_action(action)?))
+    }
+
+    /// Pickling: the network travels with the env; then the delay lines, time and reset flag.
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>, Bound<'py, PyTuple>)> {
+        let py = slf.py();
+        let this = slf.borrow();
+        let c = this.core.config();
+        let args = PyTuple::new(
+            py,
+            [
+                this.net.bind(py).clone().into_any(),
+                c.dt.into_bound_py_any(py)?,
+                c.max_voltage.into_bound_py_any(py)?,
+                c.x_limit.into_bound_py_any(py)?,
+                c.theta_limit.into_bound_py_any(py)?,
+                c.controller.into_bound_py_any(py)?,
+                c.reward.name().into_bound_py_any(py)?,
+                this.core.surrogate().domain().margin.into_bound_py_any(py)?,
+            ],
+        )?;
+        let state = (this.core.delay_lines().to_vec(), this.core.time(), this.needs_reset).into_pyobject(py)?;
+        Ok((slf.get_type().into_any(), args, state))
+    }
+
+    fn __setstate__(&mut self, state: (Vec<f64>, f64, bool)) -> PyResult<()> {
+        let (lines, time, needs_reset) = state;
+        self.core.restore(&lines, time).map_err(errors::env)?;
+        self.needs_reset = needs_reset;
+        Ok(())
+    }
+
+    fn __repr__(&self) -> String {
+        let c = self.core.config();
+        let net = &self.core.surrogate().model().network;
+        format!(
+            "SurrogateCore(hidden={}, dt={}, max_voltage={}, reward={:?}, lsvf={})",
+            net.hidden,
+            c.dt,
+            c.max_voltage,
+            c.reward.name(),
+            c.controller.is_some()
+        )
+    }
+}

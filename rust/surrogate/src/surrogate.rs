@@ -1,0 +1,236 @@
+//! A NARX model as the plant's stand-in: its delay lines as a flat state, one step at a time.
+
+use crate::domain::{Domain, DomainExit};
+use servo_narx::{NarxModel, Source};
+use servo_plant::State;
+use std::fmt;
+
+/// A model that cannot stand in for the pendulum, or a bad start.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SurrogateError(pub String);
+
+impl fmt::Display for SurrogateError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for SurrogateError {}
+
+/// A trained NARX model checked to be a surrogate of the pendulum (one input, the voltage [V];
+/// four outputs, the state `[x m, x_dot m/s, theta rad, theta_dot rad/s]`), with its domain.
+///
+/// # The state of a surrogate episode
+///
+/// `state_len()` consecutive `f64`s:
+/// 1. `[0..4]`: the observed state `y(k)` in physical units (what the LSVF, the termination, the
+///    reward and the observation read; the contract of `servo-vector`'s `Dynamics`);
+/// 2. `4 * output_depth` values: the **normalised** outputs `y(k), y(k-1), ...` (mapminmax units);
+/// 3. `input_depth - 1` values: the normalised past voltages `u(k-1), u(k-2), ...`.
+///
+/// The delay lines hold the network's own normalised outputs, not the physical state mapped
+/// back, so a surrogate episode repeats [`NarxModel::simulate`] bit for bit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Surrogate {
+    model: NarxModel,
+    domain: Domain,
+    /// Rows of past outputs the regressors read (the largest output lag).
+    output_depth: usize,
+    /// Voltages the regressors read, the held one included (the input lag).
+    input_depth: usize,
+    sources: Vec<Source>,
+}
+
+/// The observed state's length.
+pub const STATE: usize = 4;
+
+impl Surrogate {
+    /// Check `model` and fix its domain: the training range of every state and of the voltage,
+    /// widened by `margin` times its span on each side (`f64::INFINITY`: only non-finite values
+    /// leave it).
+    pub fn new(model: NarxModel, margin: f64) -> Result<Self, SurrogateError> {
+        model.validate().map_err(|e| SurrogateError(format!("the model is inconsistent: {e}")))?;
+        if model.n_inputs != 1 || model.n_outputs != STATE {
+            return Err(SurrogateError(format!(
+                "a surrogate of the servo pendulum maps 1 input (the voltage, V) to 4 outputs (x, x_dot, theta, \
+                 theta_dot); this model has {} input(s) and {} output(s)",
+                model.n_inputs, model.n_outputs
+            )));
+        }
+        if model.lags.input == 0 {
+            return Err(SurrogateError(
+                "the model's input lag is 0: its predictions do not depend on the voltage, so it cannot be driven"
+                    .into(),
+            ));
+        }
+        if margin.is_nan() || margin < 0.0 {
+            return Err(SurrogateError(format!("domain margin must be a non-negative fraction, got {margin}")));
+        }
+        let domain = Domain::of(&model, margin);
+        let output_depth = model.lags.output.iter().copied().max().unwrap_or(0);
+        let input_depth = model.lags.input;
+        let sources = model.lags.sources(1);
+        Ok(Surrogate { model, domain, output_depth, input_depth, sources })
+    }
+
+    pub fn model(&self) -> &NarxModel {
+        &self.model
+    }
+
+    pub fn domain(&self) -> &Domain {
+        &self.domain
+    }
+
+    /// Past samples an episode needs to start from recorded data: the largest lag (at least 1,
+    /// the current state).
+    pub fn history_len(&self) -> usize {
+        self.output_depth.max(self.input_depth).max(1)
+    }
+
+    /// `f64`s per episode state (see the type's docs).
+    pub fn state_len(&self) -> usize {
+        STATE + STATE * self.output_depth + self.input_depth - 1
+    }
+
+    fn norm_y(&self, c: usize, v: f64) -> f64 {
+        self.model.output_map.apply(c, v)
+    }
+
+    fn norm_u(&self, v: f64) -> f64 {
+        self.model.input_map.apply(0, v)
+    }
+
+    /// Fill `state` from recorded data: `y` the last `history_len()` states (oldest first, the
+    /// current one last) and `u` the `history_len() - 1` voltages [V] applied between them
+    /// (`u[i]` drove `y[i]` to `y[i + 1]`).
+    pub fn start_from_history(&self, y: &[State], u: &[f64], state: &mut [f64]) -> Result<(), SurrogateError> {
+        let n = self.history_len();
+        if y.len() != n || u.len() != n - 1 {
+            return Err(SurrogateError(format!(
+                "this model needs the last {n} state(s) and the {} voltage(s) between them, got {} and {}",
+                n - 1,
+                y.len(),
+                u.len()
+            )));
+        }
+        if y.iter().flatten().chain(u).any(|v| !v.is_finite()) {
+            return Err(SurrogateError("the history contains NaN or infinite values".into()));
+        }
+        let current = y[n - 1];
+        if let Some(exit) = self.domain.check_state(&current) {
+            return Err(SurrogateError(format!("the start is outside the model's domain: {exit}")));
+        }
+        assert_eq!(state.len(), self.state_len(), "state buffer of state_len() values");
+        state[..STATE].copy_from_slice(&current);
+        let (lines, volts) = state[STATE..].split_at_mut(STATE * self.output_depth);
+        for (d, row) in lines.chunks_exact_mut(STATE).enumerate() {
+            let past = &y[n - 1 - d];
+            for c in 0..STATE {
+                row[c] = self.norm_y(c, past[c]);
+            }
+        }
+        for (d, v) in volts.iter_mut().enumerate() {
+            *v = self.norm_u(u[n - 2 - d]);
+        }
+        Ok(())
+    }
+
+    /// Fill `state` from one observed state: the past states extrapolated back at the current
+    /// velocities (`x(k-j) = x(k) - j dt x_dot(k)`, the same for `theta`; velocities held), so
+    /// positions and velocities stay consistent in the lines, and the past voltages given by
+    /// `past_voltage` at each extrapolated state (the env passes its LSVF voltage, or 0).
+    /// A model with lags 1 reads none of it.
+    pub fn start(
+        &self,
+        observed: &State,
+        dt: f64,
+        past_voltage: impl Fn(&State) -> f64,
+        state: &mut [f64],
+    ) -> Result<(), SurrogateError> {
+        let n = self.history_len();
+        let back = |j: usize| -> State {
+            let t = j as f64 * dt;
+            [observed[0] - t * observed[1], observed[1], observed[2] - t * observed[3], observed[3]]
+        };
+        let y: Vec<State> = (0..n).rev().map(back).collect();
+        let u: Vec<f64> = y[..n - 1].iter().map(past_voltage).collect();
+        self.start_from_history(&y, &u, state)
+    }
+
+    /// Predict the next observed state from `state` with `voltage` [V] held over the period, into
+    /// `next` (normalised outputs into `next_normalised`). `scratch` needs [`Self::scratch`].
+    #[inline]
+    pub fn predict(
+        &self,
+        state: &[f64],
+        voltage: f64,
+        scratch: &mut Scratch,
+        next: &mut State,
+        next_normalised: &mut State,
+    ) {
+        let lines = &state[STATE..STATE + STATE * self.output_depth];
+        let volts = &state[STATE + STATE * self.output_depth..];
+        let held = self.norm_u(voltage);
+        for (x, src) in scratch.x.iter_mut().zip(&self.sources) {
+            *x = match *src {
+                Source::Input { delay: 1, .. } => held,
+                Source::Input { delay, .. } => volts[delay - 2],
+                Source::Output { delay, channel } => lines[(delay - 1) * STATE + channel],
+            };
+        }
+        let net = &self.model.network;
+        net.forward_into(&net.weights, &scratch.x, &mut scratch.a, next_normalised);
+        if self.model.increment {
+            for (o, last) in next_normalised.iter_mut().zip(&lines[..STATE]) {
+                *o += last;
+            }
+        }
+        for c in 0..STATE {
+            next[c] = self.model.output_map.reverse(c, next_normalised[c]);
+        }
+    }
+
+    /// Move `state` on to the prediction `next` (`next_normalised` its normalised values) made
+    /// with `voltage` [V] held.
+    #[inline]
+    pub fn shift(&self, state: &mut [f64], voltage: f64, next: &State, next_normalised: &State) {
+        state[..STATE].copy_from_slice(next);
+        let (lines, volts) = state[STATE..].split_at_mut(STATE * self.output_depth);
+        if !lines.is_empty() {
+            lines.copy_within(..lines.len() - STATE, STATE);
+            lines[..STATE].copy_from_slice(next_normalised);
+        }
+        if !volts.is_empty() {
+            volts.copy_within(..volts.len() - 1, 1);
+            volts[0] = self.norm_u(voltage);
+        }
+    }
+
+    /// One step: predict, check the prediction (and the voltage) against the domain, and move
+    /// `state` on only if both are inside. On an exit `state` is unchanged.
+    #[inline]
+    pub fn advance(&self, state: &mut [f64], voltage: f64, scratch: &mut Scratch) -> Result<(), DomainExit> {
+        if let Some(exit) = self.domain.check_voltage(voltage) {
+            return Err(exit);
+        }
+        let (mut next, mut normalised) = ([0.0; STATE], [0.0; STATE]);
+        self.predict(state, voltage, scratch, &mut next, &mut normalised);
+        if let Some(exit) = self.domain.check_state(&next) {
+            return Err(exit);
+        }
+        self.shift(state, voltage, &next, &normalised);
+        Ok(())
+    }
+
+    /// Buffers for [`Self::predict`].
+    pub fn scratch(&self) -> Scratch {
+        Scratch { x: vec![0.0; self.sources.len()], a: vec![0.0; self.model.network.hidden] }
+    }
+}
+
+/// Regressor and hidden-activation buffers of one prediction.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scratch {
+    x: Vec<f64>,
+    a: Vec<f64>,
+}
