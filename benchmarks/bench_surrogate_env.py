@@ -1,0 +1,113 @@
+"""Speed of the learned-model env beside the true env, both through ``gym.make`` (a benchmark, not a test).
+
+What it measures, each figure the median of several interleaved repeats (A, B, A, B, ...; the
+garbage collector off while timing):
+
+1. ``gym.make("ServoPendulumSurrogate-v0", model=M)`` against ``gym.make("ServoPendulum-v0")``,
+   the same wrappers (TimeLimit only: both are registered with the checker and order enforcer
+   off), driven by a fixed zero voltage and reset whenever an episode ends, resets counted; then
+   both with ``controller="lsvf"`` (full 1000-step episodes).
+2. Where a step's time goes: ``env.unwrapped.step`` and the bare native core's ``step``, with
+   the LSVF from a start it recovers from, 0.5 V excitation, no resets.
+
+The surrogate is the default one of ``servo-pendulum train`` (linear+tansig, 10 hidden neurons,
+lags 1): pass ``--model DIR/model.npz``, or let the script train one first (about 20-40 s).
+
+Run from the repository root, in the venv with the package installed::
+
+    python benchmarks/bench_surrogate_env.py [--model runs/train/model.npz] [--quick] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from _common import machine_base, table, timed  # noqa: E402  (benchmarks/ is on sys.path)
+
+import servo_pendulum.envs  # noqa: F401  (registers the envs)
+from servo_pendulum.identify import NarxModel
+
+
+def drive(env, steps: int) -> int:
+    """Step with zero voltage, resetting at every episode end; returns the number of resets."""
+    action = np.zeros(1, np.float32)
+    env.reset(seed=0)
+    resets = 0
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+            resets += 1
+    return resets
+
+
+# 0.5 V excitation for the raw costs: zero excitation under the LSVF decays the true plant's state
+# into subnormal floats within minutes simulated, which costs ten times a normal step.
+EXCITATION = [a for a in np.random.default_rng(0).normal(0.0, 0.5, (1024, 1)).astype(np.float32)]
+
+
+def raw(step, steps: int) -> None:
+    for k in range(steps):
+        step(EXCITATION[k & 1023])
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--model", type=Path, default=None, help="surrogate model (.npz); default: train one")
+    parser.add_argument("--quick", action="store_true", help="fewer, shorter repeats")
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
+    args = parser.parse_args(argv)
+
+    if args.model is None:
+        from servo_pendulum.cli import main as cli
+
+        out = Path(tempfile.mkdtemp(prefix="bench_surrogate_env_"))
+        print(f"training the default surrogate into {out} ...", file=sys.stderr)
+        if cli(["train", "--out", str(out), "--no-plot", "--no-progress"]) != 0:
+            return 1
+        args.model = out / "model.npz"
+    model = NarxModel.load(args.model)
+
+    steps, repeats = (50_000, 3) if args.quick else (200_000, 7)
+    cases = {}
+    for controller in (None, "lsvf"):
+        true = gym.make("ServoPendulum-v0", controller=controller)
+        surrogate = gym.make("ServoPendulumSurrogate-v0", model=model, controller=controller)
+        times: dict[str, list[float]] = {"true": [], "surrogate": []}
+        for _ in range(repeats):
+            for name, env in (("true", true), ("surrogate", surrogate)):
+                times[name].append(timed(lambda env=env: drive(env, steps))[0])
+        label = "zero voltage" if controller is None else "LSVF"
+        for name in ("true", "surrogate"):
+            cases[f"{name}, {label}"] = steps / statistics.median(times[name])
+    for name, env in (("true", gym.make("ServoPendulum-v0", controller="lsvf")),
+                      ("surrogate", gym.make("ServoPendulumSurrogate-v0", model=model, controller="lsvf"))):
+        # A start the LSVF recovers from (seed 0's falls), so no step leaves the envs' normal path.
+        env.reset(options={"state": [0.0, 0.0, 0.01, 0.0]})
+        unwrapped = [timed(lambda: raw(env.unwrapped.step, steps))[0] for _ in range(repeats)]
+        core = [timed(lambda: raw(env.unwrapped._core.step, steps))[0] for _ in range(repeats)]
+        cases[f"{name}: env.unwrapped.step"] = steps / statistics.median(unwrapped)
+        cases[f"{name}: native core step"] = steps / statistics.median(core)
+
+    machine = machine_base()
+    print(f"machine: {machine['cpu']}, {machine['logical_cpus']} logical CPUs; model: {model!r}")
+    rows = [[name, f"{rate / 1e6:.3f}", f"{1e9 / rate:.0f}"] for name, rate in cases.items()]
+    print(table(["case (gym.make unless named)", "M steps/s", "ns/step"], rows))
+    for label in ("zero voltage", "LSVF"):
+        ratio = cases[f"surrogate, {label}"] / cases[f"true, {label}"]
+        print(f"surrogate / true through gym.make, {label}: {ratio:.2f}")
+    if args.json is not None:
+        args.json.write_text(json.dumps({"machine": machine, "model": repr(model), "steps_per_second": cases}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
