@@ -28,7 +28,7 @@ from .design import (
 )
 from .servo_pendulum import ServoPendulumEnv
 from .surrogate import ServoPendulumSurrogateEnv
-from .vector import ServoPendulumVectorEnv
+from .vector import ServoPendulumSurrogateVectorEnv, ServoPendulumVectorEnv
 
 if "ServoPendulum-v0" not in _gym.registry:
     _gym.register(
@@ -46,6 +46,7 @@ if "ServoPendulumSurrogate-v0" not in _gym.registry:
     _gym.register(
         id="ServoPendulumSurrogate-v0",
         entry_point="servo_pendulum.envs.surrogate:ServoPendulumSurrogateEnv",
+        vector_entry_point="servo_pendulum.envs.vector:ServoPendulumSurrogateVectorEnv",
         max_episode_steps=1000,
         # As ServoPendulum-v0: the native core enforces reset-before-step; the checkers run in the tests.
         order_enforce=False,
@@ -62,6 +63,7 @@ __all__ = [
     "Preset",
     "ServoPendulumEnv",
     "ServoPendulumSurrogateEnv",
+    "ServoPendulumSurrogateVectorEnv",
     "ServoPendulumVectorEnv",
     "linearize",
     "lqr_gain",

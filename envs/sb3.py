@@ -22,7 +22,7 @@ except ImportError as e:  # pragma: no cover - exercised only without the extra
         'the stable-baselines3 adapter needs stable-baselines3: pip install "servo-pendulum[rl]"'
     ) from e
 
-from .vector import ServoPendulumVectorEnv
+from .vector import ServoPendulumSurrogateVectorEnv, ServoPendulumVectorEnv
 
 
 class ServoPendulumSB3VecEnv(VecEnv):
@@ -30,7 +30,10 @@ class ServoPendulumSB3VecEnv(VecEnv):
 
     Takes every argument of :class:`ServoPendulumVectorEnv` (preset, parameters as numbers or
     per-sub-env arrays, ``randomize``, controller, reward, ``max_episode_steps``, ...) except
-    ``autoreset_mode``: SB3 resets in the same step, so a sub-env whose episode ended returns the
+    ``autoreset_mode``; with ``model=`` (a NarxModel or its path), the sub-envs are
+    ServoPendulumSurrogate-v0's instead (:class:`ServoPendulumSurrogateVectorEnv`'s arguments),
+    and a sub-env that left the model's domain has ``infos[i]["out_of_domain"]`` (its episode was
+    truncated). Otherwise ``autoreset_mode``: SB3 resets in the same step, so a sub-env whose episode ended returns the
     new episode's first observation, with ``infos[i]["terminal_observation"]`` (the last one)
     and ``infos[i]["TimeLimit.truncated"]`` (truncated and not terminated), as SB3's
     ``DummyVecEnv`` of single envs does. ``infos[i]`` also carries the step's ``"voltage"`` [V]
@@ -53,7 +56,10 @@ class ServoPendulumSB3VecEnv(VecEnv):
     def __init__(self, num_envs: int = 1, *, normalize_actions: bool = True, **env_kwargs: Any) -> None:
         if "autoreset_mode" in env_kwargs:
             raise ValueError("the SB3 adapter always resets in the same step (SB3's convention): drop autoreset_mode")
-        self.venv = ServoPendulumVectorEnv(num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
+        # With a model: the surrogate's batch (ServoPendulumSurrogate-v0 sub-envs), else the plant's.
+        kind = ServoPendulumSurrogateVectorEnv if "model" in env_kwargs else ServoPendulumVectorEnv
+        self.venv = kind(num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
+        self._surrogate = kind is ServoPendulumSurrogateVectorEnv
         self.normalize_actions = bool(normalize_actions)
         self._action_scale = self.venv.max_voltage if self.normalize_actions else 1.0
         if self.normalize_actions:
@@ -105,6 +111,9 @@ class ServoPendulumSB3VecEnv(VecEnv):
             info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
             info["terminal_observation"] = final_obs[i].copy()
             self.reset_infos[i] = {"voltage": 0.0, "time": 0.0}
+        exits = self.venv.core.out_of_domain() if self._surrogate else None
+        for i, why in exits or ():
+            infos[i]["out_of_domain"] = why
         return obs, reward.astype(np.float32), dones, infos
 
     def close(self) -> None:

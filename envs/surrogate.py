@@ -28,6 +28,32 @@ def _load_model(model):
     raise TypeError(f"model must be a NarxModel or the path of a saved one (.npz), got {type(model).__name__}")
 
 
+def resolve(model, preset: str | None, dt: float | None, unexpected: dict[str, Any]):
+    """``(model, preset, overrides, dt)`` for a surrogate env from its arguments: the model loaded,
+    the preset and parameter overrides of its training data (for the limits, the LSVF gain and
+    the drawing), and its sample period [s]. Names what does not fit."""
+    if unexpected:
+        raise TypeError(
+            f"ServoPendulumSurrogate-v0 takes no physical parameters or substeps ({', '.join(sorted(unexpected))}): "
+            "its dynamics are the model's; retrain the model on data of the rig you want"
+        )
+    model = _load_model(model)
+    trained_on = dict(model.provenance.get("dataset", {}))
+    if preset is None:
+        preset = str(trained_on.get("preset", "paper"))
+    same_rig = preset == trained_on.get("preset")
+    overrides = {k: float(v) for k, v in trained_on.get("overrides", {}).items()} if same_rig else {}
+    model_dt = trained_on.get("dt")
+    if dt is None:
+        dt = 0.01 if model_dt is None else float(model_dt)
+    elif model_dt is not None and not np.isclose(float(dt), float(model_dt), rtol=1e-12, atol=0.0):
+        raise ValueError(
+            f"dt = {dt} s, but the model was trained on data sampled every {model_dt} s: a NARX model steps at "
+            "its training sample period"
+        )
+    return model, preset, overrides, float(dt)
+
+
 class ServoPendulumSurrogateEnv(PendulumEnvBase):
     r"""
     ## Description
@@ -130,26 +156,7 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
         domain_margin: float = 0.1,
         **unexpected: Any,
     ) -> None:
-        if unexpected:
-            raise TypeError(
-                f"ServoPendulumSurrogate-v0 takes no physical parameters or substeps ({', '.join(sorted(unexpected))}): "
-                "its dynamics are the model's; retrain the model on data of the rig you want"
-            )
-        self.model = _load_model(model)
-        trained_on = dict(self.model.provenance.get("dataset", {}))
-        if preset is None:
-            preset = str(trained_on.get("preset", "paper"))
-        overrides = {k: float(v) for k, v in trained_on.get("overrides", {}).items()} if preset == trained_on.get(
-            "preset"
-        ) else {}
-        model_dt = trained_on.get("dt")
-        if dt is None:
-            dt = 0.01 if model_dt is None else float(model_dt)
-        elif model_dt is not None and not np.isclose(float(dt), float(model_dt), rtol=1e-12, atol=0.0):
-            raise ValueError(
-                f"dt = {dt} s, but the model was trained on data sampled every {model_dt} s: a NARX model steps at "
-                "its training sample period"
-            )
+        self.model, preset, overrides, dt = resolve(model, preset, dt, unexpected)
         gain = self._configure(
             render_mode, preset, max_voltage, x_limit, theta_limit, controller, lsvf_gain, lsvf_poles, overrides
         )

@@ -1,3 +1,5 @@
+import warnings
+
 import numpy as np
 import pytest
 
@@ -24,3 +26,22 @@ def reference_derivative(p: dict, s: np.ndarray, voltage: float) -> np.ndarray:
     )
     x_acc, th_acc = np.linalg.solve(mass, rhs)
     return np.array([x_dot, x_acc, th_dot, th_acc])
+
+
+@pytest.fixture(scope="session")
+def surrogate_data():
+    """60 s of wide-range closed-loop data (collect_wide, seed 3): what the surrogate tests fit."""
+    from servo_pendulum.identify import FallWarning, collect_wide
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FallWarning)
+        return collect_wide(60.0, seed=3)
+
+
+@pytest.fixture(scope="session")
+def surrogate_model(surrogate_data):
+    """A small linear+tansig surrogate (lags 1, 5 hidden neurons), trained in about a second."""
+    from servo_pendulum.identify import NarxModel
+
+    return NarxModel.fit_dataset(surrogate_data, input_lags=1, output_lags=1, hidden=5, structure="linear+tansig",
+                                 normalization="standard", max_epochs=30, min_grad=0.0, seed=0)

@@ -13,29 +13,25 @@ import pytest
 import servo_pendulum.envs  # noqa: F401  (registers the envs)
 from servo_pendulum import _native
 from servo_pendulum.envs import ServoPendulumEnv, ServoPendulumSurrogateEnv
-from servo_pendulum.identify import FallWarning, ModelFormatError, NarxModel, collect_wide
+from servo_pendulum.identify import ModelFormatError, NarxModel
+
+
+@pytest.fixture
+def data(surrogate_data):
+    return surrogate_data
+
+
+@pytest.fixture
+def model(surrogate_model):
+    return surrogate_model
 
 
 @pytest.fixture(scope="module")
-def data():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FallWarning)
-        return collect_wide(60.0, seed=3)
-
-
-@pytest.fixture(scope="module")
-def model(data):
-    """A small linear+tansig surrogate (lags 1), trained in about a second."""
-    return NarxModel.fit_dataset(data, input_lags=1, output_lags=1, hidden=5, structure="linear+tansig",
-                                 normalization="standard", max_epochs=30, min_grad=0.0, seed=0)
-
-
-@pytest.fixture(scope="module")
-def lag2_model(data):
+def lag2_model(surrogate_data):
     """The paper's structure with lags 2 (the delay lines hold a past state and voltage)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # RedundantRegressorWarning: expected for lags 2
-        return NarxModel.fit_dataset(data, input_lags=2, output_lags=2, hidden=3, max_epochs=3, seed=0)
+        return NarxModel.fit_dataset(surrogate_data, input_lags=2, output_lags=2, hidden=3, max_epochs=3, seed=0)
 
 
 def make(model, **kwargs):

@@ -309,9 +309,28 @@ class VectorCore:
     @property
     def states(self) -> _F64: ...
     @property
-    def params(self) -> _F64: ...
+    def params(self) -> _F64 | None: ...
     @property
-    def nominal_params(self) -> _F64: ...
+    def nominal_params(self) -> _F64 | None: ...
+    @property
+    def is_surrogate(self) -> bool: ...
+    def out_of_domain(self) -> list[tuple[int, str]] | None: ...
+    @staticmethod
+    def surrogate(
+        net: NarxNet,
+        num_envs: int,
+        dt: float = 0.01,
+        max_voltage: float = 24.0,
+        x_limit: float = 0.5,
+        theta_limit: float = 0.21,
+        gain: Sequence[float] | None = None,
+        reward: str = "alive",
+        max_episode_steps: int | None = ...,
+        autoreset: str = "next_step",
+        seed: int = 0,
+        threads: int = 0,
+        domain_margin: float = 0.1,
+    ) -> VectorCore: ...
     @property
     def times(self) -> _F64: ...
     @property

@@ -1,6 +1,7 @@
 //! `VectorCore`: the native batch of `ServoPendulum-v0` sub-envs (the `servo-vector` crate).
 
 use crate::errors;
+use crate::narx::NarxNet;
 use numpy::ndarray::{Array1, Array2};
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
@@ -13,8 +14,84 @@ use pyo3::{intern, IntoPyObjectExt};
 use servo_env::{EnvConfig, Reward};
 use servo_plant::{Params, Plant, State, PARAM_INFO};
 use servo_vector::{
-    Autoreset, Batch, BatchOptions, ChaChaPosition, Phase, Randomization, Reset, Snapshot, Spread, StepOut, VecError,
+    Autoreset, Batch, BatchOptions, ChaChaPosition, Dynamics, Phase, Randomization, Reset, Snapshot, Spread, StepOut,
+    VecError,
 };
+
+/// What `VectorCore` needs of a batch, whatever its dynamics: the true plant's batch and a
+/// learned model's are both `Batch<D>`, behind one Python class.
+trait AnyBatch: Send + Sync {
+    fn len(&self) -> usize;
+    fn state_len(&self) -> usize;
+    fn states(&self) -> &[f64];
+    fn time(&self, i: usize) -> f64;
+    fn steps(&self, i: usize) -> u64;
+    fn phase(&self, i: usize) -> Phase;
+    fn last_voltage(&self, i: usize) -> f64;
+    fn config(&self, i: usize) -> &EnvConfig;
+    fn params(&self, i: usize) -> Option<Params>;
+    fn nominal_params(&self, i: usize) -> Option<Params>;
+    fn autoreset(&self) -> Autoreset;
+    fn max_episode_steps(&self) -> Option<u64>;
+    fn threads(&self) -> usize;
+    fn set_threads(&mut self, threads: usize);
+    fn parallel_min(&self) -> usize;
+    fn set_parallel_min(&mut self, n: usize);
+    fn observe(&self, obs: &mut [f32]) -> Result<(), VecError>;
+    fn reset(&mut self, request: &Reset<'_>, obs: &mut [f32]) -> Result<(), VecError>;
+    fn step(&mut self, actions: &[f64], out: StepOut<'_>) -> Result<(), VecError>;
+    fn snapshot(&self) -> Snapshot;
+    fn restore(&mut self, snap: &Snapshot) -> Result<(), VecError>;
+    fn any_refused(&self) -> bool;
+    fn refusal(&self, i: usize) -> Option<String>;
+}
+
+macro_rules! forward {
+    ($($name:ident(&self $(, $arg:ident: $ty:ty)*) -> $ret:ty;)*) => {
+        $(fn $name(&self $(, $arg: $ty)*) -> $ret { Batch::$name(self $(, $arg)*) })*
+    };
+}
+
+impl<D: Dynamics + Send> AnyBatch for Batch<D>
+where
+    D::Model: Send,
+{
+    forward! {
+        len(&self) -> usize;
+        state_len(&self) -> usize;
+        states(&self) -> &[f64];
+        time(&self, i: usize) -> f64;
+        steps(&self, i: usize) -> u64;
+        phase(&self, i: usize) -> Phase;
+        last_voltage(&self, i: usize) -> f64;
+        config(&self, i: usize) -> &EnvConfig;
+        params(&self, i: usize) -> Option<Params>;
+        nominal_params(&self, i: usize) -> Option<Params>;
+        autoreset(&self) -> Autoreset;
+        max_episode_steps(&self) -> Option<u64>;
+        threads(&self) -> usize;
+        parallel_min(&self) -> usize;
+        observe(&self, obs: &mut [f32]) -> Result<(), VecError>;
+        snapshot(&self) -> Snapshot;
+        any_refused(&self) -> bool;
+        refusal(&self, i: usize) -> Option<String>;
+    }
+    fn set_threads(&mut self, threads: usize) {
+        Batch::set_threads(self, threads)
+    }
+    fn set_parallel_min(&mut self, n: usize) {
+        Batch::set_parallel_min(self, n)
+    }
+    fn reset(&mut self, request: &Reset<'_>, obs: &mut [f32]) -> Result<(), VecError> {
+        Batch::reset(self, request, obs)
+    }
+    fn step(&mut self, actions: &[f64], out: StepOut<'_>) -> Result<(), VecError> {
+        Batch::step(self, actions, out)
+    }
+    fn restore(&mut self, snap: &Snapshot) -> Result<(), VecError> {
+        Batch::restore(self, snap)
+    }
+}
 
 fn vec_error(py: Python<'_>, e: VecError) -> PyErr {
     match e {
@@ -30,6 +107,12 @@ fn vec_error(py: Python<'_>, e: VecError) -> PyErr {
         },
         other => PyValueError::new_err(other.to_string()),
     }
+}
+
+fn parse_autoreset(name: &str) -> PyResult<Autoreset> {
+    Autoreset::parse(name).ok_or_else(|| {
+        PyValueError::new_err(format!("autoreset must be \"next_step\", \"same_step\" or \"disabled\", got {name:?}"))
+    })
 }
 
 fn params_row(p: &Params) -> [f64; 14] {
@@ -113,7 +196,10 @@ fn parse_actions(actions: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<f64>> {
 /// hold, where `terminated | truncated`, the ended episode's last observation, voltage and time.
 #[pyclass(module = "servo_pendulum._native", name = "VectorCore")]
 pub struct VectorCore {
-    batch: Batch,
+    batch: Box<dyn AnyBatch>,
+    /// The surrogate's network and domain margin for a learned model's batch (`None`: the true
+    /// plant's), to pickle it by.
+    net: Option<(Py<NarxNet>, f64)>,
     randomize: Vec<(String, String, f64, f64)>,
     seed: u64,
 }
@@ -176,11 +262,7 @@ impl VectorCore {
         let reward = Reward::parse(reward).ok_or_else(|| {
             PyValueError::new_err(format!("reward must be \"alive\" or \"quadratic\", got {reward:?}"))
         })?;
-        let autoreset_mode = Autoreset::parse(autoreset).ok_or_else(|| {
-            PyValueError::new_err(format!(
-                "autoreset must be \"next_step\", \"same_step\" or \"disabled\", got {autoreset:?}"
-            ))
-        })?;
+        let autoreset_mode = parse_autoreset(autoreset)?;
         let gains: Option<Vec<[f64; 4]>> = match gains {
             None => None,
             Some(g) => {
@@ -220,7 +302,7 @@ impl VectorCore {
         }
         let options = BatchOptions { max_episode_steps, autoreset: autoreset_mode, randomization: r, seed, threads };
         let batch = Batch::new(servo_vector::TruePlant, plants, configs, options).map_err(|e| vec_error(py, e))?;
-        Ok(VectorCore { batch, randomize, seed })
+        Ok(VectorCore { batch: Box::new(batch), net: None, randomize, seed })
     }
 
     /// Reset the sub-envs `mask` selects (all by default); returns every sub-env's observation.
@@ -332,16 +414,70 @@ impl VectorCore {
         Array2::from_shape_vec((n, l), self.batch.states().to_vec()).expect("n * state_len").into_pyarray(py)
     }
 
-    /// Physical parameters in use, (n, 14) in `param_info()` order (randomised ones as drawn).
+    /// Physical parameters in use, (n, 14) in `param_info()` order (randomised ones as drawn);
+    /// None for a learned model.
     #[getter]
-    fn params<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+    fn params<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
         self.param_table(py, |i| self.batch.params(i))
     }
 
-    /// Parameters as constructed (what randomisation draws around), (n, 14).
+    /// Parameters as constructed (what randomisation draws around), (n, 14); None for a learned model.
     #[getter]
-    fn nominal_params<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+    fn nominal_params<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray2<f64>>> {
         self.param_table(py, |i| self.batch.nominal_params(i))
+    }
+
+    /// The last step's refusals (a learned model leaving its domain; those sub-envs were
+    /// truncated): `[(index, why), ...]`, or None when there were none.
+    fn out_of_domain(&self) -> Option<Vec<(usize, String)>> {
+        self.batch
+            .any_refused()
+            .then(|| (0..self.batch.len()).filter_map(|i| self.batch.refusal(i).map(|w| (i, w))).collect())
+    }
+
+    /// The batch of a trained NARX surrogate (`ServoPendulumSurrogate-v0`'s vector form): one
+    /// network, limits, LSVF gain (4,) or None, reward and domain margin for all sub-envs.
+    #[staticmethod]
+    #[pyo3(signature = (
+        net, num_envs, dt=0.01, max_voltage=24.0, x_limit=0.5, theta_limit=0.21, gain=None, reward="alive",
+        max_episode_steps=Some(1000), autoreset="next_step", seed=0, threads=0, domain_margin=0.1
+    ))]
+    #[allow(clippy::too_many_arguments)]
+    fn surrogate(
+        py: Python<'_>,
+        net: Bound<'_, NarxNet>,
+        num_envs: usize,
+        dt: f64,
+        max_voltage: f64,
+        x_limit: f64,
+        theta_limit: f64,
+        gain: Option<[f64; 4]>,
+        reward: &str,
+        max_episode_steps: Option<u64>,
+        autoreset: &str,
+        seed: u64,
+        threads: usize,
+        domain_margin: f64,
+    ) -> PyResult<Self> {
+        let surrogate = servo_surrogate::Surrogate::new(net.get().model.clone(), domain_margin)
+            .map_err(|e| PyValueError::new_err(e.0))?;
+        let config = crate::env::config_from(dt, 1, max_voltage, x_limit, theta_limit, gain, reward)?;
+        let options = BatchOptions {
+            max_episode_steps,
+            autoreset: parse_autoreset(autoreset)?,
+            randomization: Randomization::new(),
+            seed,
+            threads,
+        };
+        let batch =
+            Batch::learned(std::sync::Arc::new(surrogate), num_envs, config, options).map_err(|e| vec_error(py, e))?;
+        Ok(VectorCore { batch: Box::new(batch), net: Some((net.unbind(), domain_margin)), randomize: Vec::new(), seed })
+    }
+
+    /// True for a learned model's batch (made by `VectorCore.surrogate`).
+    #[getter]
+    fn is_surrogate(&self) -> bool {
+        self.net.is_some()
     }
 
     /// Simulated time since each sub-env's reset [s], (n,).
@@ -459,10 +595,32 @@ impl VectorCore {
         let this = slf.borrow();
         let b = &this.batch;
         let c = b.config(0);
+        if let Some((net, margin)) = &this.net {
+            let args = PyTuple::new(
+                py,
+                [
+                    net.bind(py).clone().into_any(),
+                    b.len().into_bound_py_any(py)?,
+                    c.dt.into_bound_py_any(py)?,
+                    c.max_voltage.into_bound_py_any(py)?,
+                    c.x_limit.into_bound_py_any(py)?,
+                    c.theta_limit.into_bound_py_any(py)?,
+                    c.controller.into_bound_py_any(py)?,
+                    c.reward.name().into_bound_py_any(py)?,
+                    b.max_episode_steps().into_bound_py_any(py)?,
+                    b.autoreset().name().into_bound_py_any(py)?,
+                    this.seed.into_bound_py_any(py)?,
+                    b.threads().into_bound_py_any(py)?,
+                    margin.into_bound_py_any(py)?,
+                ],
+            )?;
+            let rebuild = slf.get_type().getattr(intern!(py, "surrogate"))?;
+            return Ok((rebuild, args, this.snapshot_dict(py)?));
+        }
         let args = PyTuple::new(
             py,
             [
-                this.nominal_params(py).into_any(),
+                this.nominal_params(py).into_bound_py_any(py)?,
                 c.dt.into_bound_py_any(py)?,
                 c.substeps.into_bound_py_any(py)?,
                 c.max_voltage.into_bound_py_any(py)?,
@@ -506,10 +664,15 @@ impl VectorCore {
 }
 
 impl VectorCore {
-    fn param_table<'py>(&self, py: Python<'py>, f: impl Fn(usize) -> Option<Params>) -> Bound<'py, PyArray2<f64>> {
+    fn param_table<'py>(
+        &self,
+        py: Python<'py>,
+        f: impl Fn(usize) -> Option<Params>,
+    ) -> Option<Bound<'py, PyArray2<f64>>> {
         let n = self.batch.len();
-        let flat: Vec<f64> = (0..n).flat_map(|i| params_row(&f(i).expect("the true plant has parameters"))).collect();
-        Array2::from_shape_vec((n, PARAM_INFO.len()), flat).expect("n * 14").into_pyarray(py)
+        let rows: Option<Vec<[f64; 14]>> = (0..n).map(|i| f(i).map(|p| params_row(&p))).collect();
+        let flat: Vec<f64> = rows?.concat();
+        Some(Array2::from_shape_vec((n, PARAM_INFO.len()), flat).expect("n * 14").into_pyarray(py))
     }
 
     fn snapshot_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
@@ -521,8 +684,10 @@ impl VectorCore {
         d.set_item("steps", s.steps.into_pyarray(py))?;
         d.set_item("phases", s.phases.iter().map(|&p| phase_code(p)).collect::<Vec<u8>>().into_pyarray(py))?;
         d.set_item("last_voltages", s.last_voltages.into_pyarray(py))?;
-        let params: Vec<f64> = s.params.iter().flat_map(|p| params_row(&p.expect("plant parameters"))).collect();
-        d.set_item("params", Array2::from_shape_vec((n, 14), params).expect("n * 14").into_pyarray(py))?;
+        // A learned model has no parameters: then the snapshot has none.
+        if let Some(rows) = s.params.iter().map(|p| p.map(|p| params_row(&p))).collect::<Option<Vec<_>>>() {
+            d.set_item("params", Array2::from_shape_vec((n, 14), rows.concat()).expect("n * 14").into_pyarray(py))?;
+        }
         let split = |v: u128| [(v >> 64) as u64, v as u64];
         let pcg: Vec<u64> = s.start_rngs.iter().flat_map(|&(st, inc)| [split(st), split(inc)].concat()).collect();
         d.set_item("start_rngs", Array2::from_shape_vec((n, 4), pcg).expect("n * 4").into_pyarray(py))?;
@@ -544,14 +709,19 @@ impl VectorCore {
             d.get_item(k)?.ok_or_else(|| PyValueError::new_err(format!("VectorCore state lacks {k:?}")))
         };
         let join = |hi: u64, lo: u64| ((hi as u128) << 64) | lo as u128;
-        let params: PyReadonlyArray2<'_, f64> = get("params")?.extract()?;
-        let params = params
-            .as_array()
-            .rows()
-            .into_iter()
-            .map(|r| params_from_row(&r.to_vec()).map(Some))
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(errors::param)?;
+        let params = match d.get_item("params")? {
+            None => vec![None; self.batch.len()],
+            Some(table) => {
+                let table: PyReadonlyArray2<'_, f64> = table.extract()?;
+                table
+                    .as_array()
+                    .rows()
+                    .into_iter()
+                    .map(|r| params_from_row(&r.to_vec()).map(Some))
+                    .collect::<Result<Vec<_>, _>>()
+                    .map_err(errors::param)?
+            }
+        };
         let pcg: PyReadonlyArray2<'_, u64> = get("start_rngs")?.extract()?;
         let start_rngs = pcg.as_array().rows().into_iter().map(|r| (join(r[0], r[1]), join(r[2], r[3]))).collect();
         let n = self.batch.len();

@@ -1,12 +1,15 @@
 //! The batch: n sub-environments over one flat state array, stepped in one call.
 
+use crate::dynamics::Refusal;
 use crate::numpy_rng::Pcg64;
 use crate::randomize::{self, Randomization, Ranges};
-use crate::{Dynamics, TruePlant, VecError};
+use crate::{Dynamics, LearnedModel, TruePlant, VecError};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use servo_env::EnvConfig;
 use servo_plant::{Params, Plant, State};
+use servo_surrogate::Surrogate;
+use std::sync::Arc;
 
 /// Starting states are uniform in `[-START_HALF_WIDTH, START_HALF_WIDTH]` per component (SI
 /// units: m, m/s, rad, rad/s), drawn in the order x, x_dot, theta, theta_dot: the box and the
@@ -296,6 +299,9 @@ pub struct Batch<D: Dynamics = TruePlant> {
     seeding: Vec<Seeding>,
     /// Scratch: the voltages of the step in progress.
     voltages: Vec<f64>,
+    /// The last step's refusals: none, or the dynamics' reason for a step it refused (see
+    /// [`Dynamics::advance_many_checked`]).
+    refused: Vec<Refusal>,
     /// Every sub-env has been reset at least once (`step` then skips that check).
     all_started: bool,
     randomization: Randomization,
@@ -311,6 +317,20 @@ impl Batch<TruePlant> {
         let plants = params.iter().map(|p| Plant::new(*p)).collect::<Result<Vec<_>, _>>()?;
         let configs = vec![config; params.len()];
         Batch::new(TruePlant, plants, configs, options)
+    }
+}
+
+impl Batch<LearnedModel> {
+    /// `n` sub-envs of one trained NARX surrogate (the surrogate env's vector form), one
+    /// configuration for all. Per-sub-env parameters and randomisation do not apply.
+    pub fn learned(
+        surrogate: Arc<Surrogate>,
+        n: usize,
+        config: EnvConfig,
+        options: BatchOptions,
+    ) -> Result<Self, VecError> {
+        let dynamics = LearnedModel::new(surrogate).map_err(|e| VecError::Unsupported(e.0))?;
+        Batch::new(dynamics, vec![(); n], vec![config; n], options)
     }
 }
 
@@ -335,6 +355,7 @@ fn write_obs(obs: &mut [f32], i: usize, s: &State) {
 fn reset_sub<D: Dynamics>(
     dynamics: &D,
     model: &mut D::Model,
+    config: &EnvConfig,
     counters: &mut CountersMut<'_>,
     i: usize,
     seeding: &mut Seeding,
@@ -356,7 +377,7 @@ fn reset_sub<D: Dynamics>(
         // of a physical model checks.
         *model = dynamics.with_params(model, &drawn).expect("randomised parameters are within their bounds");
     }
-    dynamics.start(model, &s0, state);
+    dynamics.start(model, config, &s0, state);
     counters.start(i);
 }
 
@@ -368,6 +389,7 @@ struct Part<'a, M> {
     seeding: &'a mut [Seeding],
     states: &'a mut [f64],
     voltages: &'a mut [f64],
+    refused: &'a mut [Refusal],
     actions: &'a [f64],
     out: StepOut<'a>,
 }
@@ -380,10 +402,11 @@ impl<'a, M> Part<'a, M> {
         let (seeding, seeding2) = self.seeding.split_at_mut(k);
         let (states, states2) = self.states.split_at_mut(k * state_len);
         let (voltages, voltages2) = self.voltages.split_at_mut(k);
+        let (refused, refused2) = self.refused.split_at_mut(k);
         let (actions, actions2) = self.actions.split_at(k);
         let (out, out2) = self.out.split_at(k);
         (
-            Part { models, configs, counters, seeding, states, voltages, actions, out },
+            Part { models, configs, counters, seeding, states, voltages, refused, actions, out },
             Part {
                 models: models2,
                 configs: configs2,
@@ -391,6 +414,7 @@ impl<'a, M> Part<'a, M> {
                 seeding: seeding2,
                 states: states2,
                 voltages: voltages2,
+                refused: refused2,
                 actions: actions2,
                 out: out2,
             },
@@ -399,11 +423,12 @@ impl<'a, M> Part<'a, M> {
 }
 
 fn step_part<D: Dynamics>(sh: &Shared<'_, D>, part: Part<'_, D::Model>) {
-    let Part { models, configs, mut counters, seeding, states, voltages, actions, out } = part;
+    let Part { models, configs, mut counters, seeding, states, voltages, refused, actions, out } = part;
     // Every slice re-cut to the part's exact length once, so the loops below index without checks.
     let n = models.len();
     let l = sh.dynamics.state_len();
     let (configs, seeding, voltages, actions) = (&configs[..n], &mut seeding[..n], &mut voltages[..n], &actions[..n]);
+    let refused = &mut refused[..n];
     let states = &mut states[..n * l];
     let StepOut {
         obs,
@@ -432,8 +457,9 @@ fn step_part<D: Dynamics>(sh: &Shared<'_, D>, part: Part<'_, D::Model>) {
     for i in 0..n {
         voltages[i] = configs[i].applied_voltage(&observed(&states[i * l..]), actions[i]);
     }
-    // 2. Every sub-env advances in one call (the dynamics may use SIMD lanes across them).
-    sh.dynamics.advance_many(models, configs, states, voltages);
+    // 2. Every sub-env advances in one call (the dynamics may use SIMD lanes across them, and
+    // may refuse a step: a learned model leaving its domain).
+    sh.dynamics.advance_many_checked(models, configs, states, voltages, refused);
     // 3. Everyone as if still running, in plain loops the compiler vectorises.
     if l == 4 {
         for (o, &x) in obs.iter_mut().zip(states.iter()) {
@@ -449,10 +475,11 @@ fn step_part<D: Dynamics>(sh: &Shared<'_, D>, part: Part<'_, D::Model>) {
     for s in steps.iter_mut() {
         *s += 1;
     }
+    // A refused step leaves the time where it was (adding 0.0 keeps it exactly).
     match sh.uniform {
         Some(c) => {
-            for t in time.iter_mut() {
-                *t += c.dt;
+            for (t, &r) in time.iter_mut().zip(refused.iter()) {
+                *t += if r.is_refused() { 0.0 } else { c.dt };
             }
             for i in 0..n {
                 (reward[i], terminated[i]) = c.outcome(&observed(&states[i * l..]), voltages[i]);
@@ -460,7 +487,7 @@ fn step_part<D: Dynamics>(sh: &Shared<'_, D>, part: Part<'_, D::Model>) {
         }
         None => {
             for i in 0..n {
-                time[i] += configs[i].dt;
+                time[i] += if refused[i].is_refused() { 0.0 } else { configs[i].dt };
                 (reward[i], terminated[i]) = configs[i].outcome(&observed(&states[i * l..]), voltages[i]);
             }
         }
@@ -478,20 +505,27 @@ fn step_part<D: Dynamics>(sh: &Shared<'_, D>, part: Part<'_, D::Model>) {
     // 4. The exceptions: resets due from the last step, and episodes that ended in this one.
     for i in 0..n {
         let ended_before = counters.phase[i] == Phase::Ended;
-        if !(ended_before || terminated[i] || truncated[i]) {
+        if !(ended_before || terminated[i] || truncated[i] || refused[i].is_refused()) {
             continue;
         }
         let state = &mut states[i * l..(i + 1) * l];
         if ended_before {
             // NextStep (validated: Disabled never gets here with an ended sub-env): this step
             // resets instead of stepping.
-            reset_sub(sh.dynamics, &mut models[i], &mut counters, i, &mut seeding[i], state, None, None);
+            reset_sub(sh.dynamics, &mut models[i], &configs[i], &mut counters, i, &mut seeding[i], state, None, None);
             write_obs(obs, i, &observed(state));
             (reward[i], terminated[i], truncated[i], volts[i], times[i]) = (0.0, false, false, 0.0, 0.0);
-        } else if sh.autoreset == Autoreset::SameStep {
+            refused[i] = Refusal::NONE;
+            continue;
+        }
+        if refused[i].is_refused() {
+            // As the single surrogate env: nothing moved, nothing earned, the episode is cut.
+            (reward[i], terminated[i], truncated[i]) = (0.0, false, true);
+        }
+        if sh.autoreset == Autoreset::SameStep {
             final_obs[4 * i..4 * i + 4].copy_from_slice(&obs[4 * i..4 * i + 4]);
             (final_voltage[i], final_time[i]) = (volts[i], times[i]);
-            reset_sub(sh.dynamics, &mut models[i], &mut counters, i, &mut seeding[i], state, None, None);
+            reset_sub(sh.dynamics, &mut models[i], &configs[i], &mut counters, i, &mut seeding[i], state, None, None);
             write_obs(obs, i, &observed(state));
             (volts[i], times[i]) = (0.0, 0.0);
         } else {
@@ -576,6 +610,7 @@ impl<D: Dynamics> Batch<D> {
             counters: Counters::new(n),
             seeding,
             voltages: vec![0.0; n],
+            refused: vec![Refusal::NONE; n],
             all_started: false,
             randomization: options.randomization,
             max_episode_steps: options.max_episode_steps,
@@ -629,6 +664,18 @@ impl<D: Dynamics> Batch<D> {
     /// Voltage applied over sub-env `i`'s last step [V] (0 after a reset).
     pub fn last_voltage(&self, i: usize) -> f64 {
         self.counters.last_voltage[i]
+    }
+
+    /// Why the last step refused sub-env `i`'s move (a learned model leaving its domain), if it
+    /// did; that step truncated its episode.
+    pub fn refusal(&self, i: usize) -> Option<String> {
+        let r = self.refused[i];
+        r.is_refused().then(|| self.dynamics.explain(r))
+    }
+
+    /// Whether the last step refused any sub-env's move ([`Batch::refusal`] says why).
+    pub fn any_refused(&self) -> bool {
+        self.refused.iter().any(Refusal::is_refused)
     }
 
     pub fn model(&self, i: usize) -> &D::Model {
@@ -711,6 +758,9 @@ impl<D: Dynamics> Batch<D> {
             {
                 return Err(VecError::NonFiniteState { index, state: *s });
             }
+            for (index, s) in states.iter().enumerate().filter(|(i, _)| selected(*i)) {
+                self.dynamics.check_start(&self.models[index], s).map_err(|why| VecError::BadStart { index, why })?;
+            }
         }
         let l = self.state_len;
         let mut counters = self.counters.view();
@@ -718,7 +768,10 @@ impl<D: Dynamics> Batch<D> {
             if selected(i) {
                 let seed = request.seeds.and_then(|s| s[i]);
                 let (model, seeding) = (&mut self.models[i], &mut self.seeding[i]);
-                reset_sub(&self.dynamics, model, &mut counters, i, seeding, state, seed, request.states.map(|s| &s[i]));
+                let config = &self.configs[i];
+                let start = request.states.map(|s| &s[i]);
+                reset_sub(&self.dynamics, model, config, &mut counters, i, seeding, state, seed, start);
+                self.refused[i] = Refusal::NONE;
             }
         }
         self.all_started = self.all_started || self.counters.phase.iter().all(|&p| p != Phase::NeedsReset);
@@ -777,6 +830,7 @@ impl<D: Dynamics> Batch<D> {
             seeding: &mut self.seeding,
             states: &mut self.states,
             voltages: &mut self.voltages,
+            refused: &mut self.refused,
             actions,
             out,
         };
@@ -864,6 +918,7 @@ impl<D: Dynamics> Batch<D> {
             return Err(bad(format!("state entry {i} is not finite")));
         }
         self.states.copy_from_slice(&snap.states);
+        self.refused.fill(Refusal::NONE);
         self.models = models;
         self.all_started = snap.phases.iter().all(|&p| p != Phase::NeedsReset);
         self.counters = Counters {

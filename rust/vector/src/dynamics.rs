@@ -12,23 +12,12 @@ use servo_plant::{ParamError, Params, Plant, State};
 /// four are always the observed `[x, x_dot, theta, theta_dot]`**: the LSVF, the termination test,
 /// the reward and the observation read only those.
 ///
-/// # Plugging in a learned model (the surrogate env)
-///
-/// A NARX surrogate of `servo-narx` fits as follows, with no change to the batch:
-/// - `Model` is what differs between sub-envs: for one shared network, a cheap handle
-///   (`Arc<NarxModel>`, or `()` with the network kept in the `Dynamics` value itself, which is
-///   shared by reference across the worker threads, hence the `Sync` bound).
-/// - `state_len()` is `4 + 4 * (output_lag - 1) + input_lag`: the current output first, then
-///   the older outputs and the past voltages of its tapped delay lines.
-/// - `start` fills the delay lines from an observed start (the start repeated, zero voltages),
-///   which is how the surrogate env will begin an episode from the same starting box.
-/// - `advance` evaluates the network on the delay lines and the held voltage, writes the
-///   prediction into the first four entries and shifts the lines; `advance_many` (the one the
-///   batch calls) can evaluate a block of sub-envs as one matrix product instead.
-/// - `params` returns `None` and `with_params` an error: a learned model has no physical
-///   parameters, so the batch refuses per-sub-env parameters and randomisation for it (by
-///   [`VecError::Unsupported`](crate::VecError::Unsupported)), and everything else (LSVF,
-///   saturation, reward, autoreset, seeding of the starts) is shared with the true plant.
+/// A learned model ([`LearnedModel`](crate::LearnedModel), the surrogate env's vector form) keeps
+/// its tapped delay lines after those four, and may **refuse** a step that would leave the domain
+/// it can be trusted in ([`Dynamics::advance_many_checked`]): the batch then truncates that
+/// sub-env's episode with its state, time and reward as the single surrogate env leaves them.
+/// It has no physical parameters (`params` is `None`), so the batch refuses per-sub-env
+/// parameters and randomisation for it ([`VecError::Unsupported`](crate::VecError::Unsupported)).
 pub trait Dynamics: Sync {
     /// Per-sub-env model (for the plant: a [`Plant`], its parameters and derived coefficients).
     type Model: Clone + Send + Sync;
@@ -36,8 +25,15 @@ pub trait Dynamics: Sync {
     /// `f64`s per sub-env in the flat state array (at least 4).
     fn state_len(&self) -> usize;
 
-    /// Write the state an episode starts in from an observed `[x, x_dot, theta, theta_dot]`.
-    fn start(&self, model: &Self::Model, observed: &State, state: &mut [f64]);
+    /// Write the state an episode starts in from an observed `[x, x_dot, theta, theta_dot]`
+    /// (`config` for what a start may need besides: the sample period, the LSVF).
+    fn start(&self, model: &Self::Model, config: &EnvConfig, observed: &State, state: &mut [f64]);
+
+    /// Whether an episode may start at `observed` (why not, if not). Random starts are drawn in
+    /// the box a `Dynamics` must always accept; explicit ones are checked with this first.
+    fn check_start(&self, _model: &Self::Model, _observed: &State) -> Result<(), String> {
+        Ok(())
+    }
 
     /// Advance `state` one sample period (`config.dt`) with `voltage` [V] held (zero-order hold).
     fn advance(&self, model: &Self::Model, config: &EnvConfig, state: &mut [f64], voltage: f64);
@@ -53,11 +49,49 @@ pub trait Dynamics: Sync {
         }
     }
 
+    /// [`Dynamics::advance_many`] for dynamics that may refuse a step: `refused[i]` is
+    /// [`Refusal::NONE`] where sub-env `i` advanced, or a refusal of the dynamics' own (its state
+    /// then unchanged) that [`Dynamics::explain`] puts in words. The batch calls only this; the
+    /// default refuses nothing.
+    fn advance_many_checked(
+        &self,
+        models: &[Self::Model],
+        configs: &[EnvConfig],
+        states: &mut [f64],
+        voltages: &[f64],
+        refused: &mut [Refusal],
+    ) {
+        self.advance_many(models, configs, states, voltages);
+        refused.fill(Refusal::NONE);
+    }
+
+    /// What a refusal of [`Dynamics::advance_many_checked`] means.
+    fn explain(&self, refusal: Refusal) -> String {
+        format!("step refused (code {}, value {})", refusal.code, refusal.value)
+    }
+
     /// The physical parameters behind `model`, if it has any.
     fn params(&self, model: &Self::Model) -> Option<Params>;
 
     /// `model` rebuilt with other physical parameters (per-sub-env parameters, randomisation).
     fn with_params(&self, model: &Self::Model, params: &Params) -> Result<Self::Model, ParamError>;
+}
+
+/// Why a step was refused, compactly (the batch keeps one per sub-env): a code of the dynamics'
+/// own (0: not refused) and the offending value.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Refusal {
+    pub code: u8,
+    pub value: f64,
+}
+
+impl Refusal {
+    pub const NONE: Refusal = Refusal { code: 0, value: 0.0 };
+
+    #[inline]
+    pub fn is_refused(&self) -> bool {
+        self.code != 0
+    }
 }
 
 /// The true plant: `servo-plant`'s nonlinear equations, RK4 with `config.substeps` steps per period.
@@ -76,7 +110,7 @@ impl Dynamics for TruePlant {
     }
 
     #[inline]
-    fn start(&self, _model: &Plant, observed: &State, state: &mut [f64]) {
+    fn start(&self, _model: &Plant, _config: &EnvConfig, observed: &State, state: &mut [f64]) {
         state.copy_from_slice(observed);
     }
 

@@ -47,6 +47,11 @@ pub enum VecError {
     Ended {
         index: usize,
     },
+    /// An explicit starting state the dynamics rejects (outside a learned model's domain).
+    BadStart {
+        index: usize,
+        why: String,
+    },
     /// The dynamics cannot do what was asked (e.g. randomise a model without physical parameters).
     Unsupported(String),
     /// A snapshot does not fit this batch.
@@ -77,6 +82,7 @@ impl fmt::Display for VecError {
                 write!(f, "sub-env {index} has ended and autoreset is disabled: reset it (reset_mask) before stepping")
             }
             VecError::Unsupported(why) => write!(f, "{why}"),
+            VecError::BadStart { index, why } => write!(f, "sub-env {index}: {why}"),
             VecError::Snapshot(why) => write!(f, "snapshot does not fit this batch: {why}"),
         }
     }

@@ -8,8 +8,9 @@
 //!   ([`Autoreset`]: next step, same step, or none), and its own seeded generators; one
 //!   [`Batch::step`] fills caller-provided buffers and splits large batches across threads.
 //! - [`Randomization`]: per-parameter ranges or relative spreads, redrawn at every reset.
-//! - [`Dynamics`]: what moves the state; [`TruePlant`] is `servo-plant`'s model, and a learned
-//!   model plugs in through the same trait (its documentation says how).
+//! - [`Dynamics`]: what moves the state; [`TruePlant`] is `servo-plant`'s model,
+//!   [`LearnedModel`] a trained NARX surrogate of `servo-surrogate` (steps it may refuse for
+//!   leaving the model's domain truncate the episode).
 //! - [`numpy_rng`]: NumPy's `PCG64(SeedSequence(seed))`, so starting states repeat the single
 //!   env's bit for bit.
 //!
@@ -37,6 +38,7 @@
 mod batch;
 mod dynamics;
 mod error;
+mod learned;
 pub mod numpy_rng;
 mod randomize;
 
@@ -44,6 +46,7 @@ pub use batch::{
     consecutive_seeds, Autoreset, Batch, BatchOptions, ChaChaPosition, Phase, Reset, Snapshot, StepOut,
     PARALLEL_MIN_ENVS, START_HALF_WIDTH,
 };
-pub use dynamics::{Dynamics, TruePlant};
+pub use dynamics::{Dynamics, Refusal, TruePlant};
 pub use error::VecError;
+pub use learned::LearnedModel;
 pub use randomize::{Randomization, Spread};

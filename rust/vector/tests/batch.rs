@@ -385,3 +385,153 @@ fn invalid_construction_is_refused() {
     let e = Batch::plant(&[Params::PAPER], EnvConfig::default(), opts).err().unwrap();
     assert!(e.to_string().contains("`J`"), "{e}");
 }
+
+// A learned model (the surrogate env's vector form) --------------------------------------------
+
+mod learned {
+    use super::*;
+    use nalgebra::DVector;
+    use servo_narx::{Lags, MapMinMax, NarxModel, Network};
+    use servo_surrogate::{Surrogate, SurrogateEnvCore};
+    use servo_vector::LearnedModel;
+    use std::sync::Arc;
+
+    /// A small increment network whose cart drifts 3 mm per step: episodes leave the domain.
+    fn drifting() -> Arc<Surrogate> {
+        let lags = Lags { input: 2, output: vec![2; 4] };
+        let (r, hidden) = (lags.n_regressors(1), 3);
+        let mut seed = 7u64;
+        let mut weights = DVector::from_fn(Network::n_params_for(r, hidden, 4, true), |_, _| {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.02
+        });
+        let output_map = MapMinMax { xmin: vec![-0.1, -0.15, -0.21, -1.2], xmax: vec![0.1, 0.15, 0.21, 1.2] };
+        // Output 0's row starts after the hidden layer: its hidden weights, then its bias.
+        weights[hidden * (r + 1) + hidden] = 0.003 * output_map.coefficients(0).0;
+        let model = NarxModel {
+            lags,
+            n_inputs: 1,
+            n_outputs: 4,
+            input_map: MapMinMax { xmin: vec![-24.0], xmax: vec![24.0] },
+            output_map,
+            network: Network { n_in: r, hidden, n_out: 4, linear: true, weights },
+            increment: true,
+        };
+        Arc::new(Surrogate::new(model, 0.1).unwrap())
+    }
+
+    fn config() -> EnvConfig {
+        EnvConfig { max_voltage: 48.0, reward: Reward::Quadratic, ..EnvConfig::default() }
+    }
+
+    fn action(k: usize, i: usize) -> f64 {
+        // Mostly small voltages; now and then one beyond the model's +-28.8 V domain.
+        if (k * 7 + i * 13).is_multiple_of(97) {
+            40.0
+        } else {
+            6.0 * ((0.3 * k as f64 + i as f64).sin())
+        }
+    }
+
+    #[test]
+    fn sub_envs_repeat_single_surrogate_envs_bit_for_bit_refusals_and_autoresets_included() {
+        let n = 6;
+        for autoreset in [Autoreset::NextStep, Autoreset::SameStep] {
+            let s = drifting();
+            let options = BatchOptions { autoreset, max_episode_steps: Some(30), ..BatchOptions::default() };
+            let mut batch = Batch::learned(s.clone(), n, config(), options).unwrap();
+            let mut obs = vec![0.0f32; 4 * n];
+            let seeds = consecutive_seeds(3, n).unwrap();
+            batch.reset(&Reset { seeds: Some(&seeds), ..Reset::default() }, &mut obs).unwrap();
+            let mut singles: Vec<SurrogateEnvCore> =
+                (0..n).map(|_| SurrogateEnvCore::new(s.clone(), config()).unwrap()).collect();
+            for (i, e) in singles.iter_mut().enumerate() {
+                e.reset(batch.state(i)[..4].try_into().unwrap()).unwrap();
+                assert_eq!(e.delay_lines(), batch.state(i), "the same start fills the same lines");
+            }
+            let mut steps = vec![0u64; n];
+            let mut pending = vec![false; n];
+            let (mut refusals, mut ends) = (0, 0);
+            let mut out = Out::new(n);
+            for k in 0..600 {
+                let actions: Vec<f64> = (0..n).map(|i| action(k, i)).collect();
+                batch.step(&actions, out.view()).unwrap();
+                for i in 0..n {
+                    if pending[i] {
+                        // NextStep: this step reset sub-env i; the single env starts where it did.
+                        singles[i].reset(batch.state(i)[..4].try_into().unwrap()).unwrap();
+                        (pending[i], steps[i]) = (false, 0);
+                        assert_eq!(out.reward[i], 0.0);
+                        continue;
+                    }
+                    let t = singles[i].step(actions[i]).unwrap();
+                    steps[i] += 1;
+                    let truncated = t.out_of_domain.is_some() || steps[i] >= 30;
+                    let done = t.terminated || truncated;
+                    assert_eq!(
+                        (out.reward[i], out.terminated[i], out.truncated[i]),
+                        (t.reward, t.terminated, truncated)
+                    );
+                    // The same words as the single env's, to the letter.
+                    assert_eq!(
+                        batch.refusal(i),
+                        t.out_of_domain.as_ref().map(|e| e.to_string()),
+                        "step {k} sub-env {i}"
+                    );
+                    refusals += t.out_of_domain.is_some() as usize;
+                    ends += done as usize;
+                    let last_obs = f32s(&t.state);
+                    if done && autoreset == Autoreset::SameStep {
+                        assert_eq!(out.final_obs[4 * i..4 * i + 4], last_obs);
+                        assert_eq!((out.final_voltage[i], out.final_time[i]), (t.voltage, t.time));
+                        singles[i].reset(batch.state(i)[..4].try_into().unwrap()).unwrap();
+                        steps[i] = 0;
+                    } else {
+                        assert_eq!(out.obs[4 * i..4 * i + 4], last_obs, "step {k} sub-env {i}");
+                        assert_eq!((out.voltage[i], out.time[i]), (t.voltage, t.time));
+                        assert_eq!(singles[i].delay_lines(), batch.state(i));
+                        pending[i] = done;
+                    }
+                }
+            }
+            assert!(refusals >= 5 && ends > refusals, "{autoreset:?}: {refusals} refusals, {ends} ends");
+        }
+    }
+
+    #[test]
+    fn a_refusal_is_explained_and_bad_starts_and_randomisation_are_rejected() {
+        let s = drifting();
+        let mut batch = Batch::learned(s.clone(), 2, config(), BatchOptions::default()).unwrap();
+        let mut obs = vec![0.0f32; 8];
+        batch.reset(&Reset::default(), &mut obs).unwrap();
+        let before = batch.states().to_vec();
+        let mut out = Out::new(2);
+        batch.step(&[0.0, 40.0], out.view()).unwrap();
+        assert!(batch.refusal(0).is_none() && batch.any_refused());
+        let why = batch.refusal(1).unwrap();
+        assert!(why.contains("applied voltage 40.000000 V is outside the model's domain [-28.8"), "{why}");
+        assert_eq!(batch.state(1), &before[batch.state_len()..], "a refused sub-env does not move");
+        assert_eq!((out.truncated[1], out.reward[1], out.time[1]), (true, 0.0, 0.0));
+
+        let far: [State; 2] = [[0.0; 4], [0.5, 0.0, 0.0, 0.0]];
+        let states = batch.states().to_vec();
+        let err = batch.reset(&Reset { states: Some(&far), ..Reset::default() }, &mut obs).unwrap_err();
+        assert!(matches!(err, VecError::BadStart { index: 1, .. }), "{err:?}");
+        assert!(err.to_string().contains("outside the model's domain"), "{err}");
+        assert_eq!(batch.states(), states.as_slice(), "nothing changed");
+
+        let randomized = BatchOptions {
+            randomization: Randomization::new().with("Bm", Spread::Relative(0.1)).unwrap(),
+            ..BatchOptions::default()
+        };
+        assert!(matches!(Batch::learned(s.clone(), 2, config(), randomized), Err(VecError::Unsupported(_))));
+        let narrow = LearnedModel::new(Arc::new(
+            Surrogate::new(
+                NarxModel { output_map: MapMinMax { xmin: vec![-0.01; 4], xmax: vec![0.01; 4] }, ..s.model().clone() },
+                0.1,
+            )
+            .unwrap(),
+        ));
+        assert!(narrow.unwrap_err().0.contains("does not hold the starting box"));
+    }
+}
