@@ -14,6 +14,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
@@ -459,7 +460,25 @@ def _train_data(args: argparse.Namespace):
     return data, validation, test, wide, preset, overrides
 
 
-def _train(args: argparse.Namespace) -> int:
+@dataclass
+class _TrainRun:
+    """What ``train`` produced: the chosen candidate's name and parameter count, the table (Markdown),
+    the wall time of training and evaluation [s], and the output folder."""
+
+    chosen: str
+    n_params: int
+    table: str
+    wall_seconds: float
+    out: Path
+
+    @property
+    def model_path(self) -> Path:
+        return self.out / "model.npz"
+
+
+def _train_surrogate(args: argparse.Namespace) -> _TrainRun:
+    """The work of ``train`` (and of ``demo``'s training stage): data, candidates, evaluation, choice,
+    and every file written to ``args.out``."""
     from servo_pendulum.identify import surrogate
     from servo_pendulum.identify.study import plot_regression, plot_validation
 
@@ -519,9 +538,14 @@ def _train(args: argparse.Namespace) -> int:
                         label=chosen.name)
         if wide is not None:
             surrogate.plot_k_step(candidates, wide, out / "kstep.png")
+    return _TrainRun(chosen.name, chosen.n_params, table, wall, out)
+
+
+def _train(args: argparse.Namespace) -> int:
+    run = _train_surrogate(args)
     print()
-    print(table)
-    print(f"chosen: {chosen.name} ({chosen.n_params} parameters); wall time {wall:.1f} s; wrote {out}/")
+    print(run.table)
+    print(f"chosen: {run.chosen} ({run.n_params} parameters); wall time {run.wall_seconds:.1f} s; wrote {run.out}/")
     return 0
 
 
