@@ -3,6 +3,8 @@
     servo-pendulum collect --duration 60 --out runs/paper    # closed-loop data + plot
     servo-pendulum train --out runs/train                     # surrogate: candidates compared, best chosen
     servo-pendulum sweep --out runs/sweep                     # hidden sizes 10..100 (Table 2)
+    servo-pendulum compare --model runs/train/model.npz       # surrogate env against true env
+    servo-pendulum demo --out runs/demo                       # train, compare, one report
     servo-pendulum presets                                    # parameters with units
 
 Every subcommand has ``--help``. ``main(argv)`` returns the exit code, so tests call it directly.
@@ -39,6 +41,19 @@ def _positive(kind):
             raise argparse.ArgumentTypeError(f"expected a {kind.__name__}, got {text!r}") from None
         if not value > 0:
             raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+        return value
+
+    return parse
+
+
+def _non_negative(kind):
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a {kind.__name__}, got {text!r}") from None
+        if not (value >= 0 and np.isfinite(value)):
+            raise argparse.ArgumentTypeError(f"must be finite and non-negative, got {text}")
         return value
 
     return parse
@@ -132,6 +147,40 @@ def _paper_network_arguments(t: argparse.ArgumentParser, whose: str) -> None:
     t.add_argument("--epochs", type=int, default=1000, help="maximum trainlm epochs of the one-step fits")
     t.add_argument("--model-seed", type=int, default=0, help="Nguyen-Widrow, division and window seed")
     t.add_argument("--solver", choices=["cholesky", "qr"], default="cholesky", help="damped-step solve")
+    t.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def _compare_arguments(t: argparse.ArgumentParser, *, model: bool, episodes: int = 10) -> None:
+    """The options of ``compare``, shared by ``demo`` (which trains the model instead of taking one)."""
+    if model:
+        t.add_argument("--model", type=Path, required=True,
+                       help="surrogate model (.npz from 'train'); its training data's preset, parameter overrides "
+                       "and limits set up the true env")
+    t.add_argument(
+        "--policy",
+        default="lsvf",
+        metavar="lsvf|zero|random|PATH",
+        help="lsvf: V = -K obs + w, K the pole-placement LSVF of the rig; zero: V = w; random: uniform over "
+        "+-max_voltage (the same draws for both envs) + w; or the path of a saved stable-baselines3 model (PPO, "
+        "SAC, TD3, A2C or DDPG; deterministic; a [-1, 1] action box is scaled to volts) + w",
+    )
+    t.add_argument("--episodes", type=_positive(int), default=episodes, help="episodes")
+    t.add_argument("--steps", type=_positive(int), default=None,
+                   help="steps per episode at most (default: 1000, the env's time limit; 50 with --open-loop)")
+    t.add_argument("--noise-std", type=_non_negative(float), default=None,
+                   help="std [V] of the Gaussian excitation w added to the policy's action, one value per sample "
+                   "(default: 5 V on the paper rig, 1 V on quanser-ip02, as train's test data)")
+    t.add_argument("--seed", type=_non_negative(int), default=0,
+                   help="episode i starts from the true env's reset with seed K + i; the excitation is seeded from K and i"
+                   + ("" if model else "; K is also train's --seed"))
+    t.add_argument("--tolerance", type=_positive(float), default=0.01,
+                   help="|theta error| [rad] beyond which the two trajectories have parted")
+    if model:
+        t.add_argument("--open-loop", action="store_true",
+                       help="replay the true env's applied voltages (info['voltage']) into the surrogate instead of "
+                       "running the policy on it: the model alone, with no controller to hold it. The plant is "
+                       "unstable, so any model drifts away within about a second: hence the 50-step default horizon")
+    t.add_argument("--no-plot", action="store_true", help="skip the PNGs (no matplotlib needed)")
     t.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -292,6 +341,41 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--heldout-duration", type=_positive(float), default=20.0, help="seconds of held-out data to collect")
     _paper_network_arguments(t, "")
     t.add_argument("--out", type=Path, default=Path("runs/sweep"), help="output folder")
+
+    t = sub.add_parser(
+        "compare",
+        help="roll out a surrogate and the true env side by side",
+        description=(
+            "Run the surrogate env (ServoPendulumSurrogate-v0 on --model) and the true env "
+            "(ServoPendulum-v0 with the preset, parameters and limits of the model's training data) from the "
+            "same initial states (episode i: the true env reset with seed K + i, the surrogate started at that "
+            "state), under the same policy and the same Gaussian excitation added to its action, the policy "
+            "acting on each env's own observation. Reports per state RMSE and fit % over the steps both "
+            "episodes are alive, the horizon at which the trajectories part, each episode's return and length in "
+            "both envs, out-of-domain endings and each env's steps per second. Writes DIR/report.md, "
+            "DIR/report.json, DIR/trajectories.png (true against surrogate, first episodes) and "
+            "DIR/error_growth.png (absolute error per state against the step: median and 10-90 % band)."
+        ),
+        formatter_class=_DefaultsHelp,
+    )
+    _compare_arguments(t, model=True)
+    t.add_argument("--out", type=Path, default=Path("runs/compare"), help="output folder")
+
+    t = sub.add_parser(
+        "demo",
+        help="the main job: train the default surrogate, compare it with the true env, report",
+        description=(
+            "Collect closed-loop data and train the default surrogate (exactly 'servo-pendulum train' with "
+            "its defaults, --preset and --seed passed on), then compare it with the true env (as "
+            "'servo-pendulum compare': closed loop, the same starts, policy and excitation in both), and write "
+            "DIR/train/ (train's outputs), DIR/compare/ (compare's) and DIR/report.md summarising both with "
+            "links to the plots, and DIR/report.json with the wall times. About 30-40 s on 2 cores."
+        ),
+        formatter_class=_DefaultsHelp,
+    )
+    t.add_argument("--preset", default="paper", help="rig: paper (Table 1) or quanser-ip02")
+    _compare_arguments(t, model=False, episodes=20)
+    t.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder")
 
     p = sub.add_parser(
         "presets",
@@ -549,6 +633,81 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _compare(args: argparse.Namespace) -> int:
+    from servo_pendulum.identify.compare import compare
+
+    result = compare(
+        args.model, policy=args.policy, episodes=args.episodes, steps=args.steps, noise_std=args.noise_std,
+        seed=args.seed, open_loop=args.open_loop, tolerance=args.tolerance, progress=not args.no_progress,
+    )
+    result.write(args.out, plots=not args.no_plot)
+    print(result.text())
+    print(f"wall time {result.wall_seconds:.1f} s; wrote {args.out}/")
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+
+    import servo_pendulum.envs  # noqa: F401  (registers the envs)
+    from servo_pendulum.identify import compare as cmp
+
+    start = time.perf_counter()
+    # Fail now rather than after training.
+    cmp.check_policy(args.policy)
+    if cmp.SURROGATE_ID not in gym.registry:
+        raise ValueError(f"{cmp.SURROGATE_ID} is not registered in this installation")
+    argv = ["train", "--preset", args.preset, "--seed", str(args.seed), "--out", str(args.out / "train")]
+    argv += ["--no-plot"] * args.no_plot + ["--no-progress"] * args.no_progress
+    print(f"[1/2] servo-pendulum {' '.join(argv[1:])}", file=sys.stderr)
+    run = _train_surrogate(_parser().parse_args(argv))
+    train_wall = time.perf_counter() - start
+    print(f"[2/2] compare {run.chosen} with the true env: {args.episodes} episodes, policy {args.policy}",
+          file=sys.stderr)
+    result = cmp.compare(
+        run.model_path, policy=args.policy, episodes=args.episodes, steps=args.steps, noise_std=args.noise_std,
+        seed=args.seed, tolerance=args.tolerance, progress=not args.no_progress,
+    )
+    result.write(args.out / "compare", plots=not args.no_plot)
+    wall = time.perf_counter() - start
+    walls = {"total": wall, "train": train_wall, "compare": wall - train_wall}
+    (args.out / "report.md").write_text(_demo_report(argv, run, result, walls, plots=not args.no_plot))
+    payload = {"wall_seconds": walls, "train": {"chosen": run.chosen, "n_params": run.n_params,
+                                                "table": "train/table.json", "model": "train/model.npz"},
+               "compare": {"report": "compare/report.json", **{k: v for k, v in result.to_dict().items()
+                                                               if k not in ("episodes", "format", "format_version")}}}
+    (args.out / "report.json").write_text(json.dumps(payload, indent=2))
+    print()
+    print(run.table)
+    print(result.text())
+    print(f"demo wall time {wall:.1f} s (train {train_wall:.1f} s, compare {wall - train_wall:.1f} s); "
+          f"wrote {args.out / 'report.md'}")
+    return 0
+
+
+def _demo_report(train_argv: list[str], run: _TrainRun, result, walls: dict[str, float], *, plots: bool) -> str:
+    """DIR/report.md of ``demo``: both stages, linking each stage's own report and plots."""
+    lines = [
+        "# servo-pendulum demo: a surrogate trained, then checked against the plant", "",
+        f"Wall time {walls['total']:.1f} s: training {walls['train']:.1f} s, comparison {walls['compare']:.1f} s.", "",
+        "## 1. Training", "",
+        f"`servo-pendulum {' '.join(train_argv)}` (train's defaults): candidates trained side by side, the one "
+        f"best in closed-loop free run on validation data kept. Chosen: **{run.chosen}** ({run.n_params} parameters), "
+        "saved as [train/model.npz](train/model.npz); the full table is [train/table.md](train/table.md).", "",
+        run.table.rstrip(), "",
+    ]
+    if plots:
+        lines += ["Plots: [one-step regression](train/regression.png), [closed-loop free run on test data]"
+                  "(train/validation.png), [k-step error growth](train/kstep.png).", ""]
+    lines += ["## 2. Surrogate env against true env", "",
+              "The full report, with every episode, is [compare/report.md](compare/report.md).", "",
+              result.summary_markdown().rstrip(), ""]
+    if plots:
+        lines += ["![true against surrogate](compare/trajectories.png)", "",
+                  "![error growth with horizon](compare/error_growth.png)", ""]
+    return "\n".join(lines)
+
+
 def _study(args: argparse.Namespace) -> int:
     from servo_pendulum.identify import study
 
@@ -618,6 +777,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _train(args)
         if args.command == "sweep":
             return _study(args)
+        if args.command == "compare":
+            return _compare(args)
+        if args.command == "demo":
+            return _demo(args)
         return _presets(args)
     except (ValueError, FileNotFoundError) as e:  # bad parameter, preset, file...
         print(f"servo-pendulum {args.command}: error: {e}", file=sys.stderr)
