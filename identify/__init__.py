@@ -12,6 +12,8 @@
   upright, beside the plant's; :mod:`~servo_pendulum.identify.surrogate`: the candidates of
   ``servo-pendulum train``, their report and the choice.
 - :mod:`~servo_pendulum.identify.metrics`: MSE, RMSE, fit percent, range-normalised RMSE.
+- :mod:`~servo_pendulum.identify.compare`: a surrogate env and the true env rolled out side by
+  side from the same starts, policy and excitation (``servo-pendulum compare`` and ``demo``).
 """
 
 from . import metrics, stability

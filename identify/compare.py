@@ -7,7 +7,8 @@ observation, closed loop) plus one value of a Gaussian excitation ``w`` [V] (std
 one value per sample, seeded from ``seed`` and ``i``) goes to each env. With ``open_loop=True`` the
 surrogate gets instead the voltages the true env applied (``info["voltage"]``, after the
 amplifier's clipping): that replay tests the model alone, with no controller to hold it, and on
-this unstable plant any model drifts away within about a second, hence a short default horizon.
+this unstable plant any model drifts away within a second or two (the default surrogate of
+``servo-pendulum train`` parts by 0.01 rad after 1.5-2 s under the LSVF), hence a short default horizon.
 
 Policies (:func:`make_policy`): ``"lsvf"`` (``V = -K obs + w``, ``K`` the pole-placement LSVF of
 the model's training rig), ``"zero"`` (``V = w``), ``"random"`` (uniform over the action space,
@@ -53,7 +54,7 @@ POLICIES = ("lsvf", "zero", "random")
 TRUE_ID = "ServoPendulum-v0"
 SURROGATE_ID = "ServoPendulumSurrogate-v0"
 #: Default horizons [steps]: the env's time limit closed loop; open loop the unstable plant lets a
-#: replayed model drift within about a second, so a short window says more than a long one.
+#: replayed model drift within a second or two, so a short window says more than a long one.
 CLOSED_LOOP_STEPS = 1000
 OPEN_LOOP_STEPS = 50
 #: The paper's excitation [V] on its rig; other rigs get the same share of what their LSVF tolerates.
@@ -168,12 +169,12 @@ def make_policy(spec: str | Policy, *, gain: Sequence[float] | None = None, max_
 class Rollout:
     """One env's episode.
 
-    ``states`` (n + 1, 4) [m, m/s, rad, rad/s]: the start and the state after each step that
-    returned one (an out-of-domain step does not: its observation is the previous state);
-    ``voltage`` (length,) [V]: the applied voltage of each step; ``length``: steps taken;
-    ``ret``: the sum of rewards; ``end``: ``"terminated"``, ``"truncated"``, ``"out_of_domain"``,
-    ``"replay_ended"`` or ``"steps"``; ``out_of_domain``: the env's message, if any;
-    ``step_seconds`` [s]: wall time inside ``step``.
+    ``states`` (length + 1, 4) [m, m/s, rad, rad/s]: the start and the state after each step;
+    ``voltage`` (length,) [V]: the applied voltage of each step; ``length``: steps taken (a
+    step refused as out of domain is not one); ``ret``: the sum of rewards; ``end``:
+    ``"terminated"``, ``"truncated"``, ``"out_of_domain"``, ``"replay_ended"`` or ``"steps"``;
+    ``out_of_domain``: the env's message, if any; ``step_seconds`` [s]: wall time inside
+    ``step``; ``step_calls``: calls of ``step`` (``length``, plus a refused one).
     """
 
     states: np.ndarray
@@ -183,6 +184,7 @@ class Rollout:
     end: str
     out_of_domain: str | None = None
     step_seconds: float = 0.0
+    step_calls: int = 0
 
 
 @dataclass
@@ -245,18 +247,23 @@ def parting_step(true: Rollout, surrogate: Rollout, tolerance: float) -> int | N
 
 
 def _step(env, action: float, rollout: dict, clock=time.perf_counter) -> tuple[np.ndarray, bool]:
-    """One step of ``env``; appends to ``rollout``; returns (obs, still alive)."""
+    """One step of ``env``; appends to ``rollout``; returns (obs, still alive).
+
+    A step the surrogate refuses for leaving its domain ends the rollout without counting: the
+    state did not advance (the env returns the last in-domain state), so neither its voltage nor
+    a state is kept, and its reward (0 from ``ServoPendulumSurrogate-v0``) is the only trace."""
     a = np.array([action], dtype=np.float32)
     start = clock()
     obs, reward, terminated, truncated, info = env.step(a)
     rollout["seconds"] += clock() - start
-    rollout["length"] += 1
+    rollout["calls"] += 1
     rollout["ret"] += float(reward)
-    rollout["voltage"].append(float(info.get("voltage", np.nan)))
     ood = info.get("out_of_domain")
     if ood:
         rollout["end"], rollout["out_of_domain"] = "out_of_domain", str(ood)
         return obs, False
+    rollout["length"] += 1
+    rollout["voltage"].append(float(info.get("voltage", np.nan)))
     rollout["states"].append(np.array(env.unwrapped.state, dtype=np.float64))
     if terminated:
         rollout["end"] = "terminated"
@@ -266,13 +273,13 @@ def _step(env, action: float, rollout: dict, clock=time.perf_counter) -> tuple[n
 
 
 def _new(state) -> dict:
-    return {"states": [np.array(state, dtype=np.float64)], "voltage": [], "length": 0, "ret": 0.0, "end": "steps",
-            "out_of_domain": None, "seconds": 0.0}
+    return {"states": [np.array(state, dtype=np.float64)], "voltage": [], "length": 0, "calls": 0, "ret": 0.0,
+            "end": "steps", "out_of_domain": None, "seconds": 0.0}
 
 
 def _finish(r: dict) -> Rollout:
     return Rollout(np.array(r["states"]), np.array(r["voltage"]), r["length"], r["ret"], r["end"], r["out_of_domain"],
-                   r["seconds"])
+                   r["seconds"], r["calls"])
 
 
 def run_episode(true_env, surrogate_env, policy: Policy, excitation: np.ndarray, uniform: np.ndarray | None,
@@ -384,15 +391,15 @@ class Comparison:
                 "median_step": _finite(median), "min_step": parted[0] if parted else None}
 
     def out_of_domain(self) -> list[dict[str, Any]]:
-        """The surrogate's out-of-domain endings: episode, step (1-based) and message."""
-        return [{"episode": e.index, "step": e.surrogate.length, "message": e.surrogate.out_of_domain}
+        """The surrogate's out-of-domain endings: episode, the refused step (1-based) and message."""
+        return [{"episode": e.index, "step": e.surrogate.length + 1, "message": e.surrogate.out_of_domain}
                 for e in self.episodes if e.surrogate.end == "out_of_domain"]
 
     def speed(self) -> dict[str, float]:
-        """Steps and wall time inside ``step`` [s] of each env, and steps per second."""
+        """Calls of ``step`` and wall time inside it [s] of each env, and steps per second."""
         out: dict[str, float] = {}
         for side in ("true", "surrogate"):
-            n = sum(getattr(e, side).length for e in self.episodes)
+            n = sum(getattr(e, side).step_calls for e in self.episodes)
             s = sum(getattr(e, side).step_seconds for e in self.episodes)
             out.update({f"{side}_steps": n, f"{side}_step_seconds": s, f"{side}_steps_per_s": n / s if s > 0 else float("nan")})
         return out
@@ -715,6 +722,8 @@ def compare(
     if not (np.isfinite(noise_std) and noise_std >= 0):
         raise ValueError(f"noise_std must be a finite non-negative number of volts, got {noise_std}")
     limits = {k: float(meta[k]) for k in ("max_voltage", "x_limit", "theta_limit") if k in meta}
+    # The plant as it was sampled for the training data (the surrogate takes dt from the model).
+    sampling = {k: kind(meta[k]) for k, kind in (("dt", float), ("substeps", int)) if k in meta}
 
     import gymnasium as gym
 
@@ -723,7 +732,7 @@ def compare(
 
     if true_env is None:
         def true_env():
-            return gym.make(TRUE_ID, preset=preset, max_episode_steps=int(steps), **limits, **overrides)
+            return gym.make(TRUE_ID, preset=preset, max_episode_steps=int(steps), **sampling, **limits, **overrides)
     if surrogate_env is None:
         if SURROGATE_ID not in gym.registry:
             raise ValueError(f"{SURROGATE_ID} is not registered (importing servo_pendulum.envs registers it); "

@@ -6,7 +6,6 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium import spaces
 
 import servo_pendulum.envs  # noqa: F401  (registers ServoPendulum-v0)
 from servo_pendulum import cli
@@ -14,46 +13,6 @@ from servo_pendulum.cli import main
 from servo_pendulum.identify import NarxModel, collect_wide
 from servo_pendulum.identify import compare as cmp
 from servo_pendulum.identify.compare import compare, make_policy, parting_step
-
-
-class NarxStandIn(gym.Env):
-    """A pure-Python stand-in for ``ServoPendulumSurrogate-v0``: one ``NarxModel.simulate`` step per
-    env step (lag-1 models only), the true env's spaces, alive reward and termination, and an
-    out-of-domain truncation when ``|theta|`` would exceed ``domain_theta`` [rad]."""
-
-    metadata = {"render_modes": []}
-
-    def __init__(self, model, preset="paper", max_voltage=24.0, x_limit=0.5, theta_limit=0.21, domain_theta=None):
-        self.model = model if isinstance(model, NarxModel) else NarxModel.load(model)
-        assert self.model.max_lag == 1
-        self.max_voltage, self.x_limit, self.theta_limit = max_voltage, x_limit, theta_limit
-        self.domain_theta = domain_theta
-        self.action_space = spaces.Box(-max_voltage, max_voltage, (1,), np.float32)
-        big = float(np.finfo(np.float32).max)
-        high = np.array([2 * x_limit, big, 2 * theta_limit, big], np.float32)
-        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
-        self.dt = 0.01
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        if options is not None and "state" in options:
-            self.state = np.array(options["state"], dtype=np.float64)
-        else:
-            self.state = self.np_random.uniform(-0.05, 0.05, 4)
-        self.time = 0.0
-        return self.state.astype(np.float32), {"voltage": 0.0, "time": 0.0}
-
-    def step(self, action):
-        v = float(np.clip(np.asarray(action).reshape(-1)[0], -self.max_voltage, self.max_voltage))
-        nxt = self.model.simulate(np.array([[v], [0.0]]), self.state[None])[0]
-        self.time += self.dt
-        info = {"voltage": v, "time": self.time}
-        if self.domain_theta is not None and abs(nxt[2]) > self.domain_theta:
-            info["out_of_domain"] = f"theta {nxt[2]:.3f} rad beyond the training data's {self.domain_theta} rad"
-            return self.state.astype(np.float32), 1.0, False, True, info
-        self.state = nxt
-        terminated = bool(abs(nxt[0]) > self.x_limit or abs(nxt[2]) > self.theta_limit)
-        return nxt.astype(np.float32), 1.0, terminated, False, info
 
 
 @pytest.fixture(scope="module")
@@ -65,20 +24,6 @@ def model_path(tmp_path_factory):
     path = tmp_path_factory.mktemp("model") / "model.npz"
     model.save(path)
     return path
-
-
-@pytest.fixture
-def surrogate_registered():
-    """``ServoPendulumSurrogate-v0``: the real one once it is registered, else the stand-in for this test."""
-    if cmp.SURROGATE_ID in gym.registry:
-        yield
-        return
-    gym.register(cmp.SURROGATE_ID, entry_point=NarxStandIn, max_episode_steps=1000, disable_env_checker=True,
-                 order_enforce=False)
-    try:
-        yield
-    finally:
-        del gym.registry[cmp.SURROGATE_ID]
 
 
 def plant(**kwargs):
@@ -154,23 +99,24 @@ def test_lengths_and_returns_when_one_env_ends_first(model_path, short):
     assert r["length_difference_mean"] == r["surrogate_length_mean"] - r["true_length_mean"]
 
 
-def test_narx_stand_in_tracks_the_plant_and_reports_out_of_domain(model_path):
-    c = compare(model_path, policy="lsvf", episodes=3, steps=300, true_env=plant(),
-                surrogate_env=lambda: NarxStandIn(model_path))
+def test_the_surrogate_env_tracks_the_plant_and_reports_out_of_domain(model_path):
+    c = compare(model_path, policy="lsvf", episodes=3, steps=300)  # the real ServoPendulumSurrogate-v0
     assert np.all(c.fit_percent > 90), c.fit_percent
-    assert c.settings["surrogate_id"] == cmp.SURROGATE_ID  # no spec: named by the contract's id
-    c = compare(model_path, policy="zero", episodes=3, steps=300, true_env=plant(),
-                surrogate_env=lambda: NarxStandIn(model_path, domain_theta=0.05))
+    assert c.settings["surrogate_id"] == cmp.SURROGATE_ID and c.settings["true_id"] == "ServoPendulum-v0"
+    # No margin around the training range: falls leave the domain just past the termination angle.
+    narrow = lambda: gym.make(cmp.SURROGATE_ID, model=model_path, domain_margin=0.0)  # noqa: E731
+    c = compare(model_path, policy="random", episodes=4, steps=300, surrogate_env=narrow)
     ood = c.out_of_domain()
-    assert ood and all("beyond the training data" in o["message"] for o in ood)
+    assert ood and all("outside the model's domain" in o["message"] for o in ood)
     for o in ood:
         e = c.episodes[o["episode"]]
         s = e.surrogate
-        assert s.end == "out_of_domain" and o["step"] == s.length
-        assert len(s.states) == s.length  # the out-of-domain step has no state
-        assert np.all(np.abs(s.states[:, 2]) <= 0.05)
-        assert e.parting_step is not None and e.parting_step <= s.length
-    assert f"{len(ood)} of 3 surrogate episodes left" in c.markdown()
+        assert s.end == "out_of_domain" and o["step"] == s.length + 1  # the refused step
+        assert len(s.states) == s.length + 1 and len(s.voltage) == s.length and s.step_calls == s.length + 1
+        if e.true.length > s.length:
+            assert e.parting_step is not None and e.parting_step <= s.length + 1
+    assert f"{len(ood)} of 4 surrogate episodes left" in c.markdown()
+    assert c.speed()["surrogate_steps"] == sum(e.surrogate.step_calls for e in c.episodes)
 
 
 def test_parting_step_rules():
@@ -269,7 +215,7 @@ def test_a_saved_sb3_policy_acts_in_volts(tmp_path, model_path):
         make_policy(str(tmp_path / "junk.zip"))
 
 
-def test_cli_compare_writes_the_report(model_path, tmp_path, capsys, surrogate_registered):
+def test_cli_compare_writes_the_report(model_path, tmp_path, capsys):
     pytest.importorskip("matplotlib", reason="matplotlib is in the test extra")
     out = tmp_path / "cmp"
     rc = main(["compare", "--model", str(model_path), "--episodes", "2", "--steps", "150", "--seed", "7",
@@ -279,7 +225,7 @@ def test_cli_compare_writes_the_report(model_path, tmp_path, capsys, surrogate_r
     assert report["settings"]["seed"] == 7 and report["settings"]["episodes"] == 2
     assert report["settings"]["surrogate_id"] == cmp.SURROGATE_ID
     assert all(ep["true"]["length"] <= 150 for ep in report["episodes"])
-    assert all(fit is not None and fit > 50 for fit in (s["fit_percent"] for s in report["states"]))
+    assert all(fit is not None and fit > 90 for fit in (s["fit_percent"] for s in report["states"]))
     assert (out / "trajectories.png").exists() and (out / "error_growth.png").exists()
     text = capsys.readouterr().out
     assert "fit %" in text and "wrote" in text
@@ -320,8 +266,7 @@ def test_help_of_compare_and_demo(capsys):
     assert "DIR/train/" in out and "DIR/report.md" in out and "(default: None)" not in out
 
 
-def test_demo_trains_with_train_defaults_then_compares(model_path, tmp_path, capsys, monkeypatch,
-                                                       surrogate_registered):
+def test_demo_trains_with_train_defaults_then_compares(model_path, tmp_path, capsys, monkeypatch):
     pytest.importorskip("matplotlib", reason="matplotlib is in the test extra")
     seen = {}
 

@@ -179,7 +179,7 @@ def _compare_arguments(t: argparse.ArgumentParser, *, model: bool, episodes: int
         t.add_argument("--open-loop", action="store_true",
                        help="replay the true env's applied voltages (info['voltage']) into the surrogate instead of "
                        "running the policy on it: the model alone, with no controller to hold it. The plant is "
-                       "unstable, so any model drifts away within about a second: hence the 50-step default horizon")
+                       "unstable, so any model drifts away within a second or two: hence the 50-step default horizon")
     t.add_argument("--no-plot", action="store_true", help="skip the PNGs (no matplotlib needed)")
     t.add_argument("--no-progress", action="store_true", help="no progress bars")
 
