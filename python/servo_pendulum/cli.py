@@ -369,7 +369,7 @@ def _parser() -> argparse.ArgumentParser:
             "its defaults, --preset and --seed passed on), then compare it with the true env (as "
             "'servo-pendulum compare': closed loop, the same starts, policy and excitation in both), and write "
             "DIR/train/ (train's outputs), DIR/compare/ (compare's) and DIR/report.md summarising both with "
-            "links to the plots, and DIR/report.json with the wall times. About 30-40 s on 2 cores."
+            "links to the plots, and DIR/report.json with the wall times. 35-56 s measured on 2 shared cores."
         ),
         formatter_class=_DefaultsHelp,
     )
