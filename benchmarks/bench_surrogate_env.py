@@ -9,6 +9,8 @@ garbage collector off while timing):
    both with ``controller="lsvf"`` (full 1000-step episodes).
 2. Where a step's time goes: ``env.unwrapped.step`` and the bare native core's ``step``, with
    the LSVF from a start it recovers from, 0.5 V excitation, no resets.
+3. The native vector forms, ``gym.make_vec(..., vectorization_mode="vector_entry_point")``, of
+   both at n = 64 and 1,024 with the LSVF and 0.5 V excitation (sub-env steps per second).
 
 The surrogate is the default one of ``servo-pendulum train`` (linear+tansig, 10 hidden neurons,
 lags 1): pass ``--model DIR/model.npz``, or let the script train one first (about 20-40 s).
@@ -97,6 +99,21 @@ def main(argv=None) -> int:
         cases[f"{name}: env.unwrapped.step"] = steps / statistics.median(unwrapped)
         cases[f"{name}: native core step"] = steps / statistics.median(core)
 
+    vec_steps = 200 if args.quick else 1000
+    for n in (64, 1024):
+        acts = [np.random.default_rng(k).normal(0.0, 0.5, (n, 1)).astype(np.float32) for k in range(16)]
+        for name, env_id, kw in (("true", "ServoPendulum-v0", {}),
+                                 ("surrogate", "ServoPendulumSurrogate-v0", {"model": model})):
+            envs = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", controller="lsvf", **kw)
+            envs.reset(seed=0)
+
+            def run(envs=envs, acts=acts):
+                for k in range(vec_steps):
+                    envs.step(acts[k & 15])
+
+            cases[f"make_vec {name}, n = {n}"] = n * vec_steps / statistics.median(
+                [timed(run)[0] for _ in range(repeats)])
+
     machine = machine_base()
     print(f"machine: {machine['cpu']}, {machine['logical_cpus']} logical CPUs; model: {model!r}")
     rows = [[name, f"{rate / 1e6:.3f}", f"{1e9 / rate:.0f}"] for name, rate in cases.items()]
@@ -104,6 +121,9 @@ def main(argv=None) -> int:
     for label in ("zero voltage", "LSVF"):
         ratio = cases[f"surrogate, {label}"] / cases[f"true, {label}"]
         print(f"surrogate / true through gym.make, {label}: {ratio:.2f}")
+    for n in (64, 1024):
+        ratio = cases[f"make_vec surrogate, n = {n}"] / cases[f"make_vec true, n = {n}"]
+        print(f"surrogate / true through make_vec, n = {n}: {ratio:.2f}")
     if args.json is not None:
         args.json.write_text(json.dumps({"machine": machine, "model": repr(model), "steps_per_second": cases}, indent=2))
     return 0
