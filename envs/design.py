@@ -54,6 +54,16 @@ PRESETS: Mapping[str, Preset] = MappingProxyType(
 )
 
 
+def check_controller(controller: str | None, lsvf_gain, lsvf_poles) -> None:
+    """The env constructors' ``controller`` / ``lsvf_gain`` / ``lsvf_poles`` rules, named when broken."""
+    if controller not in (None, "lsvf"):
+        raise ValueError(f'controller must be None or "lsvf", got {controller!r}')
+    if controller is None and (lsvf_gain is not None or lsvf_poles is not None):
+        raise ValueError('lsvf_gain / lsvf_poles need controller="lsvf"')
+    if lsvf_gain is not None and lsvf_poles is not None:
+        raise ValueError("give lsvf_gain or lsvf_poles, not both")
+
+
 def resolve_params(preset: str = "paper", **overrides: float) -> dict[str, float]:
     """The full parameter set of ``preset`` with ``overrides`` applied and validated."""
     return dict(_native.resolve_params(preset, overrides))

@@ -46,12 +46,7 @@ class PendulumEnvBase(gym.Env):
         """Check the shared arguments, set the limits and spaces; returns the LSVF gain (or None)."""
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        if controller not in (None, "lsvf"):
-            raise ValueError(f'controller must be None or "lsvf", got {controller!r}')
-        if controller is None and (lsvf_gain is not None or lsvf_poles is not None):
-            raise ValueError('lsvf_gain / lsvf_poles need controller="lsvf"')
-        if lsvf_gain is not None and lsvf_poles is not None:
-            raise ValueError("give lsvf_gain or lsvf_poles, not both")
+        design.check_controller(controller, lsvf_gain, lsvf_poles)
         design.resolve_params(preset, **overrides)  # names a bad preset or parameter
         defaults = design.PRESETS[preset]
         self.preset = preset

@@ -236,12 +236,7 @@ class ServoPendulumVectorEnv(VectorEnv):
             max_episode_steps = operator.index(max_episode_steps)
             if max_episode_steps < 1:
                 raise ValueError(f"max_episode_steps must be at least 1 or None, got {max_episode_steps}")
-        if controller not in (None, "lsvf"):
-            raise ValueError(f'controller must be None or "lsvf", got {controller!r}')
-        if controller is None and (lsvf_gain is not None or lsvf_poles is not None):
-            raise ValueError('lsvf_gain / lsvf_poles need controller="lsvf"')
-        if lsvf_gain is not None and lsvf_poles is not None:
-            raise ValueError("give lsvf_gain or lsvf_poles, not both")
+        design.check_controller(controller, lsvf_gain, lsvf_poles)
         mode = _autoreset_mode(autoreset_mode)
         indices = (render_envs,) if isinstance(render_envs, (int, np.integer)) else tuple(render_envs)
         if not all(0 <= operator.index(i) < n for i in indices):
