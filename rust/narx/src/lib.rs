@@ -20,6 +20,7 @@ mod problem;
 mod refine;
 mod regressors;
 mod simulate;
+pub mod tanh;
 
 pub use mapminmax::MapMinMax;
 pub use model::{Division, Episode, FitOptions, Fitted, NarxError, NarxModel, Normalization, Structure};
@@ -28,6 +29,7 @@ pub use problem::{NarxProblem, SampleSet};
 pub use refine::{FreeRunProblem, RefineEpisode, RefineOptions, Refined, Window};
 pub use regressors::{Lags, Source};
 pub use simulate::ClosedLoop;
+pub use tanh::Tanh;
 
 /// A sampled multichannel signal: `rows` samples of `cols` channels, row-major.
 #[derive(Debug, Clone, PartialEq)]
