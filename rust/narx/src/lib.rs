@@ -13,6 +13,7 @@
 
 #![allow(clippy::needless_range_loop)] // index loops read like the equations they implement
 
+pub mod batch;
 mod mapminmax;
 mod model;
 mod network;
@@ -22,6 +23,7 @@ mod regressors;
 mod simulate;
 pub mod tanh;
 
+pub use batch::{BatchModel, BatchOptions, Block, Rollouts, Simd, LANES};
 pub use mapminmax::MapMinMax;
 pub use model::{Division, Episode, FitOptions, Fitted, NarxError, NarxModel, Normalization, Structure};
 pub use network::Network;

@@ -1,3 +1,4 @@
+use crate::tanh;
 use nalgebra::DVector;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -101,6 +102,20 @@ impl Network {
     /// [`forward_into`](Self::forward_into) with the weights as a slice.
     #[inline]
     pub fn forward_into_slice(&self, ws: &[f64], x: &[f64], a: &mut [f64], y: &mut [f64]) {
+        self.forward_into_slice_with::<false>(ws, x, a, y)
+    }
+
+    /// [`forward_into_slice`](Self::forward_into_slice) with the hidden layer's `tanh` chosen at
+    /// compile time: `libm` (`PORTABLE = false`, what training and every default path use) or
+    /// [`crate::tanh::tanh`], whose bits the batch kernel's lanes reproduce.
+    #[inline(always)]
+    pub(crate) fn forward_into_slice_with<const PORTABLE: bool>(
+        &self,
+        ws: &[f64],
+        x: &[f64],
+        a: &mut [f64],
+        y: &mut [f64],
+    ) {
         let r = self.n_in;
         for (i, ai) in a.iter_mut().enumerate() {
             let row = &ws[i * (r + 1)..(i + 1) * (r + 1)];
@@ -108,7 +123,7 @@ impl Network {
             for (wv, xv) in row[..r].iter().zip(x) {
                 n += wv * xv;
             }
-            *ai = n.tanh();
+            *ai = if PORTABLE { tanh::tanh(n) } else { n.tanh() };
         }
         let off = self.output_offset();
         let s = self.hidden;

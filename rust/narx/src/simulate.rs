@@ -1,5 +1,6 @@
 use crate::model::{normalise, NarxModel};
 use crate::regressors::Source;
+use crate::tanh::Tanh;
 use crate::Signal;
 
 /// A linear state-feedback loop closed around the model: `u = sat(-K y_hat + w)`.
@@ -12,10 +13,18 @@ pub struct ClosedLoop {
 }
 
 impl NarxModel {
-    #[inline]
-    fn step_normalised(&self, k: usize, un: &Signal, yn: &Signal, x: &mut [f64], a: &mut [f64], out: &mut [f64]) {
+    #[inline(always)]
+    fn step_normalised<const PORTABLE: bool>(
+        &self,
+        k: usize,
+        un: &Signal,
+        yn: &Signal,
+        x: &mut [f64],
+        a: &mut [f64],
+        out: &mut [f64],
+    ) {
         self.lags.fill(k, |i| un.row(i), |i| yn.row(i), x);
-        self.network.forward_into(&self.network.weights, x, a, out);
+        self.network.forward_into_slice_with::<PORTABLE>(self.network.weights.as_slice(), x, a, out);
         if self.increment {
             for (o, last) in out.iter_mut().zip(yn.row(k - 1)) {
                 *o += last;
@@ -41,7 +50,7 @@ impl NarxModel {
         let (mut x, mut a, mut o) = self.buffers();
         let mut out = Signal::zeros(t.saturating_sub(l), self.n_outputs);
         for k in l..t {
-            self.step_normalised(k, &un, &yn, &mut x, &mut a, &mut o);
+            self.step_normalised::<false>(k, &un, &yn, &mut x, &mut a, &mut o);
             self.physical(&o, out.row_mut(k - l));
         }
         out
@@ -50,6 +59,19 @@ impl NarxModel {
     /// Free run (parallel): the model's own outputs fed back, driven by `u` (T rows), started
     /// from the first `L` rows of `y_init`. Returns the predictions of `y[L..T]`.
     pub fn simulate(&self, u: &Signal, y_init: &Signal) -> Signal {
+        self.simulate_free::<false>(u, y_init)
+    }
+
+    /// [`simulate`](Self::simulate) with the hidden layer's `tanh` chosen: with
+    /// [`Tanh::Portable`] each rollout of [`simulate_many`](Self::simulate_many) is this bit for bit.
+    pub fn simulate_with(&self, tanh: Tanh, u: &Signal, y_init: &Signal) -> Signal {
+        match tanh {
+            Tanh::Libm => self.simulate_free::<false>(u, y_init),
+            Tanh::Portable => self.simulate_free::<true>(u, y_init),
+        }
+    }
+
+    fn simulate_free<const PORTABLE: bool>(&self, u: &Signal, y_init: &Signal) -> Signal {
         let l = self.max_lag();
         let t = u.rows();
         let un = normalise(u, &self.input_map);
@@ -62,7 +84,7 @@ impl NarxModel {
         let (mut x, mut a, mut o) = self.buffers();
         let mut out = Signal::zeros(t.saturating_sub(l), self.n_outputs);
         for k in l..t {
-            self.step_normalised(k, &un, &yn, &mut x, &mut a, &mut o);
+            self.step_normalised::<PORTABLE>(k, &un, &yn, &mut x, &mut a, &mut o);
             yn.row_mut(k).copy_from_slice(&o);
             self.physical(&o, out.row_mut(k - l));
         }
@@ -84,7 +106,7 @@ impl NarxModel {
         for s in l..l + rows {
             // The window s..s+k is overwritten by predictions; restore it from the measurements after.
             for j in s..s + k {
-                self.step_normalised(j, &un, &scratch, &mut x, &mut a, &mut o);
+                self.step_normalised::<false>(j, &un, &scratch, &mut x, &mut a, &mut o);
                 scratch.row_mut(j).copy_from_slice(&o);
             }
             self.physical(scratch.row(s + k - 1), out.row_mut(s - l));
@@ -101,6 +123,35 @@ impl NarxModel {
     /// feedback see the measurements instead: that is the one-step prediction under the same
     /// voltages. Returns `(y_hat[L..T], u[L..T])`.
     pub fn simulate_closed_loop(
+        &self,
+        control: &ClosedLoop,
+        w: &Signal,
+        y_init: &Signal,
+        u_init: &Signal,
+        teacher: Option<&Signal>,
+    ) -> (Signal, Signal) {
+        self.closed_loop::<false>(control, w, y_init, u_init, teacher)
+    }
+
+    /// [`simulate_closed_loop`](Self::simulate_closed_loop) with the hidden layer's `tanh` chosen:
+    /// with [`Tanh::Portable`] (and no teacher) each rollout of
+    /// [`simulate_closed_loop_many`](Self::simulate_closed_loop_many) is this bit for bit.
+    pub fn simulate_closed_loop_with(
+        &self,
+        tanh: Tanh,
+        control: &ClosedLoop,
+        w: &Signal,
+        y_init: &Signal,
+        u_init: &Signal,
+        teacher: Option<&Signal>,
+    ) -> (Signal, Signal) {
+        match tanh {
+            Tanh::Libm => self.closed_loop::<false>(control, w, y_init, u_init, teacher),
+            Tanh::Portable => self.closed_loop::<true>(control, w, y_init, u_init, teacher),
+        }
+    }
+
+    fn closed_loop<const PORTABLE: bool>(
         &self,
         control: &ClosedLoop,
         w: &Signal,
@@ -126,7 +177,7 @@ impl NarxModel {
         let mut u_out = Signal::zeros(t.saturating_sub(l), nu);
         let mut y_phys = vec![0.0; ny];
         for k in l..t {
-            self.step_normalised(k, &un, &yn, &mut x, &mut a, &mut o);
+            self.step_normalised::<PORTABLE>(k, &un, &yn, &mut x, &mut a, &mut o);
             self.physical(&o, y_out.row_mut(k - l));
             match teacher {
                 Some(measured) => {
