@@ -248,8 +248,12 @@ impl<'m> BatchModel<'m> {
                     n[l] += wv * xm[l];
                 }
             }
-            for l in 0..W {
-                a[l] = if PORTABLE { tanh::tanh(n[l]) } else { n[l].tanh() };
+            if PORTABLE {
+                *a = tanh::tanh_lanes(&n);
+            } else {
+                for l in 0..W {
+                    a[l] = n[l].tanh();
+                }
             }
         }
         let (off, width) = (net.output_offset(), net.row_width());
@@ -470,25 +474,39 @@ impl Open<'_> {
         let (batch, steps) = (y_out.batch, y_out.steps);
         let t = steps + l;
         let mut block = kernel.block::<W>();
+        let mut y_phys = vec![[0.0; W]; ny];
         for b0 in (0..batch).step_by(W) {
             let lanes = W.min(batch - b0);
             // Spare lanes of the last block compute on zeros and are never read.
             block.x.iter_mut().for_each(|v| *v = [0.0; W]);
-            block.u.iter_mut().for_each(|v| *v = [0.0; W]);
             for lane in 0..lanes {
                 let b = b0 + lane;
                 kernel.start(&mut block, lane, &self.u[b * t * nu..], &self.y_init[b * self.init_rows * ny..]);
             }
             for k in l..t {
                 kernel.predict::<W, PORTABLE>(&mut block);
-                for lane in 0..lanes {
-                    let b = b0 + lane;
-                    let out = &mut y_out.data[(b * steps + k - l) * ny..][..ny];
-                    for (c, o) in out.iter_mut().enumerate() {
-                        *o = kernel.physical_output(c, block.y[c][lane]);
+                // Whole lane arrays in and out of locals, so the lane loops are vector operations
+                // (and plain loops, not `map`, which may stay a call compiled for the baseline).
+                for (c, yp) in y_phys.iter_mut().enumerate() {
+                    let ((g, o), yn) = (kernel.output_map[c], block.y[c]);
+                    for l in 0..W {
+                        yp[l] = (yn[l] - o) / g;
                     }
-                    for (c, v) in self.u[(b * t + k) * nu..][..nu].iter().enumerate() {
-                        block.u[c][lane] = kernel.normalise_input(c, *v);
+                }
+                for (c, un) in block.u.iter_mut().enumerate() {
+                    let mut v = [0.0; W];
+                    for (lane, v) in v[..lanes].iter_mut().enumerate() {
+                        *v = self.u[((b0 + lane) * t + k) * nu + c];
+                    }
+                    let (g, o) = kernel.input_map[c];
+                    for l in 0..W {
+                        un[l] = g * v[l] + o;
+                    }
+                }
+                for lane in 0..lanes {
+                    let row = &mut y_out.data[((b0 + lane) * steps + k - l) * ny..][..ny];
+                    for (o, yp) in row.iter_mut().zip(&y_phys) {
+                        *o = yp[lane];
                     }
                 }
                 kernel.advance(&mut block);
@@ -545,43 +563,43 @@ impl Closed<'_> {
             }
             for k in l..t {
                 kernel.predict::<W, PORTABLE>(&mut block);
+                // Whole lane arrays in and out of locals, so the lane loops are vector operations
+                // (and plain loops, not `map`, which may stay a call compiled for the baseline).
                 for (c, yp) in y_phys.iter_mut().enumerate() {
-                    for lane in 0..W {
-                        yp[lane] = kernel.physical_output(c, block.y[c][lane]);
+                    let ((g, o), yn) = (kernel.output_map[c], block.y[c]);
+                    for l in 0..W {
+                        yp[l] = (yn[l] - o) / g;
                     }
-                }
-                for lane in 0..lanes {
-                    let b = b0 + lane;
-                    for (i, v) in self.w[(b * t + k) * nu..][..nu].iter().enumerate() {
-                        u_phys[i][lane] = *v;
-                    }
-                }
-                for v in u_phys.iter_mut() {
-                    v[lanes..].fill(0.0);
                 }
                 // u = sat(w - K y) in the scalar loop's order, the clamp as f64::clamp does it.
-                for (i, v) in u_phys.iter_mut().enumerate() {
+                for (i, up) in u_phys.iter_mut().enumerate() {
+                    let mut v = [0.0; W];
+                    for (lane, v) in v[..lanes].iter_mut().enumerate() {
+                        *v = self.w[((b0 + lane) * t + k) * nu + i];
+                    }
                     for (c, yp) in y_phys.iter().enumerate() {
-                        let g = self.gain[i * ny + c];
+                        let (g, yp) = (self.gain[i * ny + c], *yp);
                         for lane in 0..W {
                             v[lane] -= g * yp[lane];
                         }
                     }
-                    for lane in 0..W {
-                        let s = if v[lane] < lo { lo } else { v[lane] };
-                        v[lane] = if s > hi { hi } else { s };
-                        block.u[i][lane] = kernel.normalise_input(i, v[lane]);
+                    let (g, o) = kernel.input_map[i];
+                    for l in 0..W {
+                        let s = if v[l] < lo { lo } else { v[l] };
+                        v[l] = if s > hi { hi } else { s };
+                        block.u[i][l] = g * v[l] + o;
                     }
+                    *up = v;
                 }
                 for lane in 0..lanes {
                     let b = b0 + lane;
                     let row = &mut y_out.data[(b * steps + k - l) * ny..][..ny];
-                    for (c, o) in row.iter_mut().enumerate() {
-                        *o = y_phys[c][lane];
+                    for (o, yp) in row.iter_mut().zip(&y_phys) {
+                        *o = yp[lane];
                     }
                     let row = &mut u_out.data[(b * steps + k - l) * nu..][..nu];
-                    for (i, o) in row.iter_mut().enumerate() {
-                        *o = u_phys[i][lane];
+                    for (o, up) in row.iter_mut().zip(&u_phys) {
+                        *o = up[lane];
                     }
                 }
                 kernel.advance(&mut block);

@@ -24,7 +24,8 @@
 //!   from 19.06 on.
 //! - `|x| < 2^-27` returns `x` (`tanh x = x - x^3/3` rounds to `x`, and `-0.0` keeps its sign).
 //!
-//! Both branches are evaluated and one is selected, so a loop over lanes has no branch.
+//! [`tanh`] evaluates both branches and selects one, so a loop over lanes has no branch;
+//! [`tanh_lanes`] evaluates one branch only when every lane of a block is in it.
 
 /// Which `tanh` a hidden layer uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -108,8 +109,9 @@ fn poly12(r: f64, c: &[f64; 12]) -> f64 {
     let r2 = r * r;
     let r4 = r2 * r2;
     let r8 = r4 * r4;
-    let a: [f64; 6] = std::array::from_fn(|j| c[2 * j] + c[2 * j + 1] * r);
-    let (b0, b1, b2) = (a[0] + a[1] * r2, a[2] + a[3] * r2, a[4] + a[5] * r2);
+    let (a0, a1, a2) = (c[0] + c[1] * r, c[2] + c[3] * r, c[4] + c[5] * r);
+    let (a3, a4, a5) = (c[6] + c[7] * r, c[8] + c[9] * r, c[10] + c[11] * r);
+    let (b0, b1, b2) = (a0 + a1 * r2, a2 + a3 * r2, a4 + a5 * r2);
     (b0 + b1 * r4) + b2 * r8
 }
 
@@ -117,13 +119,58 @@ fn poly12(r: f64, c: &[f64; 12]) -> f64 {
 /// Exact at 0 (keeping the sign of zero) and at infinity (`+-1`); NaN gives NaN.
 #[inline(always)]
 pub fn tanh(x: f64) -> f64 {
-    let a = x.abs();
+    // Both branches, then a select: a loop over lanes stays branch-free.
+    let (s, l) = (small(x), large(x));
+    if x.abs() < SMALL {
+        s
+    } else {
+        l
+    }
+}
 
-    // Small: odd polynomial.
+/// [`tanh`] of every lane, bit for bit, evaluating only the branch every lane is in when they
+/// agree (a trained neuron's pre-activation usually stays on one side of `SMALL` across a
+/// block: this halves the cost of the hidden layer).
+#[inline(always)]
+pub fn tanh_lanes<const W: usize>(x: &[f64; W]) -> [f64; W] {
+    // Folds without a short cut, so that the test is one vector comparison per vector.
+    let all_small = x.iter().fold(true, |all, v| all & (v.abs() < SMALL));
+    let none_small = x.iter().fold(true, |none, v| none & (v.abs() >= SMALL || v.is_nan()));
+    // Plain loops, not `map`: that may stay a call, compiled without the caller's vector width.
+    let mut out = [0.0; W];
+    if all_small {
+        for l in 0..W {
+            out[l] = small(x[l]);
+        }
+    } else if none_small {
+        for l in 0..W {
+            out[l] = large(x[l]);
+        }
+    } else {
+        for l in 0..W {
+            out[l] = tanh(x[l]);
+        }
+    }
+    out
+}
+
+/// The branch for `|x| < SMALL`: odd polynomial, `x` itself below `TINY`.
+#[inline(always)]
+fn small(x: f64) -> f64 {
     let z = x * x;
-    let small = x + x * (z * poly11(z, &P));
+    let p = x + x * (z * poly11(z, &P));
+    if x.abs() < TINY {
+        x
+    } else {
+        p
+    }
+}
 
-    // Large: 1 - 2 / (e^y + 1), y = 2a (exact). NaN passes the clamp (the comparison is false).
+/// The branch for `|x| >= SMALL` (and NaN): `1 - 2 / (e^(2|x|) + 1)` with the sign of `x`.
+#[inline(always)]
+fn large(x: f64) -> f64 {
+    let a = x.abs();
+    // y = 2a (exact). NaN passes the clamp (the comparison is false).
     let y = 2.0 * if a > CLAMP { CLAMP } else { a };
     let shifted = y * LOG2_E + MAGIC;
     let k = shifted - MAGIC; // round(y / ln 2), 0..=58
@@ -145,14 +192,7 @@ pub fn tanh(x: f64) -> f64 {
     let q = 2.0 / s;
     let one_minus_q = 1.0 - q;
     let one_minus_q_err = (1.0 - one_minus_q) - q; // exact (Fast2Sum, |1| >= |q|)
-    let large = one_minus_q + (one_minus_q_err + 0.5 * q * q * s_err);
-
-    let t = if a < SMALL { small } else { large.copysign(x) };
-    if a < TINY {
-        x
-    } else {
-        t
-    }
+    (one_minus_q + (one_minus_q_err + 0.5 * q * q * s_err)).copysign(x)
 }
 
 #[cfg(test)]
@@ -218,6 +258,23 @@ mod tests {
         }
         eprintln!("{n} reference points: {exact} exact, at most {worst} ulp");
         assert!(n == 1000 && worst <= 1, "{worst}");
+    }
+
+    #[test]
+    fn lanes_are_tanh_bit_for_bit() {
+        let blocks: [[f64; 4]; 5] = [
+            [0.1, -0.2, 0.5, -1e-10],                // all small
+            [0.6, -3.0, 25.0, f64::NAN],             // none small
+            [0.3, -0.9, f64::NEG_INFINITY, -0.0],    // mixed
+            [SMALL, -SMALL, SMALL.next_down(), 0.0], // at the switch
+            [TINY, -TINY, TINY.next_down(), 1e-300], // tiny
+        ];
+        for x in blocks {
+            let t = tanh_lanes(&x);
+            for (a, b) in t.iter().zip(x.map(tanh)) {
+                assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "{x:?}");
+            }
+        }
     }
 
     #[test]
