@@ -101,6 +101,30 @@ def _signal(name: str, a, cols: int | None = None) -> np.ndarray:
     return np.ascontiguousarray(arr)
 
 
+def _batch(name: str, a, cols: int, *, rollouts: int | None = None, min_rows: int = 0) -> np.ndarray:
+    """``a`` as a C-contiguous float64 (B, T, cols) array, checked; (B, T) is taken as (B, T, 1)
+    when ``cols`` is 1."""
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim == 2 and cols == 1:
+        arr = arr[:, :, None]
+    if arr.ndim != 3:
+        shapes = "(B, T, n)" + (" or (B, T)" if cols == 1 else "")
+        raise ValueError(f"{name} must have shape {shapes} (rollouts, samples, channels), got {arr.shape}")
+    if arr.shape[2] != cols:
+        raise ValueError(f"{name} must have {cols} channel(s) (last axis), got shape {arr.shape}")
+    if rollouts is not None and arr.shape[0] != rollouts:
+        raise ValueError(
+            f"{name} has {arr.shape[0]} rollouts (first axis) but the inputs have {rollouts}, got shape {arr.shape}"
+        )
+    if arr.shape[1] < min_rows:
+        raise ValueError(f"{name} needs at least {min_rows} rows per rollout (the largest lag), got shape {arr.shape}")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        b, t, _ = np.argwhere(bad)[0]
+        raise ValueError(f"{name} contains NaN or infinite values (first at rollout {b}, sample {t})")
+    return np.ascontiguousarray(arr)
+
+
 def _split_episodes(u: np.ndarray, y: np.ndarray, episode) -> list[tuple[np.ndarray, np.ndarray]]:
     if episode is None:
         return [(u, y)]
@@ -507,6 +531,45 @@ class NarxModel:
         k = np.atleast_2d(np.asarray(gain, dtype=np.float64))
         t = None if teacher is None else _signal("teacher", teacher, self.n_outputs)
         return self._net.simulate_closed_loop(w, y_init, u_init, np.ascontiguousarray(k), float(max_voltage), t)
+
+    def simulate_many(self, u, y_init, *, tanh: str = "portable") -> np.ndarray:
+        """Free runs of B rollouts at once, in Rust (the GIL released), each :meth:`simulate` of its own inputs.
+
+        ``u`` (B, T, n_u) (or (B, T) with one input); ``y_init`` (B, >= L, n_y): the first L rows
+        of each start its rollout. Returns ``y_hat[:, L:]``, shape (B, T - L, n_y) (T - L = 0
+        when T <= L). The rollouts are stepped together, many per vector instruction, with a
+        ``tanh`` in plain arithmetic (``tanh="portable"``): each agrees with :meth:`simulate` to
+        about 1e-12 (relative); ``tanh="libm"`` repeats :meth:`simulate` bit for bit, about
+        2.5 times slower.
+        """
+        u = _batch("u", u, self.n_inputs)
+        y_init = _batch("y_init", y_init, self.n_outputs, rollouts=len(u), min_rows=self.max_lag)
+        return self._net.simulate_many(u, y_init, tanh)
+
+    def simulate_closed_loop_many(
+        self, w, y_init, u_init, gain, *, max_voltage: float = np.inf, tanh: str = "portable"
+    ):
+        """Closed-loop free runs of B rollouts at once: :meth:`simulate_closed_loop` (no teacher) of each.
+
+        ``w`` (B, T, n_u) (or (B, T) with one input): each rollout's excitation; ``y_init``
+        (B, >= L, n_y) and ``u_init`` (B, >= L, n_u): the rows each starts from; ``gain`` K
+        (n_y,) or (n_u, n_y), shared; ``max_voltage`` [V] the saturation, ``u = sat(-K y_hat + w)``.
+        Returns ``(y_hat[:, L:], u[:, L:])``, shapes (B, T - L, n_y) and (B, T - L, n_u).
+        ``tanh`` as in :meth:`simulate_many`.
+        """
+        w = _batch("w", w, self.n_inputs)
+        y_init = _batch("y_init", y_init, self.n_outputs, rollouts=len(w), min_rows=self.max_lag)
+        u_init = _batch("u_init", u_init, self.n_inputs, rollouts=len(w), min_rows=self.max_lag)
+        k = np.atleast_2d(np.asarray(gain, dtype=np.float64))
+        if k.shape != (self.n_inputs, self.n_outputs):
+            raise ValueError(
+                f"gain must have shape ({self.n_outputs},) or ({self.n_inputs}, {self.n_outputs}), got {np.shape(gain)}"
+            )
+        if not np.all(np.isfinite(k)):
+            raise ValueError("gain contains NaN or infinite values")
+        if np.isnan(max_voltage) or max_voltage < 0:
+            raise ValueError(f"max_voltage must be >= 0 (may be inf), got {max_voltage}")
+        return self._net.simulate_closed_loop_many(w, y_init, u_init, np.ascontiguousarray(k), float(max_voltage), tanh)
 
     # Properties -------------------------------------------------------------------------------
 

@@ -129,6 +129,7 @@ def least_squares(
 ) -> dict[str, Any]: ...
 
 _Array2 = npt.NDArray[np.float64]
+_Array3 = npt.NDArray[np.float64]
 
 @final
 class NarxNet:
@@ -203,6 +204,10 @@ class NarxNet:
     def simulate_closed_loop(
         self, w: _Array2, y_init: _Array2, u_init: _Array2, gain: _Array2, max_input: float, teacher: _Array2 | None = None
     ) -> tuple[_Array2, _Array2]: ...
+    def simulate_many(self, u: _Array3, y_init: _Array3, tanh: str = "portable") -> _Array3: ...
+    def simulate_closed_loop_many(
+        self, w: _Array3, y_init: _Array3, u_init: _Array3, gain: _Array2, max_input: float, tanh: str = "portable"
+    ) -> tuple[_Array3, _Array3]: ...
     @property
     def n_params(self) -> int: ...
     @property

@@ -1,15 +1,18 @@
 use crate::lm::{history_dict, parse_solver};
 use numpy::{
-    ndarray::Array2, IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods,
+    ndarray::{Array2, Array3},
+    IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+    PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use servo_lm::{EpochRecord, Options};
 use servo_narx::{
-    ClosedLoop, Division, Episode, FitOptions, Lags, MapMinMax, NarxModel, Network, Normalization, RefineEpisode,
-    RefineOptions, Signal, Structure,
+    BatchOptions, ClosedLoop, Division, Episode, FitOptions, Lags, MapMinMax, NarxModel, Network, Normalization,
+    RefineEpisode, RefineOptions, Rollouts, Signal, Structure, Tanh,
 };
+use std::borrow::Cow;
 
 fn signal(a: &PyReadonlyArray2<'_, f64>) -> Signal {
     let cols = a.shape()[1].max(1);
@@ -29,6 +32,40 @@ fn check_cols(what: &str, a: &PyReadonlyArray2<'_, f64>, cols: usize) -> PyResul
         return Err(PyValueError::new_err(format!("{what} contains NaN or infinite values")));
     }
     Ok(())
+}
+
+/// A `(B, T, n)` array's values in C order: borrowed when contiguous, else copied.
+fn values<'a>(a: &'a PyReadonlyArray3<'_, f64>) -> Cow<'a, [f64]> {
+    match a.as_slice() {
+        Ok(s) => Cow::Borrowed(s),
+        Err(_) => Cow::Owned(a.as_array().iter().copied().collect()),
+    }
+}
+
+fn rollouts_to_py<'py>(py: Python<'py>, r: Rollouts) -> Bound<'py, PyArray3<f64>> {
+    Array3::from_shape_vec((r.batch, r.steps, r.cols), r.data).expect("batch x steps x cols").into_pyarray(py)
+}
+
+/// `a` is `(batch, >= min_rows, cols)` and finite.
+fn check_batch(what: &str, a: &PyReadonlyArray3<'_, f64>, batch: usize, cols: usize, min_rows: usize) -> PyResult<()> {
+    let shape = a.shape();
+    if shape[0] != batch || shape[2] != cols || shape[1] < min_rows {
+        return Err(PyValueError::new_err(format!(
+            "{what} must have shape ({batch}, T, {cols}) with T >= {min_rows}, got {shape:?}"
+        )));
+    }
+    if a.as_array().iter().any(|v| !v.is_finite()) {
+        return Err(PyValueError::new_err(format!("{what} contains NaN or infinite values")));
+    }
+    Ok(())
+}
+
+fn parse_tanh(tanh: &str) -> PyResult<Tanh> {
+    match tanh {
+        "portable" => Ok(Tanh::Portable),
+        "libm" => Ok(Tanh::Libm),
+        other => Err(PyValueError::new_err(format!("tanh must be \"portable\" or \"libm\", got {other:?}"))),
+    }
 }
 
 /// A trained NARX network (the Rust `servo_narx::NarxModel`). Immutable; pickles by state.
@@ -324,6 +361,64 @@ impl NarxNet {
         };
         let (y, u) = py.detach(|| m.simulate_closed_loop(&control, &w, &yi, &ui, teacher.as_ref()));
         Ok((to_py(py, y), to_py(py, u)))
+    }
+
+    /// Free runs of B rollouts at once (`servo_narx::NarxModel::simulate_many`): `u` (B, T, n_u),
+    /// `y_init` (B, >= L, n_y); returns `y_hat[:, L:]`, (B, T - L, n_y). `tanh`: "portable" (bit
+    /// for bit `simulate` with the portable tanh) or "libm" (bit for bit `simulate`).
+    #[pyo3(signature = (u, y_init, tanh="portable"))]
+    fn simulate_many<'py>(
+        &self,
+        py: Python<'py>,
+        u: PyReadonlyArray3<'py, f64>,
+        y_init: PyReadonlyArray3<'py, f64>,
+        tanh: &str,
+    ) -> PyResult<Bound<'py, PyArray3<f64>>> {
+        let m = &self.model;
+        let batch = u.shape()[0];
+        check_batch("u", &u, batch, m.n_inputs, 0)?;
+        check_batch("y_init", &y_init, batch, m.n_outputs, m.max_lag())?;
+        let options = BatchOptions { tanh: parse_tanh(tanh)?, ..BatchOptions::default() };
+        let (u, y_init) = (values(&u), values(&y_init));
+        let out = py.detach(|| m.simulate_many_with(&options, &u, &y_init, batch));
+        Ok(rollouts_to_py(py, out.map_err(|e| PyValueError::new_err(e.0))?))
+    }
+
+    /// Closed-loop free runs of B rollouts at once (`servo_narx::NarxModel::
+    /// simulate_closed_loop_many`), `u = sat(-K y_hat + w)`: `w` (B, T, n_u), `y_init`
+    /// (B, >= L, n_y), `u_init` (B, >= L, n_u), `gain` (n_u, n_y); returns `(y_hat[:, L:],
+    /// u[:, L:])`. `tanh` as in `simulate_many`.
+    #[pyo3(signature = (w, y_init, u_init, gain, max_input, tanh="portable"))]
+    #[allow(clippy::too_many_arguments)]
+    fn simulate_closed_loop_many<'py>(
+        &self,
+        py: Python<'py>,
+        w: PyReadonlyArray3<'py, f64>,
+        y_init: PyReadonlyArray3<'py, f64>,
+        u_init: PyReadonlyArray3<'py, f64>,
+        gain: PyReadonlyArray2<'py, f64>,
+        max_input: f64,
+        tanh: &str,
+    ) -> PyResult<(Bound<'py, PyArray3<f64>>, Bound<'py, PyArray3<f64>>)> {
+        let m = &self.model;
+        let batch = w.shape()[0];
+        check_batch("w", &w, batch, m.n_inputs, 0)?;
+        check_batch("y_init", &y_init, batch, m.n_outputs, m.max_lag())?;
+        check_batch("u_init", &u_init, batch, m.n_inputs, m.max_lag())?;
+        if gain.shape() != [m.n_inputs, m.n_outputs] {
+            return Err(PyValueError::new_err(format!(
+                "gain must have shape ({}, {}), got {:?}",
+                m.n_inputs,
+                m.n_outputs,
+                gain.shape()
+            )));
+        }
+        let control = ClosedLoop { gain: gain.as_array().iter().copied().collect(), max_input };
+        let options = BatchOptions { tanh: parse_tanh(tanh)?, ..BatchOptions::default() };
+        let (w, y_init, u_init) = (values(&w), values(&y_init), values(&u_init));
+        let out = py.detach(|| m.simulate_closed_loop_many_with(&options, &control, &w, &y_init, &u_init, batch));
+        let (y, u) = out.map_err(|e| PyValueError::new_err(e.0))?;
+        Ok((rollouts_to_py(py, y), rollouts_to_py(py, u)))
     }
 
     #[getter]
