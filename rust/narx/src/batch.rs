@@ -150,10 +150,10 @@ pub struct Block<const W: usize> {
 }
 
 impl<'m> BatchModel<'m> {
-    /// The model must be valid ([`NarxModel::validate`]); a loaded or trained one is.
+    /// Panics unless the model is valid ([`NarxModel::validate`]); a loaded or trained one is.
     pub fn new(model: &'m NarxModel) -> Self {
         let sources = model.lags.sources(model.n_inputs);
-        let index = |s: Source| sources.iter().position(|v| *v == s).expect("a shorter delay of a tapped line");
+        let index = |s: Source| sources.iter().position(|v| *v == s).expect("a valid model (NarxModel::validate)");
         let next = sources
             .iter()
             .map(|s| match *s {

@@ -7,7 +7,8 @@
 //!
 //! Prediction: one-step (series-parallel), free run (parallel, the model's own outputs fed back),
 //! k-step-ahead (restarted from measured data at every start), and closed-loop free run with a
-//! linear state-feedback controller acting on the model's own predictions.
+//! linear state-feedback controller acting on the model's own predictions; and many free runs at
+//! once ([`batch`]: rollouts in vector lanes, with the portable [`tanh`](mod@tanh)).
 //!
 //! Signals are `T x n` row-major slices (`Signal`), one row per sample.
 
