@@ -182,8 +182,9 @@ fn large(x: f64) -> f64 {
     // e^r = p_hi + p_lo, the rounding of 1 + r recovered exactly (Fast2Sum, |1| >= |r|).
     let p_hi = 1.0 + r;
     let p_lo = (r - (p_hi - 1.0)) + r * r * poly12(r, &E);
-    let (e_hi, e_lo) = (p_hi * scale, p_lo * scale); // e^y, exact scalings
-                                                     // e^y + 1 = s + s_err (Fast2Sum twice: e_hi >= 1 here, then |s_hi| >= |s_lo|).
+    // e^y = e_hi + e_lo (exact scalings).
+    let (e_hi, e_lo) = (p_hi * scale, p_lo * scale);
+    // e^y + 1 = s + s_err (Fast2Sum twice: e_hi >= 1 here, then |s_hi| >= |s_lo|).
     let s_hi = e_hi + 1.0;
     let s_lo = (1.0 - (s_hi - e_hi)) + e_lo;
     let s = s_hi + s_lo;
