@@ -67,17 +67,29 @@ fn closed_loop_scalar_loop(bencher: divan::Bencher) {
     });
 }
 
-#[divan::bench(args = ["portable", "libm"])]
+/// `out = tanh(xs)` with the portable tanh, the loop compiled for AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn portable_avx512(xs: &[f64], out: &mut [f64]) {
+    out.iter_mut().zip(xs).for_each(|(o, x)| *o = servo_narx::tanh::tanh(*x));
+}
+
+#[divan::bench(args = ["portable baseline", "portable avx512", "libm"])]
 fn tanh_1024(bencher: divan::Bencher, which: &str) {
     let xs: Vec<f64> = (0..1024).map(|i| (i as f64 / 512.0 - 1.0) * 3.0).collect();
     let mut out = vec![0.0; 1024];
-    let portable = which == "portable";
+    #[cfg(target_arch = "x86_64")]
+    let avx512 = which == "portable avx512" && std::is_x86_feature_detected!("avx512f");
+    #[cfg(not(target_arch = "x86_64"))]
+    let avx512 = false;
     bencher.counter(divan::counter::ItemsCount::new(1024usize)).bench_local(|| {
         let xs = divan::black_box(&xs);
-        if portable {
-            out.iter_mut().zip(xs).for_each(|(o, x)| *o = servo_narx::tanh::tanh(*x));
-        } else {
-            out.iter_mut().zip(xs).for_each(|(o, x)| *o = x.tanh());
+        match which {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: AVX-512F was detected.
+            _ if avx512 => unsafe { portable_avx512(xs, &mut out) },
+            "libm" => out.iter_mut().zip(xs).for_each(|(o, x)| *o = x.tanh()),
+            _ => out.iter_mut().zip(xs).for_each(|(o, x)| *o = servo_narx::tanh::tanh(*x)),
         }
         divan::black_box(&out);
     });
