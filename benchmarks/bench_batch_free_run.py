@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -162,7 +163,8 @@ def main(argv=None) -> int:
     w, y_init, u_init, gain, vmax = workload(model, args.batch, args.steps)
     n = args.batch * (args.steps - model.max_lag)
     info = {**machine_base(), "numpy": np.__version__, "torch": torch.__version__, "model": repr(model),
-            "batch": args.batch, "steps": args.steps, "rollout_steps_per_run": n}
+            "batch": args.batch, "steps": args.steps, "rollout_steps_per_run": n,
+            "load_average_before": os.getloadavg()}
     print(json.dumps(info))
 
     results: dict[str, dict] = {}
@@ -214,13 +216,16 @@ def main(argv=None) -> int:
             results[f"torch {name}, {threads} thread{'s' if threads > 1 else ''}"] = {
                 **rate(times, n), "threads": threads, "dtype": name, "max_abs_diff_y": float(np.abs(y_t - y_ref).max())}
 
-    base = results["torch float64, 2 threads"]["steps_per_s"]
+    base = results["Rust batch, portable tanh"]["median_s"]
     rows = []
     for label, r in results.items():
         rows.append([label, f"{r['median_s'] * 1e3:.1f}", f"{r['steps_per_s'] / 1e6:.2f}", f"{r['ns_per_step']:.1f}",
-                     f"{r['steps_per_s'] / base:.2f}", f"{r['max_abs_diff_y']:.1e}"])
-    headers = ["implementation", "ms per run", "M rollout-steps/s", "ns per rollout-step", "x torch f64 2 thr",
+                     f"{r['median_s'] / base:.2f}", f"{r['max_abs_diff_y']:.1e}"])
+    headers = ["implementation", "ms per run", "M rollout-steps/s", "ns per rollout-step", "time / Rust batch",
                "max abs diff from Rust batch"]
+    info["load_average_after"] = os.getloadavg()
+    print(f"\nload average before {info['load_average_before']}, after {info['load_average_after']}"
+          " (a busy core stalls torch's 2-thread parallel regions: compare its 1-thread rows)")
     print()
     print(table(headers, rows))
     print()

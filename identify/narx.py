@@ -540,7 +540,7 @@ class NarxModel:
         when T <= L). The rollouts are stepped together, many per vector instruction, with a
         ``tanh`` in plain arithmetic (``tanh="portable"``): each agrees with :meth:`simulate` to
         about 1e-12 (relative); ``tanh="libm"`` repeats :meth:`simulate` bit for bit, about
-        2.5 times slower.
+        3.5 times slower (``docs/surrogates.md``, "Many free runs at once").
         """
         u = _batch("u", u, self.n_inputs)
         y_init = _batch("y_init", y_init, self.n_outputs, rollouts=len(u), min_rows=self.max_lag)

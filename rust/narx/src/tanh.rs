@@ -5,9 +5,11 @@
 //! [`tanh`] uses only `+ - * /`, comparisons, selects, sign copies and integer operations on the
 //! bits (no fused multiply-add, no table, no call), each exact or correctly rounded, so a vector
 //! lane computes exactly the bits a scalar register does: the batch kernel auto-vectorises it,
-//! and a scalar run with it is the batch's rollout bit for bit. Accuracy: within 1 ulp of
-//! `f64::tanh` over the values tested (`tests::agrees_with_libm`; the bound by construction is
-//! about 1 ulp from the true value, `libm`'s own error comes on top).
+//! and a scalar run with it is the batch's rollout bit for bit. Accuracy, measured: at most
+//! 0.79 ulp from the true value over 400,000 random points in [0, 25] (glibc's `tanh`: 2.09),
+//! within 1 ulp of the correctly rounded value on 1,000 reference points
+//! (`tests::within_one_ulp_of_the_correctly_rounded_value`), within 2 ulp of `f64::tanh` over
+//! 7 million (`tests::agrees_with_libm`).
 //!
 //! [`Tanh`] picks `libm` or this one where both are offered; `libm` stays the default of every
 //! scalar path, so training and the published figures do not move.
@@ -245,8 +247,8 @@ mod tests {
     #[test]
     fn within_one_ulp_of_the_correctly_rounded_value() {
         // 1,000 points (most on [-3, 3], where the hidden layer works) with tanh rounded from
-        // 50 digits (mpmath). Measured: every result within 1 ulp, most exact; the largest
-        // error in real terms found over 47,000 random points was 0.78 ulp.
+        // 50 digits (mpmath). Measured: every result within 1 ulp, 968 exact; the largest error
+        // in real terms over 400,000 random points on [0, 25] was 0.79 ulp (glibc's: 2.09).
         let data = include_str!("../tests/data/tanh_reference.txt");
         let (mut n, mut exact, mut worst) = (0, 0, 0);
         for line in data.lines().filter(|l| !l.starts_with('#')) {
