@@ -7,12 +7,14 @@
 //!
 //! Prediction: one-step (series-parallel), free run (parallel, the model's own outputs fed back),
 //! k-step-ahead (restarted from measured data at every start), and closed-loop free run with a
-//! linear state-feedback controller acting on the model's own predictions.
+//! linear state-feedback controller acting on the model's own predictions; and many free runs at
+//! once ([`batch`]: rollouts in vector lanes, with the portable [`tanh`](mod@tanh)).
 //!
 //! Signals are `T x n` row-major slices (`Signal`), one row per sample.
 
 #![allow(clippy::needless_range_loop)] // index loops read like the equations they implement
 
+pub mod batch;
 mod mapminmax;
 mod model;
 mod network;
@@ -20,7 +22,9 @@ mod problem;
 mod refine;
 mod regressors;
 mod simulate;
+pub mod tanh;
 
+pub use batch::{BatchModel, BatchOptions, Block, Rollouts, Simd, LANES};
 pub use mapminmax::MapMinMax;
 pub use model::{Division, Episode, FitOptions, Fitted, NarxError, NarxModel, Normalization, Structure};
 pub use network::Network;
@@ -28,6 +32,7 @@ pub use problem::{NarxProblem, SampleSet};
 pub use refine::{FreeRunProblem, RefineEpisode, RefineOptions, Refined, Window};
 pub use regressors::{Lags, Source};
 pub use simulate::ClosedLoop;
+pub use tanh::Tanh;
 
 /// A sampled multichannel signal: `rows` samples of `cols` channels, row-major.
 #[derive(Debug, Clone, PartialEq)]
