@@ -127,6 +127,7 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
     | `lsvf_poles`    | MODEL.md's           | poles [1/s] for the default gain                      |
     | `reward`        | `"alive"`            | `"alive"` or `"quadratic"`                            |
     | `domain_margin` | 0.1                  | fraction of each training span allowed beyond it; `float("inf")` checks only for non-finite predictions |
+    | `portable_trig` | `False`              | the hidden layer's `tanh` from the vector env's SIMD lanes instead of `libm`: then sub-env `i` of `make_vec` repeats this env bit for bit (otherwise to ~1e-16); `libm`'s makes an episode `NarxModel.simulate` bit for bit |
     | `render_mode`   | `None`               | `"rgb_array"` or `"human"`, as `ServoPendulum-v0`     |
 
     Physical parameters (`Bm=...`) are a `TypeError`: the dynamics are the model's. A model that
@@ -154,6 +155,7 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
         lsvf_poles: Sequence[complex] | None = None,
         reward: str = "alive",
         domain_margin: float = 0.1,
+        portable_trig: bool = False,
         **unexpected: Any,
     ) -> None:
         self.model, preset, overrides, dt = resolve(model, preset, dt, unexpected)
@@ -164,7 +166,7 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
         self.domain_margin = float(domain_margin)
         self._core = _native.SurrogateCore(
             self.model._net, float(dt), self.max_voltage, self.x_limit, self.theta_limit, gain, reward,
-            self.domain_margin,
+            self.domain_margin, bool(portable_trig),
         )
         low, high = self.domain["state_low"], self.domain["state_high"]
         outside = [i for i in range(4) if not (low[i] <= -START_HALF_WIDTH and START_HALF_WIDTH <= high[i])]

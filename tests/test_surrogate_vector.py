@@ -19,7 +19,9 @@ def make_vec(model, n, **kwargs):
 
 
 def singles(model, n, autoreset_mode=AutoresetMode.NEXT_STEP, **kwargs):
-    """SyncVectorEnv of n single surrogate envs (TimeLimit included): the reference."""
+    """SyncVectorEnv of n single surrogate envs (TimeLimit included): the reference. With the
+    portable tanh, the vector env's SIMD lanes' arithmetic, which makes each its sub-env's twin."""
+    kwargs.setdefault("portable_trig", True)
     return SyncVectorEnv([lambda: gym.make("ServoPendulumSurrogate-v0", model=model, **kwargs) for _ in range(n)],
                          autoreset_mode=autoreset_mode)
 
@@ -60,11 +62,25 @@ def test_trajectories_equal_n_single_surrogate_envs_domain_exits_included(surrog
 
 
 def test_closed_loop_runs_equal_single_envs_and_are_truncated_at_the_limit(surrogate_model):
-    ours = make_vec(surrogate_model, 4, controller="lsvf", max_episode_steps=60)
+    ours = make_vec(surrogate_model, 19, controller="lsvf", max_episode_steps=60)  # 16 lanes and 3
     ref = SyncVectorEnv([lambda: gym.make("ServoPendulumSurrogate-v0", model=surrogate_model, controller="lsvf",
-                                          max_episode_steps=60) for _ in range(4)])
+                                          max_episode_steps=60, portable_trig=True) for _ in range(19)])
     ends, exits = side_by_side(ours, ref, 200, seed=9, high=3.0)
     assert ends >= 8  # 4 sub-envs x 200 steps / 60-step limit, whatever else ended them
+
+
+def test_a_default_single_env_agrees_with_its_sub_env_to_rounding(surrogate_model):
+    """libm's tanh against the lanes' portable one: within an ulp or two per value, 1e-12 after 300 steps."""
+    envs = make_vec(surrogate_model, 3, controller="lsvf", max_episode_steps=None)
+    single = gym.make("ServoPendulumSurrogate-v0", model=surrogate_model, controller="lsvf").unwrapped
+    envs.reset(seed=5)
+    single.reset(seed=6)  # sub-env 1
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        act = rng.uniform(-3, 3, (3, 1)).astype(np.float32)
+        envs.step(act)
+        single.step(act[1])
+        np.testing.assert_allclose(envs.states[1], single.state, rtol=0, atol=1e-12)
 
 
 def test_an_exit_is_explained_in_info_and_the_sub_env_stays_put(surrogate_model):

@@ -109,13 +109,7 @@ impl Network {
     /// compile time: `libm` (`PORTABLE = false`, what training and every default path use) or
     /// [`crate::tanh::tanh`], whose bits the batch kernel's lanes reproduce.
     #[inline(always)]
-    pub(crate) fn forward_into_slice_with<const PORTABLE: bool>(
-        &self,
-        ws: &[f64],
-        x: &[f64],
-        a: &mut [f64],
-        y: &mut [f64],
-    ) {
+    pub fn forward_into_slice_with<const PORTABLE: bool>(&self, ws: &[f64], x: &[f64], a: &mut [f64], y: &mut [f64]) {
         let r = self.n_in;
         for (i, ai) in a.iter_mut().enumerate() {
             let row = &ws[i * (r + 1)..(i + 1) * (r + 1)];

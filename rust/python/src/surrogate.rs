@@ -26,7 +26,7 @@ pub struct SurrogateCore {
 #[pymethods]
 impl SurrogateCore {
     #[new]
-    #[pyo3(signature = (net, dt=0.01, max_voltage=24.0, x_limit=0.5, theta_limit=0.21, gain=None, reward="alive", domain_margin=0.1))]
+    #[pyo3(signature = (net, dt=0.01, max_voltage=24.0, x_limit=0.5, theta_limit=0.21, gain=None, reward="alive", domain_margin=0.1, portable_trig=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         net: Bound<'_, NarxNet>,
@@ -37,9 +37,11 @@ impl SurrogateCore {
         gain: Option<[f64; 4]>,
         reward: &str,
         domain_margin: f64,
+        portable_trig: bool,
     ) -> PyResult<Self> {
-        let surrogate =
-            Surrogate::new(net.get().model.clone(), domain_margin).map_err(|e| PyValueError::new_err(e.0))?;
+        let surrogate = Surrogate::new(net.get().model.clone(), domain_margin)
+            .map_err(|e| PyValueError::new_err(e.0))?
+            .with_portable_tanh(portable_trig);
         let config = config_from(dt, 1, max_voltage, x_limit, theta_limit, gain, reward)?;
         let core = SurrogateEnvCore::new(Arc::new(surrogate), config).map_err(errors::env)?;
         Ok(SurrogateCore { core, net: net.unbind(), needs_reset: true })
@@ -143,6 +145,12 @@ impl SurrogateCore {
         Ok(out)
     }
 
+    /// The hidden layer's `tanh` is the vector env's portable one (else `libm`'s).
+    #[getter]
+    fn portable_trig(&self) -> bool {
+        self.core.surrogate().portable_tanh()
+    }
+
     /// The voltage [V] the amplifier would apply for `action` in the current state.
     fn applied_voltage(&self, action: &Bound<'_, PyAny>) -> PyResult<f64> {
         Ok(self.core.config().applied_voltage(&self.core.state(), parse_action(action)?))
@@ -166,6 +174,7 @@ impl SurrogateCore {
                 c.controller.into_bound_py_any(py)?,
                 c.reward.name().into_bound_py_any(py)?,
                 this.core.surrogate().domain().margin.into_bound_py_any(py)?,
+                this.core.surrogate().portable_tanh().into_bound_py_any(py)?,
             ],
         )?;
         let state = (this.core.delay_lines().to_vec(), this.core.time(), this.needs_reset).into_pyobject(py)?;

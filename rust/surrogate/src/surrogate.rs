@@ -39,6 +39,9 @@ pub struct Surrogate {
     /// Voltages the regressors read, the held one included (the input lag).
     input_depth: usize,
     sources: Vec<Source>,
+    /// The hidden layer's `tanh`: `servo_narx::tanh::tanh` (whose bits the vector env's SIMD
+    /// lanes reproduce) instead of `libm`'s.
+    portable_tanh: bool,
 }
 
 /// The observed state's length.
@@ -70,7 +73,19 @@ impl Surrogate {
         let output_depth = model.lags.output.iter().copied().max().unwrap_or(0);
         let input_depth = model.lags.input;
         let sources = model.lags.sources(1);
-        Ok(Surrogate { model, domain, output_depth, input_depth, sources })
+        Ok(Surrogate { model, domain, output_depth, input_depth, sources, portable_tanh: false })
+    }
+
+    /// This surrogate with the portable `tanh` (`true`) or `libm`'s (`false`, the default, with
+    /// which an episode is [`NarxModel::simulate`] bit for bit). The vector env always uses the
+    /// portable one; the two agree to about 1e-16.
+    pub fn with_portable_tanh(mut self, portable: bool) -> Self {
+        self.portable_tanh = portable;
+        self
+    }
+
+    pub fn portable_tanh(&self) -> bool {
+        self.portable_tanh
     }
 
     pub fn model(&self) -> &NarxModel {
@@ -157,6 +172,22 @@ impl Surrogate {
         self.start_from_history(&y, &u, state)
     }
 
+    /// The network's regressors (normalised, in regressor order) for the step from `state` with
+    /// `voltage` [V] held, into `x` (one value per regressor).
+    #[inline]
+    pub fn regressors(&self, state: &[f64], voltage: f64, x: &mut [f64]) {
+        let lines = &state[STATE..STATE + STATE * self.output_depth];
+        let volts = &state[STATE + STATE * self.output_depth..];
+        let held = self.norm_u(voltage);
+        for (x, src) in x.iter_mut().zip(&self.sources) {
+            *x = match *src {
+                Source::Input { delay: 1, .. } => held,
+                Source::Input { delay, .. } => volts[delay - 2],
+                Source::Output { delay, channel } => lines[(delay - 1) * STATE + channel],
+            };
+        }
+    }
+
     /// Predict the next observed state from `state` with `voltage` [V] held over the period, into
     /// `next` (normalised outputs into `next_normalised`). `scratch` needs [`Self::scratch`].
     #[inline]
@@ -168,18 +199,15 @@ impl Surrogate {
         next: &mut State,
         next_normalised: &mut State,
     ) {
-        let lines = &state[STATE..STATE + STATE * self.output_depth];
-        let volts = &state[STATE + STATE * self.output_depth..];
-        let held = self.norm_u(voltage);
-        for (x, src) in scratch.x.iter_mut().zip(&self.sources) {
-            *x = match *src {
-                Source::Input { delay: 1, .. } => held,
-                Source::Input { delay, .. } => volts[delay - 2],
-                Source::Output { delay, channel } => lines[(delay - 1) * STATE + channel],
-            };
-        }
+        self.regressors(state, voltage, &mut scratch.x);
         let net = &self.model.network;
-        net.forward_into(&net.weights, &scratch.x, &mut scratch.a, next_normalised);
+        let w = net.weights.as_slice();
+        if self.portable_tanh {
+            net.forward_into_slice_with::<true>(w, &scratch.x, &mut scratch.a, next_normalised);
+        } else {
+            net.forward_into_slice_with::<false>(w, &scratch.x, &mut scratch.a, next_normalised);
+        }
+        let lines = &state[STATE..STATE + STATE * self.output_depth];
         if self.model.increment {
             for (o, last) in next_normalised.iter_mut().zip(&lines[..STATE]) {
                 *o += last;

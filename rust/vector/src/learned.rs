@@ -4,19 +4,25 @@ use crate::batch::START_HALF_WIDTH;
 use crate::dynamics::Refusal;
 use crate::Dynamics;
 use servo_env::EnvConfig;
+use servo_narx::{BatchModel, Simd, LANES};
 use servo_plant::{ParamError, Params, State};
 use servo_surrogate::{DomainExit, Surrogate, SurrogateError, STATE_NAMES, STATE_UNITS};
 use std::sync::Arc;
 
 /// One NARX surrogate shared by every sub-env (the per-sub-env model is `()`): each sub-env's
-/// state is the surrogate's episode state (observed state, then its normalised delay lines), and
-/// every step is exactly [`servo_surrogate::SurrogateEnvCore::step`]'s, so sub-env `i` repeats a
-/// single `ServoPendulumSurrogate-v0` bit for bit. A step that would leave the model's domain is
+/// state is the surrogate's episode state (observed state, then its normalised delay lines).
+/// Steps run `servo-narx`'s batch kernel, [`LANES`] sub-envs per block in SIMD lanes (AVX-512 or
+/// AVX2 when the CPU has them) with the portable `tanh`, each lane doing the scalar step's
+/// operations in its order: sub-env `i` repeats, bit for bit, a single
+/// [`servo_surrogate::SurrogateEnvCore`] whose surrogate uses the portable `tanh`
+/// (`ServoPendulumSurrogate-v0` with `portable_trig=True`), and a default one to about 1e-16. A step that would leave the model's domain is
 /// refused ([`Refusal`] code: 1 + state index out of range, 5 + state index not finite, 9 the
 /// voltage; with the offending value).
 #[derive(Debug, Clone)]
 pub struct LearnedModel {
+    /// With the portable `tanh`, whatever it was built with (the lanes need it).
     surrogate: Arc<Surrogate>,
+    simd: Simd,
 }
 
 const NON_FINITE: u8 = 5;
@@ -41,7 +47,59 @@ impl LearnedModel {
                 STATE_NAMES[c], d.state_low[c], d.state_high[c], STATE_UNITS[c]
             )));
         }
-        Ok(LearnedModel { surrogate })
+        let surrogate =
+            if surrogate.portable_tanh() { surrogate } else { Arc::new((*surrogate).clone().with_portable_tanh(true)) };
+        Ok(LearnedModel { surrogate, simd: Simd::detect() })
+    }
+
+    /// The steps of consecutive sub-envs, a block of [`LANES`] at a time: gather each sub-env's
+    /// regressors into the block's lanes, predict them all, then per sub-env check the domain and
+    /// shift its lines (or refuse). Inlined into the `target_feature` wrappers below, so that
+    /// the block's loops use their vectors.
+    #[inline(always)]
+    fn advance_blocks(&self, states: &mut [f64], voltages: &[f64], refused: &mut [Refusal]) {
+        let s = &*self.surrogate;
+        let batch = BatchModel::new(s.model());
+        let mut block = batch.block::<LANES>();
+        let mut x = vec![0.0; block.x.len()];
+        let l = s.state_len();
+        let domain = s.domain();
+        for ((states, voltages), refused) in
+            states.chunks_mut(LANES * l).zip(voltages.chunks(LANES)).zip(refused.chunks_mut(LANES))
+        {
+            for (lane, (state, &v)) in states.chunks_exact(l).zip(voltages).enumerate() {
+                s.regressors(state, v, &mut x);
+                for (row, &value) in block.x.iter_mut().zip(&x) {
+                    row[lane] = value;
+                }
+            }
+            batch.predict::<LANES, true>(&mut block);
+            for (lane, ((state, &v), r)) in states.chunks_exact_mut(l).zip(voltages).zip(refused.iter_mut()).enumerate()
+            {
+                let normalised: State = std::array::from_fn(|c| block.y[c][lane]);
+                let next: State = std::array::from_fn(|c| batch.physical_output(c, normalised[c]));
+                // The order of the single env's checks: the voltage, then the prediction.
+                *r = match domain.check_voltage(v).or_else(|| domain.check_state(&next)) {
+                    Some(exit) => refusal(&exit),
+                    None => {
+                        s.shift(state, v, &next, &normalised);
+                        Refusal::NONE
+                    }
+                };
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn advance_avx512(&self, states: &mut [f64], voltages: &[f64], refused: &mut [Refusal]) {
+        self.advance_blocks(states, voltages, refused)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn advance_avx2(&self, states: &mut [f64], voltages: &[f64], refused: &mut [Refusal]) {
+        self.advance_blocks(states, voltages, refused)
     }
 
     pub fn surrogate(&self) -> &Surrogate {
@@ -84,13 +142,13 @@ impl Dynamics for LearnedModel {
         voltages: &[f64],
         refused: &mut [Refusal],
     ) {
-        let mut scratch = self.surrogate.scratch();
-        let l = self.surrogate.state_len();
-        for ((s, &v), r) in states.chunks_exact_mut(l).zip(voltages).zip(refused.iter_mut()) {
-            *r = match self.surrogate.advance(s, v, &mut scratch) {
-                Ok(()) => Refusal::NONE,
-                Err(exit) => refusal(&exit),
-            };
+        match self.simd {
+            // SAFETY: `Simd::detect` found the instruction set on this CPU.
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => unsafe { self.advance_avx512(states, voltages, refused) },
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 => unsafe { self.advance_avx2(states, voltages, refused) },
+            _ => self.advance_blocks(states, voltages, refused),
         }
     }
 

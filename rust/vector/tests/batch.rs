@@ -435,7 +435,8 @@ mod learned {
 
     #[test]
     fn sub_envs_repeat_single_surrogate_envs_bit_for_bit_refusals_and_autoresets_included() {
-        let n = 6;
+        // Not a multiple of the 16 lanes: a partly filled block too.
+        let n = 21;
         for autoreset in [Autoreset::NextStep, Autoreset::SameStep] {
             let s = drifting();
             let options = BatchOptions { autoreset, max_episode_steps: Some(30), ..BatchOptions::default() };
@@ -443,8 +444,10 @@ mod learned {
             let mut obs = vec![0.0f32; 4 * n];
             let seeds = consecutive_seeds(3, n).unwrap();
             batch.reset(&Reset { seeds: Some(&seeds), ..Reset::default() }, &mut obs).unwrap();
+            // The batch's tanh is the portable one: the single env with it is the sub-env's twin.
+            let portable = Arc::new((*s).clone().with_portable_tanh(true));
             let mut singles: Vec<SurrogateEnvCore> =
-                (0..n).map(|_| SurrogateEnvCore::new(s.clone(), config()).unwrap()).collect();
+                (0..n).map(|_| SurrogateEnvCore::new(portable.clone(), config()).unwrap()).collect();
             for (i, e) in singles.iter_mut().enumerate() {
                 e.reset(batch.state(i)[..4].try_into().unwrap()).unwrap();
                 assert_eq!(e.delay_lines(), batch.state(i), "the same start fills the same lines");
