@@ -4,6 +4,8 @@
     servo-pendulum train --out runs/train                     # surrogate: candidates compared, best chosen
     servo-pendulum sweep --out runs/sweep                     # hidden sizes 10..100 (Table 2)
     servo-pendulum presets                                    # parameters with units
+    servo-pendulum rl train --env surrogate --model runs/train/model.npz --out runs/rl/a   # RL policy
+    servo-pendulum rl eval --policy runs/rl/a --env true      # seeded episodes on the plant
 
 Every subcommand has ``--help``. ``main(argv)`` returns the exit code, so tests call it directly.
 """
@@ -298,6 +300,7 @@ def _parser() -> argparse.ArgumentParser:
         description="Print every preset's physical parameters, amplifier limit and track limit.",
     )
     p.add_argument("--json", action="store_true", help="machine-readable output")
+    _add_rl_parser(sub)
     return parser
 
 
@@ -584,6 +587,175 @@ def _presets(args: argparse.Namespace) -> int:
     return 0
 
 
+# servo-pendulum rl train / rl eval ----------------------------------------------------------------
+
+
+def _hyperparam(text: str) -> tuple[str, object]:
+    import ast
+
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE (e.g. learning_rate=1e-4), got {text!r}")
+    try:
+        return name.strip(), ast.literal_eval(value.strip())
+    except (ValueError, SyntaxError):
+        return name.strip(), value.strip()  # a string, e.g. an activation's name
+
+
+def _add_rl_parser(sub) -> None:
+    from servo_pendulum import rl
+
+    r = sub.add_parser(
+        "rl",
+        help="train and evaluate RL policies on the plant or on a surrogate",
+        description=(
+            "Reinforcement learning with stable-baselines3 (pip install \"servo-pendulum[rl]\"): 'rl train' "
+            "trains a PPO or SAC policy on the true env (ServoPendulum-v0) or on a learned surrogate "
+            "(ServoPendulumSurrogate-v0), 'rl eval' runs seeded episodes of a policy, or of the LSVF "
+            "reference controller, on either. Actions are in [-1, 1], times the amplifier limit "
+            "(24 V on the paper rig). See docs/rl.md."
+        ),
+        epilog="Run 'servo-pendulum rl ACTION --help' for an action's options.",
+    )
+    actions = r.add_subparsers(dest="rl_command", metavar="ACTION", required=True)
+
+    t = actions.add_parser(
+        "train",
+        help="train a policy",
+        description=(
+            "Train an MlpPolicy with PPO or SAC for --steps env steps on --env: 'true' (the simulated "
+            "plant, stepped as one native batch) or 'surrogate' (the NARX model of --model in place of the "
+            "plant; an episode is cut when the model leaves its training domain). Observations are "
+            "normalised by running statistics (VecNormalize). Shows a progress bar and writes "
+            "DIR/policy.zip, DIR/vecnormalize.pkl, DIR/progress.csv (timesteps, episodes, mean return and "
+            "length of the episodes ended since the previous row, wall time [s]), DIR/sb3/progress.csv "
+            "(SB3's losses), DIR/run.json (settings and wall time) and DIR/returns.png; then evaluates the "
+            "policy (--eval-episodes seeded episodes) on its training env and, when that was the "
+            "surrogate, on the true plant."
+        ),
+        formatter_class=_DefaultsHelp,
+    )
+    t.add_argument("--env", choices=rl.KINDS, required=True, help="train on the true plant or on a surrogate")
+    t.add_argument("--model", type=Path, default=None, help="surrogate model (.npz from 'servo-pendulum train'); required with --env surrogate")
+    t.add_argument("--algo", choices=rl.ALGOS, default="ppo", help="stable-baselines3 algorithm")
+    t.add_argument("--steps", type=_positive(int), default=500_000, help="env steps to train for (all sub-envs together)")
+    t.add_argument("--n-envs", type=_positive(int), default=None, help="parallel sub-envs (default: 8 for PPO, 1 for SAC)")
+    t.add_argument("--reward", choices=["quadratic", "alive"], default=rl.DEFAULT_REWARD,
+                   help="quadratic: 1 - weighted squares of x, theta and V per step, in [0, 1]; alive: 1 per step")
+    t.add_argument("--seed", type=int, default=0, help="seed of SB3 (torch, numpy) and of the sub-envs' starts")
+    t.add_argument("--hp", type=_hyperparam, action="append", default=[], metavar="NAME=VALUE",
+                   help="override a hyperparameter of the algorithm, e.g. --hp learning_rate=1e-4 (repeatable; "
+                   "defaults in servo_pendulum.rl.DEFAULT_HYPERPARAMS)")
+    t.add_argument("--no-normalize-obs", action="store_true", help="feed the raw observations to the policy")
+    t.add_argument("--eval-episodes", type=int, default=20, help="seeded evaluation episodes after training; 0: none")
+    t.add_argument("--eval-seed", type=int, default=1000, help="seed of the first evaluation episode (episode i: seed + i)")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.add_argument("--no-plot", action="store_true", help="skip the PNGs (no matplotlib needed)")
+    t.add_argument("--out", type=Path, default=Path("runs/rl"), help="output folder")
+
+    e = actions.add_parser(
+        "eval",
+        help="evaluate a policy or the LSVF",
+        description=(
+            "Run --episodes episodes of a trained policy (deterministic actions) or of the LSVF "
+            "(--policy lsvf: V = -K s, pole placement at -2+-2j, -6, -8 1/s, saturated at the amplifier "
+            "limit) on --env; episode i starts from a reset seeded --seed + i, so the same command "
+            "repeats exactly. Prints mean +- std episode length [steps] and return, the fraction held "
+            "for the full 1000 steps (10 s) and, on the surrogate, how many episodes were cut out of domain "
+            "(the model left the range of its training data). Writes DIR/eval-ENV.json (per-episode returns and lengths) and DIR/eval-ENV.png."
+        ),
+        formatter_class=_DefaultsHelp,
+    )
+    e.add_argument("--policy", required=True, metavar="P", help="a folder written by 'rl train', its policy.zip, or 'lsvf'")
+    e.add_argument("--env", choices=rl.KINDS, required=True, help="evaluate on the true plant or on a surrogate")
+    e.add_argument("--model", type=Path, default=None,
+                   help="surrogate model (.npz) for --env surrogate (default: the one the policy was trained on, if any)")
+    e.add_argument("--episodes", type=_positive(int), default=20, help="number of seeded episodes")
+    e.add_argument("--seed", type=int, default=0, help="seed of the first episode (episode i: seed + i)")
+    e.add_argument("--reward", choices=["quadratic", "alive"], default=None,
+                   help=f"reward to report (default: the policy's training reward; {rl.DEFAULT_REWARD} for the LSVF)")
+    e.add_argument("--no-plot", action="store_true", help="skip the PNG (no matplotlib needed)")
+    e.add_argument("--out", type=Path, default=None,
+                   help="output folder (default: the policy's folder; runs/rl/lsvf for the LSVF)")
+
+
+def _rl_write_eval(evaluation, out: Path, plot: bool) -> None:
+    from servo_pendulum import rl
+
+    out.mkdir(parents=True, exist_ok=True)
+    stem = f"eval-{evaluation.kind}"
+    (out / f"{stem}.json").write_text(json.dumps(evaluation.to_json(), indent=2) + "\n")
+    if plot:
+        rl.plot_evaluations([evaluation], out / f"{stem}.png")
+    print(f"wrote {out / (stem + '.json')}" + (f" and {stem}.png" if plot else ""))
+
+
+def _rl_train(args: argparse.Namespace) -> int:
+    from servo_pendulum import rl
+
+    if args.env == "surrogate" and args.model is None:
+        raise ValueError("--env surrogate needs --model (the surrogate's .npz, e.g. runs/train/model.npz from 'servo-pendulum train')")
+    if args.env == "true" and args.model is not None:
+        raise ValueError("--model applies to --env surrogate only")
+    if args.model is not None and not args.model.exists():
+        raise FileNotFoundError(f"no surrogate model at {args.model} (write one with 'servo-pendulum train --out DIR')")
+    if args.eval_episodes < 0:
+        raise ValueError(f"--eval-episodes must be non-negative, got {args.eval_episodes}")
+    print(f"training {args.algo.upper()} for {args.steps} steps on the {args.env} env ({args.reward} reward)", file=sys.stderr)
+    result = rl.train(
+        args.env, out=args.out, algo=args.algo, steps=args.steps, model=args.model, seed=args.seed,
+        reward=args.reward, n_envs=args.n_envs, hyperparams=dict(args.hp), normalize_obs=not args.no_normalize_obs,
+        progress=not args.no_progress, plot=not args.no_plot,
+    )
+    run = result.run
+    print(f"trained in {run['wall_s']:.1f} s ({run['steps_per_s']:.0f} steps/s); wrote {args.out}/")
+    if args.eval_episodes:
+        evaluations = [rl.evaluate(result.policy_path, args.env, args.eval_episodes, args.eval_seed, model=args.model)]
+        if args.env == "surrogate":
+            evaluations.append(rl.evaluate(result.policy_path, "true", args.eval_episodes, args.eval_seed))
+        print()
+        print(rl.markdown_table(evaluations))
+        for ev in evaluations:
+            _rl_write_eval(ev, args.out, not args.no_plot)
+    return 0
+
+
+def _rl_eval(args: argparse.Namespace) -> int:
+    from servo_pendulum import rl
+
+    if args.env == "true" and args.model is not None:
+        raise ValueError("--model applies to --env surrogate only")
+    policy = rl.lsvf_policy() if args.policy == "lsvf" else rl.load_policy(args.policy)
+    model = args.model
+    if args.env == "surrogate" and model is None:
+        if policy.model is None:
+            raise ValueError("--env surrogate needs --model (the surrogate's .npz): the policy was not trained on one")
+        model = Path(policy.model)
+        print(f"on the surrogate the policy was trained on: {model}", file=sys.stderr)
+    if model is not None and not Path(model).exists():
+        raise FileNotFoundError(f"no surrogate model at {model}")
+    evaluation = rl.evaluate(policy, args.env, args.episodes, args.seed, model=model, reward=args.reward)
+    print(rl.markdown_table([evaluation]))
+    if args.out is not None:
+        out = args.out
+    elif args.policy == "lsvf":
+        out = Path("runs/rl/lsvf")
+    else:
+        out = Path(args.policy) if Path(args.policy).is_dir() else Path(args.policy).parent
+    _rl_write_eval(evaluation, out, not args.no_plot)
+    return 0
+
+
+def _rl(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+
+    try:
+        return _rl_train(args) if args.rl_command == "train" else _rl_eval(args)
+    except (ValueError, FileNotFoundError, gym.error.DependencyNotInstalled) as e:
+        print(f"servo-pendulum rl {args.rl_command}: error: {e}", file=sys.stderr)
+        return 2
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
@@ -594,6 +766,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _train(args)
         if args.command == "sweep":
             return _study(args)
+        if args.command == "rl":
+            return _rl(args)
         return _presets(args)
     except (ValueError, FileNotFoundError) as e:  # bad parameter, preset, file...
         print(f"servo-pendulum {args.command}: error: {e}", file=sys.stderr)
