@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import time
 import zipfile
@@ -35,23 +36,27 @@ KINDS = ("true", "surrogate")
 #: The algorithms ``train`` offers.
 ALGOS = ("ppo", "sac")
 
-#: Reward of training and evaluation unless told otherwise. Measured here (PPO, 8 envs, 400 k
-#: steps, observations normalised): "quadratic" and "alive" both reach the LSVF's 96 % of starts
-#: held for 10 s; without observation normalisation only "quadratic" learns (its graded
-#: penalty on theta, x and V gives a gradient long before the agent survives a whole episode).
-DEFAULT_REWARD = "quadratic"
+#: Reward of training and evaluation unless told otherwise. Measured here (PPO, 8 envs, observations
+#: normalised, 100-1000 seeded episodes on the plant): "alive" held 98.2 % of starts for 10 s after
+#: 1 M steps, every start inside the +-24 V recoverability bound (docs/rl.md), and stayed there
+#: over 2 M steps; "quadratic" held 95 %, and with a constant learning rate fell back to 86 % by
+#: 2 M steps: its penalty on the voltage trades survival for smoothness. Without observation
+#: normalisation only "quadratic" learns (its graded penalty gives a gradient long before an
+#: agent survives; "alive" is flat).
+DEFAULT_REWARD = "alive"
 
 #: Defaults of ``train`` per algorithm (any can be overridden through ``hyperparams``).
 #: PPO: 8 envs x 256 steps = 2,048 steps per rollout, 10 epochs of minibatches of 256 (SB3's
 #: n_steps of 2,048 per env would update 8x less often for the same budget); gamma 0.99 looks
-#: 1 s ahead at dt = 0.01 s, the pendulum's time scale (open-loop pole at 5.45 1/s).
+#: 1 s ahead at dt = 0.01 s, the pendulum's time scale (open-loop pole at 5.45 1/s); the learning
+#: rate decays linearly to 0 ("linear:3e-4"), so the run ends on a settled policy.
 #: SAC: SB3's defaults with a smaller buffer (the episodes are short and alike).
 DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
     "ppo": {
         "n_steps": 256,
         "batch_size": 256,
         "n_epochs": 10,
-        "learning_rate": 3e-4,
+        "learning_rate": "linear:3e-4",
         "gamma": 0.99,
         "gae_lambda": 0.95,
         "clip_range": 0.2,
@@ -282,6 +287,7 @@ def train(
     if unknown:
         raise ValueError(f"unknown {algo.upper()} hyperparameter(s): {', '.join(sorted(unknown))}")
     params.update(hyperparams or {})
+    sb3_params = {k: _schedule(v) if k in ("learning_rate", "clip_range") else v for k, v in params.items()}
     model_path = None if model is None or not isinstance(model, (str, os.PathLike)) else str(Path(model).resolve())
 
     out = Path(out)
@@ -296,7 +302,7 @@ def train(
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(int(torch_threads))
     try:
-        agent = cls("MlpPolicy", venv, seed=seed, device="cpu", verbose=verbose, **params)
+        agent = cls("MlpPolicy", venv, seed=seed, device="cpu", verbose=verbose, **sb3_params)
         agent.set_logger(configure(str(out / "sb3"), ["csv", "stdout"] if verbose else ["csv"]))
         callback = _progress_callback(out / "progress.csv", steps, int(log_every), progress)
         start = time.perf_counter()
@@ -332,6 +338,21 @@ def train(
     if plot:
         plot_returns(out / "progress.csv", out / "returns.png", title=f"{algo.upper()} on the {kind} env, {reward} reward")
     return TrainResult(out, out / "policy.zip", out / "progress.csv", run, agent)
+
+
+def _schedule(value):
+    """``"linear:3e-4"``: from 3e-4 at the start down to 0 at the end (SB3 passes the fraction of the
+    run remaining); a number stays constant. Strings keep ``run.json`` readable."""
+    if isinstance(value, str):
+        head, _, number = value.partition(":")
+        try:
+            start = float(number)
+        except ValueError:
+            start = float("nan")
+        if head != "linear" or not math.isfinite(start):
+            raise ValueError(f"a schedule is a number or 'linear:START', got {value!r}")
+        return lambda remaining: remaining * start
+    return value
 
 
 def _accepted_hyperparams(cls) -> list[str]:
@@ -548,11 +569,22 @@ def plot_returns(progress_csv: str | os.PathLike, path: str | os.PathLike, title
     plt = _pyplot()
     data = read_progress(progress_csv)
     keep = np.isfinite(data["ep_return_mean"])
+    steps = data["timesteps"][keep]
+    # A row holds few episodes once they last 1000 steps: smooth over about 1/50 of the run,
+    # weighting each row by its number of episodes.
+    counts = np.diff(data["episodes"], prepend=0.0)[keep]
+    window = max(1, len(steps) // 50)
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, constrained_layout=True)
-    top.plot(data["timesteps"][keep], data["ep_return_mean"][keep], lw=1.0)
-    top.set_ylabel("episode return (mean)")
-    bottom.plot(data["timesteps"][keep], data["ep_length_mean"][keep], lw=1.0, color="tab:green")
-    bottom.set_ylabel("episode length [steps]")
+    for ax, column, color, ylabel in ((top, "ep_return_mean", "tab:blue", "episode return (mean)"),
+                                      (bottom, "ep_length_mean", "tab:green", "episode length [steps]")):
+        values = data[column][keep]
+        ax.plot(steps, values, lw=0.6, color=color, alpha=0.35)
+        if window > 1:
+            kernel = np.ones(window)
+            smooth = np.convolve(values * counts, kernel)[: len(values)] / np.convolve(counts, kernel)[: len(values)]
+            ax.plot(steps, smooth, lw=1.4, color=color, label=f"weighted mean of {window} rows")
+            ax.legend(loc="lower right", fontsize=8)
+        ax.set_ylabel(ylabel)
     bottom.set_xlabel("training steps")
     if title:
         top.set_title(title)
