@@ -117,16 +117,17 @@ def test_eval_episode_i_is_a_single_env_reset_with_seed_plus_i(runs, model_path)
 def test_lsvf_reference_keeps_about_96_percent_of_starts_up():
     """MODEL.md: the pole-placement LSVF holds 96.4 % of starts from the +-0.05 box for 10 s at +-24 V."""
     n, p = 200, 0.964
-    evaluation = rl.evaluate("lsvf", "true", n, seed=0)
-    assert evaluation.label.startswith("LSVF") and evaluation.reward == rl.DEFAULT_REWARD
+    evaluation = rl.evaluate("lsvf", "true", n, seed=0, reward="quadratic")
+    assert evaluation.label.startswith("LSVF") and evaluation.reward == "quadratic"
     sd = math.sqrt(p * (1 - p) / n)  # binomial standard deviation of the fraction
     assert abs(evaluation.full_fraction - p) < 4 * sd, evaluation.full_fraction
     assert evaluation.full_fraction < 1.0  # some starts fall, as MODEL.md's figure says
     fallen = evaluation.lengths < 1000
-    assert np.all(evaluation.returns[~fallen] > 900)  # quadratic reward near 1 per step held upright
+    held = evaluation.returns[~fallen]  # quadratic reward: just below 1 per step held near upright
+    assert np.all((900 < held) & (held < 1000))
     # The LSVF through the policy path equals V = -K obs in volts on a single env.
     K = servo_pendulum.envs.lsvf_gain("paper")
-    env = gym.make("ServoPendulum-v0", reward=rl.DEFAULT_REWARD)
+    env = gym.make("ServoPendulum-v0")
     i = int(np.flatnonzero(fallen)[0])
     obs, _ = env.reset(seed=i)
     for steps in range(1, 1001):
