@@ -71,18 +71,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=1_000_000, help="training steps of each policy")
     p.add_argument("--reward", choices=["quadratic", "alive"], default=rl.DEFAULT_REWARD, help="training reward")
     p.add_argument("--eval-reward", choices=["quadratic", "alive"], default="quadratic", help="reward the returns are reported in")
-    p.add_argument("--seeds", type=_seeds, default=[0], help="training seeds, comma-separated")
-    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per row")
+    p.add_argument("--seeds", type=_seeds, default=[0, 1, 2], help="training seeds, comma-separated")
+    p.add_argument("--episodes", type=int, default=1000, help="evaluation episodes per row")
     p.add_argument("--eval-seed", type=int, default=10_000, help="seed of evaluation episode 0 (far from training starts)")
     p.add_argument("--out", type=Path, default=Path("runs/surrogate_vs_plant"))
     p.add_argument("--progress", action="store_true", help="progress bars while training")
+    p.add_argument("--reuse", action="store_true",
+                   help="evaluate the surrogate and policies already in OUT (from an earlier run with the same settings) "
+                   "instead of training them again; training wall times come from their run.json")
     args = p.parse_args(argv)
 
     start_all = time.perf_counter()
     args.out.mkdir(parents=True, exist_ok=True)
     model = args.model
     surrogate_s = None
-    if model is None:
+    if model is None and args.reuse and (args.out / "surrogate" / "model.npz").exists():
+        model = args.out / "surrogate" / "model.npz"
+    elif model is None:
         start = time.perf_counter()
         if cli_main(["train", "--out", str(args.out / "surrogate"), "--no-plot", "--no-progress"]) != 0:
             return 1
@@ -92,8 +97,13 @@ def main(argv: list[str] | None = None) -> int:
     runs: list[tuple[str, int, rl.TrainResult]] = []
     for seed in args.seeds:
         for name, kind in (("A", "surrogate"), ("B", "true")):
+            folder = args.out / f"{name}-{kind}-seed{seed}"
+            if args.reuse and (folder / "run.json").exists():
+                run = json.loads((folder / "run.json").read_text())
+                runs.append((name, seed, rl.TrainResult(folder, folder / "policy.zip", folder / "progress.csv", run, None)))
+                continue
             print(f"training {name}: {args.algo.upper()} on the {kind} env, {args.steps} steps, seed {seed}", file=sys.stderr)
-            result = rl.train(kind, out=args.out / f"{name}-{kind}-seed{seed}", algo=args.algo, steps=args.steps,
+            result = rl.train(kind, out=folder, algo=args.algo, steps=args.steps,
                               model=model if kind == "surrogate" else None, seed=seed, reward=args.reward,
                               progress=args.progress)
             print(f"  {result.run['wall_s']:.0f} s ({result.run['steps_per_s']:.0f} steps/s)", file=sys.stderr)
@@ -130,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
         f"hyperparameters {json.dumps(hyper['hyperparameters'])}, observations normalised; "
         f"{args.episodes} episodes per row from seeds {args.eval_seed}..{args.eval_seed + args.episodes - 1}; "
         f"surrogate {model}" + (f" (trained in {surrogate_s:.0f} s)" if surrogate_s is not None else "")
-        + f"; whole run {total:.0f} s wall\n"
+        + (f"; evaluation only (--reuse): {total:.0f} s wall\n" if args.reuse else f"; whole run {total:.0f} s wall\n")
     )
     (args.out / "table.md").write_text(table + "\n" + note)
     (args.out / "results.json").write_text(json.dumps({

@@ -104,13 +104,16 @@ def test_eval_episode_i_is_a_single_env_reset_with_seed_plus_i(runs, model_path)
             gym.make("ServoPendulumSurrogate-v0", model=str(model_path), reward=rl.DEFAULT_REWARD), np.float32(-1), np.float32(1)
         )
         obs, _ = env.reset(seed=11 + i)
-        total, steps, done = 0.0, 0, False
+        total, steps, done, x_max, volts = 0.0, 0, False, abs(float(obs[0])), []
         while not done:
             action = policy.act(stats.normalize_obs(obs[None]))[0]
             obs, r, terminated, truncated, info = env.step(np.clip(action, -1, 1))
             total, steps, done = total + r, steps + 1, terminated or truncated
+            x_max, volts = max(x_max, abs(float(obs[0]))), volts + [info["voltage"]]
         assert steps == evaluation.lengths[i]
         assert total == pytest.approx(evaluation.returns[i], rel=1e-5)
+        assert x_max == pytest.approx(evaluation.max_abs_x[i], rel=1e-6)
+        assert np.sqrt(np.mean(np.square(volts))) == pytest.approx(evaluation.rms_voltage[i], rel=1e-6)
         assert evaluation.out_of_domain[i] == ("out_of_domain" in info)
 
 
@@ -125,6 +128,10 @@ def test_lsvf_reference_keeps_about_96_percent_of_starts_up():
     fallen = evaluation.lengths < 1000
     held = evaluation.returns[~fallen]  # quadratic reward: just below 1 per step held near upright
     assert np.all((900 < held) & (held < 1000))
+    # A few volts RMS (MODEL.md: peaks of 25 V under 5 V noise), the cart within centimetres.
+    assert np.all((0 < evaluation.rms_voltage) & (evaluation.rms_voltage <= 24.0))
+    assert 1.0 < evaluation.rms_voltage[~fallen].mean() < 10.0
+    assert np.all(evaluation.max_abs_x[~fallen] < 0.2) and np.all(evaluation.max_abs_x >= 0)
     # The LSVF through the policy path equals V = -K obs in volts on a single env.
     K = servo_pendulum.envs.lsvf_gain("paper")
     env = gym.make("ServoPendulum-v0")

@@ -455,6 +455,8 @@ class Evaluation:
     lengths: np.ndarray  # (episodes,) steps, at most max_steps
     out_of_domain: np.ndarray  # (episodes,) bool: cut because the surrogate left its domain
     max_steps: int
+    rms_voltage: np.ndarray  # (episodes,) RMS of the applied (saturated) voltage [V]
+    max_abs_x: np.ndarray  # (episodes,) largest |x| of the cart [m]
 
     @property
     def episodes(self) -> int:
@@ -479,11 +481,14 @@ class Evaluation:
             "full_fraction": self.full_fraction,
             "out_of_domain": int(self.out_of_domain.sum()),
             "max_steps": self.max_steps,
+            "rms_voltage_mean": float(self.rms_voltage.mean()),
+            "max_abs_x_mean": float(self.max_abs_x.mean()),
         }
 
     def to_json(self) -> dict[str, Any]:
         return {**self.summary(), "returns": self.returns.tolist(), "lengths": self.lengths.tolist(),
-                "out_of_domain_episodes": np.flatnonzero(self.out_of_domain).tolist()}
+                "out_of_domain_episodes": np.flatnonzero(self.out_of_domain).tolist(),
+                "rms_voltage": self.rms_voltage.tolist(), "max_abs_x": self.max_abs_x.tolist()}
 
 
 def evaluate(
@@ -518,9 +523,12 @@ def evaluate(
         raise ValueError(f"episodes must be positive, got {episodes}")
     reward = reward or pol.reward or DEFAULT_REWARD
     venv = make_sb3_env(kind, episodes, model=model, seed=seed, reward=reward, **env_kwargs)
+    act = pol.act
     if pol.vecnormalize is not None:
-        venv = VecNormalize.load(str(pol.vecnormalize), venv)
-        venv.training, venv.norm_reward = False, False  # frozen statistics, raw rewards
+        # The training statistics, frozen; the envs are stepped unwrapped so that x stays in metres.
+        stats = VecNormalize.load(str(pol.vecnormalize), venv)
+        stats.training = False
+        act = lambda obs: pol.act(stats.normalize_obs(obs))  # noqa: E731
     spec = gym.spec("ServoPendulum-v0" if kind == "true" else "ServoPendulumSurrogate-v0")
     max_steps = int(spec.max_episode_steps or 0)
 
@@ -528,25 +536,33 @@ def evaluate(
     lengths = np.zeros(episodes, dtype=np.int64)
     ended = np.zeros(episodes, dtype=bool)
     out_of_domain = np.zeros(episodes, dtype=bool)
+    volts_squared = np.zeros(episodes)
     obs = venv.reset()
+    max_abs_x = np.abs(obs[:, 0]).astype(np.float64)
     # Each sub-env's first episode is one evaluation episode; ended sub-envs run on (autoreset) unused.
     while not ended.all():
-        obs, rewards, dones, infos = venv.step(pol.act(obs))
+        obs, rewards, dones, infos = venv.step(act(obs))
         live = ~ended
         returns[live] += rewards[live]
         lengths[live] += 1
+        volts_squared[live] += np.array([infos[i]["voltage"] for i in np.flatnonzero(live)]) ** 2
+        x = np.abs(obs[:, 0]).astype(np.float64)
         for i in np.flatnonzero(dones & live):
             ended[i] = True
             out_of_domain[i] = "out_of_domain" in infos[i]
+            x[i] = abs(float(infos[i]["terminal_observation"][0]))  # obs[i] is already the next start
+        max_abs_x[live] = np.maximum(max_abs_x[live], x[live])
     venv.close()
-    return Evaluation(label or pol.name, kind, int(seed), reward, returns, lengths, out_of_domain, max_steps)
+    return Evaluation(label or pol.name, kind, int(seed), reward, returns, lengths, out_of_domain, max_steps,
+                      np.sqrt(volts_squared / lengths), max_abs_x)
 
 
 def markdown_table(evaluations: list[Evaluation]) -> str:
-    """One row per evaluation: mean +- std episode length and return, fraction held to the limit."""
+    """One row per evaluation: mean +- std episode length and return, fraction held to the limit,
+    episodes cut out of the surrogate's domain, and episode means of the RMS voltage and largest |x|."""
     lines = [
-        "| policy | evaluated on | episodes | length [steps] | return | held 10 s | out of domain |",
-        "|---|---|---|---|---|---|---|",
+        "| policy | evaluated on | episodes | length [steps] | return | held 10 s | out of domain | RMS V [V] | max abs x [m] |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for e in evaluations:
         s = e.summary()
@@ -554,7 +570,7 @@ def markdown_table(evaluations: list[Evaluation]) -> str:
             f"| {e.label} | {e.kind} | {e.episodes} | {s['length_mean']:.1f} ± {s['length_std']:.1f} | "
             f"{s['return_mean']:.1f} ± {s['return_std']:.1f} | {100 * e.full_fraction:.1f} % | "
             + (str(s["out_of_domain"]) if e.kind == "surrogate" else "-")
-            + " |"
+            + f" | {s['rms_voltage_mean']:.1f} | {s['max_abs_x_mean']:.3f} |"
         )
     return "\n".join(lines) + "\n"
 
