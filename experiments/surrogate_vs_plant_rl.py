@@ -9,17 +9,20 @@ training run started from (episode i: reset seeded ``--eval-seed + i``):
 - A, B and the LSVF on the surrogate (how well the surrogate predicts each policy's outcome).
 
 Prints a markdown table (mean +- std episode length [steps] and return, fraction held for the
-whole 1000 steps = 10 s, episodes the surrogate cut out of domain, training wall time) and the
+whole 1000 steps = 10 s, episodes the surrogate cut out of domain, mean RMS voltage [V] and
+largest |x| [m] per episode, training wall time) and the
 ceiling no controller can pass: the fraction of the evaluation starts inside the +-24 V
 recoverability bound of the linearised plant (below). Returns are reported in ``--eval-reward``
 ("quadratic" by default, whatever the training reward: with "alive" the return would only
 repeat the length, the quadratic one also scores how tightly x and theta are held and at what
 voltage). It writes OUT/table.md, OUT/results.json, OUT/evaluation.png and each policy's run folder
-(OUT/A-surrogate-seedS, OUT/B-true-seedS). With ``--seeds 0,1,2`` each policy is trained once per
-seed and every seed gets its rows: RL outcomes vary between seeds, and one run says little.
+(OUT/A-surrogate-seedS, OUT/B-true-seedS). Each policy is trained once per seed of ``--seeds``
+(default 0, 1, 2) and every seed gets its rows: RL outcomes vary between seeds, and one run says
+little. The defaults (PPO, 1 M steps, 1000 episodes a row) took 837 s on 2 cores.
 
     python experiments/surrogate_vs_plant_rl.py --out runs/surrogate_vs_plant            # defaults
-    python experiments/surrogate_vs_plant_rl.py --model runs/train/model.npz --steps 200000  # quicker
+    python experiments/surrogate_vs_plant_rl.py --model runs/train/model.npz --steps 200000 --seeds 0  # quicker
+    python experiments/surrogate_vs_plant_rl.py --out runs/surrogate_vs_plant --reuse    # re-evaluate only
 """
 
 from __future__ import annotations
