@@ -154,6 +154,8 @@ def make_sb3_env(
         from servo_pendulum.envs.surrogate import _load_model
 
         net = _load_model(model)  # read the file once, not once per sub-env
+        # Single envs for now: the native batch does not step surrogates yet. Once it does, this
+        # line becomes ServoPendulumSB3VecEnv(n_envs, model=net, normalize_actions=True, reward=reward, ...).
         venv = DummyVecEnv([lambda: _surrogate_env(net, reward, env_kwargs) for _ in range(n_envs)])
     venv.seed(seed)
     return VecMonitor(venv)
