@@ -111,15 +111,6 @@ def _check_kind(kind: str, model) -> None:
         raise ValueError("a model only applies to the surrogate env; the true env simulates the plant")
 
 
-def _surrogate_env(model, reward: str, env_kwargs: Mapping[str, Any]) -> gym.Env:
-    from gymnasium.wrappers import RescaleAction
-
-    import servo_pendulum.envs  # noqa: F401  (registers the ids)
-
-    env = gym.make("ServoPendulumSurrogate-v0", model=model, reward=reward, **env_kwargs)
-    return RescaleAction(env, np.float32(-1.0), np.float32(1.0))
-
-
 def make_sb3_env(
     kind: str,
     n_envs: int,
@@ -141,7 +132,7 @@ def make_sb3_env(
     env (``controller``, ``max_voltage``, ``x_limit``, ..., or physical parameters for the plant).
     """
     _sb3()
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+    from stable_baselines3.common.vec_env import VecMonitor
 
     _check_kind(kind, model)
     if n_envs < 1:
@@ -153,10 +144,11 @@ def make_sb3_env(
     else:
         from servo_pendulum.envs.surrogate import _load_model
 
-        net = _load_model(model)  # read the file once, not once per sub-env
-        # Single envs for now: the native batch does not step surrogates yet. Once it does, this
-        # line becomes ServoPendulumSB3VecEnv(n_envs, model=net, normalize_actions=True, reward=reward, ...).
-        venv = DummyVecEnv([lambda: _surrogate_env(net, reward, env_kwargs) for _ in range(n_envs)])
+        from servo_pendulum.envs import ServoPendulumSB3VecEnv
+
+        # The surrogate's native batch: every sub-env in one Rust call, as for the plant.
+        venv = ServoPendulumSB3VecEnv(n_envs, model=_load_model(model), normalize_actions=True, reward=reward,
+                                      **env_kwargs)
     venv.seed(seed)
     return VecMonitor(venv)
 
