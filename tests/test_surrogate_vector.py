@@ -139,3 +139,25 @@ def test_sb3_adapter_over_the_surrogate_batch(surrogate_model):
     assert all(i["TimeLimit.truncated"] and "terminal_observation" in i for i in infos)
     PPO("MlpPolicy", ServoPendulumSB3VecEnv(4, model=surrogate_model), n_steps=64, batch_size=64,
         n_epochs=1).learn(256)
+
+
+def test_worker_processes_rebuild_the_surrogate_from_the_pickle(surrogate_model):
+    """AsyncVectorEnv ships each env's factory, model included, to its own process."""
+    asynchronous = gym.make_vec("ServoPendulumSurrogate-v0", num_envs=2, vectorization_mode="async",
+                                model=surrogate_model, portable_trig=True, controller="lsvf")
+    try:
+        side_by_side(asynchronous, make_vec(surrogate_model, 2, controller="lsvf"), 60, seed=6, high=5.0)
+    finally:
+        asynchronous.close()
+    pytest.importorskip("stable_baselines3", reason="stable-baselines3 is in the test extra")
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    env = make_vec_env("ServoPendulumSurrogate-v0", n_envs=2, vec_env_cls=SubprocVecEnv, seed=0,
+                       env_kwargs={"model": surrogate_model}, vec_env_kwargs={"start_method": "spawn"})
+    try:
+        env.reset()
+        obs, *_ = env.step(np.zeros((2, 1), np.float32))
+        assert obs.shape == (2, 4) and np.all(np.isfinite(obs))
+    finally:
+        env.close()
