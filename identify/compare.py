@@ -123,13 +123,26 @@ def sb3_policy(path: str | os.PathLike, max_voltage: float) -> Policy:
     low, high = np.asarray(agent.action_space.low, np.float64), np.asarray(agent.action_space.high, np.float64)
     normalized = bool(np.allclose(low, -1.0) and np.allclose(high, 1.0))
     scale = float(max_voltage) if normalized else 1.0
+    # `servo-pendulum rl train` saves the observation statistics it trained with beside the policy
+    # (VecNormalize); the policy only makes sense on observations normalised the same way.
+    stats_file = Path(str(path)).with_suffix(".zip").parent / "vecnormalize.pkl"
+    stats = None
+    if stats_file.is_file():
+        import pickle
+
+        with open(stats_file, "rb") as f:
+            stats = pickle.load(f)
+        stats.training = False
 
     def feedback(obs: np.ndarray) -> float:
-        action, _ = agent.predict(obs, deterministic=True)
+        seen = obs if stats is None else stats.normalize_obs(np.asarray(obs, np.float32)[None])[0]
+        action, _ = agent.predict(seen, deterministic=True)
         return scale * float(np.asarray(action).reshape(-1)[0])
 
     units = f"actions in [-1, 1] scaled to +-{max_voltage:g} V" if normalized else "actions in volts"
-    return Policy(str(path), f"stable-baselines3 {type(agent).__name__} from {path} (deterministic, {units})", feedback)
+    normalised = f", observations normalised by {stats_file.name}" if stats is not None else ""
+    return Policy(str(path), f"stable-baselines3 {type(agent).__name__} from {path} (deterministic, {units}{normalised})",
+                  feedback)
 
 
 def check_policy(spec: str | Policy) -> None:

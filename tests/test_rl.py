@@ -239,3 +239,18 @@ def test_importing_the_module_does_not_import_sb3_or_torch():
     code = "import sys, servo_pendulum, servo_pendulum.rl, servo_pendulum.cli; print('torch' in sys.modules, 'stable_baselines3' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
+
+
+def test_compare_acts_as_rl_eval_does_with_the_saved_observation_statistics(runs):
+    """A policy from 'rl train' in 'compare' sees observations normalised as in training."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from servo_pendulum.identify.compare import make_policy
+
+    policy = rl.load_policy(runs["true"])
+    stats = VecNormalize.load(str(policy.vecnormalize), rl.make_sb3_env("true", 1))
+    as_compared = make_policy(str(runs["true"] / "policy.zip"), max_voltage=24.0)
+    assert "vecnormalize.pkl" in as_compared.description
+    for obs in np.random.default_rng(0).uniform(-0.05, 0.05, (5, 4)).astype(np.float32):
+        volts = 24.0 * float(policy.act(stats.normalize_obs(obs[None]))[0, 0])
+        assert as_compared.action(obs, 0.0) == pytest.approx(volts, rel=1e-6, abs=1e-9)
