@@ -192,8 +192,9 @@ def _parser() -> argparse.ArgumentParser:
         description=(
             "Simulate the DC-servo-driven inverted pendulum of Sutradhar, Sengupta and Challa, "
             "collect closed-loop identification data (LSVF-stabilised, band-limited white noise on "
-            "the motor voltage), and identify the plant with the paper's NARX network trained by "
-            "trainlm-faithful Levenberg-Marquardt."
+            "the motor voltage), identify the plant with NARX networks trained by trainlm-faithful "
+            "Levenberg-Marquardt, run the trained surrogate as a Gymnasium env beside the true one, "
+            "and train RL policies on either. Start with 'servo-pendulum demo'."
         ),
         epilog="Run 'servo-pendulum COMMAND --help' for a command's options.",
     )
