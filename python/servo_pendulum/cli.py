@@ -663,7 +663,7 @@ def _demo(args: argparse.Namespace) -> int:
         raise ValueError(f"{cmp.SURROGATE_ID} is not registered in this installation")
     argv = ["train", "--preset", args.preset, "--seed", str(args.seed), "--out", str(args.out / "train")]
     argv += ["--no-plot"] * args.no_plot + ["--no-progress"] * args.no_progress
-    print(f"[1/2] servo-pendulum {' '.join(argv[1:])}", file=sys.stderr)
+    print(f"[1/2] servo-pendulum {' '.join(argv)}", file=sys.stderr)
     run = _train_surrogate(_parser().parse_args(argv))
     train_wall = time.perf_counter() - start
     print(f"[2/2] compare {run.chosen} with the true env: {args.episodes} episodes, policy {args.policy}",
