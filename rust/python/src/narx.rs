@@ -24,6 +24,19 @@ fn to_py<'py>(py: Python<'py>, s: Signal) -> Bound<'py, PyArray2<f64>> {
     Array2::from_shape_vec((rows, s.cols), s.data).expect("rows x cols").into_pyarray(py)
 }
 
+/// The LSVF of a closed-loop run: `gain` (n_u, n_y) checked against the model.
+fn closed_loop(m: &NarxModel, gain: &PyReadonlyArray2<'_, f64>, max_input: f64) -> PyResult<ClosedLoop> {
+    if gain.shape() != [m.n_inputs, m.n_outputs] {
+        return Err(PyValueError::new_err(format!(
+            "gain must have shape ({}, {}), got {:?}",
+            m.n_inputs,
+            m.n_outputs,
+            gain.shape()
+        )));
+    }
+    Ok(ClosedLoop { gain: gain.as_array().iter().copied().collect(), max_input })
+}
+
 fn check_cols(what: &str, a: &PyReadonlyArray2<'_, f64>, cols: usize) -> PyResult<()> {
     if a.shape()[1] != cols {
         return Err(PyValueError::new_err(format!("{what} must have {cols} columns, got shape {:?}", a.shape())));
@@ -342,15 +355,7 @@ impl NarxNet {
         check_cols("w", &w, m.n_inputs)?;
         check_cols("y_init", &y_init, m.n_outputs)?;
         check_cols("u_init", &u_init, m.n_inputs)?;
-        if gain.shape() != [m.n_inputs, m.n_outputs] {
-            return Err(PyValueError::new_err(format!(
-                "gain must have shape ({}, {}), got {:?}",
-                m.n_inputs,
-                m.n_outputs,
-                gain.shape()
-            )));
-        }
-        let control = ClosedLoop { gain: gain.as_array().iter().copied().collect(), max_input };
+        let control = closed_loop(m, &gain, max_input)?;
         let (w, yi, ui) = (signal(&w), signal(&y_init), signal(&u_init));
         let teacher = match &teacher {
             Some(t) => {
@@ -405,15 +410,7 @@ impl NarxNet {
         check_batch("w", &w, batch, m.n_inputs, 0)?;
         check_batch("y_init", &y_init, batch, m.n_outputs, m.max_lag())?;
         check_batch("u_init", &u_init, batch, m.n_inputs, m.max_lag())?;
-        if gain.shape() != [m.n_inputs, m.n_outputs] {
-            return Err(PyValueError::new_err(format!(
-                "gain must have shape ({}, {}), got {:?}",
-                m.n_inputs,
-                m.n_outputs,
-                gain.shape()
-            )));
-        }
-        let control = ClosedLoop { gain: gain.as_array().iter().copied().collect(), max_input };
+        let control = closed_loop(m, &gain, max_input)?;
         let options = BatchOptions { tanh: parse_tanh(tanh)?, ..BatchOptions::default() };
         let (w, y_init, u_init) = (values(&w), values(&y_init), values(&u_init));
         let out = py.detach(|| m.simulate_closed_loop_many_with(&options, &control, &w, &y_init, &u_init, batch));
