@@ -31,6 +31,19 @@ def timed(fn: Callable[[], object]) -> tuple[float, object]:
     return elapsed, result
 
 
+def run_env(env, action, n_steps: int) -> int:
+    """`n_steps` steps under a fixed action, resetting at every episode end (seed 0 first); returns
+    episodes ended. The step loop every env benchmark times."""
+    env.reset(seed=0)
+    ended = 0
+    for _ in range(n_steps):
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+            ended += 1
+    return ended
+
+
 def table(headers: list[str], rows: list[list[str]]) -> str:
     """A plain fixed-width table: first column left-aligned, the figures right-aligned."""
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]

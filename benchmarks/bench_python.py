@@ -55,7 +55,7 @@ import time
 import gymnasium as gym
 import numpy as np
 
-from _common import machine_base, table, timed  # noqa: E402  (benchmarks/ is on sys.path)
+from _common import machine_base, run_env, table, timed  # noqa: E402  (benchmarks/ is on sys.path)
 
 import servo_pendulum
 import servo_pendulum.envs  # registers ServoPendulum-v0
@@ -101,18 +101,6 @@ def machine() -> dict:
 
 
 # --- 1. Gymnasium step rate -------------------------------------------------------------------
-
-
-def run_env(env: gym.Env, action, n_steps: int) -> int:
-    """`n_steps` steps under a fixed action, resetting at every episode end; returns episodes ended."""
-    env.reset(seed=0)
-    ended = 0
-    for _ in range(n_steps):
-        _, _, terminated, truncated, _ = env.step(action)
-        if terminated or truncated:
-            env.reset()
-            ended += 1
-    return ended
 
 
 def bench_env_steps(n_steps: int, repeats: int) -> dict:

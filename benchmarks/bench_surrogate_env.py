@@ -32,23 +32,10 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from _common import machine_base, table, timed  # noqa: E402  (benchmarks/ is on sys.path)
+from _common import machine_base, run_env, table, timed  # noqa: E402  (benchmarks/ is on sys.path)
 
 import servo_pendulum.envs  # noqa: F401  (registers the envs)
 from servo_pendulum.identify import NarxModel
-
-
-def drive(env, steps: int) -> int:
-    """Step with zero voltage, resetting at every episode end; returns the number of resets."""
-    action = np.zeros(1, np.float32)
-    env.reset(seed=0)
-    resets = 0
-    for _ in range(steps):
-        _, _, terminated, truncated, _ = env.step(action)
-        if terminated or truncated:
-            env.reset()
-            resets += 1
-    return resets
 
 
 # 0.5 V excitation for the raw costs: zero excitation under the LSVF decays the true plant's state
@@ -86,7 +73,7 @@ def main(argv=None) -> int:
         times: dict[str, list[float]] = {"true": [], "surrogate": []}
         for _ in range(repeats):
             for name, env in (("true", true), ("surrogate", surrogate)):
-                times[name].append(timed(lambda env=env: drive(env, steps))[0])
+                times[name].append(timed(lambda env=env: run_env(env, np.zeros(1, np.float32), steps))[0])
         label = "zero voltage" if controller is None else "LSVF"
         for name in ("true", "surrogate"):
             cases[f"{name}, {label}"] = steps / statistics.median(times[name])
