@@ -14,7 +14,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from servo_pendulum import _native
-from servo_pendulum._native import ControlDesignError, ParameterError
+from servo_pendulum.errors import ControlDesignError, ParameterError
 
 #: Closed-loop poles [1/s] of the default LSVF (MODEL.md's check case).
 DEFAULT_POLES: tuple[complex, ...] = (-2 + 2j, -2 - 2j, -6.0, -8.0)

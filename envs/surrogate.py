@@ -168,15 +168,6 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
             self.model._net, float(dt), self.max_voltage, self.x_limit, self.theta_limit, gain, reward,
             self.domain_margin, bool(portable_trig),
         )
-        low, high = self.domain["state_low"], self.domain["state_high"]
-        outside = [i for i in range(4) if not (low[i] <= -START_HALF_WIDTH and START_HALF_WIDTH <= high[i])]
-        if outside:
-            names = ["x", "x_dot", "theta", "theta_dot"]
-            which = ", ".join(f"{names[i]} in [{low[i]:.4g}, {high[i]:.4g}]" for i in outside)
-            raise ValueError(
-                f"the model's domain ({which}, margin {self.domain_margin:g}) does not hold the starting box "
-                f"+-{START_HALF_WIDTH}: it was trained on too narrow data; collect wider data or raise domain_margin"
-            )
         if self.max_voltage > self.domain["voltage_high"] or -self.max_voltage < self.domain["voltage_low"]:
             warnings.warn(
                 f"max_voltage {self.max_voltage:g} V exceeds the model's voltage domain "

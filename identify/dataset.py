@@ -26,14 +26,12 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
+from servo_pendulum.errors import DatasetFormatError
+
 from ._files import read_npz
 
 FORMAT_NAME = "servo-pendulum-dataset"
 FORMAT_VERSION = 1
-
-
-class DatasetFormatError(ValueError):
-    """A file is not a servo-pendulum dataset, is corrupt, or has an unsupported version."""
 
 
 class FallWarning(UserWarning):
@@ -232,4 +230,4 @@ class Dataset:
                 fields["u"], fields["y"], float(fields["dt"]), fields["t"], fields["episode"], metadata, fields.get("w")
             )
         except ValueError as e:
-            raise DatasetFormatError(f"{path}: dataset content is invalid: {e}") from e
+            raise DatasetFormatError(f"{path}: dataset content is invalid: {e}", getattr(e, "field", None)) from e

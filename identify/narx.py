@@ -33,6 +33,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from servo_pendulum import _native
+from servo_pendulum.errors import ModelFormatError
 
 from ._files import read_npz
 
@@ -41,10 +42,6 @@ FORMAT_VERSION = 2
 READS_VERSIONS = (1, 2)
 STRUCTURES = ("paper", "linear+tansig")
 _TRAINLM_OPTIONS = {"goal", "max_fail", "min_grad", "mu", "mu_dec", "mu_inc", "mu_max", "time", "solver"}
-
-
-class ModelFormatError(ValueError):
-    """A model file is not a servo-pendulum NARX model, is corrupt, or is inconsistent."""
 
 
 class RedundantRegressorWarning(UserWarning):
@@ -659,6 +656,6 @@ class NarxModel:
                 bool(fields["linear"]) if version >= 2 else False, bool(fields["increment"]) if version >= 2 else False,
             )
         except (ValueError, TypeError) as e:
-            raise ModelFormatError(f"{path}: model file is inconsistent: {e}") from e
+            raise ModelFormatError(f"{path}: model file is inconsistent: {e}", getattr(e, "field", None)) from e
         training["history"] = {k[len("history_"):]: fields[k] for k in fields if k.startswith("history_")}
         return cls(net, training, provenance)

@@ -10,14 +10,12 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
-    "ControlDesignError",
     "EnvCore",
     "NarxNet",
     "SurrogateCore",
     "VectorCore",
     "__version__",
     "_narx_from_state",
-    "ParameterError",
     "collect",
     "derivative",
     "derived",
@@ -32,12 +30,6 @@ __all__ = [
 ]
 
 __version__: str
-
-class ParameterError(ValueError):
-    """A physical parameter is unknown or out of range; the message names it."""
-
-class ControlDesignError(ValueError):
-    """An LSVF gain could not be designed (bad poles or weights, uncontrollable plant)."""
 
 def presets() -> dict[str, dict[str, Any]]: ...
 def param_info() -> list[tuple[str, str, str, str]]: ...

@@ -21,9 +21,6 @@ use servo_env::{EnvConfig, EnvCore, EnvError, Reward};
 use servo_excitation::BandLimitedNoise;
 use servo_plant::{Plant, State};
 
-/// Names and units of the four states, for error messages.
-const STATE_FIELDS: [(&str, &str); 4] = [("x", "m"), ("x_dot", "m/s"), ("theta", "rad"), ("theta_dot", "rad/s")];
-
 /// XORed into an episode's seed to seed its sensor-noise generator, so that the measurement noise
 /// is a stream of its own: turning a sensor on leaves the excitation `w` unchanged.
 pub const SENSOR_SEED_SALT: u64 = 0x5E45_0A5E_0B5E_4E01;
@@ -51,13 +48,9 @@ impl Sensor {
 
     /// Every value finite and non-negative; the error names the field, the state and its unit.
     pub fn validate(&self) -> Result<(), EnvError> {
-        for (field, values) in [("measurement noise_std", &self.noise_std), ("quantization", &self.quantization)] {
-            for (v, (name, unit)) in values.iter().zip(STATE_FIELDS) {
-                if !(v.is_finite() && *v >= 0.0) {
-                    return Err(EnvError::InvalidConfig(format!(
-                        "sensor {field} of {name} ({unit}) must be finite and non-negative, got {v}"
-                    )));
-                }
+        for (field, values) in [("measurement_noise_std", &self.noise_std), ("quantization", &self.quantization)] {
+            if let Some((index, &value)) = values.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0)) {
+                return Err(EnvError::StateSetting { field, index, bound: "finite and non-negative", value });
             }
         }
         Ok(())
@@ -173,16 +166,18 @@ pub fn episode_seed(seed: u64, episode: u32) -> u64 {
 /// Run the collection.
 pub fn collect(plant: Plant, config: &CollectConfig) -> Result<Collected, EnvError> {
     if !(config.duration_s.is_finite() && config.duration_s > 0.0) {
-        return Err(EnvError::InvalidConfig(format!("duration_s must be positive, got {}", config.duration_s)));
+        let value = config.duration_s;
+        return Err(EnvError::OutOfRange { field: "duration_s", unit: "", bound: "positive", value });
     }
     if !(config.noise_std.is_finite() && config.noise_std >= 0.0) {
-        return Err(EnvError::InvalidConfig(format!("noise_std (V) must be non-negative, got {}", config.noise_std)));
+        let value = config.noise_std;
+        return Err(EnvError::OutOfRange { field: "noise_std", unit: "V", bound: "non-negative", value });
     }
     if config.episodes == 0 {
-        return Err(EnvError::InvalidConfig("episodes must be at least 1".into()));
+        return Err(EnvError::OutOfRange { field: "episodes", unit: "", bound: "at least 1", value: 0.0 });
     }
     if config.gain.iter().any(|v| !v.is_finite()) {
-        return Err(EnvError::InvalidConfig(format!("LSVF gain must be finite, got {:?}", config.gain)));
+        return Err(EnvError::NonFiniteGain(config.gain));
     }
     config.sensor.validate()?;
     // The LSVF runs here, on the measured state; the env only saturates and integrates.

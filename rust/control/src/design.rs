@@ -11,8 +11,8 @@ pub enum ControlError {
     InvalidPoles(String),
     /// The pair `(A, B)` is not (numerically) controllable.
     Uncontrollable { condition: f64 },
-    /// LQR weights are not symmetric positive (semi-)definite.
-    InvalidWeights(String),
+    /// LQR weights (`field` `Q` or `R`) are not symmetric positive (semi-)definite.
+    InvalidWeights { field: &'static str, why: String },
     /// The Riccati iteration did not converge.
     NoConvergence(String),
 }
@@ -24,13 +24,25 @@ impl fmt::Display for ControlError {
             ControlError::Uncontrollable { condition } => {
                 write!(f, "the plant is not controllable (controllability matrix condition number {condition:e})")
             }
-            ControlError::InvalidWeights(why) => write!(f, "invalid LQR weights: {why}"),
+            ControlError::InvalidWeights { why, .. } => write!(f, "invalid LQR weights: {why}"),
             ControlError::NoConvergence(why) => write!(f, "LQR did not converge: {why}"),
         }
     }
 }
 
 impl std::error::Error for ControlError {}
+
+impl ControlError {
+    /// The argument the error is about (`params` for a plant that cannot be controlled).
+    pub fn field(&self) -> &'static str {
+        match self {
+            ControlError::InvalidPoles(_) => "poles",
+            ControlError::Uncontrollable { .. } => "params",
+            ControlError::InvalidWeights { field, .. } => field,
+            ControlError::NoConvergence(_) => "Q",
+        }
+    }
+}
 
 /// `[B, AB, A^2 B, A^3 B]`.
 pub fn controllability_matrix(a: &Matrix4<f64>, b: &Vector4<f64>) -> Matrix4<f64> {
@@ -102,13 +114,13 @@ fn real_polynomial(poles: &[Complex64]) -> Result<[f64; 5], ControlError> {
 /// the matrix sign function of the Hamiltonian and polished by Newton-Kleinman steps.
 pub fn lqr(a: &Matrix4<f64>, b: &Vector4<f64>, q: &Matrix4<f64>, r: f64) -> Result<RowVector4<f64>, ControlError> {
     if !(r.is_finite() && r > 0.0) {
-        return Err(ControlError::InvalidWeights(format!("R must be positive and finite, got {r}")));
+        return Err(ControlError::InvalidWeights { field: "R", why: format!("R must be positive and finite, got {r}") });
     }
     if q.iter().any(|v| !v.is_finite()) || (q - q.transpose()).abs().max() > 1e-12 * q.abs().max().max(1.0) {
-        return Err(ControlError::InvalidWeights("Q must be finite and symmetric".into()));
+        return Err(ControlError::InvalidWeights { field: "Q", why: "Q must be finite and symmetric".into() });
     }
     if q.symmetric_eigenvalues().min() < -1e-12 * q.abs().max().max(1.0) {
-        return Err(ControlError::InvalidWeights("Q must be positive semi-definite".into()));
+        return Err(ControlError::InvalidWeights { field: "Q", why: "Q must be positive semi-definite".into() });
     }
     let c = controllability_matrix(a, b);
     let sv = c.svd(false, false).singular_values;

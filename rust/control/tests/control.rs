@@ -124,11 +124,11 @@ fn lqr_solves_the_riccati_equation_and_stabilises() {
 fn lqr_rejects_bad_weights() {
     let (a, b) = linearize(&plant("paper"));
     let q = Matrix4::identity();
-    assert!(matches!(lqr(&a, &b, &q, 0.0), Err(ControlError::InvalidWeights(_))));
-    assert!(matches!(lqr(&a, &b, &(-q), 1.0), Err(ControlError::InvalidWeights(_))));
+    assert!(matches!(lqr(&a, &b, &q, 0.0), Err(ControlError::InvalidWeights { .. })));
+    assert!(matches!(lqr(&a, &b, &(-q), 1.0), Err(ControlError::InvalidWeights { .. })));
     let mut asym = q;
     asym[(0, 1)] = 1.0;
-    assert!(matches!(lqr(&a, &b, &asym, 1.0), Err(ControlError::InvalidWeights(_))));
+    assert!(matches!(lqr(&a, &b, &asym, 1.0), Err(ControlError::InvalidWeights { .. })));
 }
 
 /// Independent Lyapunov solve for the test: `A' X + X A = C` by Bartels-Stewart-free brute force

@@ -19,15 +19,19 @@ pub enum Reward {
     Quadratic,
 }
 
-impl Reward {
-    pub fn parse(name: &str) -> Option<Reward> {
+impl std::str::FromStr for Reward {
+    type Err = EnvError;
+
+    fn from_str(name: &str) -> Result<Self, EnvError> {
         match name {
-            "alive" => Some(Reward::Alive),
-            "quadratic" => Some(Reward::Quadratic),
-            _ => None,
+            "alive" => Ok(Reward::Alive),
+            "quadratic" => Ok(Reward::Quadratic),
+            _ => Err(EnvError::Unknown { field: "reward", got: name.into(), known: &["alive", "quadratic"] }),
         }
     }
+}
 
+impl Reward {
     pub fn name(self) -> &'static str {
         match self {
             Reward::Alive => "alive",
@@ -68,20 +72,81 @@ impl Default for EnvConfig {
     }
 }
 
-/// A rejected configuration or action.
+/// A rejected configuration, action or state. Every variant names what was wrong
+/// ([`EnvError::field`]) and `Display` says the value, the bound and the unit.
 #[derive(Debug, Clone, PartialEq)]
 pub enum EnvError {
-    InvalidConfig(String),
+    /// A configuration number outside its range: `field` (in `unit`, empty when it has none)
+    /// must be `bound`, got `value`.
+    OutOfRange { field: &'static str, unit: &'static str, bound: &'static str, value: f64 },
+    /// A per-state setting (`field` of state `index`, in that state's unit) outside its range.
+    StateSetting { field: &'static str, index: usize, bound: &'static str, value: f64 },
+    /// An LSVF gain with a NaN or infinite entry [V/m, V s/m, V/rad, V s/rad].
+    NonFiniteGain(Gain),
     NonFiniteAction(f64),
     NonFiniteState(State),
+    /// An episode state of the wrong length (restoring a pickled episode).
+    StateLength { expected: usize, got: usize },
+    /// A restored episode time [s] that is not finite.
+    NonFiniteTime(f64),
+    /// `step` before the first `reset`.
+    NeedsReset,
+    /// An option given by name (`field`) is none of `known`.
+    Unknown { field: &'static str, got: String, known: &'static [&'static str] },
+}
+
+/// `"a", "b" or "c"`: the names an option accepts, for messages.
+pub fn one_of(known: &[&str]) -> String {
+    let quoted: Vec<String> = known.iter().map(|k| format!("{k:?}")).collect();
+    match quoted.split_last() {
+        Some((last, [])) => last.clone(),
+        Some((last, rest)) => format!("{} or {last}", rest.join(", ")),
+        None => String::new(),
+    }
+}
+
+/// Random starts are uniform in `[-START_HALF_WIDTH, START_HALF_WIDTH]` per state (SI units:
+/// m, m/s, rad, rad/s), the single envs' and the batch's alike.
+pub const START_HALF_WIDTH: f64 = 0.05;
+
+/// The states' names and units, in state order, for messages.
+pub const STATE_NAMES: [&str; 4] = ["x", "x_dot", "theta", "theta_dot"];
+pub const STATE_UNITS: [&str; 4] = ["m", "m/s", "rad", "rad/s"];
+
+impl EnvError {
+    /// The configuration field, argument or state the error is about.
+    pub fn field(&self) -> &'static str {
+        match self {
+            EnvError::OutOfRange { field, .. } | EnvError::StateSetting { field, .. } => field,
+            EnvError::NonFiniteGain(_) => "gain",
+            EnvError::NonFiniteAction(_) => "action",
+            EnvError::NonFiniteState(_) | EnvError::StateLength { .. } => "state",
+            EnvError::NonFiniteTime(_) => "time",
+            EnvError::NeedsReset => "reset",
+            EnvError::Unknown { field, .. } => field,
+        }
+    }
 }
 
 impl fmt::Display for EnvError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            EnvError::InvalidConfig(why) => write!(f, "{why}"),
+            EnvError::OutOfRange { field, unit: "", bound, value } => write!(f, "{field} must be {bound}, got {value}"),
+            EnvError::OutOfRange { field, unit, bound, value } => {
+                write!(f, "{field} ({unit}) must be {bound}, got {value}")
+            }
+            EnvError::StateSetting { field, index, bound, value } => {
+                write!(f, "{field} of {} ({}) must be {bound}, got {value}", STATE_NAMES[*index], STATE_UNITS[*index])
+            }
+            EnvError::NonFiniteGain(k) => write!(f, "LSVF gain must be finite, got {k:?}"),
             EnvError::NonFiniteAction(v) => write!(f, "action must be a finite voltage, got {v}"),
             EnvError::NonFiniteState(s) => write!(f, "state must be finite, got {s:?}"),
+            EnvError::StateLength { expected, got } => {
+                write!(f, "this model's episode state has {expected} values, got {got}")
+            }
+            EnvError::NonFiniteTime(t) => write!(f, "the episode time must be finite, got {t} s"),
+            EnvError::NeedsReset => write!(f, "Cannot call env.step() before calling env.reset()"),
+            EnvError::Unknown { field, got, known } => write!(f, "{field} must be {}, got {got:?}", one_of(known)),
         }
     }
 }
@@ -90,25 +155,25 @@ impl std::error::Error for EnvError {}
 
 impl EnvConfig {
     pub fn validate(&self) -> Result<(), EnvError> {
-        let bad = |what: &str, v: f64| Err(EnvError::InvalidConfig(format!("{what} must be positive, got {v}")));
+        let bad = |field, unit, value| Err(EnvError::OutOfRange { field, unit, bound: "positive", value });
         if !(self.dt.is_finite() && self.dt > 0.0) {
-            return bad("dt (s)", self.dt);
+            return bad("dt", "s", self.dt);
         }
         if self.substeps == 0 {
-            return Err(EnvError::InvalidConfig("substeps must be at least 1, got 0".into()));
+            return Err(EnvError::OutOfRange { field: "substeps", unit: "", bound: "at least 1", value: 0.0 });
         }
-        for (what, v) in [
-            ("max_voltage (V)", self.max_voltage),
-            ("x_limit (m)", self.x_limit),
-            ("theta_limit (rad)", self.theta_limit),
+        for (field, unit, v) in [
+            ("max_voltage", "V", self.max_voltage),
+            ("x_limit", "m", self.x_limit),
+            ("theta_limit", "rad", self.theta_limit),
         ] {
             if v.is_nan() || v <= 0.0 {
-                return bad(what, v);
+                return bad(field, unit, v);
             }
         }
         if let Some(k) = self.controller {
             if k.iter().any(|v| !v.is_finite()) {
-                return Err(EnvError::InvalidConfig(format!("LSVF gain must be finite, got {k:?}")));
+                return Err(EnvError::NonFiniteGain(k));
             }
         }
         Ok(())
@@ -169,12 +234,19 @@ pub struct EnvCore {
     state: State,
     /// Simulated time since reset [s].
     time: f64,
+    /// No episode started yet: `step` is refused until `reset` (Gymnasium's rule).
+    needs_reset: bool,
 }
 
 impl EnvCore {
     pub fn new(plant: Plant, config: EnvConfig) -> Result<Self, EnvError> {
         config.validate()?;
-        Ok(EnvCore { plant, config, state: [0.0; 4], time: 0.0 })
+        Ok(EnvCore { plant, config, state: [0.0; 4], time: 0.0, needs_reset: true })
+    }
+
+    /// `true` until the first [`EnvCore::reset`]: a `step` then is [`EnvError::NeedsReset`].
+    pub fn needs_reset(&self) -> bool {
+        self.needs_reset
     }
 
     pub fn plant(&self) -> &Plant {
@@ -200,13 +272,18 @@ impl EnvCore {
         }
         self.state = state;
         self.time = 0.0;
+        self.needs_reset = false;
         Ok(())
     }
 
-    /// Restore a state and time exactly (for unpickling mid-episode).
-    pub fn restore(&mut self, state: State, time: f64) -> Result<(), EnvError> {
+    /// Restore a state, time and reset flag exactly (for unpickling mid-episode).
+    pub fn restore(&mut self, state: State, time: f64, needs_reset: bool) -> Result<(), EnvError> {
+        if !time.is_finite() {
+            return Err(EnvError::NonFiniteTime(time));
+        }
         self.reset(state)?;
         self.time = time;
+        self.needs_reset = needs_reset;
         Ok(())
     }
 
@@ -216,9 +293,13 @@ impl EnvCore {
         self.config.applied_voltage(&self.state, action)
     }
 
-    /// Advance one sample period. A non-finite action is rejected and leaves the state unchanged.
+    /// Advance one sample period. A step before the first reset, or with a non-finite action, is
+    /// rejected and leaves the state unchanged.
     #[inline]
     pub fn step(&mut self, action: f64) -> Result<Transition, EnvError> {
+        if self.needs_reset {
+            return Err(EnvError::NeedsReset);
+        }
         if !action.is_finite() {
             return Err(EnvError::NonFiniteAction(action));
         }
@@ -285,6 +366,25 @@ mod tests {
         env.reset([0.4, 0.0, 0.2, 0.0]).unwrap();
         let r = env.step(24.0).unwrap().reward;
         assert!((0.0..1.0).contains(&r), "{r}");
+    }
+
+    #[test]
+    fn step_before_reset_is_refused() {
+        let mut env = core(EnvConfig::default());
+        assert!(env.needs_reset());
+        assert_eq!(env.step(0.0), Err(EnvError::NeedsReset));
+        env.reset([0.0; 4]).unwrap();
+        assert!(!env.needs_reset() && env.step(0.0).is_ok());
+    }
+
+    #[test]
+    fn errors_name_their_field() {
+        let plant = Plant::new(Params::PAPER).unwrap();
+        let e = EnvCore::new(plant, EnvConfig { theta_limit: -1.0, ..EnvConfig::default() }).unwrap_err();
+        assert_eq!(e.field(), "theta_limit");
+        assert_eq!(e.to_string(), "theta_limit (rad) must be positive, got -1");
+        let e = "alive!".parse::<Reward>().unwrap_err();
+        assert_eq!((e.field(), e.to_string().as_str()), ("reward", r#"reward must be "alive" or "quadratic", got "alive!""#));
     }
 
     #[test]

@@ -31,4 +31,4 @@ mod trainlm;
 pub use dense::{ClosureProblem, FiniteDifference};
 pub use linalg::{add_gram_lower, add_gram_lower_rows, cholesky_in_place, cholesky_solve, mirror_lower};
 pub use problem::LeastSquaresProblem;
-pub use trainlm::{train, EpochRecord, Observer, Options, Solver, StopReason, TrainError, Training};
+pub use trainlm::{train, EpochRecord, LmError, Observer, Options, Solver, StopReason, TrainError, Training};

@@ -55,28 +55,88 @@ impl Default for Options {
 
 impl Options {
     /// Reject values trainlm could not run with.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), LmError> {
+        let bad = |field, bound, value| Err(LmError::Option { field, bound, value });
         let positive = [("mu", self.mu), ("mu_max", self.mu_max), ("mu_inc", self.mu_inc), ("time", self.time_s)];
         for (name, v) in positive {
             if v.is_nan() || v <= 0.0 {
-                return Err(format!("{name} must be positive, got {v}"));
+                return bad(name, "positive", v);
             }
         }
         if !(self.mu_dec > 0.0 && self.mu_dec < 1.0) {
-            return Err(format!("mu_dec must be in (0, 1), got {}", self.mu_dec));
+            return bad("mu_dec", "in (0, 1)", self.mu_dec);
         }
         if !(self.mu_inc > 1.0) {
-            return Err(format!("mu_inc must be greater than 1, got {}", self.mu_inc));
+            return bad("mu_inc", "greater than 1", self.mu_inc);
         }
-        if self.goal.is_nan() || self.goal < 0.0 || self.min_grad.is_nan() || self.min_grad < 0.0 {
-            return Err(format!("goal and min_grad must be non-negative, got {} and {}", self.goal, self.min_grad));
+        for (name, v) in [("goal", self.goal), ("min_grad", self.min_grad)] {
+            if v.is_nan() || v < 0.0 {
+                return bad(name, "non-negative", v);
+            }
         }
         if self.max_fail == 0 {
-            return Err("max_fail must be at least 1".into());
+            return bad("max_fail", "at least 1", 0.0);
         }
         Ok(())
     }
 }
+
+impl std::str::FromStr for Solver {
+    type Err = LmError;
+
+    fn from_str(name: &str) -> Result<Self, LmError> {
+        match name {
+            "cholesky" => Ok(Solver::Cholesky),
+            "qr" => Ok(Solver::Qr),
+            _ => Err(LmError::Unknown { field: "solver", got: name.into(), known: &["cholesky", "qr"] }),
+        }
+    }
+}
+
+/// Options trainlm cannot run with, or a start it cannot train from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LmError {
+    /// An option outside its range: `field` must be `bound`, got `value`.
+    Option { field: &'static str, bound: &'static str, value: f64 },
+    /// An option given by name (`field`) is none of `known`.
+    Unknown { field: &'static str, got: String, known: &'static [&'static str] },
+    /// The starting point's length is not the problem's number of parameters.
+    StartLength { expected: usize, got: usize },
+    /// The problem has no errors (residuals) to fit.
+    NoErrors,
+    /// The errors at the starting point are NaN or infinite.
+    NonFiniteStart { mse: f64 },
+}
+
+impl LmError {
+    /// The option or argument the error is about.
+    pub fn field(&self) -> &'static str {
+        match self {
+            LmError::Option { field, .. } | LmError::Unknown { field, .. } => field,
+            LmError::StartLength { .. } | LmError::NonFiniteStart { .. } => "x0",
+            LmError::NoErrors => "errors",
+        }
+    }
+}
+
+impl fmt::Display for LmError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            LmError::Option { field, bound, value } => write!(f, "{field} must be {bound}, got {value}"),
+            LmError::Unknown { field, got, known } => {
+                let quoted: Vec<String> = known.iter().map(|k| format!("{k:?}")).collect();
+                write!(f, "{field} must be {}, got {got:?}", quoted.join(" or "))
+            }
+            LmError::StartLength { expected, got } => {
+                write!(f, "x0 has {got} values but the problem has {expected} parameters")
+            }
+            LmError::NoErrors => write!(f, "the problem has no errors to fit"),
+            LmError::NonFiniteStart { mse } => write!(f, "the errors at the starting point are not finite (MSE {mse})"),
+        }
+    }
+}
+
+impl std::error::Error for LmError {}
 
 /// Why training stopped (checked before each epoch in this order, user stop first).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -176,7 +236,7 @@ pub enum TrainError<E> {
     /// The problem's own evaluation failed; training stopped there.
     Problem(E),
     /// Invalid options or a non-finite starting point.
-    Invalid(String),
+    Invalid(LmError),
 }
 
 impl<E: fmt::Display> fmt::Display for TrainError<E> {
@@ -306,14 +366,10 @@ pub fn train<P: LeastSquaresProblem>(
 ) -> Result<Training, TrainError<P::Error>> {
     options.validate().map_err(TrainError::Invalid)?;
     if x0.len() != problem.n_params() {
-        return Err(TrainError::Invalid(format!(
-            "x0 has {} values but the problem has {} parameters",
-            x0.len(),
-            problem.n_params()
-        )));
+        return Err(TrainError::Invalid(LmError::StartLength { expected: problem.n_params(), got: x0.len() }));
     }
     if problem.n_errors() == 0 {
-        return Err(TrainError::Invalid("the problem has no errors to fit".into()));
+        return Err(TrainError::Invalid(LmError::NoErrors));
     }
     let start = Instant::now();
     let n = problem.n_errors() as f64;
@@ -321,7 +377,7 @@ pub fn train<P: LeastSquaresProblem>(
     let (sse, mut lin) = linearise(problem, &x, options.solver).map_err(TrainError::Problem)?;
     let mut perf = sse / n;
     if !perf.is_finite() {
-        return Err(TrainError::Invalid(format!("the errors at the starting point are not finite (MSE {perf})")));
+        return Err(TrainError::Invalid(LmError::NonFiniteStart { mse: perf }));
     }
     let mut gradient = lin.gradient();
     let mut vperf = problem.validation_mse(&x).map_err(TrainError::Problem)?;

@@ -6,7 +6,7 @@ use crate::Signal;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use servo_lm::{Observer, Options, TrainError, Training};
+use servo_lm::{LmError, Observer, Options, TrainError, Training};
 use std::fmt;
 
 /// How the regression samples are split into training, validation and test sets.
@@ -83,20 +83,113 @@ impl Default for FitOptions {
     }
 }
 
-/// Bad data or options, named.
+/// Bad data or options, or a model whose parts disagree; every variant names the field.
 #[derive(Debug, Clone, PartialEq)]
-pub struct NarxError(pub String);
+pub enum NarxError {
+    /// Data handed in (`field`: the episodes, a gain, an excitation) that cannot be used; `why`
+    /// says the shape or value and what was expected.
+    Data { field: &'static str, why: String },
+    /// An option (`field`) outside its range or inconsistent with the data.
+    Option { field: &'static str, why: String },
+    /// A model assembled from parts (a loaded file) whose `field` disagrees with the rest.
+    Inconsistent { field: &'static str, why: String },
+    /// An option given by name (`field`) is none of `known`.
+    Unknown { field: &'static str, got: String, known: &'static [&'static str] },
+    /// trainlm could not start (its options, or non-finite errors at the initial weights).
+    Training(LmError),
+}
+
+impl NarxError {
+    /// Unusable data `field`, `why` saying the shape or value and what was expected.
+    pub fn data(field: &'static str, why: impl Into<String>) -> Self {
+        NarxError::Data { field, why: why.into() }
+    }
+
+    /// An option `field` out of range, `why` saying the value and the bound.
+    pub fn option(field: &'static str, why: impl Into<String>) -> Self {
+        NarxError::Option { field, why: why.into() }
+    }
+
+    /// The argument, option or model part the error is about.
+    pub fn field(&self) -> &'static str {
+        match self {
+            NarxError::Data { field, .. }
+            | NarxError::Option { field, .. }
+            | NarxError::Inconsistent { field, .. }
+            | NarxError::Unknown { field, .. } => field,
+            NarxError::Training(e) => e.field(),
+        }
+    }
+}
 
 impl fmt::Display for NarxError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
+        match self {
+            NarxError::Data { why, .. } | NarxError::Option { why, .. } | NarxError::Inconsistent { why, .. } => {
+                f.write_str(why)
+            }
+            NarxError::Unknown { field, got, known } => {
+                let quoted: Vec<String> = known.iter().map(|k| format!("{k:?}")).collect();
+                let (last, rest) = quoted.split_last().expect("an option has names");
+                let list = if rest.is_empty() { last.clone() } else { format!("{} or {last}", rest.join(", ")) };
+                write!(f, "{field} must be {list}, got {got:?}")
+            }
+            NarxError::Training(e) => write!(f, "{e}"),
+        }
     }
 }
 
 impl std::error::Error for NarxError {}
 
-fn err<T>(msg: impl Into<String>) -> Result<T, NarxError> {
-    Err(NarxError(msg.into()))
+impl From<TrainError<std::convert::Infallible>> for NarxError {
+    fn from(e: TrainError<std::convert::Infallible>) -> Self {
+        match e {
+            TrainError::Invalid(e) => NarxError::Training(e),
+            TrainError::Problem(never) => match never {},
+        }
+    }
+}
+
+/// The option enums by the names the Python API and the model files use.
+macro_rules! named {
+    ($ty:ty, $field:literal, $($name:literal => $value:expr),+) => {
+        impl std::str::FromStr for $ty {
+            type Err = NarxError;
+
+            fn from_str(name: &str) -> Result<Self, NarxError> {
+                match name {
+                    $($name => Ok($value),)+
+                    _ => Err(NarxError::Unknown { field: $field, got: name.into(), known: &[$($name),+] }),
+                }
+            }
+        }
+    };
+}
+
+named!(Division, "division", "random" => Division::Random, "block" => Division::Block, "none" => Division::None);
+named!(Normalization, "normalization", "none" => Normalization::None, "standard" => Normalization::Standard);
+named!(Structure, "structure", "paper" => Structure::Paper, "linear+tansig" => Structure::LinearTansig);
+named!(crate::tanh::Tanh, "tanh", "portable" => crate::tanh::Tanh::Portable, "libm" => crate::tanh::Tanh::Libm);
+
+/// The constructor of the string error this type replaced, for the batch free run's argument
+/// checks (`batch.rs`, whose messages start with the argument's name), until they name their
+/// field as data.
+#[doc(hidden)]
+#[allow(non_snake_case)]
+pub fn NarxError(why: String) -> NarxError {
+    NarxError::Data { field: "rollouts", why }
+}
+
+fn err<T>(field: &'static str, why: impl Into<String>) -> Result<T, NarxError> {
+    Err(NarxError::data(field, why))
+}
+
+fn bad_option<T>(field: &'static str, why: impl Into<String>) -> Result<T, NarxError> {
+    Err(NarxError::option(field, why))
+}
+
+fn inconsistent<T>(field: &'static str, why: impl Into<String>) -> Result<T, NarxError> {
+    Err(NarxError::Inconsistent { field, why: why.into() })
 }
 
 /// A NARX model: lags, mapminmax settings, and the network.
@@ -137,33 +230,33 @@ impl NarxModel {
     /// Check a model assembled from parts (a loaded file, say).
     pub fn validate(&self) -> Result<(), NarxError> {
         if self.lags.output.len() != self.n_outputs {
-            return err(format!("{} output lags for {} outputs", self.lags.output.len(), self.n_outputs));
+            return inconsistent("output_lags", format!("{} output lags for {} outputs", self.lags.output.len(), self.n_outputs));
         }
         let r = self.lags.n_regressors(self.n_inputs);
         if self.network.n_in != r || self.network.n_out != self.n_outputs {
-            return err(format!(
+            return inconsistent("network", format!(
                 "network shape {}-{}-{} does not match {} regressors and {} outputs",
                 self.network.n_in, self.network.hidden, self.network.n_out, r, self.n_outputs
             ));
         }
         if self.network.weights.len() != self.network.n_params() {
-            return err(format!(
+            return inconsistent("weights", format!(
                 "{} weights for a network of {} parameters",
                 self.network.weights.len(),
                 self.network.n_params()
             ));
         }
         if self.input_map.len() != self.n_inputs || self.output_map.len() != self.n_outputs {
-            return err("mapminmax settings do not match the numbers of inputs and outputs");
+            return inconsistent("mapminmax", "mapminmax settings do not match the numbers of inputs and outputs");
         }
         if self.network.weights.iter().any(|w| !w.is_finite()) {
-            return err("the network weights are not all finite");
+            return inconsistent("weights", "the network weights are not all finite");
         }
         if self.network.hidden == 0 && !self.network.linear {
-            return err("a network without a linear term needs at least one hidden neuron");
+            return inconsistent("hidden", "a network without a linear term needs at least one hidden neuron");
         }
         if self.increment && self.lags.output.contains(&0) {
-            return err("an increment model needs every output fed back (all output lags >= 1)");
+            return inconsistent("increment", "an increment model needs every output fed back (all output lags >= 1)");
         }
         Ok(())
     }
@@ -202,46 +295,46 @@ impl NarxModel {
 
     /// Fit a network to `episodes` by series-parallel training with trainlm.
     pub fn fit(episodes: &[Episode], options: &FitOptions, observer: &mut dyn Observer) -> Result<Fitted, NarxError> {
-        let first = episodes.first().ok_or_else(|| NarxError("no data to fit".into()))?;
+        let first = episodes.first().ok_or_else(|| NarxError::data("episodes", "no data to fit"))?;
         let (n_in, n_out) = (first.u.cols, first.y.cols);
         for (i, ep) in episodes.iter().enumerate() {
             if ep.u.cols != n_in || ep.y.cols != n_out {
-                return err(format!(
+                return err("episodes", format!(
                     "episode {i} has {} inputs and {} outputs, episode 0 has {n_in} and {n_out}",
                     ep.u.cols, ep.y.cols
                 ));
             }
             if ep.u.rows() != ep.y.rows() {
-                return err(format!("episode {i}: u has {} samples but y has {}", ep.u.rows(), ep.y.rows()));
+                return err("episodes", format!("episode {i}: u has {} samples but y has {}", ep.u.rows(), ep.y.rows()));
             }
             if ep.u.data.iter().chain(&ep.y.data).any(|v| !v.is_finite()) {
-                return err(format!("episode {i} contains NaN or infinite values"));
+                return err("episodes", format!("episode {i} contains NaN or infinite values"));
             }
         }
         if options.lags.output.len() != n_out {
-            return err(format!("output_lags has {} entries for {n_out} outputs", options.lags.output.len()));
+            return bad_option("output_lags", format!("output_lags has {} entries for {n_out} outputs", options.lags.output.len()));
         }
         if options.hidden < 1 && options.structure == Structure::Paper {
-            return err(format!("hidden must be at least 1, got {}", options.hidden));
+            return bad_option("hidden", format!("hidden must be at least 1, got {}", options.hidden));
         }
         if options.increment && options.lags.output.contains(&0) {
-            return err("increment prediction needs every output fed back: all output lags must be >= 1");
+            return bad_option("increment", "increment prediction needs every output fed back: all output lags must be >= 1");
         }
         let r = options.lags.n_regressors(n_in);
         if r == 0 {
-            return err("the lags give no regressors: input_lags and output_lags are all zero");
+            return bad_option("input_lags", "the lags give no regressors: input_lags and output_lags are all zero");
         }
         let l = options.lags.max_lag();
         let q: usize = episodes.iter().map(|e| e.y.rows().saturating_sub(l)).sum();
         if q == 0 {
             let longest = episodes.iter().map(|e| e.y.rows()).max().unwrap_or(0);
-            return err(format!(
+            return err("episodes", format!(
                 "the largest lag ({l}) is not shorter than the data (longest episode {longest} samples)"
             ));
         }
         let ratios = options.ratios;
         if ratios.iter().any(|r| !(r.is_finite() && *r >= 0.0)) || (ratios.iter().sum::<f64>() - 1.0).abs() > 1e-9 {
-            return err(format!("division ratios must be non-negative and sum to 1, got {ratios:?}"));
+            return bad_option("ratios", format!("division ratios must be non-negative and sum to 1, got {ratios:?}"));
         }
 
         let input_map = MapMinMax::fit(n_in, episodes.iter().map(|e| e.u.data.as_slice()));
@@ -275,7 +368,7 @@ impl NarxModel {
         };
         let n_train = q.saturating_sub(n_val + n_test);
         if n_train == 0 {
-            return err(format!("no training samples left after division ({q} samples)"));
+            return bad_option("ratios", format!("no training samples left after division ({q} samples)"));
         }
         let mut order: Vec<usize> = (0..q).collect();
         if options.division == Division::Random {
@@ -307,12 +400,7 @@ impl NarxModel {
             model.error_scale(options.normalization),
         );
         problem.threads = options.threads;
-        let training = servo_lm::train(&mut problem, model.network.weights.clone(), &options.train, observer).map_err(
-            |e| match e {
-                TrainError::Invalid(why) => NarxError(why),
-                TrainError::Problem(never) => match never {},
-            },
-        )?;
+        let training = servo_lm::train(&mut problem, model.network.weights.clone(), &options.train, observer)?;
         model.network.weights = training.x.clone();
         Ok(Fitted { model, training, counts: [n_train, n_val, n_test], test_indices: te, validation_indices: va })
     }

@@ -190,7 +190,7 @@ fn closed_loop_with_teacher_forcing_equals_one_step_prediction() {
 #[test]
 fn bad_inputs_are_named() {
     let ep = toy_episode(50, 1);
-    let fit = |eps: &[Episode], o: FitOptions| NarxModel::fit(eps, &o, &mut ()).unwrap_err().0;
+    let fit = |eps: &[Episode], o: FitOptions| NarxModel::fit(eps, &o, &mut ()).unwrap_err().to_string();
     let lags2 = Lags { input: 2, output: vec![2, 2] };
     assert!(fit(
         std::slice::from_ref(&ep),
@@ -302,7 +302,7 @@ fn increment_models_predict_the_same_system() {
     // Without y(k-1) added back consistently the errors would be of the order of the signal (1).
     assert!(err(&one) < 0.03 && err(&free) < 0.05, "one-step {} free run {}", err(&one), err(&free));
     let bad = FitOptions { lags: Lags { input: 1, output: vec![1, 0] }, ..options };
-    assert!(NarxModel::fit(&data, &bad, &mut ()).unwrap_err().0.contains("increment"));
+    assert!(NarxModel::fit(&data, &bad, &mut ()).unwrap_err().to_string().contains("increment"));
 }
 
 #[test]
@@ -331,7 +331,7 @@ fn refinement_lowers_the_free_run_error() {
     };
     assert!(free_err(&refined.model) < free_err(&m), "20-step error on new data falls");
     let too_long = RefineOptions { horizon: 900, ..ropts };
-    assert!(m.refine(&episodes, &too_long, &mut ()).unwrap_err().0.contains("long enough"));
+    assert!(m.refine(&episodes, &too_long, &mut ()).unwrap_err().to_string().contains("long enough"));
 }
 
 #[test]
@@ -366,4 +366,20 @@ fn regressor_jacobian_matches_finite_differences() {
             }
         }
     }
+}
+
+#[test]
+fn errors_name_their_field_and_option_names_parse() {
+    let ep = toy_episode(50, 1);
+    let lags = Lags { input: 2, output: vec![2, 2] };
+    let e = NarxModel::fit(std::slice::from_ref(&ep), &FitOptions { lags, hidden: 0, ..FitOptions::default() }, &mut ())
+        .unwrap_err();
+    assert!(matches!(e, servo_narx::NarxError::Option { field: "hidden", .. }), "{e:?}");
+    let e = NarxModel::fit(&[], &FitOptions::default(), &mut ()).unwrap_err();
+    assert_eq!(e.field(), "episodes");
+    assert_eq!("block".parse::<servo_narx::Division>(), Ok(servo_narx::Division::Block));
+    assert_eq!("linear+tansig".parse::<servo_narx::Structure>(), Ok(servo_narx::Structure::LinearTansig));
+    let e = "blocks".parse::<servo_narx::Division>().unwrap_err();
+    assert_eq!(e.to_string(), r#"division must be "random", "block" or "none", got "blocks""#);
+    assert_eq!(e.field(), "division");
 }

@@ -106,6 +106,16 @@ impl fmt::Display for ParamError {
 
 impl std::error::Error for ParamError {}
 
+impl ParamError {
+    /// The parameter's name.
+    pub fn field(&self) -> &str {
+        match self {
+            ParamError::Unknown { name } => name,
+            ParamError::OutOfRange { name, .. } => name,
+        }
+    }
+}
+
 impl Params {
     /// Table 1 of the paper: the laboratory prototype.
     pub const PAPER: Params = Params {

@@ -1,6 +1,5 @@
 use crate::{errors, params::plant_from};
 use numpy::{ndarray::Array2, IntoPyArray, PyArray1};
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use servo_collect::{CollectConfig, FallReason, Sensor};
@@ -33,7 +32,10 @@ pub fn collect<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let plant = plant_from(params)?;
     let noise_hold_steps = servo_excitation::hold_steps(noise_hold_s, dt).ok_or_else(|| {
-        PyValueError::new_err(format!("noise_hold ({noise_hold_s} s) must be a positive whole multiple of dt ({dt} s)"))
+        errors::config(
+            "noise_hold",
+            format!("noise_hold ({noise_hold_s} s) must be a positive whole multiple of dt ({dt} s)"),
+        )
     })?;
     let config = CollectConfig {
         duration_s,

@@ -42,7 +42,7 @@ pub fn lqr_gain<'py>(
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let q = q.as_array();
     if q.shape() != [4, 4] {
-        return Err(errors::ControlDesignError::new_err(format!("Q must have shape (4, 4), got {:?}", q.shape())));
+        return Err(errors::control_design("Q", format!("Q must have shape (4, 4), got {:?}", q.shape())));
     }
     let q = Matrix4::from_fn(|i, j| q[(i, j)]);
     let (a, b) = servo_control::linearize(&plant_from(params)?);

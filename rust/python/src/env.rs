@@ -1,6 +1,5 @@
 use crate::{errors, params};
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 use pyo3::{intern, IntoPyObjectExt};
@@ -14,7 +13,6 @@ use servo_plant::State;
 #[pyclass(module = "servo_pendulum._native", name = "EnvCore")]
 pub struct EnvCore {
     core: servo_env::EnvCore,
-    needs_reset: bool,
 }
 
 pub(crate) fn observation<'py>(py: Python<'py>, s: &State) -> Bound<'py, PyArray1<f32>> {
@@ -22,13 +20,14 @@ pub(crate) fn observation<'py>(py: Python<'py>, s: &State) -> Bound<'py, PyArray
 }
 
 fn shape_error(shape: &[usize]) -> PyErr {
-    PyValueError::new_err(format!(
-        "action must be one voltage [V] of shape (1,) (or a scalar), got an array of shape {shape:?}"
-    ))
+    errors::data(
+        "action",
+        format!("action must be one voltage [V] of shape (1,) (or a scalar), got an array of shape {shape:?}"),
+    )
 }
 
 /// One voltage from a float32/float64 array of shape (1,) or (), a Python or numpy scalar, or a
-/// one-element sequence. Anything else is a `ValueError`.
+/// one-element sequence. Anything else is a `DataError`.
 pub(crate) fn parse_action(action: &Bound<'_, PyAny>) -> PyResult<f64> {
     if let Ok(a) = action.cast::<PyArrayDyn<f32>>() {
         if a.ndim() > 1 || a.len() != 1 {
@@ -49,11 +48,11 @@ pub(crate) fn parse_action(action: &Bound<'_, PyAny>) -> PyResult<f64> {
     let numpy = py.import(intern!(py, "numpy"))?;
     let converted = numpy
         .call_method1(intern!(py, "asarray"), (action, intern!(py, "float64")))
-        .map_err(|_| PyValueError::new_err(format!("action must be a voltage [V], got {action}")))?;
+        .map_err(|_| errors::data("action", format!("action must be a voltage [V], got {action}")))?;
     match converted.cast::<PyArrayDyn<f64>>() {
         Ok(a) if a.ndim() <= 1 && a.len() == 1 => Ok(a.readonly().as_array().iter().next().copied().unwrap()),
         Ok(a) => Err(shape_error(a.shape())),
-        Err(_) => Err(PyValueError::new_err(format!("action must be a voltage [V], got {action}"))),
+        Err(_) => Err(errors::data("action", format!("action must be a voltage [V], got {action}"))),
     }
 }
 
@@ -68,15 +67,8 @@ pub(crate) fn config_from(
     gain: Option<[f64; 4]>,
     reward: &str,
 ) -> PyResult<EnvConfig> {
-    let reward = Reward::parse(reward)
-        .ok_or_else(|| PyValueError::new_err(format!("reward must be \"alive\" or \"quadratic\", got {reward:?}")))?;
+    let reward: Reward = errors::parse(reward, errors::env)?;
     Ok(EnvConfig { dt, substeps, max_voltage, x_limit, theta_limit, controller: gain, reward })
-}
-
-/// Gymnasium's `ResetNeeded`, for a step before the first reset.
-pub(crate) fn reset_needed(py: Python<'_>) -> PyResult<PyErr> {
-    let error = py.import(intern!(py, "gymnasium.error"))?.getattr(intern!(py, "ResetNeeded"))?;
-    Ok(PyErr::from_value(error.call1(("Cannot call env.step() before calling env.reset()",))?))
 }
 
 #[pymethods]
@@ -98,13 +90,12 @@ impl EnvCore {
         let plant = params::plant_from(params)?.with_portable_trig(portable_trig);
         let config = config_from(dt, substeps, max_voltage, x_limit, theta_limit, gain, reward)?;
         let core = servo_env::EnvCore::new(plant, config).map_err(errors::env)?;
-        Ok(EnvCore { core, needs_reset: true })
+        Ok(EnvCore { core })
     }
 
     /// Start an episode at `state` [x m, x_dot m/s, theta rad, theta_dot rad/s]; returns the observation.
     fn reset<'py>(&mut self, py: Python<'py>, state: [f64; 4]) -> PyResult<Bound<'py, PyArray1<f32>>> {
         self.core.reset(state).map_err(errors::env)?;
-        self.needs_reset = false;
         Ok(observation(py, &state))
     }
 
@@ -114,9 +105,6 @@ impl EnvCore {
         py: Python<'py>,
         action: &Bound<'py, PyAny>,
     ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool, Bound<'py, PyDict>)> {
-        if self.needs_reset {
-            return Err(reset_needed(py)?);
-        }
         let voltage = parse_action(action)?;
         let t = self.core.step(voltage).map_err(errors::env)?;
         let info = PyDict::new(py);
@@ -144,7 +132,7 @@ impl EnvCore {
 
     #[getter]
     fn needs_reset(&self) -> bool {
-        self.needs_reset
+        self.core.needs_reset()
     }
 
     /// The voltage [V] the amplifier would apply for `action` in the current state.
@@ -219,15 +207,13 @@ impl EnvCore {
                 this.core.plant().portable_trig().into_bound_py_any(py)?,
             ],
         )?;
-        let state = (this.core.state(), this.core.time(), this.needs_reset).into_pyobject(py)?;
+        let state = (this.core.state(), this.core.time(), this.core.needs_reset()).into_pyobject(py)?;
         Ok((slf.get_type().into_any(), args, state))
     }
 
     fn __setstate__(&mut self, state: ([f64; 4], f64, bool)) -> PyResult<()> {
         let (s, time, needs_reset) = state;
-        self.core.restore(s, time).map_err(errors::env)?;
-        self.needs_reset = needs_reset;
-        Ok(())
+        self.core.restore(s, time, needs_reset).map_err(errors::env)
     }
 
     fn __repr__(&self) -> String {

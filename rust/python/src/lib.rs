@@ -1,6 +1,6 @@
 //! `servo_pendulum._native`: the one binding crate. Every function here converts arguments,
 //! calls a pure-Rust crate, and converts results back; no physics lives here.
-//! Errors cross as the Python exceptions defined in `errors.rs`.
+//! Errors cross as the classes of `servo_pendulum.errors`, mapped in `errors.rs` alone.
 
 #![allow(clippy::type_complexity)] // PyO3 signatures return tuples of Bound arrays
 
@@ -19,7 +19,6 @@ use pyo3::prelude::*;
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
-    errors::register(m)?;
     m.add_function(wrap_pyfunction!(params::presets, m)?)?;
     m.add_function(wrap_pyfunction!(params::param_info, m)?)?;
     m.add_function(wrap_pyfunction!(params::resolve_params, m)?)?;

@@ -1,17 +1,13 @@
 use nalgebra::{DMatrix, DVector};
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
+use crate::errors;
 use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use servo_lm::{ClosureProblem, Options, Solver, TrainError};
 
 pub fn parse_solver(name: &str) -> PyResult<Solver> {
-    match name {
-        "cholesky" => Ok(Solver::Cholesky),
-        "qr" => Ok(Solver::Qr),
-        _ => Err(PyValueError::new_err(format!("solver must be \"cholesky\" or \"qr\", got {name:?}"))),
-    }
+    errors::parse(name, errors::lm)
 }
 
 /// The records of a training run as a dict of lists (epoch, perf, vperf, tperf, mu, gradient, val_fail).
@@ -32,9 +28,9 @@ fn vector_from(py: Python<'_>, value: &Bound<'_, PyAny>, what: &str) -> PyResult
     let arr = numpy.call_method1(intern!(py, "asarray"), (value, intern!(py, "float64")))?;
     let arr = arr
         .cast::<numpy::PyArrayDyn<f64>>()
-        .map_err(|_| PyValueError::new_err(format!("{what} must be an array of floats")))?;
+        .map_err(|_| errors::data(what, format!("{what} must be an array of floats")))?;
     if arr.ndim() != 1 {
-        return Err(PyValueError::new_err(format!("{what} must be 1-D, got shape {:?}", arr.shape())));
+        return Err(errors::data(what, format!("{what} must be 1-D, got shape {:?}", arr.shape())));
     }
     Ok(DVector::from_iterator(arr.len(), arr.readonly().as_array().iter().copied()))
 }
@@ -44,9 +40,9 @@ fn matrix_from(py: Python<'_>, value: &Bound<'_, PyAny>, rows: usize, cols: usiz
     let arr = numpy.call_method1(intern!(py, "asarray"), (value, intern!(py, "float64")))?;
     let arr = arr
         .cast::<numpy::PyArrayDyn<f64>>()
-        .map_err(|_| PyValueError::new_err("jac must return an array of floats"))?;
+        .map_err(|_| errors::data("jac", "jac must return an array of floats".into()))?;
     if arr.shape() != [rows, cols] {
-        return Err(PyValueError::new_err(format!("jac must return shape ({rows}, {cols}), got {:?}", arr.shape())));
+        return Err(errors::data("jac", format!("jac must return shape ({rows}, {cols}), got {:?}", arr.shape())));
     }
     let view = arr.readonly();
     let a = view.as_array();
@@ -82,20 +78,20 @@ pub fn least_squares<'py>(
         solver: parse_solver(solver)?,
         ..Options::default()
     };
-    options.validate().map_err(PyValueError::new_err)?;
+    options.validate().map_err(errors::lm)?;
     if x0.iter().any(|v| !v.is_finite()) {
-        return Err(PyValueError::new_err("x0 must be finite"));
+        return Err(errors::data("x0", "x0 must be finite".into()));
     }
     let n = x0.len();
     let r0 = vector_from(py, &fun.call1((PyArray1::from_slice(py, &x0),))?, "fun(x0)")?;
     let m = r0.len();
     if m == 0 {
-        return Err(PyValueError::new_err("fun(x0) returned no residuals"));
+        return Err(errors::data("fun", "fun(x0) returned no residuals".into()));
     }
     let residuals = |x: &DVector<f64>| -> PyResult<DVector<f64>> {
         let r = vector_from(py, &fun.call1((PyArray1::from_slice(py, x.as_slice()),))?, "fun(x)")?;
         if r.len() != m {
-            return Err(PyValueError::new_err(format!("fun returned {} residuals, {m} at x0", r.len())));
+            return Err(errors::data("fun", format!("fun returned {} residuals, {m} at x0", r.len())));
         }
         Ok(r)
     };
@@ -107,7 +103,7 @@ pub fn least_squares<'py>(
     }
     let training = servo_lm::train(&mut problem, DVector::from_vec(x0), &options, &mut ()).map_err(|e| match e {
         TrainError::Problem(err) => err,
-        TrainError::Invalid(why) => PyValueError::new_err(why),
+        TrainError::Invalid(e) => errors::lm(e),
     })?;
     let out = PyDict::new(py);
     out.set_item("x", PyArray1::from_slice(py, training.x.as_slice()))?;

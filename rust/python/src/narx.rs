@@ -4,7 +4,8 @@ use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
     PyUntypedArrayMethods,
 };
-use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
+use crate::errors;
+use pyo3::exceptions::PyKeyboardInterrupt;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use servo_lm::{EpochRecord, Options};
@@ -27,22 +28,19 @@ fn to_py<'py>(py: Python<'py>, s: Signal) -> Bound<'py, PyArray2<f64>> {
 /// The LSVF of a closed-loop run: `gain` (n_u, n_y) checked against the model.
 fn closed_loop(m: &NarxModel, gain: &PyReadonlyArray2<'_, f64>, max_input: f64) -> PyResult<ClosedLoop> {
     if gain.shape() != [m.n_inputs, m.n_outputs] {
-        return Err(PyValueError::new_err(format!(
-            "gain must have shape ({}, {}), got {:?}",
-            m.n_inputs,
-            m.n_outputs,
-            gain.shape()
-        )));
+        let (rows, cols) = (m.n_inputs, m.n_outputs);
+        return Err(errors::data("gain", format!("gain must have shape ({rows}, {cols}), got {:?}", gain.shape())));
     }
     Ok(ClosedLoop { gain: gain.as_array().iter().copied().collect(), max_input })
 }
 
-fn check_cols(what: &str, a: &PyReadonlyArray2<'_, f64>, cols: usize) -> PyResult<()> {
+/// `a` (the argument `field`, `what` in messages) has `cols` columns and is finite.
+fn check_cols(field: &str, what: &str, a: &PyReadonlyArray2<'_, f64>, cols: usize) -> PyResult<()> {
     if a.shape()[1] != cols {
-        return Err(PyValueError::new_err(format!("{what} must have {cols} columns, got shape {:?}", a.shape())));
+        return Err(errors::data(field, format!("{what} must have {cols} columns, got shape {:?}", a.shape())));
     }
     if a.as_array().iter().any(|v| !v.is_finite()) {
-        return Err(PyValueError::new_err(format!("{what} contains NaN or infinite values")));
+        return Err(errors::data(field, format!("{what} contains NaN or infinite values")));
     }
     Ok(())
 }
@@ -63,22 +61,19 @@ fn rollouts_to_py<'py>(py: Python<'py>, r: Rollouts) -> Bound<'py, PyArray3<f64>
 fn check_batch(what: &str, a: &PyReadonlyArray3<'_, f64>, batch: usize, cols: usize, min_rows: usize) -> PyResult<()> {
     let shape = a.shape();
     if shape[0] != batch || shape[2] != cols || shape[1] < min_rows {
-        return Err(PyValueError::new_err(format!(
-            "{what} must have shape ({batch}, T, {cols}) with T >= {min_rows}, got {shape:?}"
-        )));
+        return Err(errors::data(
+            what,
+            format!("{what} must have shape ({batch}, T, {cols}) with T >= {min_rows}, got {shape:?}"),
+        ));
     }
     if a.as_array().iter().any(|v| !v.is_finite()) {
-        return Err(PyValueError::new_err(format!("{what} contains NaN or infinite values")));
+        return Err(errors::data(what, format!("{what} contains NaN or infinite values")));
     }
     Ok(())
 }
 
 fn parse_tanh(tanh: &str) -> PyResult<Tanh> {
-    match tanh {
-        "portable" => Ok(Tanh::Portable),
-        "libm" => Ok(Tanh::Libm),
-        other => Err(PyValueError::new_err(format!("tanh must be \"portable\" or \"libm\", got {other:?}"))),
-    }
+    errors::parse(tanh, errors::narx)
 }
 
 /// A trained NARX network (the Rust `servo_narx::NarxModel`). Immutable; pickles by state.
@@ -121,16 +116,7 @@ impl NarxNet {
         increment: bool,
     ) -> PyResult<(NarxNet, Bound<'py, PyDict>)> {
         let structure = parse_structure(structure)?;
-        let division = match division {
-            "random" => Division::Random,
-            "block" => Division::Block,
-            "none" => Division::None,
-            other => {
-                return Err(PyValueError::new_err(format!(
-                    "division must be \"random\", \"block\" or \"none\", got {other:?}"
-                )))
-            }
-        };
+        let division: Division = errors::parse(division, errors::narx)?;
         let normalization = parse_normalization(normalization)?;
         let eps: Vec<Episode> = episodes.iter().map(|(u, y)| Episode { u: signal(u), y: signal(y) }).collect();
         let options = FitOptions {
@@ -146,7 +132,7 @@ impl NarxNet {
             threads: if threads == 0 { FitOptions::default().threads } else { threads },
         };
         let (result, interrupted) = run_observed(py, progress, |observer| NarxModel::fit(&eps, &options, observer))?;
-        let fitted = result.map_err(|e| PyValueError::new_err(e.0))?;
+        let fitted = result.map_err(errors::narx)?;
         let info = training_dict(py, &fitted.training, interrupted)?;
         info.set_item("counts", fitted.counts.to_vec())?;
         info.set_item(
@@ -194,20 +180,17 @@ impl NarxNet {
         let m = &self.model;
         let mut eps = Vec::with_capacity(episodes.len());
         for (i, (u, y, control)) in episodes.iter().enumerate() {
-            check_cols(&format!("episode {i}: u"), u, m.n_inputs)?;
-            check_cols(&format!("episode {i}: y"), y, m.n_outputs)?;
+            check_cols("episodes", &format!("episode {i}: u"), u, m.n_inputs)?;
+            check_cols("episodes", &format!("episode {i}: y"), y, m.n_outputs)?;
             let control = match control {
                 None => None,
                 Some((gain, max_input, w)) => {
                     if gain.shape() != [m.n_inputs, m.n_outputs] {
-                        return Err(PyValueError::new_err(format!(
-                            "episode {i}: gain must have shape ({}, {}), got {:?}",
-                            m.n_inputs,
-                            m.n_outputs,
-                            gain.shape()
-                        )));
+                        let (rows, cols) = (m.n_inputs, m.n_outputs);
+                        let why = format!("episode {i}: gain must have shape ({rows}, {cols}), got {:?}", gain.shape());
+                        return Err(errors::data("gain", why));
                     }
-                    check_cols(&format!("episode {i}: w"), w, m.n_inputs)?;
+                    check_cols("w", &format!("episode {i}: w"), w, m.n_inputs)?;
                     let gain = gain.as_array().iter().copied().collect();
                     Some((ClosedLoop { gain, max_input: *max_input }, signal(w)))
                 }
@@ -224,7 +207,7 @@ impl NarxNet {
             threads: if threads == 0 { RefineOptions::default().threads } else { threads },
         };
         let (result, interrupted) = run_observed(py, progress, |observer| m.refine(&eps, &options, observer))?;
-        let refined = result.map_err(|e| PyValueError::new_err(e.0))?;
+        let refined = result.map_err(errors::narx)?;
         let info = training_dict(py, &refined.training, interrupted)?;
         info.set_item("windows", refined.windows.to_vec())?;
         Ok((NarxNet { model: refined.model }, info))
@@ -235,13 +218,13 @@ impl NarxNet {
     fn regressor_jacobian<'py>(&self, py: Python<'py>, x: Vec<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let r = self.model.network.n_in;
         if x.len() != r || x.iter().any(|v| !v.is_finite()) {
-            return Err(PyValueError::new_err(format!("x must be {r} finite numbers (one per regressor)")));
+            return Err(errors::data("x", format!("x must be {r} finite numbers (one per regressor)")));
         }
         let jac = self.model.regressor_jacobian(&x);
         Ok(to_py(py, Signal::new(jac, r)))
     }
 
-    /// Rebuild from the parts `state()` returns; raises ValueError naming any inconsistency.
+    /// Rebuild from the parts `state()` returns; raises ModelFormatError naming any inconsistency.
     #[staticmethod]
     #[pyo3(signature = (input_lags, output_lags, n_inputs, hidden, weights, input_min, input_max, output_min, output_max, linear=false, increment=false))]
     #[allow(clippy::too_many_arguments)]
@@ -270,7 +253,7 @@ impl NarxNet {
             lags,
             increment,
         };
-        model.validate().map_err(|e| PyValueError::new_err(e.0))?;
+        model.validate().map_err(errors::narx)?;
         Ok(NarxNet { model })
     }
 
@@ -305,8 +288,8 @@ impl NarxNet {
         u: PyReadonlyArray2<'py, f64>,
         y: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        check_cols("u", &u, self.model.n_inputs)?;
-        check_cols("y", &y, self.model.n_outputs)?;
+        check_cols("u", "u", &u, self.model.n_inputs)?;
+        check_cols("y", "y", &y, self.model.n_outputs)?;
         let (u, y) = (signal(&u), signal(&y));
         Ok(to_py(py, py.detach(|| self.model.predict(&u, &y))))
     }
@@ -318,8 +301,8 @@ impl NarxNet {
         u: PyReadonlyArray2<'py, f64>,
         y_init: PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        check_cols("u", &u, self.model.n_inputs)?;
-        check_cols("y_init", &y_init, self.model.n_outputs)?;
+        check_cols("u", "u", &u, self.model.n_inputs)?;
+        check_cols("y_init", "y_init", &y_init, self.model.n_outputs)?;
         let (u, y) = (signal(&u), signal(&y_init));
         Ok(to_py(py, py.detach(|| self.model.simulate(&u, &y))))
     }
@@ -332,8 +315,8 @@ impl NarxNet {
         y: PyReadonlyArray2<'py, f64>,
         k: usize,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        check_cols("u", &u, self.model.n_inputs)?;
-        check_cols("y", &y, self.model.n_outputs)?;
+        check_cols("u", "u", &u, self.model.n_inputs)?;
+        check_cols("y", "y", &y, self.model.n_outputs)?;
         let (u, y) = (signal(&u), signal(&y));
         Ok(to_py(py, py.detach(|| self.model.k_step(&u, &y, k))))
     }
@@ -352,14 +335,14 @@ impl NarxNet {
         teacher: Option<PyReadonlyArray2<'py, f64>>,
     ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
         let m = &self.model;
-        check_cols("w", &w, m.n_inputs)?;
-        check_cols("y_init", &y_init, m.n_outputs)?;
-        check_cols("u_init", &u_init, m.n_inputs)?;
+        check_cols("w", "w", &w, m.n_inputs)?;
+        check_cols("y_init", "y_init", &y_init, m.n_outputs)?;
+        check_cols("u_init", "u_init", &u_init, m.n_inputs)?;
         let control = closed_loop(m, &gain, max_input)?;
         let (w, yi, ui) = (signal(&w), signal(&y_init), signal(&u_init));
         let teacher = match &teacher {
             Some(t) => {
-                check_cols("teacher", t, m.n_outputs)?;
+                check_cols("teacher", "teacher", t, m.n_outputs)?;
                 Some(signal(t))
             }
             None => None,
@@ -386,7 +369,7 @@ impl NarxNet {
         let options = BatchOptions { tanh: parse_tanh(tanh)?, ..BatchOptions::default() };
         let (u, y_init) = (values(&u), values(&y_init));
         let out = py.detach(|| m.simulate_many_with(&options, &u, &y_init, batch));
-        Ok(rollouts_to_py(py, out.map_err(|e| PyValueError::new_err(e.0))?))
+        Ok(rollouts_to_py(py, out.map_err(errors::narx)?))
     }
 
     /// Closed-loop free runs of B rollouts at once (`servo_narx::NarxModel::
@@ -414,7 +397,7 @@ impl NarxNet {
         let options = BatchOptions { tanh: parse_tanh(tanh)?, ..BatchOptions::default() };
         let (w, y_init, u_init) = (values(&w), values(&y_init), values(&u_init));
         let out = py.detach(|| m.simulate_closed_loop_many_with(&options, &control, &w, &y_init, &u_init, batch));
-        let (y, u) = out.map_err(|e| PyValueError::new_err(e.0))?;
+        let (y, u) = out.map_err(errors::narx)?;
         Ok((rollouts_to_py(py, y), rollouts_to_py(py, u)))
     }
 
@@ -470,7 +453,7 @@ impl NarxNet {
 #[pyfunction]
 pub fn _narx_from_state(state: &Bound<'_, PyDict>) -> PyResult<NarxNet> {
     let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
-        state.get_item(k)?.ok_or_else(|| PyValueError::new_err(format!("NarxNet state lacks {k:?}")))
+        state.get_item(k)?.ok_or_else(|| errors::model(k, format!("NarxNet state lacks {k:?}")))
     };
     NarxNet::from_parts(
         get("input_lags")?.extract()?,
@@ -488,19 +471,11 @@ pub fn _narx_from_state(state: &Bound<'_, PyDict>) -> PyResult<NarxNet> {
 }
 
 fn parse_structure(structure: &str) -> PyResult<Structure> {
-    match structure {
-        "paper" => Ok(Structure::Paper),
-        "linear+tansig" => Ok(Structure::LinearTansig),
-        other => Err(PyValueError::new_err(format!("structure must be \"paper\" or \"linear+tansig\", got {other:?}"))),
-    }
+    errors::parse(structure, errors::narx)
 }
 
 fn parse_normalization(normalization: &str) -> PyResult<Normalization> {
-    match normalization {
-        "none" => Ok(Normalization::None),
-        "standard" => Ok(Normalization::Standard),
-        other => Err(PyValueError::new_err(format!("normalization must be \"none\" or \"standard\", got {other:?}"))),
-    }
+    errors::parse(normalization, errors::narx)
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -67,7 +67,7 @@ pub fn params_dict<'py>(py: Python<'py>, params: &Params) -> PyResult<Bound<'py,
 pub fn build(preset: &str, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Params> {
     let base = servo_plant::preset(preset).ok_or_else(|| {
         let names: Vec<&str> = PRESETS.iter().map(|p| p.name).collect();
-        errors::ParameterError::new_err(format!("unknown preset `{preset}`; known presets: {}", names.join(", ")))
+        errors::parameter("preset", format!("unknown preset `{preset}`; known presets: {}", names.join(", ")))
     })?;
     let mut params = base.params;
     if let Some(overrides) = overrides {
@@ -88,7 +88,7 @@ fn apply(params: &mut Params, overrides: &Bound<'_, PyDict>) -> PyResult<()> {
     for (key, value) in overrides.iter() {
         let name: String = key.extract()?;
         let value: f64 = value.extract().map_err(|_| {
-            errors::ParameterError::new_err(format!("parameter `{name}` must be a number, got {value}"))
+            errors::parameter(&name, format!("parameter `{name}` must be a number, got {value}"))
         })?;
         params.set(&name, value).map_err(errors::param)?;
     }

@@ -1,8 +1,7 @@
-use crate::env::{config_from, observation, parse_action, reset_needed};
+use crate::env::{config_from, observation, parse_action};
 use crate::errors;
 use crate::narx::NarxNet;
 use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 use pyo3::{intern, IntoPyObjectExt};
@@ -20,7 +19,6 @@ use std::sync::Arc;
 pub struct SurrogateCore {
     core: SurrogateEnvCore,
     net: Py<NarxNet>,
-    needs_reset: bool,
 }
 
 #[pymethods]
@@ -40,19 +38,18 @@ impl SurrogateCore {
         portable_trig: bool,
     ) -> PyResult<Self> {
         let surrogate = Surrogate::new(net.get().model.clone(), domain_margin)
-            .map_err(|e| PyValueError::new_err(e.0))?
+            .map_err(errors::surrogate)?
             .with_portable_tanh(portable_trig);
         let config = config_from(dt, 1, max_voltage, x_limit, theta_limit, gain, reward)?;
-        let core = SurrogateEnvCore::new(Arc::new(surrogate), config).map_err(errors::env)?;
-        Ok(SurrogateCore { core, net: net.unbind(), needs_reset: true })
+        let core = SurrogateEnvCore::new(Arc::new(surrogate), config).map_err(errors::surrogate)?;
+        Ok(SurrogateCore { core, net: net.unbind() })
     }
 
     /// Start an episode at `state` [x m, x_dot m/s, theta rad, theta_dot rad/s] (delay lines
-    /// extrapolated back at its velocities); returns the observation. ValueError if it is not
+    /// extrapolated back at its velocities); returns the observation. EnvStateError if it is not
     /// finite or outside the model's domain (the episode unchanged).
     fn reset<'py>(&mut self, py: Python<'py>, state: [f64; 4]) -> PyResult<Bound<'py, PyArray1<f32>>> {
-        self.core.reset(state).map_err(errors::env)?;
-        self.needs_reset = false;
+        self.core.reset(state).map_err(errors::surrogate)?;
         Ok(observation(py, &state))
     }
 
@@ -65,12 +62,11 @@ impl SurrogateCore {
         u: PyReadonlyArray1<'py, f64>,
     ) -> PyResult<Bound<'py, PyArray1<f32>>> {
         if y.shape()[1] != 4 {
-            return Err(PyValueError::new_err(format!("history y must have 4 columns, got shape {:?}", y.shape())));
+            return Err(errors::data("y", format!("history y must have 4 columns, got shape {:?}", y.shape())));
         }
         let rows: Vec<State> = y.as_array().rows().into_iter().map(|r| [r[0], r[1], r[2], r[3]]).collect();
         let volts: Vec<f64> = u.as_array().iter().copied().collect();
-        self.core.reset_from_history(&rows, &volts).map_err(errors::env)?;
-        self.needs_reset = false;
+        self.core.reset_from_history(&rows, &volts).map_err(errors::surrogate)?;
         Ok(observation(py, &self.core.state()))
     }
 
@@ -80,9 +76,6 @@ impl SurrogateCore {
         py: Python<'py>,
         action: &Bound<'py, PyAny>,
     ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool, Bound<'py, PyDict>)> {
-        if self.needs_reset {
-            return Err(reset_needed(py)?);
-        }
         let t = self.core.step(parse_action(action)?).map_err(errors::env)?;
         let info = PyDict::new(py);
         info.set_item(intern!(py, "voltage"), t.voltage)?;
@@ -122,7 +115,7 @@ impl SurrogateCore {
 
     #[getter]
     fn needs_reset(&self) -> bool {
-        self.needs_reset
+        self.core.needs_reset()
     }
 
     /// States and voltages [V] `reset_history` needs.
@@ -177,15 +170,13 @@ impl SurrogateCore {
                 this.core.surrogate().portable_tanh().into_bound_py_any(py)?,
             ],
         )?;
-        let state = (this.core.delay_lines().to_vec(), this.core.time(), this.needs_reset).into_pyobject(py)?;
+        let state = (this.core.delay_lines().to_vec(), this.core.time(), this.core.needs_reset()).into_pyobject(py)?;
         Ok((slf.get_type().into_any(), args, state))
     }
 
     fn __setstate__(&mut self, state: (Vec<f64>, f64, bool)) -> PyResult<()> {
         let (lines, time, needs_reset) = state;
-        self.core.restore(&lines, time).map_err(errors::env)?;
-        self.needs_reset = needs_reset;
-        Ok(())
+        self.core.restore(&lines, time, needs_reset).map_err(errors::surrogate)
     }
 
     fn __repr__(&self) -> String {

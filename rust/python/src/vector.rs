@@ -7,150 +7,25 @@ use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2,
     PyUntypedArrayMethods,
 };
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 use pyo3::{intern, IntoPyObjectExt};
 use servo_env::{EnvConfig, Reward};
 use servo_plant::{Params, Plant, State, PARAM_INFO};
 use servo_vector::{
-    Autoreset, Batch, BatchOptions, ChaChaPosition, Dynamics, Phase, Randomization, Reset, Snapshot, Spread, StepOut,
-    VecError,
+    params_from_row, params_row, AnyBatch, Autoreset, Batch, BatchOptions, Phase, Randomization, Reset, Snapshot,
+    SnapshotArrays, Spread, StepOut,
 };
 
-/// What `VectorCore` needs of a batch, whatever its dynamics: the true plant's batch and a
-/// learned model's are both `Batch<D>`, behind one Python class.
-trait AnyBatch: Send + Sync {
-    fn len(&self) -> usize;
-    fn state_len(&self) -> usize;
-    fn states(&self) -> &[f64];
-    fn time(&self, i: usize) -> f64;
-    fn steps(&self, i: usize) -> u64;
-    fn phase(&self, i: usize) -> Phase;
-    fn last_voltage(&self, i: usize) -> f64;
-    fn config(&self, i: usize) -> &EnvConfig;
-    fn params(&self, i: usize) -> Option<Params>;
-    fn nominal_params(&self, i: usize) -> Option<Params>;
-    fn autoreset(&self) -> Autoreset;
-    fn max_episode_steps(&self) -> Option<u64>;
-    fn threads(&self) -> usize;
-    fn set_threads(&mut self, threads: usize);
-    fn parallel_min(&self) -> usize;
-    fn set_parallel_min(&mut self, n: usize);
-    fn observe(&self, obs: &mut [f32]) -> Result<(), VecError>;
-    fn reset(&mut self, request: &Reset<'_>, obs: &mut [f32]) -> Result<(), VecError>;
-    fn step(&mut self, actions: &[f64], out: StepOut<'_>) -> Result<(), VecError>;
-    fn snapshot(&self) -> Snapshot;
-    fn restore(&mut self, snap: &Snapshot) -> Result<(), VecError>;
-    fn any_refused(&self) -> bool;
-    fn refusal(&self, i: usize) -> Option<String>;
-}
-
-macro_rules! forward {
-    ($($name:ident(&self $(, $arg:ident: $ty:ty)*) -> $ret:ty;)*) => {
-        $(fn $name(&self $(, $arg: $ty)*) -> $ret { Batch::$name(self $(, $arg)*) })*
-    };
-}
-
-impl<D: Dynamics + Send> AnyBatch for Batch<D>
-where
-    D::Model: Send,
-{
-    forward! {
-        len(&self) -> usize;
-        state_len(&self) -> usize;
-        states(&self) -> &[f64];
-        time(&self, i: usize) -> f64;
-        steps(&self, i: usize) -> u64;
-        phase(&self, i: usize) -> Phase;
-        last_voltage(&self, i: usize) -> f64;
-        config(&self, i: usize) -> &EnvConfig;
-        params(&self, i: usize) -> Option<Params>;
-        nominal_params(&self, i: usize) -> Option<Params>;
-        autoreset(&self) -> Autoreset;
-        max_episode_steps(&self) -> Option<u64>;
-        threads(&self) -> usize;
-        parallel_min(&self) -> usize;
-        observe(&self, obs: &mut [f32]) -> Result<(), VecError>;
-        snapshot(&self) -> Snapshot;
-        any_refused(&self) -> bool;
-        refusal(&self, i: usize) -> Option<String>;
-    }
-    fn set_threads(&mut self, threads: usize) {
-        Batch::set_threads(self, threads)
-    }
-    fn set_parallel_min(&mut self, n: usize) {
-        Batch::set_parallel_min(self, n)
-    }
-    fn reset(&mut self, request: &Reset<'_>, obs: &mut [f32]) -> Result<(), VecError> {
-        Batch::reset(self, request, obs)
-    }
-    fn step(&mut self, actions: &[f64], out: StepOut<'_>) -> Result<(), VecError> {
-        Batch::step(self, actions, out)
-    }
-    fn restore(&mut self, snap: &Snapshot) -> Result<(), VecError> {
-        Batch::restore(self, snap)
-    }
-}
-
-fn vec_error(py: Python<'_>, e: VecError) -> PyErr {
-    match e {
-        VecError::Param(p) => errors::param(p),
-        VecError::Randomization { .. } => errors::ParameterError::new_err(e.to_string()),
-        VecError::NeedsReset { .. } => match py
-            .import(intern!(py, "gymnasium.error"))
-            .and_then(|m| m.getattr(intern!(py, "ResetNeeded")))
-            .and_then(|cls| cls.call1((e.to_string(),)))
-        {
-            Ok(err) => PyErr::from_value(err),
-            Err(import_failed) => import_failed,
-        },
-        other => PyValueError::new_err(other.to_string()),
-    }
-}
-
-fn parse_autoreset(name: &str) -> PyResult<Autoreset> {
-    Autoreset::parse(name).ok_or_else(|| {
-        PyValueError::new_err(format!("autoreset must be \"next_step\", \"same_step\" or \"disabled\", got {name:?}"))
-    })
-}
-
-fn params_row(p: &Params) -> [f64; 14] {
-    std::array::from_fn(|j| p.get(PARAM_INFO[j].name).expect("table names are fields"))
-}
-
-fn params_from_row(row: &[f64]) -> Result<Params, servo_plant::ParamError> {
-    let mut p = Params::PAPER;
-    for (info, &v) in PARAM_INFO.iter().zip(row) {
-        p.set(info.name, v)?;
-    }
-    Ok(p)
-}
-
-fn phase_code(p: Phase) -> u8 {
-    match p {
-        Phase::NeedsReset => 0,
-        Phase::Running => 1,
-        Phase::Ended => 2,
-    }
-}
-
-fn phase_from(code: u8) -> PyResult<Phase> {
-    match code {
-        0 => Ok(Phase::NeedsReset),
-        1 => Ok(Phase::Running),
-        2 => Ok(Phase::Ended),
-        c => Err(PyValueError::new_err(format!("VectorCore state: unknown phase code {c}"))),
-    }
-}
-
 /// Actions `(n, 1)` or `(n,)` of voltages [V] from a float32/float64 array, or anything numpy can
-/// convert; anything else is a `ValueError` naming the shape.
+/// convert; anything else is a `DataError` naming the shape.
 fn parse_actions(actions: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<f64>> {
     let shape_error = |shape: &[usize]| {
-        PyValueError::new_err(format!(
+        let why = format!(
             "actions must have shape ({n}, 1) or ({n},): one voltage [V] per sub-env, got an array of shape {shape:?}"
-        ))
+        );
+        errors::data("actions", why)
     };
     let fits = |shape: &[usize]| matches!(shape, [m] if *m == n) || matches!(shape, [m, 1] if *m == n);
     if let Ok(a) = actions.cast::<PyArrayDyn<f32>>() {
@@ -177,11 +52,11 @@ fn parse_actions(actions: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<f64>> {
     let converted = py
         .import(intern!(py, "numpy"))?
         .call_method1(intern!(py, "asarray"), (actions, intern!(py, "float64")))
-        .map_err(|_| PyValueError::new_err(format!("actions must be voltages [V], got {actions}")))?;
+        .map_err(|_| errors::data("actions", format!("actions must be voltages [V], got {actions}")))?;
     match converted.cast::<PyArrayDyn<f64>>() {
         Ok(a) if fits(a.shape()) => Ok(a.readonly().as_array().iter().copied().collect()),
         Ok(a) => Err(shape_error(a.shape())),
-        Err(_) => Err(PyValueError::new_err(format!("actions must be voltages [V], got {actions}"))),
+        Err(_) => Err(errors::data("actions", format!("actions must be voltages [V], got {actions}"))),
     }
 }
 
@@ -225,7 +100,6 @@ impl VectorCore {
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
-        py: Python<'_>,
         params: PyReadonlyArray2<'_, f64>,
         dt: f64,
         substeps: u32,
@@ -242,11 +116,9 @@ impl VectorCore {
     ) -> PyResult<Self> {
         let table = params.as_array();
         if table.ncols() != PARAM_INFO.len() {
-            return Err(PyValueError::new_err(format!(
-                "params must have shape (n, {}) in param_info() order, got {:?}",
-                PARAM_INFO.len(),
-                table.shape()
-            )));
+            let why =
+                format!("params must have shape (n, {}) in param_info() order, got {:?}", PARAM_INFO.len(), table.shape());
+            return Err(errors::data("params", why));
         }
         let n = table.nrows();
         let plants = table
@@ -256,22 +128,18 @@ impl VectorCore {
             .map(|(i, row)| {
                 params_from_row(&row.to_vec())
                     .and_then(Plant::new)
-                    .map_err(|e| errors::ParameterError::new_err(format!("sub-env {i}: {e}")))
+                    .map_err(|e| errors::parameter(e.field(), format!("sub-env {i}: {e}")))
             })
             .collect::<PyResult<Vec<_>>>()?;
-        let reward = Reward::parse(reward).ok_or_else(|| {
-            PyValueError::new_err(format!("reward must be \"alive\" or \"quadratic\", got {reward:?}"))
-        })?;
-        let autoreset_mode = parse_autoreset(autoreset)?;
+        let reward: Reward = errors::parse(reward, errors::env)?;
+        let autoreset_mode: Autoreset = errors::parse(autoreset, errors::vector)?;
         let gains: Option<Vec<[f64; 4]>> = match gains {
             None => None,
             Some(g) => {
                 let g = g.as_array();
                 if g.shape() != [n, 4] {
-                    return Err(PyValueError::new_err(format!(
-                        "gains must have shape ({n}, 4): one LSVF gain per sub-env, got {:?}",
-                        g.shape()
-                    )));
+                    let why = format!("gains must have shape ({n}, 4): one LSVF gain per sub-env, got {:?}", g.shape());
+                    return Err(errors::data("gains", why));
                 }
                 Some(g.rows().into_iter().map(|r| [r[0], r[1], r[2], r[3]]).collect())
             }
@@ -289,19 +157,11 @@ impl VectorCore {
             .collect();
         let mut r = Randomization::new();
         for (name, kind, a, b) in &randomize {
-            let spread = match kind.as_str() {
-                "range" => Spread::Range { lo: *a, hi: *b },
-                "relative" => Spread::Relative(*a),
-                other => {
-                    return Err(PyValueError::new_err(format!(
-                        "randomize kind must be \"range\" or \"relative\", got {other:?}"
-                    )))
-                }
-            };
-            r = r.with(name, spread).map_err(|e| vec_error(py, e))?;
+            let spread = Spread::from_kind(kind, *a, *b).map_err(errors::vector)?;
+            r = r.with(name, spread).map_err(errors::vector)?;
         }
         let options = BatchOptions { max_episode_steps, autoreset: autoreset_mode, randomization: r, seed, threads };
-        let batch = Batch::new(servo_vector::TruePlant, plants, configs, options).map_err(|e| vec_error(py, e))?;
+        let batch = Batch::new(servo_vector::TruePlant, plants, configs, options).map_err(errors::vector)?;
         Ok(VectorCore { batch: Box::new(batch), net: None, randomize, seed })
     }
 
@@ -322,10 +182,11 @@ impl VectorCore {
             Some(s) => {
                 let s = s.as_array();
                 if s.shape() != [n, 4] {
-                    return Err(PyValueError::new_err(format!(
+                    let why = format!(
                         "states must have shape ({n}, 4) [x m, x_dot m/s, theta rad, theta_dot rad/s], got {:?}",
                         s.shape()
-                    )));
+                    );
+                    return Err(errors::data("states", why));
                 }
                 Some(s.rows().into_iter().map(|r| [r[0], r[1], r[2], r[3]]).collect())
             }
@@ -333,7 +194,7 @@ impl VectorCore {
         let mask: Option<Vec<bool>> = mask.map(|m| m.as_array().to_vec());
         let request = Reset { mask: mask.as_deref(), seeds: seeds.as_deref(), states: states.as_deref() };
         let mut obs = vec![0.0f32; 4 * n];
-        self.batch.reset(&request, &mut obs).map_err(|e| vec_error(py, e))?;
+        self.batch.reset(&request, &mut obs).map_err(errors::vector)?;
         Ok(Array2::from_shape_vec((n, 4), obs).expect("n * 4 values").into_pyarray(py))
     }
 
@@ -359,7 +220,7 @@ impl VectorCore {
             // SAFETY: every array was created above, is C-contiguous, and nothing else refers to
             // it yet, so these are the only views of their memory until `step` returns. (Skips
             // rust-numpy's dynamic borrow bookkeeping, a measurable part of a small step.)
-            let fresh = |e| PyValueError::new_err(format!("internal: fresh array not contiguous ({e})"));
+            let fresh = |e| PyRuntimeError::new_err(format!("internal: fresh array not contiguous ({e})"));
             let mut empty = ([0f32; 0], [0f64; 0], [0f64; 0]);
             let (final_obs, final_voltage, final_time): (&mut [f32], &mut [f64], &mut [f64]) = match &finals {
                 Some((fo, fv, ft)) => unsafe {
@@ -385,7 +246,7 @@ impl VectorCore {
                 }
             };
             let batch = &mut self.batch;
-            py.detach(|| batch.step(&actions, out)).map_err(|e| vec_error(py, e))?;
+            py.detach(|| batch.step(&actions, out)).map_err(errors::vector)?;
         }
         let (fo, fv, ft) = match finals {
             Some((fo, fv, ft)) => (Some(fo), Some(fv), Some(ft)),
@@ -398,7 +259,7 @@ impl VectorCore {
     fn observations<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let n = self.batch.len();
         let mut obs = vec![0.0f32; 4 * n];
-        self.batch.observe(&mut obs).map_err(|e| vec_error(py, e))?;
+        self.batch.observe(&mut obs).map_err(errors::vector)?;
         Ok(Array2::from_shape_vec((n, 4), obs).expect("n * 4 values").into_pyarray(py))
     }
 
@@ -444,7 +305,6 @@ impl VectorCore {
     ))]
     #[allow(clippy::too_many_arguments)]
     fn surrogate(
-        py: Python<'_>,
         net: Bound<'_, NarxNet>,
         num_envs: usize,
         dt: f64,
@@ -460,17 +320,17 @@ impl VectorCore {
         domain_margin: f64,
     ) -> PyResult<Self> {
         let surrogate = servo_surrogate::Surrogate::new(net.get().model.clone(), domain_margin)
-            .map_err(|e| PyValueError::new_err(e.0))?;
+            .map_err(errors::surrogate)?;
         let config = crate::env::config_from(dt, 1, max_voltage, x_limit, theta_limit, gain, reward)?;
         let options = BatchOptions {
             max_episode_steps,
-            autoreset: parse_autoreset(autoreset)?,
+            autoreset: errors::parse(autoreset, errors::vector)?,
             randomization: Randomization::new(),
             seed,
             threads,
         };
         let batch =
-            Batch::learned(std::sync::Arc::new(surrogate), num_envs, config, options).map_err(|e| vec_error(py, e))?;
+            Batch::learned(std::sync::Arc::new(surrogate), num_envs, config, options).map_err(errors::vector)?;
         Ok(VectorCore { batch: Box::new(batch), net: Some((net.unbind(), domain_margin)), randomize: Vec::new(), seed })
     }
 
@@ -638,9 +498,9 @@ impl VectorCore {
         Ok((slf.get_type().into_any(), args, this.snapshot_dict(py)?))
     }
 
-    fn __setstate__(&mut self, py: Python<'_>, state: &Bound<'_, PyDict>) -> PyResult<()> {
+    fn __setstate__(&mut self, state: &Bound<'_, PyDict>) -> PyResult<()> {
         let snap = self.snapshot_from(state)?;
-        self.batch.restore(&snap).map_err(|e| vec_error(py, e))?;
+        self.batch.restore(&snap).map_err(errors::vector)?;
         if let Some(p) = state.get_item("parallel_min")? {
             self.batch.set_parallel_min(p.extract()?);
         }
@@ -676,28 +536,23 @@ impl VectorCore {
     }
 
     fn snapshot_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let s = self.batch.snapshot();
+        let s = SnapshotArrays::from_snapshot(self.batch.snapshot());
         let n = self.batch.len();
         let d = PyDict::new(py);
         d.set_item("states", s.states.into_pyarray(py))?;
         d.set_item("times", s.times.into_pyarray(py))?;
         d.set_item("steps", s.steps.into_pyarray(py))?;
-        d.set_item("phases", s.phases.iter().map(|&p| phase_code(p)).collect::<Vec<u8>>().into_pyarray(py))?;
+        d.set_item("phases", s.phases.into_pyarray(py))?;
         d.set_item("last_voltages", s.last_voltages.into_pyarray(py))?;
-        // A learned model has no parameters: then the snapshot has none.
-        if let Some(rows) = s.params.iter().map(|p| p.map(|p| params_row(&p))).collect::<Option<Vec<_>>>() {
+        if let Some(rows) = s.params {
             d.set_item("params", Array2::from_shape_vec((n, 14), rows.concat()).expect("n * 14").into_pyarray(py))?;
         }
-        let split = |v: u128| [(v >> 64) as u64, v as u64];
-        let pcg: Vec<u64> = s.start_rngs.iter().flat_map(|&(st, inc)| [split(st), split(inc)].concat()).collect();
-        d.set_item("start_rngs", Array2::from_shape_vec((n, 4), pcg).expect("n * 4").into_pyarray(py))?;
-        // Every sub-env has a parameter generator when randomising, none otherwise.
-        let pos: Vec<ChaChaPosition> = s.param_rngs.into_iter().flatten().collect();
-        if pos.len() == n {
-            let seeds: Vec<u8> = pos.iter().flat_map(|p| p.seed).collect();
+        d.set_item("start_rngs", Array2::from_shape_vec((n, 4), s.start_rngs.concat()).expect("n * 4").into_pyarray(py))?;
+        if let Some(rngs) = s.param_rngs {
+            let seeds: Vec<u8> = rngs.iter().flat_map(|r| r.0).collect();
             d.set_item("param_rng_seeds", Array2::from_shape_vec((n, 32), seeds).expect("n * 32").into_pyarray(py))?;
-            d.set_item("param_rng_streams", pos.iter().map(|p| p.stream).collect::<Vec<u64>>().into_pyarray(py))?;
-            let words: Vec<u64> = pos.iter().flat_map(|p| split(p.word_pos)).collect();
+            d.set_item("param_rng_streams", rngs.iter().map(|r| r.1).collect::<Vec<u64>>().into_pyarray(py))?;
+            let words: Vec<u64> = rngs.iter().flat_map(|r| r.2).collect();
             d.set_item("param_rng_words", Array2::from_shape_vec((n, 2), words).expect("n * 2").into_pyarray(py))?;
         }
         d.set_item("parallel_min", self.batch.parallel_min())?;
@@ -706,56 +561,59 @@ impl VectorCore {
 
     fn snapshot_from(&self, d: &Bound<'_, PyDict>) -> PyResult<Snapshot> {
         let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
-            d.get_item(k)?.ok_or_else(|| PyValueError::new_err(format!("VectorCore state lacks {k:?}")))
+            d.get_item(k)?.ok_or_else(|| errors::state(k, format!("VectorCore state lacks {k:?}")))
         };
-        let join = |hi: u64, lo: u64| ((hi as u128) << 64) | lo as u128;
+        let n = self.batch.len();
+        let rows = |k: &str, a: PyReadonlyArray2<'_, u64>, cols: usize| -> PyResult<Vec<Vec<u64>>> {
+            let a = a.as_array();
+            if a.ncols() != cols {
+                return Err(errors::state(k, format!("VectorCore state: {k} must have {cols} columns")));
+            }
+            Ok(a.rows().into_iter().map(|r| r.to_vec()).collect())
+        };
         let params = match d.get_item("params")? {
-            None => vec![None; self.batch.len()],
+            None => None,
             Some(table) => {
                 let table: PyReadonlyArray2<'_, f64> = table.extract()?;
-                table
-                    .as_array()
-                    .rows()
-                    .into_iter()
-                    .map(|r| params_from_row(&r.to_vec()).map(Some))
-                    .collect::<Result<Vec<_>, _>>()
-                    .map_err(errors::param)?
+                let table = table.as_array();
+                if table.ncols() != PARAM_INFO.len() {
+                    return Err(errors::state("params", "VectorCore state: params must have 14 columns".into()));
+                }
+                Some(table.rows().into_iter().map(|r| std::array::from_fn(|j| r[j])).collect())
             }
         };
-        let pcg: PyReadonlyArray2<'_, u64> = get("start_rngs")?.extract()?;
-        let start_rngs = pcg.as_array().rows().into_iter().map(|r| (join(r[0], r[1]), join(r[2], r[3]))).collect();
-        let n = self.batch.len();
+        let start_rngs = rows("start_rngs", get("start_rngs")?.extract()?, 4)?
+            .into_iter()
+            .map(|r| [r[0], r[1], r[2], r[3]])
+            .collect();
         let param_rngs = match d.get_item("param_rng_seeds")? {
-            None => vec![None; n],
+            None => None,
             Some(seeds) => {
                 let seeds: PyReadonlyArray2<'_, u8> = seeds.extract()?;
                 let streams: Vec<u64> = get("param_rng_streams")?.extract()?;
-                let words: PyReadonlyArray2<'_, u64> = get("param_rng_words")?.extract()?;
-                let (seeds, words) = (seeds.as_array(), words.as_array());
-                if seeds.shape() != [n, 32] || words.shape() != [n, 2] || streams.len() != n {
-                    return Err(PyValueError::new_err("VectorCore state: parameter generators do not match num_envs"));
+                let words = rows("param_rng_words", get("param_rng_words")?.extract()?, 2)?;
+                let seeds = seeds.as_array();
+                if seeds.shape() != [n, 32] || words.len() != n || streams.len() != n {
+                    let why = "VectorCore state: parameter generators do not match num_envs".to_string();
+                    return Err(errors::state("param_rng_seeds", why));
                 }
-                (0..n)
-                    .map(|i| {
-                        Some(ChaChaPosition {
-                            seed: std::array::from_fn(|j| seeds[[i, j]]),
-                            stream: streams[i],
-                            word_pos: join(words[[i, 0]], words[[i, 1]]),
-                        })
-                    })
-                    .collect()
+                Some(
+                    (0..n)
+                        .map(|i| (std::array::from_fn(|j| seeds[[i, j]]), streams[i], [words[i][0], words[i][1]]))
+                        .collect(),
+                )
             }
         };
-        let phases: Vec<u8> = get("phases")?.extract()?;
-        Ok(Snapshot {
+        let arrays = SnapshotArrays {
             states: get("states")?.extract()?,
             times: get("times")?.extract()?,
             steps: get("steps")?.extract()?,
-            phases: phases.into_iter().map(phase_from).collect::<PyResult<_>>()?,
+            phases: get("phases")?.extract()?,
             last_voltages: get("last_voltages")?.extract()?,
             params,
             start_rngs,
             param_rngs,
-        })
+        };
+        arrays.into_snapshot(n).map_err(errors::vector)
     }
 }

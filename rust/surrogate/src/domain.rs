@@ -4,9 +4,7 @@ use servo_narx::NarxModel;
 use servo_plant::State;
 use std::fmt;
 
-/// The observed states' names and units, in state order.
-pub const STATE_NAMES: [&str; 4] = ["x", "x_dot", "theta", "theta_dot"];
-pub const STATE_UNITS: [&str; 4] = ["m", "m/s", "rad", "rad/s"];
+pub use servo_env::{STATE_NAMES, STATE_UNITS};
 
 /// Bounds on the predicted state and the applied voltage.
 ///
@@ -35,6 +33,16 @@ pub enum DomainExit {
     State { index: usize, value: f64, low: f64, high: f64 },
     /// The applied voltage [V] is outside `[low, high]`.
     Voltage { value: f64, low: f64, high: f64 },
+}
+
+impl DomainExit {
+    /// The state (or `voltage`) that left the domain.
+    pub fn field(&self) -> &'static str {
+        match *self {
+            DomainExit::NonFinite { index, .. } | DomainExit::State { index, .. } => STATE_NAMES[index],
+            DomainExit::Voltage { .. } => "voltage",
+        }
+    }
 }
 
 impl fmt::Display for DomainExit {

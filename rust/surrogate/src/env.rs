@@ -35,18 +35,24 @@ pub struct SurrogateEnvCore {
     /// Simulated time since reset [s].
     time: f64,
     scratch: Scratch,
-}
-
-fn invalid(e: SurrogateError) -> EnvError {
-    EnvError::InvalidConfig(e.0)
+    /// No episode started yet: `step` is refused until a reset (Gymnasium's rule).
+    needs_reset: bool,
 }
 
 impl SurrogateEnvCore {
-    pub fn new(surrogate: Arc<Surrogate>, config: EnvConfig) -> Result<Self, EnvError> {
+    /// Rejects an invalid `config`, and a surrogate whose domain does not hold the box random
+    /// starts are drawn from ([`Surrogate::check_start_box`]).
+    pub fn new(surrogate: Arc<Surrogate>, config: EnvConfig) -> Result<Self, SurrogateError> {
         config.validate()?;
+        surrogate.check_start_box()?;
         let state = vec![0.0; surrogate.state_len()];
         let scratch = surrogate.scratch();
-        Ok(SurrogateEnvCore { surrogate, config, state, time: 0.0, scratch })
+        Ok(SurrogateEnvCore { surrogate, config, state, time: 0.0, scratch, needs_reset: true })
+    }
+
+    /// `true` until the first reset: a `step` then is [`EnvError::NeedsReset`].
+    pub fn needs_reset(&self) -> bool {
+        self.needs_reset
     }
 
     pub fn surrogate(&self) -> &Surrogate {
@@ -74,49 +80,54 @@ impl SurrogateEnvCore {
     /// Start an episode at `observed` (time 0), the delay lines filled as [`Surrogate::start`]
     /// says, the past voltages the env's LSVF would have applied (0 without one). Rejected (the
     /// episode unchanged) when not finite or outside the model's domain.
-    pub fn reset(&mut self, observed: State) -> Result<(), EnvError> {
+    pub fn reset(&mut self, observed: State) -> Result<(), SurrogateError> {
         if observed.iter().any(|v| !v.is_finite()) {
-            return Err(EnvError::NonFiniteState(observed));
+            return Err(EnvError::NonFiniteState(observed).into());
         }
         let mut fresh = vec![0.0; self.state.len()];
         let config = self.config;
-        self.surrogate.start(&observed, config.dt, |s| config.applied_voltage(s, 0.0), &mut fresh).map_err(invalid)?;
+        self.surrogate.start(&observed, config.dt, |s| config.applied_voltage(s, 0.0), &mut fresh)?;
         self.state = fresh;
         self.time = 0.0;
+        self.needs_reset = false;
         Ok(())
     }
 
     /// Start an episode from recorded data (see [`Surrogate::start_from_history`]).
-    pub fn reset_from_history(&mut self, y: &[State], u: &[f64]) -> Result<(), EnvError> {
+    pub fn reset_from_history(&mut self, y: &[State], u: &[f64]) -> Result<(), SurrogateError> {
         let mut fresh = vec![0.0; self.state.len()];
-        self.surrogate.start_from_history(y, u, &mut fresh).map_err(invalid)?;
+        self.surrogate.start_from_history(y, u, &mut fresh)?;
         self.state = fresh;
         self.time = 0.0;
+        self.needs_reset = false;
         Ok(())
     }
 
-    /// Restore a whole episode state and time exactly (for unpickling mid-episode).
-    pub fn restore(&mut self, state: &[f64], time: f64) -> Result<(), EnvError> {
+    /// Restore a whole episode state, time and reset flag exactly (for unpickling mid-episode).
+    pub fn restore(&mut self, state: &[f64], time: f64, needs_reset: bool) -> Result<(), SurrogateError> {
         if state.len() != self.state.len() {
-            return Err(EnvError::InvalidConfig(format!(
-                "this model's episode state has {} values, got {}",
-                self.state.len(),
-                state.len()
-            )));
+            return Err(EnvError::StateLength { expected: self.state.len(), got: state.len() }.into());
         }
-        if state.iter().any(|v| !v.is_finite()) || !time.is_finite() {
-            return Err(EnvError::InvalidConfig("the episode state and time must be finite".into()));
+        if state.iter().any(|v| !v.is_finite()) {
+            return Err(SurrogateError::History { field: "state", why: "the episode state must be finite".into() });
+        }
+        if !time.is_finite() {
+            return Err(EnvError::NonFiniteTime(time).into());
         }
         self.state.copy_from_slice(state);
         self.time = time;
+        self.needs_reset = needs_reset;
         Ok(())
     }
 
-    /// Advance one sample period. A non-finite action is rejected and leaves everything
-    /// unchanged; a step whose voltage or prediction leaves the domain is refused (state and time
+    /// Advance one sample period. A step before the first reset, or with a non-finite action, is
+    /// rejected and leaves everything unchanged; a step whose voltage or prediction leaves the domain is refused (state and time
     /// unchanged, reward 0) and reported in `out_of_domain`.
     #[inline]
     pub fn step(&mut self, action: f64) -> Result<SurrogateTransition, EnvError> {
+        if self.needs_reset {
+            return Err(EnvError::NeedsReset);
+        }
         if !action.is_finite() {
             return Err(EnvError::NonFiniteAction(action));
         }

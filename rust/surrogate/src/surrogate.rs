@@ -1,17 +1,78 @@
 //! A NARX model as the plant's stand-in: its delay lines as a flat state, one step at a time.
 
-use crate::domain::{Domain, DomainExit};
-use servo_narx::{NarxModel, Source};
+use crate::domain::{Domain, DomainExit, STATE_NAMES, STATE_UNITS};
+use servo_env::{EnvError, START_HALF_WIDTH};
+use servo_narx::{NarxError, NarxModel, Source};
 use servo_plant::State;
 use std::fmt;
 
-/// A model that cannot stand in for the pendulum, or a bad start.
+/// A model that cannot stand in for the pendulum, or a bad start; every variant names its field
+/// ([`SurrogateError::field`]).
 #[derive(Debug, Clone, PartialEq)]
-pub struct SurrogateError(pub String);
+pub enum SurrogateError {
+    /// The model's parts disagree (a corrupt file, say).
+    Inconsistent(NarxError),
+    /// The model is not one of this plant: 1 input (the voltage) and 4 outputs, input lag >= 1.
+    NotThePlant { field: &'static str, why: String },
+    /// The domain margin is negative or NaN.
+    Margin(f64),
+    /// A recorded history (`field` `y` or `u`) or a restored episode state (`state`) that does
+    /// not fit the model.
+    History { field: &'static str, why: String },
+    /// A start outside the model's domain.
+    StartOutside(DomainExit),
+    /// The domain does not hold the box random starts are drawn from (`+-half_width` in every
+    /// state [m, m/s, rad, rad/s]); `outside` lists the states it misses.
+    StartBox { outside: Vec<usize>, domain: Domain, half_width: f64 },
+    /// The env's own rules rejected a configuration, action or state.
+    Env(EnvError),
+}
+
+impl SurrogateError {
+    /// The argument, model part or state the error is about.
+    pub fn field(&self) -> &'static str {
+        match self {
+            SurrogateError::Inconsistent(e) => e.field(),
+            SurrogateError::NotThePlant { field, .. } | SurrogateError::History { field, .. } => field,
+            SurrogateError::Margin(_) => "domain_margin",
+            SurrogateError::StartOutside(exit) => exit.field(),
+            SurrogateError::StartBox { outside, .. } => STATE_NAMES[outside[0]],
+            SurrogateError::Env(e) => e.field(),
+        }
+    }
+}
+
+impl From<EnvError> for SurrogateError {
+    fn from(e: EnvError) -> Self {
+        SurrogateError::Env(e)
+    }
+}
 
 impl fmt::Display for SurrogateError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
+        match self {
+            SurrogateError::Inconsistent(e) => write!(f, "the model is inconsistent: {e}"),
+            SurrogateError::NotThePlant { why, .. } | SurrogateError::History { why, .. } => f.write_str(why),
+            SurrogateError::Margin(m) => write!(f, "domain margin must be a non-negative fraction, got {m}"),
+            SurrogateError::StartOutside(exit) => write!(f, "the start is outside the model's domain: {exit}"),
+            SurrogateError::StartBox { outside, domain, half_width } => {
+                let which: Vec<String> = outside
+                    .iter()
+                    .map(|&c| {
+                        let (lo, hi) = (domain.state_low[c], domain.state_high[c]);
+                        format!("{} in [{lo:.4}, {hi:.4}] {}", STATE_NAMES[c], STATE_UNITS[c])
+                    })
+                    .collect();
+                write!(
+                    f,
+                    "the model's domain ({}, margin {}) does not hold the starting box +-{half_width}: it was \
+                     trained on too narrow data; collect wider data or raise domain_margin",
+                    which.join(", "),
+                    domain.margin
+                )
+            }
+            SurrogateError::Env(e) => write!(f, "{e}"),
+        }
     }
 }
 
@@ -52,22 +113,24 @@ impl Surrogate {
     /// widened by `margin` times its span on each side (`f64::INFINITY`: only non-finite values
     /// leave it).
     pub fn new(model: NarxModel, margin: f64) -> Result<Self, SurrogateError> {
-        model.validate().map_err(|e| SurrogateError(format!("the model is inconsistent: {e}")))?;
+        model.validate().map_err(SurrogateError::Inconsistent)?;
         if model.n_inputs != 1 || model.n_outputs != STATE {
-            return Err(SurrogateError(format!(
+            let field = if model.n_inputs != 1 { "n_inputs" } else { "n_outputs" };
+            return Err(SurrogateError::NotThePlant { field, why: format!(
                 "a surrogate of the servo pendulum maps 1 input (the voltage, V) to 4 outputs (x, x_dot, theta, \
                  theta_dot); this model has {} input(s) and {} output(s)",
                 model.n_inputs, model.n_outputs
-            )));
+            ) });
         }
         if model.lags.input == 0 {
-            return Err(SurrogateError(
-                "the model's input lag is 0: its predictions do not depend on the voltage, so it cannot be driven"
+            return Err(SurrogateError::NotThePlant {
+                field: "input_lags",
+                why: "the model's input lag is 0: its predictions do not depend on the voltage, so it cannot be driven"
                     .into(),
-            ));
+            });
         }
         if margin.is_nan() || margin < 0.0 {
-            return Err(SurrogateError(format!("domain margin must be a non-negative fraction, got {margin}")));
+            return Err(SurrogateError::Margin(margin));
         }
         let domain = Domain::of(&model, margin);
         let output_depth = model.lags.output.iter().copied().max().unwrap_or(0);
@@ -86,6 +149,17 @@ impl Surrogate {
 
     pub fn portable_tanh(&self) -> bool {
         self.portable_tanh
+    }
+
+    /// Rejects a domain that does not hold the box random starts are drawn from
+    /// ([`START_HALF_WIDTH`] in every state): the default starts of a surrogate env would fail.
+    pub fn check_start_box(&self) -> Result<(), SurrogateError> {
+        let (d, h) = (&self.domain, START_HALF_WIDTH);
+        let outside: Vec<usize> = (0..STATE).filter(|&c| !(d.state_low[c] <= -h && h <= d.state_high[c])).collect();
+        if outside.is_empty() {
+            return Ok(());
+        }
+        Err(SurrogateError::StartBox { outside, domain: d.clone(), half_width: h })
     }
 
     pub fn model(&self) -> &NarxModel {
@@ -121,19 +195,21 @@ impl Surrogate {
     pub fn start_from_history(&self, y: &[State], u: &[f64], state: &mut [f64]) -> Result<(), SurrogateError> {
         let n = self.history_len();
         if y.len() != n || u.len() != n - 1 {
-            return Err(SurrogateError(format!(
+            let field = if y.len() != n { "y" } else { "u" };
+            return Err(SurrogateError::History { field, why: format!(
                 "this model needs the last {n} state(s) and the {} voltage(s) between them, got {} and {}",
                 n - 1,
                 y.len(),
                 u.len()
-            )));
+            ) });
         }
         if y.iter().flatten().chain(u).any(|v| !v.is_finite()) {
-            return Err(SurrogateError("the history contains NaN or infinite values".into()));
+            let field = if y.iter().flatten().all(|v| v.is_finite()) { "u" } else { "y" };
+            return Err(SurrogateError::History { field, why: "the history contains NaN or infinite values".into() });
         }
         let current = y[n - 1];
         if let Some(exit) = self.domain.check_state(&current) {
-            return Err(SurrogateError(format!("the start is outside the model's domain: {exit}")));
+            return Err(SurrogateError::StartOutside(exit));
         }
         assert_eq!(state.len(), self.state_len(), "state buffer of state_len() values");
         state[..STATE].copy_from_slice(&current);

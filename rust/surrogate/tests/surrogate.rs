@@ -3,7 +3,7 @@
 use nalgebra::DVector;
 use servo_env::{EnvConfig, EnvError};
 use servo_narx::{ClosedLoop, Lags, MapMinMax, NarxModel, Network, Signal};
-use servo_surrogate::{DomainExit, Surrogate, SurrogateEnvCore};
+use servo_surrogate::{DomainExit, Surrogate, SurrogateEnvCore, SurrogateError};
 use std::sync::Arc;
 
 /// A deterministic pseudo-random network (no training needed to test stepping).
@@ -117,15 +117,18 @@ fn a_closed_loop_episode_is_the_models_closed_loop_free_run() {
 #[test]
 fn models_that_cannot_stand_in_for_the_pendulum_are_named() {
     let three = model(Lags { input: 1, output: vec![1; 3] }, 4, false, false, 3);
-    let msg = Surrogate::new(three, 0.1).unwrap_err().0;
-    assert!(msg.contains("1 input(s) and 3 output(s)"), "{msg}");
+    let e = Surrogate::new(three, 0.1).unwrap_err();
+    assert!(e.to_string().contains("1 input(s) and 3 output(s)") && e.field() == "n_outputs", "{e}");
     let deaf = model(Lags { input: 0, output: vec![1; 4] }, 4, false, false, 4);
-    assert!(Surrogate::new(deaf, 0.1).unwrap_err().0.contains("input lag is 0"));
+    let e = Surrogate::new(deaf, 0.1).unwrap_err();
+    assert!(e.to_string().contains("input lag is 0") && e.field() == "input_lags", "{e}");
     let mut broken = model(Lags { input: 1, output: vec![1; 4] }, 4, false, false, 4);
     broken.network.weights[0] = f64::NAN;
-    assert!(Surrogate::new(broken, 0.1).unwrap_err().0.contains("not all finite"));
+    let e = Surrogate::new(broken, 0.1).unwrap_err();
+    assert!(e.to_string().contains("not all finite") && e.field() == "weights", "{e}");
     let ok = model(Lags { input: 1, output: vec![1; 4] }, 4, false, false, 4);
-    assert!(Surrogate::new(ok, -0.1).unwrap_err().0.contains("margin"));
+    let e = Surrogate::new(ok, -0.1).unwrap_err();
+    assert!(e.to_string().contains("margin") && e.field() == "domain_margin", "{e}");
 }
 
 #[test]
@@ -189,12 +192,14 @@ fn bad_starts_and_actions_leave_the_episode_unchanged() {
     e.step(1.0).unwrap();
     let (lines, time) = (e.delay_lines().to_vec(), e.time());
     assert!(matches!(e.step(f64::NAN), Err(EnvError::NonFiniteAction(_))));
-    assert!(matches!(e.reset([0.0, f64::NAN, 0.0, 0.0]), Err(EnvError::NonFiniteState(_))));
-    let outside = e.reset([0.3, 0.0, 0.0, 0.0]).unwrap_err().to_string();
+    assert!(matches!(e.reset([0.0, f64::NAN, 0.0, 0.0]), Err(SurrogateError::Env(EnvError::NonFiniteState(_)))));
+    let outside = e.reset([0.3, 0.0, 0.0, 0.0]).unwrap_err();
+    assert_eq!(outside.field(), "x");
+    let outside = outside.to_string();
     assert!(outside.contains("outside the model's domain") && outside.contains("x = 0.3"), "{outside}");
     let short = e.reset_from_history(&[[0.0; 4]], &[]).unwrap_err().to_string();
     assert!(short.contains("last 2 state(s) and the 1 voltage(s)"), "{short}");
-    assert!(e.restore(&[0.0; 3], 0.0).is_err());
+    assert!(e.restore(&[0.0; 3], 0.0, false).is_err());
     assert_eq!((e.delay_lines(), e.time()), (lines.as_slice(), time));
 }
 

@@ -14,7 +14,7 @@ use std::sync::Arc;
 /// Starting states are uniform in `[-START_HALF_WIDTH, START_HALF_WIDTH]` per component (SI
 /// units: m, m/s, rad, rad/s), drawn in the order x, x_dot, theta, theta_dot: the box and the
 /// order of `ServoPendulum-v0`'s `np_random.uniform(-0.05, 0.05, size=4)`.
-pub const START_HALF_WIDTH: f64 = 0.05;
+pub use servo_env::START_HALF_WIDTH;
 
 /// Smallest batch stepped on more than one thread; smaller ones run on the caller's thread.
 ///
@@ -41,15 +41,24 @@ pub enum Autoreset {
     Disabled,
 }
 
-impl Autoreset {
-    pub fn parse(name: &str) -> Option<Autoreset> {
+impl std::str::FromStr for Autoreset {
+    type Err = VecError;
+
+    fn from_str(name: &str) -> Result<Self, VecError> {
         match name {
-            "next_step" => Some(Autoreset::NextStep),
-            "same_step" => Some(Autoreset::SameStep),
-            "disabled" => Some(Autoreset::Disabled),
-            _ => None,
+            "next_step" => Ok(Autoreset::NextStep),
+            "same_step" => Ok(Autoreset::SameStep),
+            "disabled" => Ok(Autoreset::Disabled),
+            _ => Err(VecError::Unknown {
+                field: "autoreset",
+                got: name.into(),
+                known: &["next_step", "same_step", "disabled"],
+            }),
         }
     }
+}
+
+impl Autoreset {
 
     pub fn name(self) -> &'static str {
         match self {
@@ -329,7 +338,7 @@ impl Batch<LearnedModel> {
         config: EnvConfig,
         options: BatchOptions,
     ) -> Result<Self, VecError> {
-        let dynamics = LearnedModel::new(surrogate).map_err(|e| VecError::Unsupported(e.0))?;
+        let dynamics = LearnedModel::new(surrogate).map_err(VecError::Surrogate)?;
         Batch::new(dynamics, vec![(); n], vec![config; n], options)
     }
 }

@@ -1,5 +1,6 @@
 use servo_env::EnvError;
 use servo_plant::{ParamError, State};
+use servo_surrogate::SurrogateError;
 use std::fmt;
 
 /// Everything a batch rejects. Nothing is changed when an error is returned.
@@ -56,6 +57,31 @@ pub enum VecError {
     Unsupported(String),
     /// A snapshot does not fit this batch.
     Snapshot(String),
+    /// A learned model that cannot stand in for the plant, or whose domain misses the starting box.
+    Surrogate(SurrogateError),
+    /// An option given by name (`field`) is none of `known`.
+    Unknown { field: &'static str, got: String, known: &'static [&'static str] },
+}
+
+impl VecError {
+    /// The argument, option, parameter or state the error is about.
+    pub fn field(&self) -> &str {
+        match self {
+            VecError::Param(e) => e.field(),
+            VecError::Config { error, .. } => error.field(),
+            VecError::Randomization { name, .. } => name,
+            VecError::Length { what, .. } => what,
+            VecError::Empty => "num_envs",
+            VecError::NonFiniteAction { .. } => "actions",
+            VecError::NonFiniteState { .. } | VecError::BadStart { .. } => "states",
+            VecError::SeedOverflow { .. } => "seed",
+            VecError::NeedsReset { .. } | VecError::Ended { .. } => "reset",
+            VecError::Unsupported(_) => "randomize",
+            VecError::Snapshot(_) => "state",
+            VecError::Surrogate(e) => e.field(),
+            VecError::Unknown { field, .. } => field,
+        }
+    }
 }
 
 impl fmt::Display for VecError {
@@ -84,6 +110,10 @@ impl fmt::Display for VecError {
             VecError::Unsupported(why) => write!(f, "{why}"),
             VecError::BadStart { index, why } => write!(f, "sub-env {index}: {why}"),
             VecError::Snapshot(why) => write!(f, "snapshot does not fit this batch: {why}"),
+            VecError::Surrogate(e) => write!(f, "{e}"),
+            VecError::Unknown { field, got, known } => {
+                write!(f, "{field} must be {}, got {got:?}", servo_env::one_of(known))
+            }
         }
     }
 }

@@ -1,12 +1,11 @@
 //! The surrogate env's vector form: a trained NARX model as the [`Dynamics`] of a batch.
 
-use crate::batch::START_HALF_WIDTH;
 use crate::dynamics::Refusal;
 use crate::Dynamics;
 use servo_env::EnvConfig;
 use servo_narx::{BatchModel, Simd, LANES};
 use servo_plant::{ParamError, Params, State};
-use servo_surrogate::{DomainExit, Surrogate, SurrogateError, STATE_NAMES, STATE_UNITS};
+use servo_surrogate::{DomainExit, Surrogate, SurrogateError};
 use std::sync::Arc;
 
 /// One NARX surrogate shared by every sub-env (the per-sub-env model is `()`): each sub-env's
@@ -39,14 +38,7 @@ fn refusal(exit: &DomainExit) -> Refusal {
 impl LearnedModel {
     /// Rejects a surrogate whose domain does not hold the box random starts are drawn from.
     pub fn new(surrogate: Arc<Surrogate>) -> Result<Self, SurrogateError> {
-        let corner = [START_HALF_WIDTH; 4];
-        let d = surrogate.domain();
-        if let Some(c) = (0..4).find(|&c| !(d.state_low[c] <= -corner[c] && corner[c] <= d.state_high[c])) {
-            return Err(SurrogateError(format!(
-                "the model's domain of {} [{}, {}] {} does not hold the starting box +-{START_HALF_WIDTH}",
-                STATE_NAMES[c], d.state_low[c], d.state_high[c], STATE_UNITS[c]
-            )));
-        }
+        surrogate.check_start_box()?;
         let surrogate =
             if surrogate.portable_tanh() { surrogate } else { Arc::new((*surrogate).clone().with_portable_tanh(true)) };
         Ok(LearnedModel { surrogate, simd: Simd::detect() })

@@ -35,6 +35,7 @@
 //! assert_eq!(reward, [1.0; 3]);
 //! ```
 
+mod any;
 mod batch;
 mod dynamics;
 mod error;
@@ -42,6 +43,7 @@ mod learned;
 pub mod numpy_rng;
 mod randomize;
 
+pub use any::{params_from_row, params_row, AnyBatch, SnapshotArrays};
 pub use batch::{
     consecutive_seeds, Autoreset, Batch, BatchOptions, ChaChaPosition, Phase, Reset, Snapshot, StepOut,
     PARALLEL_MIN_ENVS, START_HALF_WIDTH,

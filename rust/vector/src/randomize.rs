@@ -14,6 +14,17 @@ pub enum Spread {
     Relative(f64),
 }
 
+impl Spread {
+    /// A spread by kind: `("range", lo, hi)` or `("relative", s, _)`.
+    pub fn from_kind(kind: &str, a: f64, b: f64) -> Result<Spread, VecError> {
+        match kind {
+            "range" => Ok(Spread::Range { lo: a, hi: b }),
+            "relative" => Ok(Spread::Relative(a)),
+            _ => Err(VecError::Unknown { field: "randomize kind", got: kind.into(), known: &["range", "relative"] }),
+        }
+    }
+}
+
 /// Which parameters are randomised, and how. Draws happen in the parameter table's order
 /// ([`PARAM_INFO`]), whatever order the entries were given in, one uniform each.
 #[derive(Debug, Clone, PartialEq, Default)]

@@ -535,6 +535,6 @@ mod learned {
             )
             .unwrap(),
         ));
-        assert!(narrow.unwrap_err().0.contains("does not hold the starting box"));
+        assert!(narrow.unwrap_err().to_string().contains("does not hold the starting box"));
     }
 }
