@@ -100,7 +100,7 @@ def lqr_gain(
     if q.shape == (4,):
         q = np.diag(q)
     if q.shape != (4, 4):
-        raise ControlDesignError(f"Q must have shape (4, 4) or (4,), got {q.shape}")
+        raise ControlDesignError(f"Q must have shape (4, 4) or (4,), got {q.shape}", "Q")
     return _native.lqr_gain(resolve_params(preset, **overrides), np.ascontiguousarray(q), float(R))
 
 

@@ -46,7 +46,8 @@ def _per_env(name: str, value: Any, n: int) -> np.ndarray:
         shape = None if a is None else a.shape
         raise ParameterError(
             f"parameter `{name}` must be a number or an array of length num_envs={n}, got {value!r}"
-            + ("" if shape is None else f" (shape {shape})")
+            + ("" if shape is None else f" (shape {shape})"),
+            name,
         )
     return np.broadcast_to(a, (n,))
 
@@ -62,7 +63,8 @@ def _randomize_entries(randomize: Mapping[str, Any] | None) -> list[tuple[str, s
         except (TypeError, ValueError):
             raise ParameterError(
                 f"randomize[`{name}`] must be a range (lo, hi) in the parameter's unit or a relative "
-                f"spread such as 0.1 (+-10 %), got {spec!r}"
+                f"spread such as 0.1 (+-10 %), got {spec!r}",
+                str(name),
             ) from None
         entries.append((str(name), "range", lo, hi))
     return entries
@@ -191,7 +193,7 @@ class ServoPendulumVectorEnv(VectorEnv):
         defaults = design.PRESETS[preset]
         unknown = [k for k in overrides if k not in _NAMES]
         if unknown:
-            raise ParameterError(f"unknown parameter `{unknown[0]}`; known parameters: {', '.join(_NAMES)}")
+            raise ParameterError(f"unknown parameter `{unknown[0]}`; known parameters: {', '.join(_NAMES)}", unknown[0])
         table = np.empty((n, len(_NAMES)), dtype=np.float64)
         for j, name in enumerate(_NAMES):
             table[:, j] = _per_env(name, overrides.get(name, base[name]), n)
