@@ -80,16 +80,24 @@ class PendulumEnvBase(gym.Env):
         self._figure = None
         return gain
 
-    def _start_state(self, options: dict[str, Any] | None) -> np.ndarray:
-        """``options["state"]`` checked, or a draw from the starting box."""
+    def _reset_core(self, options: dict[str, Any] | None) -> np.ndarray:
+        """Reset the core at ``options["state"]`` (checked), or at a start drawn by the core's
+        start generator from ``np_random``'s PCG64 stream (so seeding and pickling stay
+        Gymnasium's, and the draws are those of ``np_random.uniform(-0.05, 0.05, size=4)``)."""
         if options is not None and "state" in options:
             state = np.asarray(options["state"], dtype=np.float64)
             if state.shape != (4,) or not np.all(np.isfinite(state)):
                 raise ValueError(
                     f'options["state"] must be 4 finite numbers [x m, x_dot m/s, theta rad, theta_dot rad/s], got {options["state"]!r}'
                 )
-            return state
-        return self.np_random.uniform(-0.05, 0.05, size=4)
+            return self._core.reset([float(v) for v in state])
+        bit_generator = self.np_random.bit_generator
+        rng = bit_generator.state
+        if rng["bit_generator"] != "PCG64":
+            raise TypeError(f"np_random must use a PCG64 bit generator (Gymnasium's), got {rng['bit_generator']}")
+        obs, rng["state"]["state"] = self._core.reset_random(rng["state"]["state"], rng["state"]["inc"])
+        bit_generator.state = rng
+        return obs
 
     def _after_reset(self):
         self._last_voltage = 0.0
@@ -267,7 +275,7 @@ class ServoPendulumEnv(PendulumEnvBase):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        obs = self._core.reset([float(v) for v in self._start_state(options)])
+        obs = self._reset_core(options)
         self._after_reset()
         return obs, {"voltage": 0.0, "time": 0.0}
 

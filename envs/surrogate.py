@@ -13,8 +13,9 @@ from servo_pendulum import _native
 from . import design
 from .servo_pendulum import PendulumEnvBase
 
-#: The default starting box of both envs: each state uniform in [-START_HALF_WIDTH, START_HALF_WIDTH].
-START_HALF_WIDTH = 0.05
+#: The default starting box of both envs: each state uniform in [-START_HALF_WIDTH, START_HALF_WIDTH]
+#: (drawn in Rust; `servo_env::START_HALF_WIDTH`).
+START_HALF_WIDTH: float = _native.START_HALF_WIDTH
 
 
 def _load_model(model):
@@ -185,7 +186,7 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
                 raise ValueError('give options["state"] or options["history"], not both')
             obs = self._reset_history(options["history"])
         else:
-            obs = self._core.reset([float(v) for v in self._start_state(options)])
+            obs = self._reset_core(options)
         self._after_reset()
         return obs, {"voltage": 0.0, "time": 0.0}
 

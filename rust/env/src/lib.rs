@@ -5,7 +5,10 @@
 //! reward modes. The Gymnasium env and the closed-loop data collector are both thin drivers of
 //! [`EnvCore`], so they cannot disagree about what a step is.
 
+pub mod start;
+
 use servo_control::{lsvf_voltage, Gain};
+use start::{draw_start, Pcg64};
 use servo_plant::{Plant, State};
 use std::fmt;
 
@@ -274,6 +277,13 @@ impl EnvCore {
         self.time = 0.0;
         self.needs_reset = false;
         Ok(())
+    }
+
+    /// Start an episode at a random state drawn from `rng` ([`draw_start`]); returns it.
+    pub fn reset_random(&mut self, rng: &mut Pcg64) -> Result<State, EnvError> {
+        let state = draw_start(rng);
+        self.reset(state)?;
+        Ok(state)
     }
 
     /// Restore a state, time and reset flag exactly (for unpickling mid-episode).

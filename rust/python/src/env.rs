@@ -3,6 +3,7 @@ use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 use pyo3::{intern, IntoPyObjectExt};
+use servo_env::start::Pcg64;
 use servo_env::{EnvConfig, Reward};
 use servo_plant::State;
 
@@ -56,6 +57,12 @@ pub(crate) fn parse_action(action: &Bound<'_, PyAny>) -> PyResult<f64> {
     }
 }
 
+/// The PCG64 generator of a numpy `bit_generator.state` (`inc` odd, as NumPy keeps it).
+pub(crate) fn pcg64(state: u128, inc: u128) -> PyResult<Pcg64> {
+    Pcg64::from_parts(state, inc)
+        .ok_or_else(|| errors::data("rng_inc", format!("a PCG64 increment is odd, got {inc}")))
+}
+
 /// The episode rules of both env cores; the reward mode by name.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn config_from(
@@ -97,6 +104,20 @@ impl EnvCore {
     fn reset<'py>(&mut self, py: Python<'py>, state: [f64; 4]) -> PyResult<Bound<'py, PyArray1<f32>>> {
         self.core.reset(state).map_err(errors::env)?;
         Ok(observation(py, &state))
+    }
+
+    /// Start an episode at a random state, drawn in Rust from the PCG64 generator whose
+    /// `(state, inc)` are given (the env's `np_random`); returns the observation and the
+    /// generator's new state.
+    fn reset_random<'py>(
+        &mut self,
+        py: Python<'py>,
+        rng_state: u128,
+        rng_inc: u128,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, u128)> {
+        let mut rng = pcg64(rng_state, rng_inc)?;
+        let state = self.core.reset_random(&mut rng).map_err(errors::env)?;
+        Ok((observation(py, &state), rng.to_parts().0))
     }
 
     /// Apply `action` (voltage [V], or excitation added to the LSVF output) for one period.

@@ -19,6 +19,7 @@ use pyo3::prelude::*;
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("START_HALF_WIDTH", servo_env::START_HALF_WIDTH)?;
     m.add_function(wrap_pyfunction!(params::presets, m)?)?;
     m.add_function(wrap_pyfunction!(params::param_info, m)?)?;
     m.add_function(wrap_pyfunction!(params::resolve_params, m)?)?;

@@ -1,4 +1,4 @@
-use crate::env::{config_from, observation, parse_action};
+use crate::env::{config_from, observation, parse_action, pcg64};
 use crate::errors;
 use crate::narx::NarxNet;
 use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
@@ -51,6 +51,19 @@ impl SurrogateCore {
     fn reset<'py>(&mut self, py: Python<'py>, state: [f64; 4]) -> PyResult<Bound<'py, PyArray1<f32>>> {
         self.core.reset(state).map_err(errors::surrogate)?;
         Ok(observation(py, &state))
+    }
+
+    /// Start at a random state drawn in Rust from the PCG64 generator `(state, inc)` (the env's
+    /// `np_random`), as `EnvCore.reset_random`; returns the observation and the new state.
+    fn reset_random<'py>(
+        &mut self,
+        py: Python<'py>,
+        rng_state: u128,
+        rng_inc: u128,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, u128)> {
+        let mut rng = pcg64(rng_state, rng_inc)?;
+        let state = self.core.reset_random(&mut rng).map_err(errors::surrogate)?;
+        Ok((observation(py, &state), rng.to_parts().0))
     }
 
     /// Start from recorded data: `y` (history_len, 4) states, oldest first, the current one

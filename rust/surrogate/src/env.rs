@@ -2,6 +2,7 @@
 
 use crate::domain::DomainExit;
 use crate::surrogate::{Scratch, Surrogate, SurrogateError, STATE};
+use servo_env::start::{draw_start, Pcg64};
 use servo_env::{EnvConfig, EnvError};
 use servo_plant::State;
 use std::sync::Arc;
@@ -91,6 +92,14 @@ impl SurrogateEnvCore {
         self.time = 0.0;
         self.needs_reset = false;
         Ok(())
+    }
+
+    /// Start an episode at a random state drawn from `rng` ([`draw_start`], the true env's
+    /// starts); returns it. Inside the domain by [`Surrogate::check_start_box`].
+    pub fn reset_random(&mut self, rng: &mut Pcg64) -> Result<State, SurrogateError> {
+        let state = draw_start(rng);
+        self.reset(state)?;
+        Ok(state)
     }
 
     /// Start an episode from recorded data (see [`Surrogate::start_from_history`]).

@@ -1,7 +1,7 @@
 //! The batch: n sub-environments over one flat state array, stepped in one call.
 
 use crate::dynamics::Refusal;
-use crate::numpy_rng::Pcg64;
+use servo_env::start::{draw_start, Pcg64};
 use crate::randomize::{self, Randomization, Ranges};
 use crate::{Dynamics, LearnedModel, TruePlant, VecError};
 use rand::SeedableRng;
@@ -377,8 +377,7 @@ fn reset_sub<D: Dynamics>(
     }
     let s0 = match start {
         Some(s) => *s,
-        // `from_fn` calls in index order: x, x_dot, theta, theta_dot, as NumPy fills size=4.
-        None => std::array::from_fn(|_| seeding.start.uniform(-START_HALF_WIDTH, START_HALF_WIDTH)),
+        None => draw_start(&mut seeding.start),
     };
     if let (Some(rng), Some(nominal)) = (seeding.params.as_mut(), seeding.nominal.as_ref()) {
         let drawn = randomize::sample(nominal, &seeding.ranges, rng);

@@ -11,8 +11,8 @@
 //! - [`Dynamics`]: what moves the state; [`TruePlant`] is `servo-plant`'s model,
 //!   [`LearnedModel`] a trained NARX surrogate of `servo-surrogate` (steps it may refuse for
 //!   leaving the model's domain truncate the episode).
-//! - [`numpy_rng`]: NumPy's `PCG64(SeedSequence(seed))`, so starting states repeat the single
-//!   env's bit for bit.
+//! - [`numpy_rng`]: NumPy's `PCG64(SeedSequence(seed))` and the start draw, `servo-env`'s (the
+//!   single envs draw with it too), so starting states repeat the single env's bit for bit.
 //!
 //! ```
 //! use servo_env::EnvConfig;
@@ -40,7 +40,6 @@ mod batch;
 mod dynamics;
 mod error;
 mod learned;
-pub mod numpy_rng;
 mod randomize;
 
 pub use any::{params_from_row, params_row, AnyBatch, SnapshotArrays};
@@ -49,6 +48,8 @@ pub use batch::{
     PARALLEL_MIN_ENVS, START_HALF_WIDTH,
 };
 pub use dynamics::{Dynamics, Refusal, TruePlant};
+/// The start-state generator (NumPy's PCG64), shared with the single envs in `servo-env`.
+pub use servo_env::start as numpy_rng;
 pub use error::VecError;
 pub use learned::LearnedModel;
 pub use randomize::{Randomization, Spread};

@@ -1,15 +1,18 @@
-//! NumPy's default generator, bit for bit: `numpy.random.Generator(PCG64(SeedSequence(seed)))`,
+//! The one start-state generator of every env: [`draw_start`], uniform in the starting box from
+//! NumPy's default generator, bit for bit `numpy.random.Generator(PCG64(SeedSequence(seed)))`,
 //! which is what Gymnasium's `seeding.np_random(seed)` builds for every `Env.np_random`.
 //!
-//! The single `ServoPendulum-v0` env draws its starting state from `np_random.uniform(-0.05, 0.05,
-//! size=4)`. Drawing the batch's starting states from the same stream is what makes sub-env `i`
-//! of a batch reset with `seed` repeat a single env reset with `seed + i`, autoresets included,
-//! without any Python in the loop.
+//! The single envs draw from their `np_random`'s PCG64 state (handed to Rust and back), the
+//! batch from one such stream per sub-env: so sub-env `i` of a batch reset with `seed` repeats a
+//! single env reset with `seed + i`, autoresets included, without any Python in the loop.
 //!
 //! Written from the published algorithms: O'Neill's PCG family (128-bit LCG, XSL-RR output; NumPy
 //! advances the state before the output), NumPy's `SeedSequence` entropy mixing (NEP 19, the
 //! `hashmix`/`mix` construction with its documented constants) and its `next_double`
 //! (`(next_u64 >> 11) * 2^-53`). Checked against NumPy in the tests here and in `tests/test_vector.py`.
+
+use crate::START_HALF_WIDTH;
+use servo_plant::State;
 
 const INIT_A: u32 = 0x43b0_d7e5;
 const MULT_A: u32 = 0x931e_8875;
@@ -115,6 +118,15 @@ impl Pcg64 {
     pub fn uniform(&mut self, low: f64, high: f64) -> f64 {
         low + (high - low) * self.next_f64()
     }
+}
+
+/// A random start: each state uniform in `[-START_HALF_WIDTH, START_HALF_WIDTH]` [m, m/s, rad,
+/// rad/s], drawn in the order x, x_dot, theta, theta_dot, as NumPy fills
+/// `np_random.uniform(-0.05, 0.05, size=4)`.
+#[inline]
+pub fn draw_start(rng: &mut Pcg64) -> State {
+    // `from_fn` calls in index order.
+    std::array::from_fn(|_| rng.uniform(-START_HALF_WIDTH, START_HALF_WIDTH))
 }
 
 #[cfg(test)]
