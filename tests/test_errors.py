@@ -105,3 +105,13 @@ def test_errors_pickle_with_their_field():
 
 def test_python_raised_errors_name_their_field_too():
     raised(lambda: design.lqr_gain("paper", Q=np.eye(3)), errors.ControlDesignError, "Q")
+
+
+def test_only_errors_rs_turns_rust_errors_into_python_ones():
+    from pathlib import Path
+
+    src = Path(__file__).resolve().parent.parent / "rust" / "python" / "src"
+    for path in src.glob("*.rs"):
+        if path.name != "errors.rs":
+            text = path.read_text()
+            assert "PyValueError" not in text and "create_exception!" not in text, path.name

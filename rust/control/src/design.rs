@@ -114,7 +114,10 @@ fn real_polynomial(poles: &[Complex64]) -> Result<[f64; 5], ControlError> {
 /// the matrix sign function of the Hamiltonian and polished by Newton-Kleinman steps.
 pub fn lqr(a: &Matrix4<f64>, b: &Vector4<f64>, q: &Matrix4<f64>, r: f64) -> Result<RowVector4<f64>, ControlError> {
     if !(r.is_finite() && r > 0.0) {
-        return Err(ControlError::InvalidWeights { field: "R", why: format!("R must be positive and finite, got {r}") });
+        return Err(ControlError::InvalidWeights {
+            field: "R",
+            why: format!("R must be positive and finite, got {r}"),
+        });
     }
     if q.iter().any(|v| !v.is_finite()) || (q - q.transpose()).abs().max() > 1e-12 * q.abs().max().max(1.0) {
         return Err(ControlError::InvalidWeights { field: "Q", why: "Q must be finite and symmetric".into() });

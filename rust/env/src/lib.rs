@@ -8,8 +8,8 @@
 pub mod start;
 
 use servo_control::{lsvf_voltage, Gain};
-use start::{draw_start, Pcg64};
 use servo_plant::{Plant, State};
+use start::{draw_start, Pcg64};
 use std::fmt;
 
 /// Reward per step.
@@ -81,21 +81,38 @@ impl Default for EnvConfig {
 pub enum EnvError {
     /// A configuration number outside its range: `field` (in `unit`, empty when it has none)
     /// must be `bound`, got `value`.
-    OutOfRange { field: &'static str, unit: &'static str, bound: &'static str, value: f64 },
+    OutOfRange {
+        field: &'static str,
+        unit: &'static str,
+        bound: &'static str,
+        value: f64,
+    },
     /// A per-state setting (`field` of state `index`, in that state's unit) outside its range.
-    StateSetting { field: &'static str, index: usize, bound: &'static str, value: f64 },
+    StateSetting {
+        field: &'static str,
+        index: usize,
+        bound: &'static str,
+        value: f64,
+    },
     /// An LSVF gain with a NaN or infinite entry [V/m, V s/m, V/rad, V s/rad].
     NonFiniteGain(Gain),
     NonFiniteAction(f64),
     NonFiniteState(State),
     /// An episode state of the wrong length (restoring a pickled episode).
-    StateLength { expected: usize, got: usize },
+    StateLength {
+        expected: usize,
+        got: usize,
+    },
     /// A restored episode time [s] that is not finite.
     NonFiniteTime(f64),
     /// `step` before the first `reset`.
     NeedsReset,
     /// An option given by name (`field`) is none of `known`.
-    Unknown { field: &'static str, got: String, known: &'static [&'static str] },
+    Unknown {
+        field: &'static str,
+        got: String,
+        known: &'static [&'static str],
+    },
 }
 
 /// `"a", "b" or "c"`: the names an option accepts, for messages.
@@ -394,7 +411,10 @@ mod tests {
         assert_eq!(e.field(), "theta_limit");
         assert_eq!(e.to_string(), "theta_limit (rad) must be positive, got -1");
         let e = "alive!".parse::<Reward>().unwrap_err();
-        assert_eq!((e.field(), e.to_string().as_str()), ("reward", r#"reward must be "alive" or "quadratic", got "alive!""#));
+        assert_eq!(
+            (e.field(), e.to_string().as_str()),
+            ("reward", r#"reward must be "alive" or "quadratic", got "alive!""#)
+        );
     }
 
     #[test]

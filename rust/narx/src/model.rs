@@ -230,21 +230,30 @@ impl NarxModel {
     /// Check a model assembled from parts (a loaded file, say).
     pub fn validate(&self) -> Result<(), NarxError> {
         if self.lags.output.len() != self.n_outputs {
-            return inconsistent("output_lags", format!("{} output lags for {} outputs", self.lags.output.len(), self.n_outputs));
+            return inconsistent(
+                "output_lags",
+                format!("{} output lags for {} outputs", self.lags.output.len(), self.n_outputs),
+            );
         }
         let r = self.lags.n_regressors(self.n_inputs);
         if self.network.n_in != r || self.network.n_out != self.n_outputs {
-            return inconsistent("network", format!(
-                "network shape {}-{}-{} does not match {} regressors and {} outputs",
-                self.network.n_in, self.network.hidden, self.network.n_out, r, self.n_outputs
-            ));
+            return inconsistent(
+                "network",
+                format!(
+                    "network shape {}-{}-{} does not match {} regressors and {} outputs",
+                    self.network.n_in, self.network.hidden, self.network.n_out, r, self.n_outputs
+                ),
+            );
         }
         if self.network.weights.len() != self.network.n_params() {
-            return inconsistent("weights", format!(
-                "{} weights for a network of {} parameters",
-                self.network.weights.len(),
-                self.network.n_params()
-            ));
+            return inconsistent(
+                "weights",
+                format!(
+                    "{} weights for a network of {} parameters",
+                    self.network.weights.len(),
+                    self.network.n_params()
+                ),
+            );
         }
         if self.input_map.len() != self.n_inputs || self.output_map.len() != self.n_outputs {
             return inconsistent("mapminmax", "mapminmax settings do not match the numbers of inputs and outputs");
@@ -299,26 +308,38 @@ impl NarxModel {
         let (n_in, n_out) = (first.u.cols, first.y.cols);
         for (i, ep) in episodes.iter().enumerate() {
             if ep.u.cols != n_in || ep.y.cols != n_out {
-                return err("episodes", format!(
-                    "episode {i} has {} inputs and {} outputs, episode 0 has {n_in} and {n_out}",
-                    ep.u.cols, ep.y.cols
-                ));
+                return err(
+                    "episodes",
+                    format!(
+                        "episode {i} has {} inputs and {} outputs, episode 0 has {n_in} and {n_out}",
+                        ep.u.cols, ep.y.cols
+                    ),
+                );
             }
             if ep.u.rows() != ep.y.rows() {
-                return err("episodes", format!("episode {i}: u has {} samples but y has {}", ep.u.rows(), ep.y.rows()));
+                return err(
+                    "episodes",
+                    format!("episode {i}: u has {} samples but y has {}", ep.u.rows(), ep.y.rows()),
+                );
             }
             if ep.u.data.iter().chain(&ep.y.data).any(|v| !v.is_finite()) {
                 return err("episodes", format!("episode {i} contains NaN or infinite values"));
             }
         }
         if options.lags.output.len() != n_out {
-            return bad_option("output_lags", format!("output_lags has {} entries for {n_out} outputs", options.lags.output.len()));
+            return bad_option(
+                "output_lags",
+                format!("output_lags has {} entries for {n_out} outputs", options.lags.output.len()),
+            );
         }
         if options.hidden < 1 && options.structure == Structure::Paper {
             return bad_option("hidden", format!("hidden must be at least 1, got {}", options.hidden));
         }
         if options.increment && options.lags.output.contains(&0) {
-            return bad_option("increment", "increment prediction needs every output fed back: all output lags must be >= 1");
+            return bad_option(
+                "increment",
+                "increment prediction needs every output fed back: all output lags must be >= 1",
+            );
         }
         let r = options.lags.n_regressors(n_in);
         if r == 0 {
@@ -328,9 +349,10 @@ impl NarxModel {
         let q: usize = episodes.iter().map(|e| e.y.rows().saturating_sub(l)).sum();
         if q == 0 {
             let longest = episodes.iter().map(|e| e.y.rows()).max().unwrap_or(0);
-            return err("episodes", format!(
-                "the largest lag ({l}) is not shorter than the data (longest episode {longest} samples)"
-            ));
+            return err(
+                "episodes",
+                format!("the largest lag ({l}) is not shorter than the data (longest episode {longest} samples)"),
+            );
         }
         let ratios = options.ratios;
         if ratios.iter().any(|r| !(r.is_finite() && *r >= 0.0)) || (ratios.iter().sum::<f64>() - 1.0).abs() > 1e-9 {

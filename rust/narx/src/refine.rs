@@ -452,34 +452,49 @@ impl NarxModel {
         }
         let f = options.validation_fraction;
         if !(f.is_finite() && (0.0..1.0).contains(&f)) {
-            return Err(NarxError::option("validation_fraction", format!("validation_fraction must be in [0, 1), got {f}")));
+            return Err(NarxError::option(
+                "validation_fraction",
+                format!("validation_fraction must be in [0, 1), got {f}"),
+            ));
         }
         for (i, ep) in episodes.iter().enumerate() {
             if ep.u.cols != self.n_inputs || ep.y.cols != self.n_outputs {
-                return Err(NarxError::data("episodes", format!(
-                    "episode {i} has {} inputs and {} outputs, the model {} and {}",
-                    ep.u.cols, ep.y.cols, self.n_inputs, self.n_outputs
-                )));
+                return Err(NarxError::data(
+                    "episodes",
+                    format!(
+                        "episode {i} has {} inputs and {} outputs, the model {} and {}",
+                        ep.u.cols, ep.y.cols, self.n_inputs, self.n_outputs
+                    ),
+                ));
             }
             if ep.u.rows() != ep.y.rows() {
-                return Err(NarxError::data("episodes", format!("episode {i}: u has {} samples but y has {}", ep.u.rows(), ep.y.rows())));
+                return Err(NarxError::data(
+                    "episodes",
+                    format!("episode {i}: u has {} samples but y has {}", ep.u.rows(), ep.y.rows()),
+                ));
             }
             if ep.u.data.iter().chain(&ep.y.data).any(|v| !v.is_finite()) {
                 return Err(NarxError::data("episodes", format!("episode {i} contains NaN or infinite values")));
             }
             if let Some((control, w)) = &ep.control {
                 if control.gain.len() != self.n_inputs * self.n_outputs || control.gain.iter().any(|g| !g.is_finite()) {
-                    return Err(NarxError::data("gain", format!(
-                        "episode {i}: the gain must be {} finite numbers (n_inputs x n_outputs)",
-                        self.n_inputs * self.n_outputs
-                    )));
+                    return Err(NarxError::data(
+                        "gain",
+                        format!(
+                            "episode {i}: the gain must be {} finite numbers (n_inputs x n_outputs)",
+                            self.n_inputs * self.n_outputs
+                        ),
+                    ));
                 }
                 if w.cols != self.n_inputs || w.rows() != ep.u.rows() || w.data.iter().any(|v| !v.is_finite()) {
-                    return Err(NarxError::data("w", format!(
-                        "episode {i}: the excitation w must be finite and shaped like u ({} x {})",
-                        ep.u.rows(),
-                        self.n_inputs
-                    )));
+                    return Err(NarxError::data(
+                        "w",
+                        format!(
+                            "episode {i}: the excitation w must be finite and shaped like u ({} x {})",
+                            ep.u.rows(),
+                            self.n_inputs
+                        ),
+                    ));
                 }
                 if control.max_input.is_nan() || control.max_input <= 0.0 {
                     return Err(NarxError::data("max_input", format!("episode {i}: max_input must be positive")));
@@ -488,11 +503,14 @@ impl NarxModel {
         }
         let mut problem = FreeRunProblem::new(self, episodes, options.horizon, options.stride);
         if problem.train.is_empty() {
-            return Err(NarxError::option("horizon", format!(
-                "no episode is long enough for one window of {} steps after the largest lag ({})",
-                options.horizon,
-                self.max_lag()
-            )));
+            return Err(NarxError::option(
+                "horizon",
+                format!(
+                    "no episode is long enough for one window of {} steps after the largest lag ({})",
+                    options.horizon,
+                    self.max_lag()
+                ),
+            ));
         }
         let mut order = std::mem::take(&mut problem.train);
         let n_val = (f * order.len() as f64).round() as usize;
@@ -502,7 +520,10 @@ impl NarxModel {
         }
         let n_train = order.len() - n_val;
         if n_train == 0 {
-            return Err(NarxError::option("validation_fraction", format!("no training windows left after holding out {n_val} for validation")));
+            return Err(NarxError::option(
+                "validation_fraction",
+                format!("no training windows left after holding out {n_val} for validation"),
+            ));
         }
         let mut validation = order.split_off(n_train);
         order.sort_unstable_by_key(|w| (w.episode, w.start));

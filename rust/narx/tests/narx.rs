@@ -372,8 +372,9 @@ fn regressor_jacobian_matches_finite_differences() {
 fn errors_name_their_field_and_option_names_parse() {
     let ep = toy_episode(50, 1);
     let lags = Lags { input: 2, output: vec![2, 2] };
-    let e = NarxModel::fit(std::slice::from_ref(&ep), &FitOptions { lags, hidden: 0, ..FitOptions::default() }, &mut ())
-        .unwrap_err();
+    let e =
+        NarxModel::fit(std::slice::from_ref(&ep), &FitOptions { lags, hidden: 0, ..FitOptions::default() }, &mut ())
+            .unwrap_err();
     assert!(matches!(e, servo_narx::NarxError::Option { field: "hidden", .. }), "{e:?}");
     let e = NarxModel::fit(&[], &FitOptions::default(), &mut ()).unwrap_err();
     assert_eq!(e.field(), "episodes");

@@ -59,8 +59,7 @@ pub(crate) fn parse_action(action: &Bound<'_, PyAny>) -> PyResult<f64> {
 
 /// The PCG64 generator of a numpy `bit_generator.state` (`inc` odd, as NumPy keeps it).
 pub(crate) fn pcg64(state: u128, inc: u128) -> PyResult<Pcg64> {
-    Pcg64::from_parts(state, inc)
-        .ok_or_else(|| errors::data("rng_inc", format!("a PCG64 increment is odd, got {inc}")))
+    Pcg64::from_parts(state, inc).ok_or_else(|| errors::data("rng_inc", format!("a PCG64 increment is odd, got {inc}")))
 }
 
 /// The episode rules of both env cores; the reward mode by name.

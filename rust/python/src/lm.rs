@@ -1,6 +1,6 @@
+use crate::errors;
 use nalgebra::{DMatrix, DVector};
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
-use crate::errors;
 use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;

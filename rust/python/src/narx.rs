@@ -1,10 +1,10 @@
+use crate::errors;
 use crate::lm::{history_dict, parse_solver};
 use numpy::{
     ndarray::{Array2, Array3},
     IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
     PyUntypedArrayMethods,
 };
-use crate::errors;
 use pyo3::exceptions::PyKeyboardInterrupt;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;

@@ -87,9 +87,9 @@ pub fn plant_from(params: &Bound<'_, PyDict>) -> PyResult<Plant> {
 fn apply(params: &mut Params, overrides: &Bound<'_, PyDict>) -> PyResult<()> {
     for (key, value) in overrides.iter() {
         let name: String = key.extract()?;
-        let value: f64 = value.extract().map_err(|_| {
-            errors::parameter(&name, format!("parameter `{name}` must be a number, got {value}"))
-        })?;
+        let value: f64 = value
+            .extract()
+            .map_err(|_| errors::parameter(&name, format!("parameter `{name}` must be a number, got {value}")))?;
         params.set(&name, value).map_err(errors::param)?;
     }
     Ok(())

@@ -116,8 +116,11 @@ impl VectorCore {
     ) -> PyResult<Self> {
         let table = params.as_array();
         if table.ncols() != PARAM_INFO.len() {
-            let why =
-                format!("params must have shape (n, {}) in param_info() order, got {:?}", PARAM_INFO.len(), table.shape());
+            let why = format!(
+                "params must have shape (n, {}) in param_info() order, got {:?}",
+                PARAM_INFO.len(),
+                table.shape()
+            );
             return Err(errors::data("params", why));
         }
         let n = table.nrows();
@@ -319,8 +322,8 @@ impl VectorCore {
         threads: usize,
         domain_margin: f64,
     ) -> PyResult<Self> {
-        let surrogate = servo_surrogate::Surrogate::new(net.get().model.clone(), domain_margin)
-            .map_err(errors::surrogate)?;
+        let surrogate =
+            servo_surrogate::Surrogate::new(net.get().model.clone(), domain_margin).map_err(errors::surrogate)?;
         let config = crate::env::config_from(dt, 1, max_voltage, x_limit, theta_limit, gain, reward)?;
         let options = BatchOptions {
             max_episode_steps,
@@ -547,7 +550,10 @@ impl VectorCore {
         if let Some(rows) = s.params {
             d.set_item("params", Array2::from_shape_vec((n, 14), rows.concat()).expect("n * 14").into_pyarray(py))?;
         }
-        d.set_item("start_rngs", Array2::from_shape_vec((n, 4), s.start_rngs.concat()).expect("n * 4").into_pyarray(py))?;
+        d.set_item(
+            "start_rngs",
+            Array2::from_shape_vec((n, 4), s.start_rngs.concat()).expect("n * 4").into_pyarray(py),
+        )?;
         if let Some(rngs) = s.param_rngs {
             let seeds: Vec<u8> = rngs.iter().flat_map(|r| r.0).collect();
             d.set_item("param_rng_seeds", Array2::from_shape_vec((n, 32), seeds).expect("n * 32").into_pyarray(py))?;

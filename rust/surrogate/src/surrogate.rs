@@ -116,11 +116,14 @@ impl Surrogate {
         model.validate().map_err(SurrogateError::Inconsistent)?;
         if model.n_inputs != 1 || model.n_outputs != STATE {
             let field = if model.n_inputs != 1 { "n_inputs" } else { "n_outputs" };
-            return Err(SurrogateError::NotThePlant { field, why: format!(
-                "a surrogate of the servo pendulum maps 1 input (the voltage, V) to 4 outputs (x, x_dot, theta, \
+            return Err(SurrogateError::NotThePlant {
+                field,
+                why: format!(
+                    "a surrogate of the servo pendulum maps 1 input (the voltage, V) to 4 outputs (x, x_dot, theta, \
                  theta_dot); this model has {} input(s) and {} output(s)",
-                model.n_inputs, model.n_outputs
-            ) });
+                    model.n_inputs, model.n_outputs
+                ),
+            });
         }
         if model.lags.input == 0 {
             return Err(SurrogateError::NotThePlant {
@@ -196,12 +199,15 @@ impl Surrogate {
         let n = self.history_len();
         if y.len() != n || u.len() != n - 1 {
             let field = if y.len() != n { "y" } else { "u" };
-            return Err(SurrogateError::History { field, why: format!(
-                "this model needs the last {n} state(s) and the {} voltage(s) between them, got {} and {}",
-                n - 1,
-                y.len(),
-                u.len()
-            ) });
+            return Err(SurrogateError::History {
+                field,
+                why: format!(
+                    "this model needs the last {n} state(s) and the {} voltage(s) between them, got {} and {}",
+                    n - 1,
+                    y.len(),
+                    u.len()
+                ),
+            });
         }
         if y.iter().flatten().chain(u).any(|v| !v.is_finite()) {
             let field = if y.iter().flatten().all(|v| v.is_finite()) { "u" } else { "y" };

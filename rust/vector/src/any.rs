@@ -112,10 +112,12 @@ pub struct SnapshotArrays {
     pub params: Option<Vec<[f64; 14]>>,
     /// Per sub-env the PCG64 `[state_hi, state_lo, inc_hi, inc_lo]` of its start stream.
     pub start_rngs: Vec<[u64; 4]>,
-    /// Per sub-env the ChaCha8 seed, stream and word position `[hi, lo]` of its parameter
-    /// generator; `None` without randomisation.
-    pub param_rngs: Option<Vec<([u8; 32], u64, [u64; 2])>>,
+    /// Per sub-env its parameter generator; `None` without randomisation.
+    pub param_rngs: Option<Vec<ParamRngWords>>,
 }
+
+/// A ChaCha8 generator's seed, stream and word position `[hi, lo]`.
+pub type ParamRngWords = ([u8; 32], u64, [u64; 2]);
 
 fn split(v: u128) -> [u64; 2] {
     [(v >> 64) as u64, v as u64]
@@ -149,8 +151,8 @@ impl SnapshotArrays {
         let params = s.params.iter().map(|p| p.map(|p| params_row(&p))).collect::<Option<Vec<_>>>();
         let n = s.param_rngs.len();
         let pos: Vec<ChaChaPosition> = s.param_rngs.into_iter().flatten().collect();
-        let param_rngs = (pos.len() == n && n > 0)
-            .then(|| pos.iter().map(|p| (p.seed, p.stream, split(p.word_pos))).collect());
+        let param_rngs =
+            (pos.len() == n && n > 0).then(|| pos.iter().map(|p| (p.seed, p.stream, split(p.word_pos))).collect());
         SnapshotArrays {
             states: s.states,
             times: s.times,

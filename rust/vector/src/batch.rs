@@ -1,11 +1,11 @@
 //! The batch: n sub-environments over one flat state array, stepped in one call.
 
 use crate::dynamics::Refusal;
-use servo_env::start::{draw_start, Pcg64};
 use crate::randomize::{self, Randomization, Ranges};
 use crate::{Dynamics, LearnedModel, TruePlant, VecError};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use servo_env::start::{draw_start, Pcg64};
 use servo_env::EnvConfig;
 use servo_plant::{Params, Plant, State};
 use servo_surrogate::Surrogate;
@@ -59,7 +59,6 @@ impl std::str::FromStr for Autoreset {
 }
 
 impl Autoreset {
-
     pub fn name(self) -> &'static str {
         match self {
             Autoreset::NextStep => "next_step",

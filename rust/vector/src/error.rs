@@ -60,7 +60,11 @@ pub enum VecError {
     /// A learned model that cannot stand in for the plant, or whose domain misses the starting box.
     Surrogate(SurrogateError),
     /// An option given by name (`field`) is none of `known`.
-    Unknown { field: &'static str, got: String, known: &'static [&'static str] },
+    Unknown {
+        field: &'static str,
+        got: String,
+        known: &'static [&'static str],
+    },
 }
 
 impl VecError {

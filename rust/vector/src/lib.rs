@@ -42,14 +42,14 @@ mod error;
 mod learned;
 mod randomize;
 
-pub use any::{params_from_row, params_row, AnyBatch, SnapshotArrays};
+pub use any::{params_from_row, params_row, AnyBatch, ParamRngWords, SnapshotArrays};
 pub use batch::{
     consecutive_seeds, Autoreset, Batch, BatchOptions, ChaChaPosition, Phase, Reset, Snapshot, StepOut,
     PARALLEL_MIN_ENVS, START_HALF_WIDTH,
 };
 pub use dynamics::{Dynamics, Refusal, TruePlant};
-/// The start-state generator (NumPy's PCG64), shared with the single envs in `servo-env`.
-pub use servo_env::start as numpy_rng;
 pub use error::VecError;
 pub use learned::LearnedModel;
 pub use randomize::{Randomization, Spread};
+/// The start-state generator (NumPy's PCG64), shared with the single envs in `servo-env`.
+pub use servo_env::start as numpy_rng;
