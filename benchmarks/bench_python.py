@@ -329,9 +329,11 @@ def bench_raw_steps(n_steps: int, repeats: int) -> dict:
     env = gym.make("ServoPendulum-v0", controller="lsvf")
     raw = env.unwrapped
     params = resolve_params("paper")
-    core = _native.EnvCore(
-        params, DT, SUBSTEPS, MAX_VOLTAGE, X_LIMIT, THETA_LIMIT, [float(k) for k in lsvf_gain()], "alive"
+    config = _native.EnvConfig(
+        dt=DT, substeps=SUBSTEPS, max_voltage=MAX_VOLTAGE, x_limit=X_LIMIT, theta_limit=THETA_LIMIT,
+        gain=[float(k) for k in lsvf_gain()], reward="alive",
     )
+    core = _native.EnvCore(params, config)
 
     def wrapped() -> None:
         step = env.step

@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from servo_pendulum import _native
 
-from . import design, rendering
+from . import design, keywords, rendering
 
 
 def _pyplot():
@@ -31,19 +31,11 @@ class PendulumEnvBase(gym.Env):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
 
-    def _configure(
-        self,
-        render_mode: str | None,
-        preset: str,
-        max_voltage: float | None,
-        x_limit: float | None,
-        theta_limit: float,
-        controller: str | None,
-        lsvf_gain: Sequence[float] | None,
-        lsvf_poles: Sequence[complex] | None,
-        overrides: dict[str, float],
-    ) -> list[float] | None:
-        """Check the shared arguments, set the limits and spaces; returns the LSVF gain (or None)."""
+    def _configure(self, render_mode: str | None, kw: Any, overrides: dict[str, float]) -> list[float] | None:
+        """Check the shared arguments (``kw``: the keywords :func:`keywords.take` returned), set
+        the limits and spaces; returns the LSVF gain (or None)."""
+        preset, max_voltage, x_limit, controller = kw.preset, kw.max_voltage, kw.x_limit, kw.controller
+        lsvf_gain, lsvf_poles = kw.lsvf_gain, kw.lsvf_poles
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         design.check_controller(controller, lsvf_gain, lsvf_poles)
@@ -52,7 +44,7 @@ class PendulumEnvBase(gym.Env):
         self.preset = preset
         self.max_voltage = float(defaults.max_voltage if max_voltage is None else max_voltage)
         self.x_limit = float(defaults.x_limit if x_limit is None else x_limit)
-        self.theta_limit = float(theta_limit)
+        self.theta_limit = float(kw.theta_limit)
 
         gain = None
         if controller == "lsvf":
@@ -211,18 +203,8 @@ class ServoPendulumEnv(PendulumEnvBase):
 
     | Argument       | Default        | Meaning                                                      |
     |----------------|----------------|--------------------------------------------------------------|
-    | `preset`       | `"paper"`      | `"paper"` (Table 1) or `"quanser-ip02"`                      |
+    <keywords>
     | any parameter  | preset's value | `M`, `l`, `m`, `r`, `g`, `Bm`, `Ra`, `Ki`, `Kb`, `Jm`, `n`, `J`, `Bp`, `Beq` (see `PARAMETERS`) |
-    | `dt`           | 0.01           | sample period [s]                                            |
-    | `substeps`     | 2              | RK4 steps per period                                         |
-    | `max_voltage`  | preset's (24)  | amplifier limit [V]                                          |
-    | `x_limit`      | preset's (0.5) | track limit [m]                                              |
-    | `theta_limit`  | 0.21           | angle limit [rad]                                            |
-    | `controller`   | `None`         | `None`, or `"lsvf"`: action = excitation added to `-K s`     |
-    | `lsvf_gain`    | `None`         | K (4,) [V/m, V s/m, V/rad, V s/rad]; default by pole placement|
-    | `lsvf_poles`   | MODEL.md's     | poles [1/s] for the default gain                             |
-    | `reward`       | `"alive"`      | `"alive"` or `"quadratic"`                                   |
-    | `portable_trig`| `False`        | sin/cos of the vector env's SIMD lanes instead of `libm`: then sub-env `i` of `make_vec` repeats this env bit for bit (otherwise to ~1e-16); `libm` is twice as fast near upright |
     | `render_mode`  | `None`         | `"rgb_array"` (headless) or `"human"` (needs matplotlib)     |
 
     `gym.make` registers this env with the passive env checker and the order enforcer off: the
@@ -236,31 +218,15 @@ class ServoPendulumEnv(PendulumEnvBase):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
 
-    def __init__(
-        self,
-        render_mode: str | None = None,
-        *,
-        preset: str = "paper",
-        dt: float = 0.01,
-        substeps: int = 2,
-        max_voltage: float | None = None,
-        x_limit: float | None = None,
-        theta_limit: float = 0.21,
-        controller: str | None = None,
-        lsvf_gain: Sequence[float] | None = None,
-        lsvf_poles: Sequence[complex] | None = None,
-        reward: str = "alive",
-        portable_trig: bool = False,
-        **overrides: float,
-    ) -> None:
-        gain = self._configure(
-            render_mode, preset, max_voltage, x_limit, theta_limit, controller, lsvf_gain, lsvf_poles, overrides
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        kw, overrides = keywords.take(keywords.PLANT, kwargs, "ServoPendulum-v0")
+        gain = self._configure(render_mode, kw, overrides)
+        params = design.resolve_params(kw.preset, **overrides)
+        config = _native.EnvConfig(
+            dt=float(kw.dt), substeps=int(kw.substeps), max_voltage=self.max_voltage, x_limit=self.x_limit,
+            theta_limit=self.theta_limit, gain=gain, reward=kw.reward,
         )
-        params = design.resolve_params(preset, **overrides)
-        self._core = _native.EnvCore(
-            params, float(dt), int(substeps), self.max_voltage, self.x_limit, self.theta_limit, gain, reward,
-            bool(portable_trig),
-        )
+        self._core = _native.EnvCore(params, config, bool(kw.portable_trig))
         self._pole_length = float(params["l"])
 
     # Gymnasium API ---------------------------------------------------------------------------
@@ -277,3 +243,6 @@ class ServoPendulumEnv(PendulumEnvBase):
     def params(self) -> dict[str, float]:
         """The physical parameters in use (a copy)."""
         return dict(self._core.params)
+
+
+keywords.document(ServoPendulumEnv, keywords.PLANT)

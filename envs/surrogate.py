@@ -10,7 +10,7 @@ import numpy as np
 
 from servo_pendulum import _native
 
-from . import design
+from . import design, keywords
 from .servo_pendulum import PendulumEnvBase
 
 #: The default starting box of both envs: each state uniform in [-START_HALF_WIDTH, START_HALF_WIDTH].
@@ -116,18 +116,7 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
 
     | Argument        | Default              | Meaning                                               |
     |-----------------|----------------------|-------------------------------------------------------|
-    | `model`         | (required)           | a `NarxModel` or the path of a saved one (`.npz`)     |
-    | `preset`        | the model's training preset | rig whose limits and LSVF gain are used (`"paper"` when unrecorded) |
-    | `dt`            | the model's sample period | sample period [s]; a NARX model steps at the period it was trained at, so another value is an error |
-    | `max_voltage`   | preset's (24)        | amplifier limit [V]                                   |
-    | `x_limit`       | preset's (0.5)       | track limit [m]                                       |
-    | `theta_limit`   | 0.21                 | angle limit [rad]                                     |
-    | `controller`    | `None`               | `None`, or `"lsvf"`: action = excitation added to `-K s` |
-    | `lsvf_gain`     | `None`               | K (4,) [V/m, V s/m, V/rad, V s/rad]; default by pole placement on the preset (with the training data's parameter overrides) |
-    | `lsvf_poles`    | MODEL.md's           | poles [1/s] for the default gain                      |
-    | `reward`        | `"alive"`            | `"alive"` or `"quadratic"`                            |
-    | `domain_margin` | 0.1                  | fraction of each training span allowed beyond it; `float("inf")` checks only for non-finite predictions |
-    | `portable_trig` | `False`              | the hidden layer's `tanh` from the vector env's SIMD lanes instead of `libm`: then sub-env `i` of `make_vec` repeats this env bit for bit (otherwise to ~1e-16); `libm`'s makes an episode `NarxModel.simulate` bit for bit |
+    <keywords>
     | `render_mode`   | `None`               | `"rgb_array"` or `"human"`, as `ServoPendulum-v0`     |
 
     Physical parameters (`Bm=...`) are a `TypeError`: the dynamics are the model's. A model that
@@ -140,34 +129,17 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
     * v0: initial release.
     """
 
-    def __init__(
-        self,
-        render_mode: str | None = None,
-        *,
-        model,
-        preset: str | None = None,
-        dt: float | None = None,
-        max_voltage: float | None = None,
-        x_limit: float | None = None,
-        theta_limit: float = 0.21,
-        controller: str | None = None,
-        lsvf_gain: Sequence[float] | None = None,
-        lsvf_poles: Sequence[complex] | None = None,
-        reward: str = "alive",
-        domain_margin: float = 0.1,
-        portable_trig: bool = False,
-        **unexpected: Any,
-    ) -> None:
-        self.model, preset, overrides, dt = resolve(model, preset, dt, unexpected)
-        gain = self._configure(
-            render_mode, preset, max_voltage, x_limit, theta_limit, controller, lsvf_gain, lsvf_poles, overrides
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        kw, unexpected = keywords.take(keywords.SURROGATE, kwargs, "ServoPendulumSurrogate-v0")
+        self.model, kw.preset, overrides, dt = resolve(kw.model, kw.preset, kw.dt, unexpected)
+        gain = self._configure(render_mode, kw, overrides)
+        self._pole_length = float(design.resolve_params(kw.preset, **overrides)["l"])
+        self.domain_margin = float(kw.domain_margin)
+        config = _native.EnvConfig(
+            dt=float(dt), max_voltage=self.max_voltage, x_limit=self.x_limit, theta_limit=self.theta_limit,
+            gain=gain, reward=kw.reward,
         )
-        self._pole_length = float(design.resolve_params(preset, **overrides)["l"])
-        self.domain_margin = float(domain_margin)
-        self._core = _native.SurrogateCore(
-            self.model._net, float(dt), self.max_voltage, self.x_limit, self.theta_limit, gain, reward,
-            self.domain_margin, bool(portable_trig),
-        )
+        self._core = _native.SurrogateCore(self.model._net, config, self.domain_margin, bool(kw.portable_math))
         low, high = self.domain["state_low"], self.domain["state_high"]
         outside = [i for i in range(4) if not (low[i] <= -START_HALF_WIDTH and START_HALF_WIDTH <= high[i])]
         if outside:
@@ -224,3 +196,6 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
     def history_len(self) -> int:
         """States an ``options["history"]`` start needs (the model's largest lag, at least 1)."""
         return self._core.history_len
+
+
+keywords.document(ServoPendulumSurrogateEnv, keywords.SURROGATE)

@@ -14,7 +14,7 @@ from gymnasium.vector.utils import batch_space
 
 from servo_pendulum import _native
 
-from . import design, rendering
+from . import design, keywords, rendering
 from .design import ParameterError
 from .servo_pendulum import ServoPendulumEnv
 
@@ -103,17 +103,14 @@ class ServoPendulumVectorEnv(VectorEnv):
 
     ## Arguments
 
-    Everything :class:`ServoPendulumEnv` takes, and:
+    Everything :class:`ServoPendulumEnv` takes but ``portable_trig`` (the batch's sine and cosine
+    are always the portable ones):
 
     | Argument            | Default      | Meaning                                                      |
     |---------------------|--------------|--------------------------------------------------------------|
     | `num_envs`          | 1            | number of sub-envs                                           |
     | any parameter       | preset's     | a number, or an array of `num_envs` values (one per sub-env) |
-    | `randomize`         | `None`       | `{name: (lo, hi)}` (uniform, in the parameter's unit) or `{name: s}` (uniform within +-s relative to each sub-env's value), redrawn at every reset of each sub-env |
-    | `max_episode_steps` | 1000         | truncation; `None`: never                                    |
-    | `autoreset_mode`    | `NEXT_STEP`  | `AutoresetMode.NEXT_STEP`, `SAME_STEP` or `DISABLED` (or `"next_step"`, ...) |
-    | `render_envs`       | `(0,)`       | sub-envs `render()` draws (an index or a sequence)           |
-    | `threads`           | 0            | worker threads for large batches (0: one per core)           |
+    <keywords>
 
     ``max_voltage``, ``x_limit``, ``theta_limit``, ``dt``, ``substeps``, ``reward`` and the
     controller are shared by all sub-envs (they define the spaces). With ``controller="lsvf"`` and
@@ -159,31 +156,10 @@ class ServoPendulumVectorEnv(VectorEnv):
         "autoreset_mode": AutoresetMode.NEXT_STEP,
     }
 
-    def __init__(
-        self,
-        num_envs: int = 1,
-        render_mode: str | None = None,
-        *,
-        max_episode_steps: int | None = 1000,
-        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-        randomize: Mapping[str, Any] | None = None,
-        render_envs: int | Sequence[int] = (0,),
-        threads: int = 0,
-        preset: str = "paper",
-        dt: float = 0.01,
-        substeps: int = 2,
-        max_voltage: float | None = None,
-        x_limit: float | None = None,
-        theta_limit: float = 0.21,
-        controller: str | None = None,
-        lsvf_gain: Sequence[float] | np.ndarray | None = None,
-        lsvf_poles: Sequence[complex] | None = None,
-        reward: str = "alive",
-        **overrides: Any,
-    ) -> None:
-        n, max_episode_steps, mode, indices = self._check_common(
-            num_envs, render_mode, max_episode_steps, autoreset_mode, render_envs, controller, lsvf_gain, lsvf_poles
-        )
+    def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any) -> None:
+        kw, overrides = keywords.take(keywords.VECTOR, kwargs, "ServoPendulumVectorEnv")
+        preset, controller = kw.preset, kw.controller
+        n, max_episode_steps, mode, indices = self._check_common(num_envs, render_mode, kw)
 
         # Parameters: the preset with the scalar overrides (validated by name), then the arrays.
         scalars = {k: v for k, v in overrides.items() if np.ndim(v) == 0}
@@ -196,37 +172,31 @@ class ServoPendulumVectorEnv(VectorEnv):
         for j, name in enumerate(_NAMES):
             table[:, j] = _per_env(name, overrides.get(name, base[name]), n)
 
-        self.preset = preset
-        self.max_voltage = float(defaults.max_voltage if max_voltage is None else max_voltage)
-        self.x_limit = float(defaults.x_limit if x_limit is None else x_limit)
-        self.theta_limit = float(theta_limit)
-        self.controller = controller
+        self._limits(defaults, kw)
         gains = None
         if controller == "lsvf":
-            gains = self._gains(table, lsvf_gain, lsvf_poles, n)
+            gains = self._gains(table, kw.lsvf_gain, kw.lsvf_poles, n)
+        config = _native.EnvConfig(
+            dt=float(kw.dt), substeps=int(kw.substeps), max_voltage=self.max_voltage, x_limit=self.x_limit,
+            theta_limit=self.theta_limit, reward=kw.reward,
+        )
         self._core = _native.VectorCore(
             table,
-            float(dt),
-            int(substeps),
-            self.max_voltage,
-            self.x_limit,
-            self.theta_limit,
+            config,
             gains,
-            reward,
             max_episode_steps,
             _MODES[mode],
-            _randomize_entries(randomize),
+            _randomize_entries(kw.randomize),
             # Unseeded runs differ, as Gymnasium's do; `reset(seed=...)` reseeds everything.
             secrets.randbits(62),
-            operator.index(threads),
+            operator.index(kw.threads),
         )
         self.lsvf_gain = None if gains is None else gains.copy()
         self._finish_init(n, max_episode_steps, mode, render_mode, indices)
 
-    def _check_common(
-        self, num_envs, render_mode, max_episode_steps, autoreset_mode, render_envs, controller, lsvf_gain, lsvf_poles
-    ):
-        """The arguments every native vector env checks alike; returns them normalised."""
+    def _check_common(self, num_envs, render_mode, kw):
+        """The arguments every native vector env checks alike (``kw``: its keywords); returns them normalised."""
+        max_episode_steps, render_envs = kw.max_episode_steps, kw.render_envs
         n = operator.index(num_envs)
         if n < 1:
             raise ValueError(f"num_envs must be at least 1, got {num_envs!r}")
@@ -236,12 +206,20 @@ class ServoPendulumVectorEnv(VectorEnv):
             max_episode_steps = operator.index(max_episode_steps)
             if max_episode_steps < 1:
                 raise ValueError(f"max_episode_steps must be at least 1 or None, got {max_episode_steps}")
-        design.check_controller(controller, lsvf_gain, lsvf_poles)
-        mode = _autoreset_mode(autoreset_mode)
+        design.check_controller(kw.controller, kw.lsvf_gain, kw.lsvf_poles)
+        mode = _autoreset_mode(kw.autoreset_mode)
         indices = (render_envs,) if isinstance(render_envs, (int, np.integer)) else tuple(render_envs)
         if not all(0 <= operator.index(i) < n for i in indices):
             raise ValueError(f"render_envs must be sub-env indices in [0, {n}), got {render_envs!r}")
         return n, max_episode_steps, mode, indices
+
+    def _limits(self, defaults: design.Preset, kw) -> None:
+        """The preset, limits and controller every sub-env shares (they define the spaces)."""
+        self.preset = defaults.name
+        self.max_voltage = float(defaults.max_voltage if kw.max_voltage is None else kw.max_voltage)
+        self.x_limit = float(defaults.x_limit if kw.x_limit is None else kw.x_limit)
+        self.theta_limit = float(kw.theta_limit)
+        self.controller = kw.controller
 
     def _finish_init(self, n, max_episode_steps, mode, render_mode, indices) -> None:
         """Attributes and spaces, once ``_core`` and the limits are set."""
@@ -395,132 +373,10 @@ class ServoPendulumVectorEnv(VectorEnv):
         return self._core.dt
 
 
-class ServoPendulumSurrogateVectorEnv(ServoPendulumVectorEnv):
-    r"""
-    ``num_envs`` ServoPendulumSurrogate-v0 environments stepped together in Rust: one trained
-    NARX model, every sub-env its own episode of it.
+keywords.document(ServoPendulumVectorEnv, keywords.VECTOR)
 
-    Sub-env ``i`` reset with ``seed`` repeats, bit for bit, a single
-    :class:`~servo_pendulum.envs.ServoPendulumSurrogateEnv` made with ``portable_trig=True`` and
-    reset with ``seed + i`` given the same actions, autoresets and domain exits included (a
-    default single env, with ``libm``'s ``tanh``, to about 1e-16). One step runs ``servo-narx``'s
-    batch kernel, 16 sub-envs per block in SIMD lanes with the portable ``tanh``. Everything :class:`ServoPendulumVectorEnv` says about spaces, seeding, ``options``
-    (``"state"``, ``"reset_mask"``), autoreset modes, infos and rendering holds, except:
-
-    - Arguments are the single surrogate env's (``model`` required; ``preset``, ``dt``,
-      ``max_voltage``, ``x_limit``, ``theta_limit``, ``controller``, ``lsvf_gain`` (4,),
-      ``lsvf_poles``, ``reward``, ``domain_margin``) plus ``num_envs``, ``max_episode_steps``,
-      ``autoreset_mode``, ``render_envs``, ``threads``. A learned model has no physical
-      parameters: per-sub-env parameters and ``randomize`` do not apply (``TypeError``).
-    - A step that leaves the model's domain truncates that sub-env (its state, time and reward
-      as the single env leaves them: unchanged, unchanged, 0) and the step's info has
-      ``"out_of_domain"`` (object array of reasons, ``None`` elsewhere) with its mask
-      ``"_out_of_domain"`` (in ``info["final_info"]`` with ``SAME_STEP``, where the ending
-      step's info goes).
-    - An explicit ``options["state"]`` outside the model's domain is a ``ValueError`` (nothing
-      changes).
-
-    ```python
-    envs = gym.make_vec("ServoPendulumSurrogate-v0", num_envs=64, vectorization_mode="vector_entry_point",
-                        model="runs/train/model.npz", controller="lsvf")
-    ```
-    """
-
-    def __init__(
-        self,
-        num_envs: int = 1,
-        render_mode: str | None = None,
-        *,
-        model,
-        max_episode_steps: int | None = 1000,
-        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-        render_envs: int | Sequence[int] = (0,),
-        threads: int = 0,
-        preset: str | None = None,
-        dt: float | None = None,
-        max_voltage: float | None = None,
-        x_limit: float | None = None,
-        theta_limit: float = 0.21,
-        controller: str | None = None,
-        lsvf_gain: Sequence[float] | np.ndarray | None = None,
-        lsvf_poles: Sequence[complex] | None = None,
-        reward: str = "alive",
-        domain_margin: float = 0.1,
-        **unexpected: Any,
-    ) -> None:
-        from .surrogate import resolve
-
-        if "randomize" in unexpected:
-            raise TypeError("randomize does not apply to a learned model: it has no physical parameters")
-        self.model, preset, overrides, dt = resolve(model, preset, dt, unexpected)
-        n, max_episode_steps, mode, indices = self._check_common(
-            num_envs, render_mode, max_episode_steps, autoreset_mode, render_envs, controller, lsvf_gain, lsvf_poles
-        )
-        defaults = design.PRESETS[preset]
-        params = design.resolve_params(preset, **overrides)
-        self.preset = preset
-        self.max_voltage = float(defaults.max_voltage if max_voltage is None else max_voltage)
-        self.x_limit = float(defaults.x_limit if x_limit is None else x_limit)
-        self.theta_limit = float(theta_limit)
-        self.controller = controller
-        gain = None
-        if controller == "lsvf":
-            gain = self._gains(np.array([[params[k] for k in _NAMES]]), lsvf_gain, lsvf_poles, 1)[0]
-        self.domain_margin = float(domain_margin)
-        self._core = _native.VectorCore.surrogate(
-            self.model._net, n, dt, self.max_voltage, self.x_limit, self.theta_limit,
-            None if gain is None else [float(k) for k in gain], reward, max_episode_steps, _MODES[mode],
-            secrets.randbits(62), operator.index(threads), self.domain_margin,
-        )
-        self.lsvf_gain = None if gain is None else np.broadcast_to(gain, (n, 4)).copy()
-        self._pole_length = float(params["l"])
-        self._finish_init(n, max_episode_steps, mode, render_mode, indices)
-
-    def step(self, actions):
-        obs, reward, terminated, truncated, info = super().step(actions)
-        exits = self._core.out_of_domain()
-        if exits is not None:
-            why = np.full(self.num_envs, None, dtype=object)  # as SyncVectorEnv batches a str info
-            mask = np.zeros(self.num_envs, np.bool_)
-            for i, message in exits:
-                why[i], mask[i] = message, True
-            # As SyncVectorEnv batches the single env's info: with SAME_STEP the ending step's
-            # info is the final one.
-            target = info["final_info"] if self.autoreset_mode is AutoresetMode.SAME_STEP else info
-            target["out_of_domain"], target["_out_of_domain"] = why, mask
-        return obs, reward, terminated, truncated, info
-
-    def render(self) -> tuple[np.ndarray, ...] | None:
-        if self.render_mode is None:
-            gym.logger.warn('render() called without a render_mode; pass render_mode="rgb_array".')
-            return None
-        states, volts = self._core.states, self._core.last_voltages
-        return tuple(
-            rendering.draw(states[i, :4], self.x_limit, self._pole_length, float(volts[i]), self.max_voltage)
-            for i in self.render_envs
-        )
-
-    @property
-    def states(self) -> np.ndarray:
-        """The exact observed states (num_envs, 4) [m, m/s, rad, rad/s] (float64, a copy)."""
-        return self._core.states[:, :4].copy()
-
-    @property
-    def delay_lines(self) -> np.ndarray:
-        """Each sub-env's whole episode state (num_envs, state_len): observed state, then delay lines."""
-        return self._core.states
-
-    @property
-    def params(self):
-        raise AttributeError("a learned model has no physical parameters (see the model's provenance)")
-
-    @property
-    def nominal_params(self):
-        raise AttributeError("a learned model has no physical parameters (see the model's provenance)")
-
-    @property
-    def randomize(self) -> dict:
-        return {}
-
+# The surrogate's batch lives in its own module; imported here too, where the registration and
+# earlier code find it (`servo_pendulum.envs.vector:ServoPendulumSurrogateVectorEnv`).
+from .surrogate_vector import ServoPendulumSurrogateVectorEnv  # noqa: E402
 
 __all__ = ["ServoPendulumSurrogateVectorEnv", "ServoPendulumVectorEnv"]

@@ -21,6 +21,11 @@ IP02_ENCODER_QUANTIZATION: tuple[float, float, float, float] = (22.75e-6, 0.0, 2
 
 _STATE_UNITS = ("x [m]", "x_dot [m/s]", "theta [rad]", "theta_dot [rad/s]")
 
+#: The Rust defaults (``servo_collect::CollectConfig``, its episode rules ``servo_env::EnvConfig``):
+#: the keyword defaults below are read from here, not written again.
+_DEFAULTS = _native.CollectConfig()
+_ENV = _DEFAULTS.env
+
 
 def _per_state(name: str, value: float | Sequence[float] | None, *, scalar_ok: bool) -> list[float]:
     """Four finite non-negative values [m, m/s, rad, rad/s] (a scalar means the same for all four)."""
@@ -42,16 +47,16 @@ def collect(
     duration_s: float,
     *,
     preset: str = "paper",
-    dt: float = 0.01,
-    noise_std: float = 5.0,
-    noise_hold: float = 0.01,
+    dt: float = _ENV.dt,
+    noise_std: float = _DEFAULTS.noise_std,
+    noise_hold: float = _DEFAULTS.noise_hold_s,
     gain: Sequence[float] | None = None,
     max_voltage: float | None = None,
-    episodes: int = 1,
-    seed: int = 0,
-    substeps: int = 2,
+    episodes: int = _DEFAULTS.episodes,
+    seed: int = _DEFAULTS.seed,
+    substeps: int = _ENV.substeps,
     x_limit: float | None = None,
-    theta_limit: float = 0.21,
+    theta_limit: float = _ENV.theta_limit,
     initial_state: Sequence[float] | None = None,
     measurement_noise: float | Sequence[float] | None = None,
     quantization: Sequence[float] | None = None,
@@ -112,23 +117,22 @@ def collect(
     if state0.shape != (4,) or not np.all(np.isfinite(state0)):
         raise ValueError(f"initial_state must be 4 finite numbers, got {initial_state!r}")
 
-    raw = _native.collect(
-        params,
-        duration_s,
-        dt,
-        int(substeps),
-        noise_std,
-        noise_hold,
-        [float(k) for k in gain_arr],
-        max_voltage,
-        x_limit,
-        float(theta_limit),
-        int(episodes),
-        [float(v) for v in state0],
-        int(seed),
-        noise_per_state,
-        quantization_steps,
+    env = _native.EnvConfig(
+        dt=dt, substeps=int(substeps), max_voltage=max_voltage, x_limit=x_limit, theta_limit=float(theta_limit)
     )
+    config = _native.CollectConfig(
+        env=env,
+        duration_s=duration_s,
+        noise_std=noise_std,
+        noise_hold_s=noise_hold,
+        gain=[float(k) for k in gain_arr],
+        episodes=int(episodes),
+        initial_state=[float(v) for v in state0],
+        seed=int(seed),
+        measurement_noise_std=noise_per_state,
+        quantization=quantization_steps,
+    )
+    raw = _native.collect(params, config)
     from servo_pendulum import __version__
 
     metadata = {
@@ -222,14 +226,14 @@ def collect_wide(
     *,
     preset: str = "paper",
     episodes: int = 12,
-    seed: int = 0,
-    dt: float = 0.01,
-    substeps: int = 2,
+    seed: int = _DEFAULTS.seed,
+    dt: float = _ENV.dt,
+    substeps: int = _ENV.substeps,
     gain: Sequence[float] | None = None,
     noise_scale: float | None = None,
     max_voltage: float | None = None,
     x_limit: float | None = None,
-    theta_limit: float = 0.21,
+    theta_limit: float = _ENV.theta_limit,
     measurement_noise: float | Sequence[float] | None = None,
     quantization: Sequence[float] | None = None,
     **overrides: float,

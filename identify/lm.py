@@ -9,6 +9,9 @@ import numpy as np
 
 from servo_pendulum import _native
 
+#: trainlm's defaults (the toolbox's), from Rust: ``servo_lm::Options::default()``.
+_DEFAULTS = _native.TrainlmOptions()
+
 
 @dataclass
 class LeastSquaresResult:
@@ -34,14 +37,14 @@ def least_squares(
     x0,
     jac: Callable[[np.ndarray], np.ndarray] | None = None,
     *,
-    mu: float = 1e-3,
-    mu_dec: float = 0.1,
-    mu_inc: float = 10.0,
-    mu_max: float = 1e10,
-    max_iter: int = 1000,
-    min_grad: float = 1e-7,
-    goal: float = 0.0,
-    solver: str = "cholesky",
+    mu: float = _DEFAULTS.mu,
+    mu_dec: float = _DEFAULTS.mu_dec,
+    mu_inc: float = _DEFAULTS.mu_inc,
+    mu_max: float = _DEFAULTS.mu_max,
+    max_iter: int = _DEFAULTS.epochs,
+    min_grad: float = _DEFAULTS.min_grad,
+    goal: float = _DEFAULTS.goal,
+    solver: str = _DEFAULTS.solver,
 ) -> LeastSquaresResult:
     """Minimise ``||fun(x)||^2`` by Levenberg-Marquardt exactly as MATLAB's ``trainlm`` does.
 
@@ -61,10 +64,11 @@ def least_squares(
         raise ValueError(f"x0 must be a non-empty 1-D array, got shape {x0.shape}")
     if int(max_iter) != max_iter or max_iter < 0:
         raise ValueError(f"max_iter must be a non-negative integer, got {max_iter}")
-    raw = _native.least_squares(
-        fun, x0.tolist(), jac, float(mu), float(mu_dec), float(mu_inc), float(mu_max), int(max_iter),
-        float(min_grad), float(goal), solver,
+    options = _native.TrainlmOptions(
+        epochs=int(max_iter), goal=float(goal), min_grad=float(min_grad), mu=float(mu), mu_dec=float(mu_dec),
+        mu_inc=float(mu_inc), mu_max=float(mu_max), solver=solver,
     )
+    raw = _native.least_squares(fun, x0.tolist(), jac, options)
     m = raw["m"]
     history = {k: np.asarray(v) for k, v in raw["history"].items() if k in ("epoch", "perf", "mu", "gradient")}
     return LeastSquaresResult(

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import warnings
 from typing import Any, Callable, Sequence
 
@@ -34,17 +33,23 @@ import numpy as np
 
 from servo_pendulum import _native
 
-from ._files import read_npz
+from . import narx_format
+from .narx_format import FORMAT_NAME, FORMAT_VERSION, READS_VERSIONS, ModelFormatError
+from .narx_options import (
+    _batch,
+    _mark_interrupted,
+    _progress,
+    _signal,
+    _split_episodes,
+    recorded,
+    trainlm,
+    with_defaults,
+)
 
-FORMAT_NAME = "servo-pendulum-narx"
-FORMAT_VERSION = 2
-READS_VERSIONS = (1, 2)
 STRUCTURES = ("paper", "linear+tansig")
-_TRAINLM_OPTIONS = {"goal", "max_fail", "min_grad", "mu", "mu_dec", "mu_inc", "mu_max", "time", "solver"}
-
-
-class ModelFormatError(ValueError):
-    """A model file is not a servo-pendulum NARX model, is corrupt, or is inconsistent."""
+#: The Rust defaults of training and refinement (``servo_narx::FitOptions``, ``RefineOptions``).
+_FIT = _native.FitOptions()
+_REFINE = _native.RefineOptions()
 
 
 class RedundantRegressorWarning(UserWarning):
@@ -89,117 +94,6 @@ def check_regressor_rank(episodes, input_lags: int, output_lags: list[int], *, s
     return small
 
 
-def _signal(name: str, a, cols: int | None = None) -> np.ndarray:
-    arr = np.asarray(a, dtype=np.float64)
-    if arr.ndim == 1:
-        arr = arr[:, None]
-    if arr.ndim != 2:
-        raise ValueError(f"{name} must have shape (T,) or (T, n), got {arr.shape}")
-    if cols is not None and arr.shape[1] != cols:
-        raise ValueError(f"{name} must have {cols} column(s), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} contains NaN or infinite values")
-    return np.ascontiguousarray(arr)
-
-
-def _batch(name: str, a, cols: int, *, rollouts: int | None = None, min_rows: int = 0) -> np.ndarray:
-    """``a`` as a C-contiguous float64 (B, T, cols) array, checked; (B, T) is taken as (B, T, 1)
-    when ``cols`` is 1."""
-    arr = np.asarray(a, dtype=np.float64)
-    if arr.ndim == 2 and cols == 1:
-        arr = arr[:, :, None]
-    if arr.ndim != 3:
-        shapes = "(B, T, n)" + (" or (B, T)" if cols == 1 else "")
-        raise ValueError(f"{name} must have shape {shapes} (rollouts, samples, channels), got {arr.shape}")
-    if arr.shape[2] != cols:
-        raise ValueError(f"{name} must have {cols} channel(s) (last axis), got shape {arr.shape}")
-    if rollouts is not None and arr.shape[0] != rollouts:
-        raise ValueError(
-            f"{name} has {arr.shape[0]} rollouts (first axis) but the inputs have {rollouts}, got shape {arr.shape}"
-        )
-    if arr.shape[1] < min_rows:
-        raise ValueError(f"{name} needs at least {min_rows} rows per rollout (the largest lag), got shape {arr.shape}")
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        b, t, _ = np.argwhere(bad)[0]
-        raise ValueError(f"{name} contains NaN or infinite values (first at rollout {b}, sample {t})")
-    return np.ascontiguousarray(arr)
-
-
-def _split_episodes(u: np.ndarray, y: np.ndarray, episode) -> list[tuple[np.ndarray, np.ndarray]]:
-    if episode is None:
-        return [(u, y)]
-    episode = np.asarray(episode)
-    if episode.shape != (len(u),):
-        raise ValueError(f"episode must have shape ({len(u)},), got {episode.shape}")
-    cuts = np.flatnonzero(np.diff(episode)) + 1
-    edges = [0, *cuts.tolist(), len(u)]
-    return [(u[a:b], y[a:b]) for a, b in zip(edges[:-1], edges[1:])]
-
-
-class _ProgressBar:
-    """Epoch progress on stderr (tqdm when installed)."""
-
-    def __init__(self, total: int, desc: str) -> None:
-        try:
-            from tqdm.auto import tqdm
-
-            self._bar = tqdm(total=total, desc=desc, unit="epoch", file=sys.stderr, dynamic_ncols=True)
-        except ImportError:
-            self._bar = None
-        self._last = 0
-
-    def __call__(self, epoch, perf, vperf, mu, gradient, val_fail):
-        text = f"perf={perf:.3e} vperf={vperf:.3e} mu={mu:.0e} grad={gradient:.2e} fail={val_fail}"
-        if self._bar is not None:
-            self._bar.update(epoch - self._last)
-            self._bar.set_postfix_str(text, refresh=False)
-        else:
-            print(f"\repoch {epoch} {text}", end="", file=sys.stderr, flush=True)
-        self._last = epoch
-        return True
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.close()
-        else:
-            print(file=sys.stderr)
-
-
-def _mark_interrupted(training: dict[str, Any]) -> None:
-    """Name a stop by Ctrl-C (or a progress callback returning False) in the training record."""
-    if training["interrupted"]:
-        training["stop_reason"] = "interrupted"
-        training["message"] = "Interrupted (Ctrl-C): the best model so far was kept."
-
-
-def _progress(progress, total: int, desc: str):
-    """``(bar to close or None, callback or None)`` for a ``progress`` argument."""
-    if progress is True:
-        bar = _ProgressBar(total, desc)
-        return bar, bar
-    return None, (progress if callable(progress) else None)
-
-
-def _trainlm_options(trainlm_options: dict[str, Any]) -> dict[str, Any]:
-    unknown = set(trainlm_options) - _TRAINLM_OPTIONS
-    if unknown:
-        raise TypeError(f"unknown trainlm option(s) {sorted(unknown)}; known: {sorted(_TRAINLM_OPTIONS)}")
-    opts = {
-        "goal": 0.0, "max_fail": 6, "min_grad": 1e-7, "mu": 1e-3, "mu_dec": 0.1, "mu_inc": 10.0,
-        "mu_max": 1e10, "time": float("inf"), "solver": "cholesky",
-    }
-    opts.update(trainlm_options)
-    return opts
-
-
-def _trainlm_args(opts: dict[str, Any]) -> list[Any]:
-    return [
-        float(opts["goal"]), int(opts["max_fail"]), float(opts["min_grad"]), float(opts["mu"]),
-        float(opts["mu_dec"]), float(opts["mu_inc"]), float(opts["mu_max"]), float(opts["time"]), str(opts["solver"]),
-    ]
-
-
 def _sources(input_lags: int, output_lags: list[int], n_inputs: int) -> list[tuple[str, int, int]]:
     """Each regressor as ``(kind "u"/"y", delay, channel)``, in the toolbox's order."""
     out = [("u", d, c) for d in range(1, input_lags + 1) for c in range(n_inputs)]
@@ -238,20 +132,20 @@ class NarxModel:
         u,
         y,
         *,
-        input_lags: int = 2,
-        output_lags: int | list[int] = 2,
-        hidden: int = 10,
-        seed: int = 0,
-        division: str = "random",
-        normalization: str = "none",
-        max_epochs: int = 1000,
+        input_lags: int = _FIT.input_lags,
+        output_lags: int | list[int] = _FIT.output_lags[0],
+        hidden: int = _FIT.hidden,
+        seed: int = _FIT.seed,
+        division: str = _FIT.division,
+        normalization: str = _FIT.normalization,
+        max_epochs: int = _FIT.train.epochs,
         progress: bool | Callable[..., Any] = False,
         episode=None,
-        ratios: tuple[float, float, float] = (0.70, 0.15, 0.15),
+        ratios: tuple[float, float, float] = tuple(_FIT.ratios),  # type: ignore[assignment]
         threads: int = 0,
         metadata: dict[str, Any] | None = None,
-        structure: str = "paper",
-        increment: bool = False,
+        structure: str = _FIT.structure,
+        increment: bool = _FIT.increment,
         **trainlm_options: Any,
     ) -> "NarxModel":
         """Train by series-parallel Levenberg-Marquardt (trainlm), in Rust with the GIL released.
@@ -262,9 +156,10 @@ class NarxModel:
         ``division``: ``"random"`` (narxnet's ``dividerand``, 70/15/15), ``"block"``
         (contiguous, ``divideblock``) or ``"none"``. ``normalization``: ``"none"`` (errors in
         target units, the toolbox default) or ``"standard"`` (mapminmax units).
-        ``trainlm_options``: ``goal``, ``max_fail`` (6), ``min_grad`` (1e-7), ``mu`` (1e-3),
-        ``mu_dec`` (0.1), ``mu_inc`` (10), ``mu_max`` (1e10), ``time`` [s], ``solver``
-        (``"cholesky"`` or ``"qr"``).
+        ``trainlm_options``: ``goal``, ``max_fail``, ``min_grad``, ``mu``, ``mu_dec``, ``mu_inc``,
+        ``mu_max``, ``time`` [s], ``solver`` (``"cholesky"`` or ``"qr"``); their defaults are the
+        toolbox's, ``_native.TrainlmOptions()`` (``servo_lm::Options::default()``).
+        Every default here is ``_native.FitOptions()``'s (``servo_narx::FitOptions``).
 
         ``structure``: ``"paper"`` (narxnet's) or ``"linear+tansig"`` (a linear term in parallel,
         started at the least-squares ARX fit; ``hidden=0`` is then exactly ARX). ``increment``:
@@ -280,7 +175,7 @@ class NarxModel:
         Ctrl-C stops training cleanly: the best model so far is returned with
         ``stop_reason == "interrupted"``.
         """
-        opts = _trainlm_options(trainlm_options)
+        opts = with_defaults(trainlm_options)
         u = _signal("u", u)
         y = _signal("y", y)
         if len(u) != len(y):
@@ -312,14 +207,14 @@ class NarxModel:
             )
         check_regressor_rank(episodes, int(input_lags), lags)
 
+        options = _native.FitOptions(
+            input_lags=int(input_lags), output_lags=lags, hidden=int(hidden), seed=int(seed), division=division,
+            ratios=[float(r) for r in ratios], normalization=normalization, structure=structure,
+            increment=bool(increment), train=trainlm(opts, max_epochs), threads=int(threads),
+        )
         bar, callback = _progress(progress, int(max_epochs), f"trainlm {hidden} hidden")
         try:
-            net, training = _native.NarxNet.fit(
-                [(eu, ey) for eu, ey in episodes],
-                int(input_lags), lags, int(hidden), int(seed), division, normalization,
-                [float(r) for r in ratios], int(max_epochs), *_trainlm_args(opts),
-                callback, int(threads), structure, bool(increment),
-            )
+            net, training = _native.NarxNet.fit([(eu, ey) for eu, ey in episodes], options, callback)
         finally:
             if bar is not None:
                 bar.close()
@@ -332,7 +227,7 @@ class NarxModel:
                 "input_lags": int(input_lags), "output_lags": lags, "hidden": int(hidden), "seed": int(seed),
                 "division": division, "normalization": normalization, "max_epochs": int(max_epochs),
                 "structure": structure, "increment": bool(increment),
-                "ratios": [float(r) for r in ratios], **{k: (v if isinstance(v, str) else float(v)) for k, v in opts.items()},
+                "ratios": [float(r) for r in ratios], **recorded(opts),
             },
             "stop_reason": training["stop_reason"],
             "best_epoch": int(training["best_epoch"]),
@@ -355,16 +250,16 @@ class NarxModel:
         u,
         y,
         *,
-        horizon: int | Sequence[int] = 50,
+        horizon: int | Sequence[int] = _REFINE.horizon,
         episode=None,
         w=None,
         gain=None,
         max_voltage: float = np.inf,
-        stride: int = 0,
-        validation_fraction: float = 0.15,
-        seed: int = 0,
-        normalization: str = "standard",
-        max_epochs: int = 100,
+        stride: int = _REFINE.stride,
+        validation_fraction: float = _REFINE.validation_fraction,
+        seed: int = _REFINE.seed,
+        normalization: str = _REFINE.normalization,
+        max_epochs: int = _REFINE.train.epochs,
         progress: bool | Callable[..., Any] = False,
         threads: int = 0,
         **trainlm_options: Any,
@@ -409,7 +304,7 @@ class NarxModel:
             model.provenance["refinement"] = {**done[-1], "horizon": [int(h) for h in stages], "stages": done}
             return model
         horizon = int(stages[0])
-        opts = _trainlm_options(trainlm_options)
+        opts = with_defaults(trainlm_options)
         for name, v, least in (("horizon", horizon, 1), ("stride", stride, 0), ("max_epochs", max_epochs, 0)):
             if int(v) != v or v < least:
                 raise ValueError(f"{name} must be an integer >= {least}, got {v}")
@@ -447,13 +342,13 @@ class NarxModel:
             controls = [(np.ascontiguousarray(g), float(max_voltage), pw) for g, pw in zip(gains, w_pieces)]
         elif gain is not None:
             raise ValueError("gain was given without w: closed-loop refinement needs the excitation w too")
+        options = _native.RefineOptions(
+            horizon=int(horizon), stride=int(stride), validation_fraction=float(validation_fraction), seed=int(seed),
+            normalization=normalization, train=trainlm(opts, max_epochs), threads=int(threads),
+        )
         bar, callback = _progress(progress, int(max_epochs), f"refine H={horizon}")
         try:
-            net, training = self._net.refine(
-                [(pu, py, c) for (pu, py), c in zip(pieces, controls)],
-                int(horizon), int(stride), float(validation_fraction), int(seed), normalization, int(max_epochs),
-                *_trainlm_args(opts), callback, int(threads),
-            )
+            net, training = self._net.refine([(pu, py, c) for (pu, py), c in zip(pieces, controls)], options, callback)
         finally:
             if bar is not None:
                 bar.close()
@@ -466,7 +361,7 @@ class NarxModel:
             "max_epochs": int(max_epochs), "windows": list(training["windows"]),
             "stop_reason": training["stop_reason"], "best_epoch": int(training["best_epoch"]),
             "best_perf": float(training["best_perf"]), "best_vperf": float(training["best_vperf"]),
-            **{k: (v if isinstance(v, str) else float(v)) for k, v in opts.items()},
+            **recorded(opts),
         }
         training.setdefault("counts", self.counts)
         return NarxModel(net, training, provenance)
@@ -603,62 +498,11 @@ class NarxModel:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the model as ``.npz`` (format in the module docstring)."""
-        state = self._net.state()
-        arrays = {f"history_{k}": np.asarray(v) for k, v in self.history.items()}
-        if state["linear"] or state["increment"]:
-            arrays.update(linear=np.array(bool(state["linear"])), increment=np.array(bool(state["increment"])))
-            version = FORMAT_VERSION
-        else:
-            version = 1  # a paper network: readable by releases that know only version 1
-        with open(path, "wb") as f:
-            np.savez(
-                f,
-                format=np.array(FORMAT_NAME),
-                format_version=np.array(version),
-                weights=np.asarray(state["weights"]),
-                input_lags=np.array(state["input_lags"]),
-                output_lags=np.asarray(state["output_lags"], dtype=np.int64),
-                n_inputs=np.array(state["n_inputs"]),
-                hidden=np.array(state["hidden"]),
-                input_min=np.asarray(state["input_min"]),
-                input_max=np.asarray(state["input_max"]),
-                output_min=np.asarray(state["output_min"]),
-                output_max=np.asarray(state["output_max"]),
-                provenance=np.array(json.dumps(self.provenance)),
-                training=np.array(json.dumps({"stop_reason": self.stop_reason, "message": self.message,
-                                              "best_epoch": self.best_epoch, "counts": self.counts})),
-                **arrays,
-            )
+        training = {"stop_reason": self.stop_reason, "message": self.message, "best_epoch": self.best_epoch,
+                    "counts": self.counts}
+        narx_format.save(path, self._net, self.history, self.provenance, training)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "NarxModel":
         """Read a model written by :meth:`save`; raises :class:`ModelFormatError` naming what is wrong."""
-        fields = read_npz(
-            path,
-            format_name=FORMAT_NAME,
-            version=READS_VERSIONS,
-            required={"weights", "input_lags", "output_lags", "n_inputs", "hidden", "input_min", "input_max",
-                      "output_min", "output_max", "provenance", "training"},
-            what="servo-pendulum NARX model",
-            error=ModelFormatError,
-        )
-        try:
-            provenance = json.loads(str(fields["provenance"]))
-            training = json.loads(str(fields["training"]))
-        except ValueError as e:
-            raise ModelFormatError(f"{path}: model provenance is not valid JSON: {e}") from e
-        version = int(fields["format_version"])
-        if version >= 2 and not {"linear", "increment"} <= set(fields):
-            raise ModelFormatError(f"{path}: version {version} model file is missing 'linear' or 'increment'")
-        try:
-            net = _native.NarxNet.from_parts(
-                int(fields["input_lags"]), [int(v) for v in fields["output_lags"]], int(fields["n_inputs"]),
-                int(fields["hidden"]), np.ascontiguousarray(fields["weights"], dtype=np.float64),
-                [float(v) for v in fields["input_min"]], [float(v) for v in fields["input_max"]],
-                [float(v) for v in fields["output_min"]], [float(v) for v in fields["output_max"]],
-                bool(fields["linear"]) if version >= 2 else False, bool(fields["increment"]) if version >= 2 else False,
-            )
-        except (ValueError, TypeError) as e:
-            raise ModelFormatError(f"{path}: model file is inconsistent: {e}") from e
-        training["history"] = {k[len("history_"):]: fields[k] for k in fields if k.startswith("history_")}
-        return cls(net, training, provenance)
+        return cls(*narx_format.load(path))

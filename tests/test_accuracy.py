@@ -33,7 +33,7 @@ def test_default_rk4_is_within_1e6_of_reference_over_10s_closed_loop(preset):
     state0 = [0.01, 0.0, 0.04, 0.0]
     ref = reference_closed_loop(p, gain, state0, noise, 0.01, 24.0)
 
-    core = _native.EnvCore(p, gain=[float(k) for k in gain], x_limit=np.inf, theta_limit=np.inf)  # defaults: dt 0.01, 2 substeps
+    core = _native.EnvCore(p, _native.EnvConfig(gain=[float(k) for k in gain], x_limit=np.inf, theta_limit=np.inf))  # dt 0.01, 2 substeps
     core.reset(state0)
     ours = [core.state]
     for w in noise:
@@ -46,7 +46,7 @@ def test_default_rk4_is_within_1e6_of_reference_over_10s_closed_loop(preset):
 
 def test_energy_is_conserved_without_damping():
     p = resolve_params("paper", Bm=0.0, Kb=0.0)
-    core = _native.EnvCore(p, x_limit=np.inf, theta_limit=np.inf)
+    core = _native.EnvCore(p, _native.EnvConfig(x_limit=np.inf, theta_limit=np.inf))
     core.reset([0.0, 0.05, 0.3, 0.0])
     e0 = _native.energy(p, core.state)
     for _ in range(1000):

@@ -29,7 +29,7 @@ def test_shapes_metadata_and_alignment():
     assert meta["preset"] == "paper" and meta["noise_std"] == 5.0 and meta["seed"] == 1 and meta["falls"] == []
     np.testing.assert_allclose(meta["gain"], lsvf_gain())
     # y[k+1] follows from y[k] and u[k]: replay every transition through the env core.
-    core = _native.EnvCore(resolve_params("paper"), x_limit=np.inf, theta_limit=np.inf)
+    core = _native.EnvCore(resolve_params("paper"), _native.EnvConfig(x_limit=np.inf, theta_limit=np.inf))
     for k in range(0, 499, 7):
         core.reset(list(data.y[k]))
         core.step(float(data.u[k, 0]))
@@ -175,7 +175,9 @@ def test_dataset_from_logged_data_is_validated():
 def true_states(data: Dataset, preset: str = "paper") -> np.ndarray:
     """The true states behind a collection: each episode replayed from its initial state with the
     applied voltages through the env core (no limits, no controller)."""
-    core = _native.EnvCore(resolve_params(preset), x_limit=np.inf, theta_limit=np.inf, max_voltage=np.inf)
+    core = _native.EnvCore(
+        resolve_params(preset), _native.EnvConfig(x_limit=np.inf, theta_limit=np.inf, max_voltage=np.inf)
+    )
     out = np.empty_like(data.y)
     state0 = data.metadata["initial_state"]
     for k in range(len(data)):
@@ -258,7 +260,7 @@ def test_without_a_sensor_the_data_are_the_env_controllers():
     assert data.metadata["falls"], "the comparison covers falls"
     assert np.sum(np.abs(data.u) == 24.0) > 20, "and saturation"
     k = data.metadata["gain"]
-    core = _native.EnvCore(resolve_params("paper"), gain=k)
+    core = _native.EnvCore(resolve_params("paper"), _native.EnvConfig(gain=k))
     for ep in data.episodes():
         core.reset(list(ep.y[0]))
         for j in range(len(ep)):
@@ -282,8 +284,8 @@ def test_bad_sensor_arguments_name_the_state_and_unit():
     # The Rust core checks too, naming field and unit.
     with pytest.raises(ValueError, match=r"noise_std of theta \(rad\)"):
         _native.collect(
-            resolve_params("paper"), 1.0, 0.01, 2, 1.0, 0.01, list(lsvf_gain()), 24.0, 0.5, 0.21, 1, [0.0] * 4, 0,
-            [0.0, 0.0, -1.0, 0.0],
+            resolve_params("paper"),
+            _native.CollectConfig(duration_s=1.0, gain=list(lsvf_gain()), measurement_noise_std=[0.0, 0.0, -1.0, 0.0]),
         )
 
 

@@ -81,7 +81,10 @@ def test_plant_and_model_spectral_radius(data):
     from servo_pendulum import _native
     from servo_pendulum.envs import design
 
-    core = _native.EnvCore(design.resolve_params("paper"), 0.01, 8, float("inf"), float("inf"), float("inf"))
+    core = _native.EnvCore(
+        design.resolve_params("paper"),
+        _native.EnvConfig(dt=0.01, substeps=8, max_voltage=float("inf"), x_limit=float("inf"), theta_limit=float("inf")),
+    )
 
     def step(state, volts):
         core.reset(list(state))

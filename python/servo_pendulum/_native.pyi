@@ -10,8 +10,14 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = [
+    "CollectConfig",
     "ControlDesignError",
+    "DEFAULT_MAX_EPISODE_STEPS",
+    "EnvConfig",
     "EnvCore",
+    "FitOptions",
+    "RefineOptions",
+    "TrainlmOptions",
     "NarxNet",
     "SurrogateCore",
     "VectorCore",
@@ -32,6 +38,8 @@ __all__ = [
 ]
 
 __version__: str
+#: The vector env's truncation (``servo_vector::BatchOptions::default()``).
+DEFAULT_MAX_EPISODE_STEPS: int | None
 
 class ParameterError(ValueError):
     """A physical parameter is unknown or out of range; the message names it."""
@@ -48,39 +56,209 @@ def place_poles(params: Mapping[str, float], poles: Sequence[complex]) -> npt.ND
 def lqr_gain(params: Mapping[str, float], q: npt.NDArray[np.float64], r: float) -> npt.NDArray[np.float64]: ...
 def derivative(params: Mapping[str, float], state: Sequence[float], voltage: float) -> npt.NDArray[np.float64]: ...
 def energy(params: Mapping[str, float], state: Sequence[float]) -> float: ...
-def collect(
-    params: Mapping[str, float],
-    duration_s: float,
-    dt: float,
-    substeps: int,
-    noise_std: float,
-    noise_hold_s: float,
-    gain: Sequence[float],
-    max_voltage: float,
-    x_limit: float,
-    theta_limit: float,
-    episodes: int,
-    initial_state: Sequence[float],
-    seed: int,
-    measurement_noise_std: Sequence[float] = ...,
-    quantization: Sequence[float] = ...,
-) -> dict[str, Any]: ...
+@final
+class EnvConfig:
+    """The rules of an episode (``servo_env::EnvConfig``); keywords left out take the Rust defaults."""
+
+    def __new__(
+        cls,
+        *,
+        dt: float | None = None,
+        substeps: int | None = None,
+        max_voltage: float | None = None,
+        x_limit: float | None = None,
+        theta_limit: float | None = None,
+        gain: Sequence[float] | None = None,
+        reward: str | None = None,
+    ) -> EnvConfig: ...
+    @property
+    def dt(self) -> float: ...
+    @property
+    def substeps(self) -> int: ...
+    @property
+    def max_voltage(self) -> float: ...
+    @property
+    def x_limit(self) -> float: ...
+    @property
+    def theta_limit(self) -> float: ...
+    @property
+    def gain(self) -> list[float] | None: ...
+    @property
+    def reward(self) -> str: ...
+    def __getstate__(self) -> dict[str, Any]: ...
+    def __setstate__(self, state: Mapping[str, Any]) -> None: ...
+    def __reduce__(self) -> tuple[Any, tuple[()], dict[str, Any]]: ...
+
+@final
+class CollectConfig:
+    """What ``collect`` runs (``servo_collect::CollectConfig``); keywords left out take the Rust defaults."""
+
+    def __new__(
+        cls,
+        *,
+        env: EnvConfig | None = None,
+        duration_s: float | None = None,
+        noise_std: float | None = None,
+        noise_hold_s: float | None = None,
+        gain: Sequence[float] | None = None,
+        episodes: int | None = None,
+        initial_state: Sequence[float] | None = None,
+        seed: int | None = None,
+        measurement_noise_std: Sequence[float] | None = None,
+        quantization: Sequence[float] | None = None,
+    ) -> CollectConfig: ...
+    @property
+    def env(self) -> EnvConfig: ...
+    @property
+    def duration_s(self) -> float: ...
+    @property
+    def noise_std(self) -> float: ...
+    @property
+    def noise_hold_s(self) -> float: ...
+    @property
+    def gain(self) -> list[float]: ...
+    @property
+    def episodes(self) -> int: ...
+    @property
+    def initial_state(self) -> list[float]: ...
+    @property
+    def seed(self) -> int: ...
+    @property
+    def measurement_noise_std(self) -> list[float]: ...
+    @property
+    def quantization(self) -> list[float]: ...
+    def __getstate__(self) -> dict[str, Any]: ...
+    def __setstate__(self, state: Mapping[str, Any]) -> None: ...
+    def __reduce__(self) -> tuple[Any, tuple[()], dict[str, Any]]: ...
+
+@final
+class TrainlmOptions:
+    """trainlm's parameters (``servo_lm::Options``, the toolbox's defaults)."""
+
+    def __new__(
+        cls,
+        *,
+        epochs: int | None = None,
+        goal: float | None = None,
+        max_fail: int | None = None,
+        min_grad: float | None = None,
+        mu: float | None = None,
+        mu_dec: float | None = None,
+        mu_inc: float | None = None,
+        mu_max: float | None = None,
+        time: float | None = None,
+        solver: str | None = None,
+    ) -> TrainlmOptions: ...
+    @property
+    def epochs(self) -> int: ...
+    @property
+    def goal(self) -> float: ...
+    @property
+    def max_fail(self) -> int: ...
+    @property
+    def min_grad(self) -> float: ...
+    @property
+    def mu(self) -> float: ...
+    @property
+    def mu_dec(self) -> float: ...
+    @property
+    def mu_inc(self) -> float: ...
+    @property
+    def mu_max(self) -> float: ...
+    @property
+    def time(self) -> float: ...
+    @property
+    def solver(self) -> str: ...
+    def __getstate__(self) -> dict[str, Any]: ...
+    def __setstate__(self, state: Mapping[str, Any]) -> None: ...
+    def __reduce__(self) -> tuple[Any, tuple[()], dict[str, Any]]: ...
+
+@final
+class FitOptions:
+    """Series-parallel NARX training (``servo_narx::FitOptions``)."""
+
+    def __new__(
+        cls,
+        *,
+        input_lags: int | None = None,
+        output_lags: Sequence[int] | None = None,
+        hidden: int | None = None,
+        seed: int | None = None,
+        division: str | None = None,
+        ratios: Sequence[float] | None = None,
+        normalization: str | None = None,
+        structure: str | None = None,
+        increment: bool | None = None,
+        train: TrainlmOptions | None = None,
+        threads: int | None = None,
+    ) -> FitOptions: ...
+    @property
+    def input_lags(self) -> int: ...
+    @property
+    def output_lags(self) -> list[int]: ...
+    @property
+    def hidden(self) -> int: ...
+    @property
+    def seed(self) -> int: ...
+    @property
+    def division(self) -> str: ...
+    @property
+    def ratios(self) -> list[float]: ...
+    @property
+    def normalization(self) -> str: ...
+    @property
+    def structure(self) -> str: ...
+    @property
+    def increment(self) -> bool: ...
+    @property
+    def train(self) -> TrainlmOptions: ...
+    @property
+    def threads(self) -> int: ...
+    def __getstate__(self) -> dict[str, Any]: ...
+    def __setstate__(self, state: Mapping[str, Any]) -> None: ...
+    def __reduce__(self) -> tuple[Any, tuple[()], dict[str, Any]]: ...
+
+@final
+class RefineOptions:
+    """Free-run refinement (``servo_narx::RefineOptions``)."""
+
+    def __new__(
+        cls,
+        *,
+        horizon: int | None = None,
+        stride: int | None = None,
+        validation_fraction: float | None = None,
+        seed: int | None = None,
+        normalization: str | None = None,
+        train: TrainlmOptions | None = None,
+        threads: int | None = None,
+    ) -> RefineOptions: ...
+    @property
+    def horizon(self) -> int: ...
+    @property
+    def stride(self) -> int: ...
+    @property
+    def validation_fraction(self) -> float: ...
+    @property
+    def seed(self) -> int: ...
+    @property
+    def normalization(self) -> str: ...
+    @property
+    def train(self) -> TrainlmOptions: ...
+    @property
+    def threads(self) -> int: ...
+    def __getstate__(self) -> dict[str, Any]: ...
+    def __setstate__(self, state: Mapping[str, Any]) -> None: ...
+    def __reduce__(self) -> tuple[Any, tuple[()], dict[str, Any]]: ...
+
+def collect(params: Mapping[str, float], config: CollectConfig) -> dict[str, Any]: ...
 
 @final
 class EnvCore:
     """The native core of ``ServoPendulum-v0``: one plant, its limits, and the current state."""
 
     def __new__(
-        cls,
-        params: Mapping[str, float],
-        dt: float = 0.01,
-        substeps: int = 2,
-        max_voltage: float = 24.0,
-        x_limit: float = 0.5,
-        theta_limit: float = 0.21,
-        gain: Sequence[float] | None = None,
-        reward: str = "alive",
-        portable_trig: bool = False,
+        cls, params: Mapping[str, float], config: EnvConfig | None = None, portable_trig: bool = False
     ) -> EnvCore: ...
     def reset(self, state: Sequence[float]) -> npt.NDArray[np.float32]: ...
     def step(
@@ -96,6 +274,8 @@ class EnvCore:
     def needs_reset(self) -> bool: ...
     @property
     def params(self) -> dict[str, float]: ...
+    @property
+    def config(self) -> EnvConfig: ...
     @property
     def dt(self) -> float: ...
     @property
@@ -120,16 +300,7 @@ class SurrogateCore:
     """The native core of ``ServoPendulumSurrogate-v0``: a NARX model in free run with the env's rules."""
 
     def __new__(
-        cls,
-        net: NarxNet,
-        dt: float = 0.01,
-        max_voltage: float = 24.0,
-        x_limit: float = 0.5,
-        theta_limit: float = 0.21,
-        gain: Sequence[float] | None = None,
-        reward: str = "alive",
-        domain_margin: float = 0.1,
-        portable_trig: bool = False,
+        cls, net: NarxNet, config: EnvConfig | None, domain_margin: float, portable_tanh: bool = False
     ) -> SurrogateCore: ...
     def reset(self, state: Sequence[float]) -> npt.NDArray[np.float32]: ...
     def reset_history(
@@ -154,7 +325,11 @@ class SurrogateCore:
     @property
     def domain(self) -> dict[str, Any]: ...
     @property
+    def portable_tanh(self) -> bool: ...
+    @property
     def portable_trig(self) -> bool: ...
+    @property
+    def config(self) -> EnvConfig: ...
     def __reduce__(self) -> tuple[Any, tuple[Any, ...], tuple[Any, ...]]: ...
     def __setstate__(self, state: tuple[Sequence[float], float, bool]) -> None: ...
 
@@ -162,14 +337,7 @@ def least_squares(
     fun: Callable[[npt.NDArray[np.float64]], Any],
     x0: Sequence[float],
     jac: Callable[[npt.NDArray[np.float64]], Any] | None = None,
-    mu: float = 0.001,
-    mu_dec: float = 0.1,
-    mu_inc: float = 10.0,
-    mu_max: float = 10000000000.0,
-    max_iter: int = 1000,
-    min_grad: float = 1e-07,
-    goal: float = 0.0,
-    solver: str = "cholesky",
+    options: TrainlmOptions | None = None,
 ) -> dict[str, Any]: ...
 
 _Array2 = npt.NDArray[np.float64]
@@ -182,48 +350,14 @@ class NarxNet:
     @staticmethod
     def fit(
         episodes: Sequence[tuple[_Array2, _Array2]],
-        input_lags: int,
-        output_lags: Sequence[int],
-        hidden: int,
-        seed: int,
-        division: str,
-        normalization: str,
-        ratios: Sequence[float],
-        epochs: int,
-        goal: float,
-        max_fail: int,
-        min_grad: float,
-        mu: float,
-        mu_dec: float,
-        mu_inc: float,
-        mu_max: float,
-        time: float,
-        solver: str,
+        options: FitOptions,
         progress: Callable[..., Any] | None = None,
-        threads: int = 0,
-        structure: str = "paper",
-        increment: bool = False,
     ) -> tuple[NarxNet, dict[str, Any]]: ...
     def refine(
         self,
         episodes: Sequence[tuple[_Array2, _Array2, tuple[_Array2, float, _Array2] | None]],
-        horizon: int,
-        stride: int,
-        validation_fraction: float,
-        seed: int,
-        normalization: str,
-        epochs: int,
-        goal: float,
-        max_fail: int,
-        min_grad: float,
-        mu: float,
-        mu_dec: float,
-        mu_inc: float,
-        mu_max: float,
-        time: float,
-        solver: str,
+        options: RefineOptions,
         progress: Callable[..., Any] | None = None,
-        threads: int = 0,
     ) -> tuple[NarxNet, dict[str, Any]]: ...
     def regressor_jacobian(self, x: Sequence[float]) -> _Array2: ...
     @staticmethod
@@ -289,15 +423,10 @@ class VectorCore:
     def __new__(
         cls,
         params: _F64,
-        dt: float = 0.01,
-        substeps: int = 2,
-        max_voltage: float = 24.0,
-        x_limit: float = 0.5,
-        theta_limit: float = 0.21,
+        config: EnvConfig | None = None,
         gains: _F64 | None = None,
-        reward: str = "alive",
         max_episode_steps: int | None = ...,
-        autoreset: str = "next_step",
+        autoreset: str | None = None,
         randomize: Sequence[tuple[str, str, float, float]] = ...,
         seed: int = 0,
         threads: int = 0,
@@ -327,17 +456,12 @@ class VectorCore:
     def surrogate(
         net: NarxNet,
         num_envs: int,
-        dt: float = 0.01,
-        max_voltage: float = 24.0,
-        x_limit: float = 0.5,
-        theta_limit: float = 0.21,
-        gain: Sequence[float] | None = None,
-        reward: str = "alive",
+        domain_margin: float,
+        config: EnvConfig | None = None,
         max_episode_steps: int | None = ...,
-        autoreset: str = "next_step",
+        autoreset: str | None = None,
         seed: int = 0,
         threads: int = 0,
-        domain_margin: float = 0.1,
     ) -> VectorCore: ...
     @property
     def times(self) -> _F64: ...

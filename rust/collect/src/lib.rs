@@ -94,24 +94,18 @@ impl Default for Sensor {
 /// What to collect.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CollectConfig {
+    /// The episode rules: sample period [s], RK4 substeps, amplifier limit [V] (may be infinite)
+    /// and the fall limits `x_limit` [m], `theta_limit` [rad]. Its `controller` and `reward` are
+    /// not used: the LSVF is [`CollectConfig::gain`], run on the measured state.
+    pub env: EnvConfig,
     /// Length of each episode [s].
     pub duration_s: f64,
-    /// Sample period [s].
-    pub dt: f64,
-    /// RK4 steps per sample period.
-    pub substeps: u32,
     /// Standard deviation of the excitation noise [V].
     pub noise_std: f64,
     /// Sample periods each noise value is held for.
     pub noise_hold_steps: u32,
     /// LSVF gain [V/m, V s/m, V/rad, V s/rad].
     pub gain: Gain,
-    /// Amplifier limit [V] (may be infinite).
-    pub max_voltage: f64,
-    /// A fall: `|x|` beyond this [m].
-    pub x_limit: f64,
-    /// A fall: `|theta|` beyond this [rad].
-    pub theta_limit: f64,
     /// Number of episodes, each from `initial_state`.
     pub episodes: u32,
     /// Initial state of every episode [m, m/s, rad, rad/s].
@@ -119,6 +113,25 @@ pub struct CollectConfig {
     /// How the state is measured (what the LSVF sees and what is recorded).
     pub sensor: Sensor,
     pub seed: u64,
+}
+
+/// The paper's experiment: white noise of 5 V held one sample, one episode from upright at rest,
+/// a perfect sensor, the env's default rules. The gain has no sensible default (it depends on
+/// the plant): zero here, which is open loop.
+impl Default for CollectConfig {
+    fn default() -> Self {
+        CollectConfig {
+            env: EnvConfig::default(),
+            duration_s: 60.0,
+            noise_std: 5.0,
+            noise_hold_steps: 1,
+            gain: [0.0; 4],
+            episodes: 1,
+            initial_state: [0.0; 4],
+            sensor: Sensor::NONE,
+            seed: 0,
+        }
+    }
 }
 
 /// Which limit an episode crossed.
@@ -188,17 +201,9 @@ pub fn collect(plant: Plant, config: &CollectConfig) -> Result<Collected, EnvErr
     // The LSVF runs here, on the measured state; the env only saturates and integrates.
     // `w + lsvf_voltage(K, y)` is exactly the env's own inner-loop arithmetic, so without a
     // sensor the data are bit for bit those of an env with `controller: Some(K)`.
-    let env_config = EnvConfig {
-        dt: config.dt,
-        substeps: config.substeps,
-        max_voltage: config.max_voltage,
-        x_limit: config.x_limit,
-        theta_limit: config.theta_limit,
-        controller: None,
-        reward: Reward::Alive,
-    };
+    let env_config = EnvConfig { controller: None, reward: Reward::Alive, ..config.env };
     let mut env = EnvCore::new(plant, env_config)?;
-    let n = samples_per_episode(config.duration_s, config.dt);
+    let n = samples_per_episode(config.duration_s, config.env.dt);
     let total = n * config.episodes as usize;
     let mut out = Collected {
         u: Vec::with_capacity(total),
@@ -231,7 +236,7 @@ pub fn collect(plant: Plant, config: &CollectConfig) -> Result<Collected, EnvErr
             out.episode.push(e);
             if step.terminated {
                 let [x, ..] = step.state;
-                let reason = if x.abs() > config.x_limit { FallReason::Position } else { FallReason::Angle };
+                let reason = if x.abs() > config.env.x_limit { FallReason::Position } else { FallReason::Angle };
                 out.falls.push(Fall { episode: e, samples_kept: k + 1, time: step.time, reason, state: step.state });
                 break;
             }
@@ -248,18 +253,10 @@ mod tests {
     fn config() -> CollectConfig {
         CollectConfig {
             duration_s: 5.0,
-            dt: 0.01,
-            substeps: 2,
-            noise_std: 5.0,
-            noise_hold_steps: 1,
             gain: [-103.08, -249.34, -407.29, -74.33],
-            max_voltage: 24.0,
-            x_limit: 0.5,
-            theta_limit: 0.21,
             episodes: 2,
-            initial_state: [0.0; 4],
-            sensor: Sensor::NONE,
             seed: 3,
+            ..CollectConfig::default()
         }
     }
 
@@ -289,7 +286,7 @@ mod tests {
             (0..cfg.episodes).map(|e| data.falls.iter().find(|f| f.episode == e).map_or(500, |f| f.samples_kept)).sum();
         assert_eq!(kept, data.u.len());
         for s in &data.y {
-            assert!(s[0].abs() <= 0.5 && s[2].abs() <= 0.21);
+            assert!(s[0].abs() <= cfg.env.x_limit && s[2].abs() <= cfg.env.theta_limit);
         }
     }
 
@@ -306,17 +303,9 @@ mod tests {
     /// The collector as it was before the sensor: the env's own LSVF inner loop, stepped with
     /// the excitation as its action.
     fn through_env_controller(plant: Plant, config: &CollectConfig) -> Collected {
-        let env_config = EnvConfig {
-            dt: config.dt,
-            substeps: config.substeps,
-            max_voltage: config.max_voltage,
-            x_limit: config.x_limit,
-            theta_limit: config.theta_limit,
-            controller: Some(config.gain),
-            reward: Reward::Alive,
-        };
+        let env_config = EnvConfig { controller: Some(config.gain), reward: Reward::Alive, ..config.env };
         let mut env = EnvCore::new(plant, env_config).unwrap();
-        let n = samples_per_episode(config.duration_s, config.dt);
+        let n = samples_per_episode(config.duration_s, config.env.dt);
         let mut out = Collected::default();
         for e in 0..config.episodes {
             env.reset(config.initial_state).unwrap();
@@ -333,7 +322,7 @@ mod tests {
                 out.episode.push(e);
                 if step.terminated {
                     let reason =
-                        if step.state[0].abs() > config.x_limit { FallReason::Position } else { FallReason::Angle };
+                        if step.state[0].abs() > config.env.x_limit { FallReason::Position } else { FallReason::Angle };
                     out.falls.push(Fall {
                         episode: e,
                         samples_kept: k + 1,
@@ -356,7 +345,7 @@ mod tests {
             if k == 0 || data.episode[k] != data.episode[k - 1] {
                 s.push(config.initial_state);
             } else {
-                s.push(plant.step(&s[k - 1], data.u[k - 1], config.dt, config.substeps));
+                s.push(plant.step(&s[k - 1], data.u[k - 1], config.env.dt, config.env.substeps));
             }
         }
         s
@@ -374,7 +363,10 @@ mod tests {
             CollectConfig { noise_std: 20.0, episodes: 3, seed: 0, ..config() },
             CollectConfig { noise_std: 40.0, noise_hold_steps: 10, ..config() },
             CollectConfig { gain: [0.0; 4], initial_state: [0.0, 0.0, 0.02, 0.0], ..config() },
-            CollectConfig { max_voltage: f64::INFINITY, theta_limit: f64::INFINITY, ..config() },
+            CollectConfig {
+                env: EnvConfig { max_voltage: f64::INFINITY, theta_limit: f64::INFINITY, ..EnvConfig::default() },
+                ..config()
+            },
         ] {
             let ours = collect(plant, &cfg).unwrap();
             let reference = through_env_controller(plant, &cfg);

@@ -6,7 +6,7 @@
 //! [`EnvCore`], so they cannot disagree about what a step is.
 
 use servo_control::{lsvf_voltage, Gain};
-use servo_plant::{Plant, State};
+use servo_plant::{Plant, State, PRESETS};
 use std::fmt;
 
 /// Reward per step.
@@ -54,13 +54,17 @@ pub struct EnvConfig {
     pub reward: Reward,
 }
 
+/// The one place the episode defaults are written: the Python envs, the collector and the
+/// binding read them from here (`servo_pendulum._native.EnvConfig()`). The voltage and track
+/// limits are the default preset's (the paper's rig).
 impl Default for EnvConfig {
     fn default() -> Self {
+        let rig = &PRESETS[0];
         EnvConfig {
             dt: 0.01,
             substeps: 2,
-            max_voltage: 24.0,
-            x_limit: 0.5,
+            max_voltage: rig.max_voltage,
+            x_limit: rig.x_limit,
             theta_limit: 0.21,
             controller: None,
             reward: Reward::Alive,

@@ -1,55 +1,26 @@
+use crate::config::PyCollectConfig;
 use crate::{errors, params::plant_from};
 use numpy::{ndarray::Array2, IntoPyArray, PyArray1};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
-use servo_collect::{CollectConfig, FallReason, Sensor};
+use servo_collect::{CollectConfig, FallReason};
 
 /// Closed-loop collection, run with the GIL released. Returns a dict of fresh arrays:
 /// `u` (T, 1) applied voltage [V], `w` (T, 1) excitation [V], `y` (T, 4) measured state,
 /// `t` (T,) [s], `episode` (T,) int64, and `falls`, a list of dicts.
-/// `measurement_noise_std` [m, m/s, rad, rad/s] and `quantization` (same units, 0 = none) describe
-/// the sensor; the defaults are a perfect one.
 #[pyfunction]
-#[pyo3(signature = (params, duration_s, dt, substeps, noise_std, noise_hold_s, gain, max_voltage, x_limit, theta_limit, episodes, initial_state, seed, measurement_noise_std=[0.0; 4], quantization=[0.0; 4]))]
-#[allow(clippy::too_many_arguments)]
 pub fn collect<'py>(
     py: Python<'py>,
     params: &Bound<'py, PyDict>,
-    duration_s: f64,
-    dt: f64,
-    substeps: u32,
-    noise_std: f64,
-    noise_hold_s: f64,
-    gain: [f64; 4],
-    max_voltage: f64,
-    x_limit: f64,
-    theta_limit: f64,
-    episodes: u32,
-    initial_state: [f64; 4],
-    seed: u64,
-    measurement_noise_std: [f64; 4],
-    quantization: [f64; 4],
+    config: PyRef<'py, PyCollectConfig>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let plant = plant_from(params)?;
-    let noise_hold_steps = servo_excitation::hold_steps(noise_hold_s, dt).ok_or_else(|| {
-        PyValueError::new_err(format!("noise_hold ({noise_hold_s} s) must be a positive whole multiple of dt ({dt} s)"))
+    let (hold_s, dt) = (config.noise_hold_s, config.inner.env.dt);
+    let noise_hold_steps = servo_excitation::hold_steps(hold_s, dt).ok_or_else(|| {
+        PyValueError::new_err(format!("noise_hold ({hold_s} s) must be a positive whole multiple of dt ({dt} s)"))
     })?;
-    let config = CollectConfig {
-        duration_s,
-        dt,
-        substeps,
-        noise_std,
-        noise_hold_steps,
-        gain,
-        max_voltage,
-        x_limit,
-        theta_limit,
-        episodes,
-        initial_state,
-        sensor: Sensor { noise_std: measurement_noise_std, quantization },
-        seed,
-    };
+    let config = CollectConfig { noise_hold_steps, ..config.inner };
     let data = py.detach(|| servo_collect::collect(plant, &config)).map_err(errors::env)?;
 
     let n = data.u.len();

@@ -1,10 +1,10 @@
+use crate::config::{env_config, PyEnvConfig};
 use crate::{errors, params};
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 use pyo3::{intern, IntoPyObjectExt};
-use servo_env::{EnvConfig, Reward};
 use servo_plant::State;
 
 /// The native core of `ServoPendulum-v0`: one plant, its limits, and the current state.
@@ -57,22 +57,6 @@ pub(crate) fn parse_action(action: &Bound<'_, PyAny>) -> PyResult<f64> {
     }
 }
 
-/// The episode rules of both env cores; the reward mode by name.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn config_from(
-    dt: f64,
-    substeps: u32,
-    max_voltage: f64,
-    x_limit: f64,
-    theta_limit: f64,
-    gain: Option<[f64; 4]>,
-    reward: &str,
-) -> PyResult<EnvConfig> {
-    let reward = Reward::parse(reward)
-        .ok_or_else(|| PyValueError::new_err(format!("reward must be \"alive\" or \"quadratic\", got {reward:?}")))?;
-    Ok(EnvConfig { dt, substeps, max_voltage, x_limit, theta_limit, controller: gain, reward })
-}
-
 /// Gymnasium's `ResetNeeded`, for a step before the first reset.
 pub(crate) fn reset_needed(py: Python<'_>) -> PyResult<PyErr> {
     let error = py.import(intern!(py, "gymnasium.error"))?.getattr(intern!(py, "ResetNeeded"))?;
@@ -82,21 +66,10 @@ pub(crate) fn reset_needed(py: Python<'_>) -> PyResult<PyErr> {
 #[pymethods]
 impl EnvCore {
     #[new]
-    #[pyo3(signature = (params, dt=0.01, substeps=2, max_voltage=24.0, x_limit=0.5, theta_limit=0.21, gain=None, reward="alive", portable_trig=false))]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        params: &Bound<'_, PyDict>,
-        dt: f64,
-        substeps: u32,
-        max_voltage: f64,
-        x_limit: f64,
-        theta_limit: f64,
-        gain: Option<[f64; 4]>,
-        reward: &str,
-        portable_trig: bool,
-    ) -> PyResult<Self> {
+    #[pyo3(signature = (params, config=None, portable_trig=false))]
+    fn new(params: &Bound<'_, PyDict>, config: Option<PyRef<'_, PyEnvConfig>>, portable_trig: bool) -> PyResult<Self> {
         let plant = params::plant_from(params)?.with_portable_trig(portable_trig);
-        let config = config_from(dt, substeps, max_voltage, x_limit, theta_limit, gain, reward)?;
+        let config = env_config(config);
         let core = servo_env::EnvCore::new(plant, config).map_err(errors::env)?;
         Ok(EnvCore { core, needs_reset: true })
     }
@@ -157,6 +130,12 @@ impl EnvCore {
         params::params_dict(py, self.core.plant().params())
     }
 
+    /// The episode rules (a copy).
+    #[getter]
+    fn config(&self) -> PyEnvConfig {
+        PyEnvConfig { inner: *self.core.config() }
+    }
+
     #[getter]
     fn dt(&self) -> f64 {
         self.core.config().dt
@@ -204,18 +183,11 @@ impl EnvCore {
     ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>, Bound<'py, PyTuple>)> {
         let py = slf.py();
         let this = slf.borrow();
-        let c = this.core.config();
         let args = PyTuple::new(
             py,
             [
                 params::params_dict(py, this.core.plant().params())?.into_any(),
-                c.dt.into_bound_py_any(py)?,
-                c.substeps.into_bound_py_any(py)?,
-                c.max_voltage.into_bound_py_any(py)?,
-                c.x_limit.into_bound_py_any(py)?,
-                c.theta_limit.into_bound_py_any(py)?,
-                c.controller.into_bound_py_any(py)?,
-                c.reward.name().into_bound_py_any(py)?,
+                this.config().into_bound_py_any(py)?,
                 this.core.plant().portable_trig().into_bound_py_any(py)?,
             ],
         )?;

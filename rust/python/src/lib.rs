@@ -5,6 +5,7 @@
 #![allow(clippy::type_complexity)] // PyO3 signatures return tuples of Bound arrays
 
 mod collect;
+mod config;
 mod design;
 mod env;
 mod errors;
@@ -20,6 +21,7 @@ use pyo3::prelude::*;
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
+    config::register(m)?;
     m.add_function(wrap_pyfunction!(params::presets, m)?)?;
     m.add_function(wrap_pyfunction!(params::param_info, m)?)?;
     m.add_function(wrap_pyfunction!(params::resolve_params, m)?)?;

@@ -4,15 +4,8 @@ use pyo3::exceptions::PyValueError;
 use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use servo_lm::{ClosureProblem, Options, Solver, TrainError};
-
-pub fn parse_solver(name: &str) -> PyResult<Solver> {
-    match name {
-        "cholesky" => Ok(Solver::Cholesky),
-        "qr" => Ok(Solver::Qr),
-        _ => Err(PyValueError::new_err(format!("solver must be \"cholesky\" or \"qr\", got {name:?}"))),
-    }
-}
+use crate::config::PyTrainlmOptions;
+use servo_lm::{ClosureProblem, Options, TrainError};
 
 /// The records of a training run as a dict of lists (epoch, perf, vperf, tperf, mu, gradient, val_fail).
 pub fn history_dict<'py>(py: Python<'py>, history: &[servo_lm::EpochRecord]) -> PyResult<Bound<'py, PyDict>> {
@@ -53,35 +46,21 @@ fn matrix_from(py: Python<'_>, value: &Bound<'_, PyAny>, rows: usize, cols: usiz
     Ok(DMatrix::from_fn(rows, cols, |i, j| a[[i, j]]))
 }
 
-/// trainlm on `min ||fun(x)||^2`. Returns a dict: x, sse, stop_reason, message, n_iter, history.
+/// trainlm on `min ||fun(x)||^2` with `options` (a `TrainlmOptions`; its `epochs` bounds the
+/// iterations, its `max_fail` and `time` are not used). Returns a dict: x, sse, stop_reason,
+/// message, n_iter, history.
 #[pyfunction]
-#[pyo3(signature = (fun, x0, jac=None, mu=1e-3, mu_dec=0.1, mu_inc=10.0, mu_max=1e10, max_iter=1000, min_grad=1e-7, goal=0.0, solver="cholesky"))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (fun, x0, jac=None, options=None))]
 pub fn least_squares<'py>(
     py: Python<'py>,
     fun: Bound<'py, PyAny>,
     x0: Vec<f64>,
     jac: Option<Bound<'py, PyAny>>,
-    mu: f64,
-    mu_dec: f64,
-    mu_inc: f64,
-    mu_max: f64,
-    max_iter: usize,
-    min_grad: f64,
-    goal: f64,
-    solver: &str,
+    options: Option<PyRef<'py, PyTrainlmOptions>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let options = Options {
-        epochs: max_iter,
-        goal,
-        min_grad,
-        mu,
-        mu_dec,
-        mu_inc,
-        mu_max,
-        solver: parse_solver(solver)?,
-        ..Options::default()
-    };
+    // No validation data and no clock: only the damping schedule, the goal and the epochs apply.
+    let given = options.map_or_else(Options::default, |o| o.inner);
+    let options = Options { max_fail: Options::default().max_fail, time_s: Options::default().time_s, ..given };
     options.validate().map_err(PyValueError::new_err)?;
     if x0.iter().any(|v| !v.is_finite()) {
         return Err(PyValueError::new_err("x0 must be finite"));

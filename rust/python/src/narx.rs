@@ -1,4 +1,5 @@
-use crate::lm::{history_dict, parse_solver};
+use crate::config::{PyFitOptions, PyRefineOptions};
+use crate::lm::history_dict;
 use numpy::{
     ndarray::{Array2, Array3},
     IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
@@ -7,10 +8,9 @@ use numpy::{
 use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use servo_lm::{EpochRecord, Options};
+use servo_lm::EpochRecord;
 use servo_narx::{
-    BatchOptions, ClosedLoop, Division, Episode, FitOptions, Lags, MapMinMax, NarxModel, Network, Normalization,
-    RefineEpisode, RefineOptions, Rollouts, Signal, Structure, Tanh,
+    BatchOptions, ClosedLoop, Episode, Lags, MapMinMax, NarxModel, Network, RefineEpisode, Rollouts, Signal, Tanh,
 };
 use std::borrow::Cow;
 
@@ -89,62 +89,20 @@ pub struct NarxNet {
 
 #[pymethods]
 impl NarxNet {
-    /// Train on episodes `[(u (T, n_u), y (T, n_y)), ...]`. Returns `(net, training dict)`.
-    /// Runs with the GIL released; `progress(epoch, perf, vperf, mu, gradient, val_fail)` is
-    /// called after each epoch (return False to stop); Ctrl-C stops with the best weights so far.
+    /// Train on episodes `[(u (T, n_u), y (T, n_y)), ...]` with `options` (a `FitOptions`).
+    /// Returns `(net, training dict)`. Runs with the GIL released; `progress(epoch, perf, vperf,
+    /// mu, gradient, val_fail)` is called after each epoch (return False to stop); Ctrl-C stops
+    /// with the best weights so far.
     #[staticmethod]
-    #[pyo3(signature = (episodes, input_lags, output_lags, hidden, seed, division, normalization, ratios, epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time, solver, progress=None, threads=0, structure="paper", increment=false))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (episodes, options, progress=None))]
     fn fit<'py>(
         py: Python<'py>,
         episodes: Vec<(PyReadonlyArray2<'py, f64>, PyReadonlyArray2<'py, f64>)>,
-        input_lags: usize,
-        output_lags: Vec<usize>,
-        hidden: usize,
-        seed: u64,
-        division: &str,
-        normalization: &str,
-        ratios: [f64; 3],
-        epochs: usize,
-        goal: f64,
-        max_fail: usize,
-        min_grad: f64,
-        mu: f64,
-        mu_dec: f64,
-        mu_inc: f64,
-        mu_max: f64,
-        time: f64,
-        solver: &str,
+        options: PyRef<'py, PyFitOptions>,
         progress: Option<Py<PyAny>>,
-        threads: usize,
-        structure: &str,
-        increment: bool,
     ) -> PyResult<(NarxNet, Bound<'py, PyDict>)> {
-        let structure = parse_structure(structure)?;
-        let division = match division {
-            "random" => Division::Random,
-            "block" => Division::Block,
-            "none" => Division::None,
-            other => {
-                return Err(PyValueError::new_err(format!(
-                    "division must be \"random\", \"block\" or \"none\", got {other:?}"
-                )))
-            }
-        };
-        let normalization = parse_normalization(normalization)?;
         let eps: Vec<Episode> = episodes.iter().map(|(u, y)| Episode { u: signal(u), y: signal(y) }).collect();
-        let options = FitOptions {
-            lags: Lags { input: input_lags, output: output_lags },
-            hidden,
-            seed,
-            division,
-            ratios,
-            normalization,
-            structure,
-            increment,
-            train: train_options(epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time, solver)?,
-            threads: if threads == 0 { FitOptions::default().threads } else { threads },
-        };
+        let options = options.inner.clone();
         let (result, interrupted) = run_observed(py, progress, |observer| NarxModel::fit(&eps, &options, observer))?;
         let fitted = result.map_err(|e| PyValueError::new_err(e.0))?;
         let info = training_dict(py, &fitted.training, interrupted)?;
@@ -160,11 +118,11 @@ impl NarxNet {
         Ok((NarxNet { model: fitted.model }, info))
     }
 
-    /// Refine by trainlm on the windowed free-run error (see `servo_narx::refine`). `episodes`:
-    /// `[(u, y, control), ...]` with `control` None (open loop) or `(gain (n_u, n_y), max_input,
-    /// w (T, n_u))`. Returns `(refined net, training dict)`; progress and Ctrl-C as in `fit`.
-    #[pyo3(signature = (episodes, horizon, stride, validation_fraction, seed, normalization, epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time, solver, progress=None, threads=0))]
-    #[allow(clippy::too_many_arguments)]
+    /// Refine by trainlm on the windowed free-run error (see `servo_narx::refine`) with
+    /// `options` (a `RefineOptions`). `episodes`: `[(u, y, control), ...]` with `control` None
+    /// (open loop) or `(gain (n_u, n_y), max_input, w (T, n_u))`. Returns `(refined net,
+    /// training dict)`; progress and Ctrl-C as in `fit`.
+    #[pyo3(signature = (episodes, options, progress=None))]
     fn refine<'py>(
         &self,
         py: Python<'py>,
@@ -173,23 +131,8 @@ impl NarxNet {
             PyReadonlyArray2<'py, f64>,
             Option<(PyReadonlyArray2<'py, f64>, f64, PyReadonlyArray2<'py, f64>)>,
         )>,
-        horizon: usize,
-        stride: usize,
-        validation_fraction: f64,
-        seed: u64,
-        normalization: &str,
-        epochs: usize,
-        goal: f64,
-        max_fail: usize,
-        min_grad: f64,
-        mu: f64,
-        mu_dec: f64,
-        mu_inc: f64,
-        mu_max: f64,
-        time: f64,
-        solver: &str,
+        options: PyRef<'py, PyRefineOptions>,
         progress: Option<Py<PyAny>>,
-        threads: usize,
     ) -> PyResult<(NarxNet, Bound<'py, PyDict>)> {
         let m = &self.model;
         let mut eps = Vec::with_capacity(episodes.len());
@@ -214,15 +157,7 @@ impl NarxNet {
             };
             eps.push(RefineEpisode { u: signal(u), y: signal(y), control });
         }
-        let options = RefineOptions {
-            horizon,
-            stride,
-            validation_fraction,
-            seed,
-            normalization: parse_normalization(normalization)?,
-            train: train_options(epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time, solver)?,
-            threads: if threads == 0 { RefineOptions::default().threads } else { threads },
-        };
+        let options = options.inner.clone();
         let (result, interrupted) = run_observed(py, progress, |observer| m.refine(&eps, &options, observer))?;
         let refined = result.map_err(|e| PyValueError::new_err(e.0))?;
         let info = training_dict(py, &refined.training, interrupted)?;
@@ -485,49 +420,6 @@ pub fn _narx_from_state(state: &Bound<'_, PyDict>) -> PyResult<NarxNet> {
         state.get_item("linear")?.map_or(Ok(false), |v| v.extract())?,
         state.get_item("increment")?.map_or(Ok(false), |v| v.extract())?,
     )
-}
-
-fn parse_structure(structure: &str) -> PyResult<Structure> {
-    match structure {
-        "paper" => Ok(Structure::Paper),
-        "linear+tansig" => Ok(Structure::LinearTansig),
-        other => Err(PyValueError::new_err(format!("structure must be \"paper\" or \"linear+tansig\", got {other:?}"))),
-    }
-}
-
-fn parse_normalization(normalization: &str) -> PyResult<Normalization> {
-    match normalization {
-        "none" => Ok(Normalization::None),
-        "standard" => Ok(Normalization::Standard),
-        other => Err(PyValueError::new_err(format!("normalization must be \"none\" or \"standard\", got {other:?}"))),
-    }
-}
-
-#[allow(clippy::too_many_arguments)]
-fn train_options(
-    epochs: usize,
-    goal: f64,
-    max_fail: usize,
-    min_grad: f64,
-    mu: f64,
-    mu_dec: f64,
-    mu_inc: f64,
-    mu_max: f64,
-    time: f64,
-    solver: &str,
-) -> PyResult<Options> {
-    Ok(Options {
-        epochs,
-        goal,
-        max_fail,
-        min_grad,
-        mu,
-        mu_dec,
-        mu_inc,
-        mu_max,
-        time_s: time,
-        solver: parse_solver(solver)?,
-    })
 }
 
 /// Run `work` with the GIL released, re-attaching after each epoch to check for Ctrl-C and call

@@ -1,4 +1,5 @@
-use crate::env::{config_from, observation, parse_action, reset_needed};
+use crate::config::{env_config, PyEnvConfig};
+use crate::env::{observation, parse_action, reset_needed};
 use crate::errors;
 use crate::narx::NarxNet;
 use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
@@ -25,24 +26,21 @@ pub struct SurrogateCore {
 
 #[pymethods]
 impl SurrogateCore {
+    /// `config`'s `substeps` is not used (the model steps once per period); `domain_margin` is
+    /// the fraction of each training span trusted beyond it; `portable_tanh` selects the vector
+    /// env's `tanh` for the hidden layer (else `libm`'s).
     #[new]
-    #[pyo3(signature = (net, dt=0.01, max_voltage=24.0, x_limit=0.5, theta_limit=0.21, gain=None, reward="alive", domain_margin=0.1, portable_trig=false))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (net, config, domain_margin, portable_tanh=false))]
     fn new(
         net: Bound<'_, NarxNet>,
-        dt: f64,
-        max_voltage: f64,
-        x_limit: f64,
-        theta_limit: f64,
-        gain: Option<[f64; 4]>,
-        reward: &str,
+        config: Option<PyRef<'_, PyEnvConfig>>,
         domain_margin: f64,
-        portable_trig: bool,
+        portable_tanh: bool,
     ) -> PyResult<Self> {
         let surrogate = Surrogate::new(net.get().model.clone(), domain_margin)
             .map_err(|e| PyValueError::new_err(e.0))?
-            .with_portable_tanh(portable_trig);
-        let config = config_from(dt, 1, max_voltage, x_limit, theta_limit, gain, reward)?;
+            .with_portable_tanh(portable_tanh);
+        let config = servo_env::EnvConfig { substeps: 1, ..env_config(config) };
         let core = SurrogateEnvCore::new(Arc::new(surrogate), config).map_err(errors::env)?;
         Ok(SurrogateCore { core, net: net.unbind(), needs_reset: true })
     }
@@ -147,8 +145,20 @@ impl SurrogateCore {
 
     /// The hidden layer's `tanh` is the vector env's portable one (else `libm`'s).
     #[getter]
-    fn portable_trig(&self) -> bool {
+    fn portable_tanh(&self) -> bool {
         self.core.surrogate().portable_tanh()
+    }
+
+    /// `portable_tanh` under its earlier name (kept: the surrogate env's keyword contract).
+    #[getter]
+    fn portable_trig(&self) -> bool {
+        self.portable_tanh()
+    }
+
+    /// The episode rules (a copy).
+    #[getter]
+    fn config(&self) -> PyEnvConfig {
+        PyEnvConfig { inner: *self.core.config() }
     }
 
     /// The voltage [V] the amplifier would apply for `action` in the current state.
@@ -162,17 +172,11 @@ impl SurrogateCore {
     ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>, Bound<'py, PyTuple>)> {
         let py = slf.py();
         let this = slf.borrow();
-        let c = this.core.config();
         let args = PyTuple::new(
             py,
             [
                 this.net.bind(py).clone().into_any(),
-                c.dt.into_bound_py_any(py)?,
-                c.max_voltage.into_bound_py_any(py)?,
-                c.x_limit.into_bound_py_any(py)?,
-                c.theta_limit.into_bound_py_any(py)?,
-                c.controller.into_bound_py_any(py)?,
-                c.reward.name().into_bound_py_any(py)?,
+                this.config().into_bound_py_any(py)?,
                 this.core.surrogate().domain().margin.into_bound_py_any(py)?,
                 this.core.surrogate().portable_tanh().into_bound_py_any(py)?,
             ],

@@ -1,5 +1,6 @@
 //! `VectorCore`: the native batch of `ServoPendulum-v0` sub-envs (the `servo-vector` crate).
 
+use crate::config::{env_config, PyEnvConfig};
 use crate::errors;
 use crate::narx::NarxNet;
 use numpy::ndarray::{Array1, Array2};
@@ -10,8 +11,8 @@ use numpy::{
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
-use pyo3::{intern, IntoPyObjectExt};
-use servo_env::{EnvConfig, Reward};
+use pyo3::intern;
+use servo_env::EnvConfig;
 use servo_plant::{Params, Plant, State, PARAM_INFO};
 use servo_vector::{
     Autoreset, Batch, BatchOptions, ChaChaPosition, Dynamics, Phase, Randomization, Reset, Snapshot, Spread, StepOut,
@@ -109,7 +110,9 @@ fn vec_error(py: Python<'_>, e: VecError) -> PyErr {
     }
 }
 
-fn parse_autoreset(name: &str) -> PyResult<Autoreset> {
+/// The autoreset mode by name; None: `BatchOptions`'s default.
+fn parse_autoreset(name: Option<&str>) -> PyResult<Autoreset> {
+    let Some(name) = name else { return Ok(BatchOptions::default().autoreset) };
     Autoreset::parse(name).ok_or_else(|| {
         PyValueError::new_err(format!("autoreset must be \"next_step\", \"same_step\" or \"disabled\", got {name:?}"))
     })
@@ -220,26 +223,22 @@ type StepResult<'py> = (
 impl VectorCore {
     #[new]
     #[pyo3(signature = (
-        params, dt=0.01, substeps=2, max_voltage=24.0, x_limit=0.5, theta_limit=0.21, gains=None,
-        reward="alive", max_episode_steps=Some(1000), autoreset="next_step", randomize=Vec::new(), seed=0, threads=0
+        params, config=None, gains=None, max_episode_steps=BatchOptions::default().max_episode_steps,
+        autoreset=None, randomize=Vec::new(), seed=0, threads=0
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
         params: PyReadonlyArray2<'_, f64>,
-        dt: f64,
-        substeps: u32,
-        max_voltage: f64,
-        x_limit: f64,
-        theta_limit: f64,
+        config: Option<PyRef<'_, PyEnvConfig>>,
         gains: Option<PyReadonlyArray2<'_, f64>>,
-        reward: &str,
         max_episode_steps: Option<u64>,
-        autoreset: &str,
+        autoreset: Option<&str>,
         randomize: Vec<(String, String, f64, f64)>,
         seed: u64,
         threads: usize,
     ) -> PyResult<Self> {
+        let config = env_config(config);
         let table = params.as_array();
         if table.ncols() != PARAM_INFO.len() {
             return Err(PyValueError::new_err(format!(
@@ -259,9 +258,6 @@ impl VectorCore {
                     .map_err(|e| errors::ParameterError::new_err(format!("sub-env {i}: {e}")))
             })
             .collect::<PyResult<Vec<_>>>()?;
-        let reward = Reward::parse(reward).ok_or_else(|| {
-            PyValueError::new_err(format!("reward must be \"alive\" or \"quadratic\", got {reward:?}"))
-        })?;
         let autoreset_mode = parse_autoreset(autoreset)?;
         let gains: Option<Vec<[f64; 4]>> = match gains {
             None => None,
@@ -276,17 +272,9 @@ impl VectorCore {
                 Some(g.rows().into_iter().map(|r| [r[0], r[1], r[2], r[3]]).collect())
             }
         };
-        let configs = (0..n)
-            .map(|i| EnvConfig {
-                dt,
-                substeps,
-                max_voltage,
-                x_limit,
-                theta_limit,
-                controller: gains.as_ref().map(|g| g[i]),
-                reward,
-            })
-            .collect();
+        // One gain per sub-env when given, else the config's (None: no inner loop) for all.
+        let configs =
+            (0..n).map(|i| EnvConfig { controller: gains.as_ref().map_or(config.controller, |g| Some(g[i])), ..config }).collect();
         let mut r = Randomization::new();
         for (name, kind, a, b) in &randomize {
             let spread = match kind.as_str() {
@@ -439,29 +427,25 @@ impl VectorCore {
     /// network, limits, LSVF gain (4,) or None, reward and domain margin for all sub-envs.
     #[staticmethod]
     #[pyo3(signature = (
-        net, num_envs, dt=0.01, max_voltage=24.0, x_limit=0.5, theta_limit=0.21, gain=None, reward="alive",
-        max_episode_steps=Some(1000), autoreset="next_step", seed=0, threads=0, domain_margin=0.1
+        net, num_envs, domain_margin, config=None, max_episode_steps=BatchOptions::default().max_episode_steps,
+        autoreset=None, seed=0, threads=0
     ))]
     #[allow(clippy::too_many_arguments)]
     fn surrogate(
         py: Python<'_>,
         net: Bound<'_, NarxNet>,
         num_envs: usize,
-        dt: f64,
-        max_voltage: f64,
-        x_limit: f64,
-        theta_limit: f64,
-        gain: Option<[f64; 4]>,
-        reward: &str,
+        domain_margin: f64,
+        config: Option<PyRef<'_, PyEnvConfig>>,
         max_episode_steps: Option<u64>,
-        autoreset: &str,
+        autoreset: Option<&str>,
         seed: u64,
         threads: usize,
-        domain_margin: f64,
     ) -> PyResult<Self> {
         let surrogate = servo_surrogate::Surrogate::new(net.get().model.clone(), domain_margin)
             .map_err(|e| PyValueError::new_err(e.0))?;
-        let config = crate::env::config_from(dt, 1, max_voltage, x_limit, theta_limit, gain, reward)?;
+        // The model steps once per period: `substeps` is not used.
+        let config = EnvConfig { substeps: 1, ..env_config(config) };
         let options = BatchOptions {
             max_episode_steps,
             autoreset: parse_autoreset(autoreset)?,
@@ -594,47 +578,19 @@ impl VectorCore {
         let py = slf.py();
         let this = slf.borrow();
         let b = &this.batch;
-        let c = b.config(0);
+        // The rules all sub-envs share; a true plant's gains travel per sub-env beside them.
+        let shared = PyEnvConfig { inner: EnvConfig { controller: None, ..*b.config(0) } };
+        let options = (b.max_episode_steps(), b.autoreset().name(), this.seed, b.threads());
         if let Some((net, margin)) = &this.net {
-            let args = PyTuple::new(
-                py,
-                [
-                    net.bind(py).clone().into_any(),
-                    b.len().into_bound_py_any(py)?,
-                    c.dt.into_bound_py_any(py)?,
-                    c.max_voltage.into_bound_py_any(py)?,
-                    c.x_limit.into_bound_py_any(py)?,
-                    c.theta_limit.into_bound_py_any(py)?,
-                    c.controller.into_bound_py_any(py)?,
-                    c.reward.name().into_bound_py_any(py)?,
-                    b.max_episode_steps().into_bound_py_any(py)?,
-                    b.autoreset().name().into_bound_py_any(py)?,
-                    this.seed.into_bound_py_any(py)?,
-                    b.threads().into_bound_py_any(py)?,
-                    margin.into_bound_py_any(py)?,
-                ],
-            )?;
+            let config = PyEnvConfig { inner: *b.config(0) };
+            let (steps, autoreset, seed, threads) = options;
+            let args = (net.bind(py).clone(), b.len(), *margin, config, steps, autoreset, seed, threads);
             let rebuild = slf.get_type().getattr(intern!(py, "surrogate"))?;
-            return Ok((rebuild, args, this.snapshot_dict(py)?));
+            return Ok((rebuild, args.into_pyobject(py)?, this.snapshot_dict(py)?));
         }
-        let args = PyTuple::new(
-            py,
-            [
-                this.nominal_params(py).into_bound_py_any(py)?,
-                c.dt.into_bound_py_any(py)?,
-                c.substeps.into_bound_py_any(py)?,
-                c.max_voltage.into_bound_py_any(py)?,
-                c.x_limit.into_bound_py_any(py)?,
-                c.theta_limit.into_bound_py_any(py)?,
-                this.gains(py).into_bound_py_any(py)?,
-                c.reward.name().into_bound_py_any(py)?,
-                b.max_episode_steps().into_bound_py_any(py)?,
-                b.autoreset().name().into_bound_py_any(py)?,
-                this.randomize.clone().into_bound_py_any(py)?,
-                this.seed.into_bound_py_any(py)?,
-                b.threads().into_bound_py_any(py)?,
-            ],
-        )?;
+        let (steps, autoreset, seed, threads) = options;
+        let args = (this.nominal_params(py), shared, this.gains(py), steps, autoreset, this.randomize.clone(), seed, threads)
+            .into_pyobject(py)?;
         Ok((slf.get_type().into_any(), args, this.snapshot_dict(py)?))
     }
 

@@ -1,0 +1,195 @@
+"""The envs' keyword arguments, declared once: name, default, meaning, and which envs take them.
+
+``ServoPendulum-v0`` (:class:`ServoPendulumEnv`, kind ``"plant"``), its vector form
+(:class:`ServoPendulumVectorEnv`, ``"vector"``), ``ServoPendulumSurrogate-v0``
+(:class:`ServoPendulumSurrogateEnv`, ``"surrogate"``), the surrogate's vector form
+(:class:`ServoPendulumSurrogateVectorEnv`, ``"surrogate_vector"``) and, through the vector
+envs, the stable-baselines3 adapter all read their keywords from :data:`KEYWORDS`: the
+constructors take them with :func:`take`, their signatures come from :func:`signature` and the
+"Arguments" tables of their docstrings from :func:`table`. Adding a keyword is one row here
+(and its use in the env). The episode rules' defaults are Rust's (``servo_env::EnvConfig``'s
+``Default``), read through ``_native.EnvConfig()``; none is written here.
+"""
+
+from __future__ import annotations
+
+import inspect
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Any, Iterable
+
+from gymnasium.vector import AutoresetMode
+
+from servo_pendulum import _native
+
+#: The Rust defaults of the episode rules (sample period, substeps, limits, reward).
+ENV_DEFAULTS = _native.EnvConfig()
+
+PLANT, VECTOR, SURROGATE, SURROGATE_VECTOR = "plant", "vector", "surrogate", "surrogate_vector"
+KINDS = (PLANT, VECTOR, SURROGATE, SURROGATE_VECTOR)
+_SINGLE = frozenset({PLANT, SURROGATE})
+_VECTORS = frozenset({VECTOR, SURROGATE_VECTOR})
+_PLANTS = frozenset({PLANT, VECTOR})
+_SURROGATES = frozenset({SURROGATE, SURROGATE_VECTOR})
+_ALL = frozenset(KINDS)
+
+
+class _Required:
+    def __repr__(self) -> str:
+        return "(required)"
+
+
+#: The default of a keyword that must be given.
+REQUIRED: Any = _Required()
+
+
+@dataclass(frozen=True)
+class Keyword:
+    """One keyword: its ``name``, ``default``, the ``kinds`` of env that take it, ``doc`` (the
+    "Meaning" column) and ``shown`` (the "Default" column, when the value alone would mislead)."""
+
+    name: str
+    default: Any
+    kinds: frozenset[str]
+    doc: str
+    shown: str | None = None
+    #: Another name accepted for this keyword (kept for existing callers).
+    alias_of: str | None = None
+
+    def display(self) -> str:
+        if self.shown is not None:
+            return self.shown
+        if isinstance(self.default, str):
+            return f'`"{self.default}"`'
+        return "`None`" if self.default is None else repr(self.default)
+
+
+_PRESET_MAX_V = f"preset's ({ENV_DEFAULTS.max_voltage:g})"
+_PRESET_X = f"preset's ({ENV_DEFAULTS.x_limit:g})"
+
+KEYWORDS: tuple[Keyword, ...] = (
+    Keyword("model", REQUIRED, _SURROGATES, "a `NarxModel` or the path of a saved one (`.npz`)"),
+    Keyword("max_episode_steps", _native.DEFAULT_MAX_EPISODE_STEPS, _VECTORS, "truncation; `None`: never"),
+    Keyword(
+        "autoreset_mode", AutoresetMode.NEXT_STEP, _VECTORS,
+        "`AutoresetMode.NEXT_STEP`, `SAME_STEP` or `DISABLED` (or `\"next_step\"`, ...)", shown="`NEXT_STEP`",
+    ),
+    Keyword(
+        "randomize", None, frozenset({VECTOR}),
+        "`{name: (lo, hi)}` (uniform, in the parameter's unit) or `{name: s}` (uniform within +-s relative to "
+        "each sub-env's value), redrawn at every reset of each sub-env",
+    ),
+    Keyword("render_envs", (0,), _VECTORS, "sub-envs `render()` draws (an index or a sequence)", shown="`(0,)`"),
+    Keyword("threads", 0, _VECTORS, "worker threads for large batches (0: one per core)"),
+    Keyword("preset", "paper", _PLANTS, '`"paper"` (Table 1) or `"quanser-ip02"`'),
+    Keyword(
+        "preset", None, _SURROGATES,
+        "rig whose limits and LSVF gain are used (`\"paper\"` when unrecorded)", shown="the model's training preset",
+    ),
+    Keyword("dt", ENV_DEFAULTS.dt, _PLANTS, "sample period [s]"),
+    Keyword(
+        "dt", None, _SURROGATES,
+        "sample period [s]; a NARX model steps at the period it was trained at, so another value is an error",
+        shown="the model's sample period",
+    ),
+    Keyword("substeps", ENV_DEFAULTS.substeps, _PLANTS, "RK4 steps per period"),
+    Keyword("max_voltage", None, _ALL, "amplifier limit [V]", shown=_PRESET_MAX_V),
+    Keyword("x_limit", None, _ALL, "track limit [m]", shown=_PRESET_X),
+    Keyword("theta_limit", ENV_DEFAULTS.theta_limit, _ALL, "angle limit [rad]"),
+    Keyword("controller", None, _ALL, '`None`, or `"lsvf"`: action = excitation added to `-K s`'),
+    Keyword(
+        "lsvf_gain", None, _ALL,
+        "K (4,) [V/m, V s/m, V/rad, V s/rad] (the plant's vector env: also one per sub-env, (num_envs, 4)); "
+        "default by pole placement (a surrogate's: on the preset with the training data's parameter overrides)",
+    ),
+    Keyword("lsvf_poles", None, _ALL, "poles [1/s] for the default gain", shown="MODEL.md's"),
+    Keyword("reward", ENV_DEFAULTS.reward, _ALL, '`"alive"` or `"quadratic"`'),
+    Keyword(
+        "domain_margin", 0.1, _SURROGATES,
+        'fraction of each training span allowed beyond it; `float("inf")` checks only for non-finite predictions',
+    ),
+    Keyword(
+        "portable_trig", False, frozenset({PLANT}),
+        "sin/cos of the vector env's SIMD lanes instead of `libm`: then sub-env `i` of `make_vec` repeats this env "
+        "bit for bit (otherwise to ~1e-16); `libm` is twice as fast near upright",
+    ),
+    Keyword(
+        "portable_math", False, frozenset({SURROGATE}),
+        "the hidden layer's `tanh` from the vector env's SIMD lanes instead of `libm`: then sub-env `i` of "
+        "`make_vec` repeats this env bit for bit (otherwise to ~1e-16); `libm`'s makes an episode "
+        "`NarxModel.simulate` bit for bit",
+    ),
+    Keyword(
+        "portable_trig", None, frozenset({SURROGATE}),
+        "the earlier name of `portable_math` (it selects `tanh`, not sine and cosine); still accepted",
+        shown="`None`", alias_of="portable_math",
+    ),
+)
+
+
+def keywords(kind: str) -> tuple[Keyword, ...]:
+    """The keywords env ``kind`` takes, in table order."""
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    return tuple(k for k in KEYWORDS if kind in k.kinds)
+
+
+def take(kind: str, kwargs: dict[str, Any], owner: str) -> tuple[SimpleNamespace, dict[str, Any]]:
+    """``(options, rest)``: env ``kind``'s keywords from ``kwargs`` with the defaults filled in
+    (aliases folded into the keyword they stand for), and the other entries (physical parameters,
+    or what the env does not take). ``owner`` names the env in the error for a missing one."""
+    rest = dict(kwargs)
+    values: dict[str, Any] = {}
+    for k in keywords(kind):
+        if k.alias_of is not None:
+            continue
+        if k.name in rest:
+            values[k.name] = rest.pop(k.name)
+        elif k.default is REQUIRED:
+            raise TypeError(f"{owner} needs the keyword argument {k.name!r}")
+        else:
+            values[k.name] = k.default
+    for k in keywords(kind):
+        if k.alias_of is not None and k.name in rest:
+            given = rest.pop(k.name)
+            if given is not None:
+                if k.alias_of in kwargs and kwargs[k.alias_of] != given:
+                    raise TypeError(f"{owner}: give {k.alias_of} or its alias {k.name}, not both")
+                values[k.alias_of] = given
+    return SimpleNamespace(**values), rest
+
+
+def signature(kind: str, leading: Iterable[tuple[str, Any]], rest: str) -> inspect.Signature:
+    """The constructor signature of env ``kind``: ``self``, the ``leading`` positional-or-keyword
+    ``(name, default)`` pairs, the table's keywords (keyword-only) and ``**rest``."""
+    params = [inspect.Parameter("self", inspect.Parameter.POSITIONAL_OR_KEYWORD)]
+    params += [inspect.Parameter(n, inspect.Parameter.POSITIONAL_OR_KEYWORD, default=d) for n, d in leading]
+    for k in keywords(kind):
+        default = inspect.Parameter.empty if k.default is REQUIRED else k.default
+        params.append(inspect.Parameter(k.name, inspect.Parameter.KEYWORD_ONLY, default=default))
+    params.append(inspect.Parameter(rest, inspect.Parameter.VAR_KEYWORD))
+    return inspect.Signature(params)
+
+
+def table(kind: str, *, exclude: Iterable[str] = ()) -> str:
+    """Markdown rows ``| `name` | default | meaning |`` of env ``kind``'s keywords."""
+    skip = set(exclude)
+    rows = [k for k in keywords(kind) if k.name not in skip]
+    width = max(len(k.name) for k in rows) + 2
+    return "\n".join(f"    | {('`' + k.name + '`').ljust(width)} | {k.display()} | {k.doc} |" for k in rows)
+
+
+def document(cls: type, kind: str, *, exclude: Iterable[str] = ()) -> None:
+    """Put env ``kind``'s rows in place of the line ``<keywords>`` in ``cls``'s docstring, and its
+    signature on ``cls.__init__``."""
+    if cls.__doc__ and "    <keywords>" in cls.__doc__:
+        cls.__doc__ = cls.__doc__.replace("    <keywords>", table(kind, exclude=exclude))
+    init = cls.__init__
+    leading = [
+        (p.name, p.default)
+        for p in list(inspect.signature(init).parameters.values())[1:]
+        if p.kind is inspect.Parameter.POSITIONAL_OR_KEYWORD
+    ]
+    # The plant envs' other keywords are physical parameters; the surrogates take none.
+    rest = "overrides" if kind in _PLANTS else "unexpected"
+    init.__signature__ = signature(kind, leading, rest)  # type: ignore[attr-defined]

@@ -1,0 +1,135 @@
+"""What :class:`~servo_pendulum.identify.NarxModel` checks and reports around the native
+training: trainlm's keyword options (defaults from ``servo_lm::Options``), the conversion of
+arrays, episodes, and the epoch progress bar."""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+import numpy as np
+
+from servo_pendulum import _native
+
+#: trainlm's defaults (the toolbox's), from Rust: ``servo_lm::Options::default()``.
+TRAINLM_DEFAULTS = _native.TrainlmOptions()
+#: The trainlm options :meth:`NarxModel.fit` and :meth:`NarxModel.refine` take as keywords
+#: (``epochs`` is their ``max_epochs``), in the order the provenance records them.
+TRAINLM_OPTIONS = ("goal", "max_fail", "min_grad", "mu", "mu_dec", "mu_inc", "mu_max", "time", "solver")
+
+
+def with_defaults(given: dict[str, Any]) -> dict[str, Any]:
+    """The trainlm keywords given, checked by name, over the defaults."""
+    unknown = set(given) - set(TRAINLM_OPTIONS)
+    if unknown:
+        raise TypeError(f"unknown trainlm option(s) {sorted(unknown)}; known: {sorted(TRAINLM_OPTIONS)}")
+    opts = {k: getattr(TRAINLM_DEFAULTS, k) for k in TRAINLM_OPTIONS}
+    opts.update(given)
+    return opts
+
+
+def trainlm(opts: dict[str, Any], epochs: int) -> "_native.TrainlmOptions":
+    """The native options of :func:`with_defaults`' dict and an epoch limit."""
+    return _native.TrainlmOptions(
+        epochs=int(epochs), goal=float(opts["goal"]), max_fail=int(opts["max_fail"]),
+        min_grad=float(opts["min_grad"]), mu=float(opts["mu"]), mu_dec=float(opts["mu_dec"]),
+        mu_inc=float(opts["mu_inc"]), mu_max=float(opts["mu_max"]), time=float(opts["time"]),
+        solver=str(opts["solver"]),
+    )
+
+
+def recorded(opts: dict[str, Any]) -> dict[str, Any]:
+    """The trainlm options as the provenance records them (numbers as floats)."""
+    return {k: (v if isinstance(v, str) else float(v)) for k, v in opts.items()}
+
+
+def _signal(name: str, a, cols: int | None = None) -> np.ndarray:
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2:
+        raise ValueError(f"{name} must have shape (T,) or (T, n), got {arr.shape}")
+    if cols is not None and arr.shape[1] != cols:
+        raise ValueError(f"{name} must have {cols} column(s), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return np.ascontiguousarray(arr)
+
+
+def _batch(name: str, a, cols: int, *, rollouts: int | None = None, min_rows: int = 0) -> np.ndarray:
+    """``a`` as a C-contiguous float64 (B, T, cols) array, checked; (B, T) is taken as (B, T, 1)
+    when ``cols`` is 1."""
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim == 2 and cols == 1:
+        arr = arr[:, :, None]
+    if arr.ndim != 3:
+        shapes = "(B, T, n)" + (" or (B, T)" if cols == 1 else "")
+        raise ValueError(f"{name} must have shape {shapes} (rollouts, samples, channels), got {arr.shape}")
+    if arr.shape[2] != cols:
+        raise ValueError(f"{name} must have {cols} channel(s) (last axis), got shape {arr.shape}")
+    if rollouts is not None and arr.shape[0] != rollouts:
+        raise ValueError(
+            f"{name} has {arr.shape[0]} rollouts (first axis) but the inputs have {rollouts}, got shape {arr.shape}"
+        )
+    if arr.shape[1] < min_rows:
+        raise ValueError(f"{name} needs at least {min_rows} rows per rollout (the largest lag), got shape {arr.shape}")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        b, t, _ = np.argwhere(bad)[0]
+        raise ValueError(f"{name} contains NaN or infinite values (first at rollout {b}, sample {t})")
+    return np.ascontiguousarray(arr)
+
+
+def _split_episodes(u: np.ndarray, y: np.ndarray, episode) -> list[tuple[np.ndarray, np.ndarray]]:
+    if episode is None:
+        return [(u, y)]
+    episode = np.asarray(episode)
+    if episode.shape != (len(u),):
+        raise ValueError(f"episode must have shape ({len(u)},), got {episode.shape}")
+    cuts = np.flatnonzero(np.diff(episode)) + 1
+    edges = [0, *cuts.tolist(), len(u)]
+    return [(u[a:b], y[a:b]) for a, b in zip(edges[:-1], edges[1:])]
+
+
+class _ProgressBar:
+    """Epoch progress on stderr (tqdm when installed)."""
+
+    def __init__(self, total: int, desc: str) -> None:
+        try:
+            from tqdm.auto import tqdm
+
+            self._bar = tqdm(total=total, desc=desc, unit="epoch", file=sys.stderr, dynamic_ncols=True)
+        except ImportError:
+            self._bar = None
+        self._last = 0
+
+    def __call__(self, epoch, perf, vperf, mu, gradient, val_fail):
+        text = f"perf={perf:.3e} vperf={vperf:.3e} mu={mu:.0e} grad={gradient:.2e} fail={val_fail}"
+        if self._bar is not None:
+            self._bar.update(epoch - self._last)
+            self._bar.set_postfix_str(text, refresh=False)
+        else:
+            print(f"\repoch {epoch} {text}", end="", file=sys.stderr, flush=True)
+        self._last = epoch
+        return True
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+        else:
+            print(file=sys.stderr)
+
+
+def _mark_interrupted(training: dict[str, Any]) -> None:
+    """Name a stop by Ctrl-C (or a progress callback returning False) in the training record."""
+    if training["interrupted"]:
+        training["stop_reason"] = "interrupted"
+        training["message"] = "Interrupted (Ctrl-C): the best model so far was kept."
+
+
+def _progress(progress, total: int, desc: str):
+    """``(bar to close or None, callback or None)`` for a ``progress`` argument."""
+    if progress is True:
+        bar = _ProgressBar(total, desc)
+        return bar, bar
+    return None, (progress if callable(progress) else None)
