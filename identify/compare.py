@@ -45,6 +45,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from servo_pendulum import _native
+
 from . import metrics
 from .narx import NarxModel
 
@@ -158,7 +160,9 @@ def check_policy(spec: str | Policy) -> None:
     )
 
 
-def make_policy(spec: str | Policy, *, gain: Sequence[float] | None = None, max_voltage: float = 24.0) -> Policy:
+def make_policy(
+    spec: str | Policy, *, gain: Sequence[float] | None = None, max_voltage: float = _native.EnvConfig().max_voltage
+) -> Policy:
     """A :class:`Policy` from its name: ``"lsvf"`` (needs ``gain``), ``"zero"``, ``"random"``, or
     the path of a saved stable-baselines3 model. Anything else raises ``ValueError``."""
     check_policy(spec)

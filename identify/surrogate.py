@@ -32,6 +32,8 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from servo_pendulum import _native
+
 from . import stability
 from .study import free_run, free_run_fit
 from .dataset import Dataset
@@ -95,9 +97,9 @@ def train_candidates(
     *,
     names: Iterable[str] = CANDIDATES,
     hidden: int = 10,
-    epochs: int = 1000,
+    epochs: int = _native.FitOptions().train.epochs,
     refine_steps: int = 50,
-    refine_epochs: int = 100,
+    refine_epochs: int = _native.RefineOptions().train.epochs,
     refine_closed_loop: bool = False,
     seed: int = 0,
     progress: bool = True,

@@ -142,13 +142,15 @@ def _sensor_arguments(p: argparse.ArgumentParser, scope: str) -> None:
 
 def _paper_network_arguments(t: argparse.ArgumentParser, whose: str) -> None:
     """The paper network's training options, shared by ``train`` and ``sweep``."""
+    from servo_pendulum import _native  # the Rust defaults (a compiled module: no startup cost)
+
     t.add_argument("--input-lags", type=int, default=2, help=f"{whose}delays on the voltage")
     t.add_argument("--output-lags", type=int, default=2, help=f"{whose}feedback delays on each state")
     t.add_argument("--division", choices=["random", "block", "none"], default="random", help="train/validation/test split of the one-step fits")
     t.add_argument("--normalization", choices=["none", "standard"], default="none", help=f"{whose}error units: target or mapminmax")
-    t.add_argument("--epochs", type=int, default=1000, help="maximum trainlm epochs of the one-step fits")
+    t.add_argument("--epochs", type=int, default=_native.FitOptions().train.epochs, help="maximum trainlm epochs of the one-step fits")
     t.add_argument("--model-seed", type=int, default=0, help="Nguyen-Widrow, division and window seed")
-    t.add_argument("--solver", choices=["cholesky", "qr"], default="cholesky", help="damped-step solve")
+    t.add_argument("--solver", choices=["cholesky", "qr"], default=_native.TrainlmOptions().solver, help="damped-step solve")
     t.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
