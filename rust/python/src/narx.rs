@@ -1,5 +1,6 @@
+use crate::config::{PyFitOptions, PyRefineOptions};
 use crate::errors;
-use crate::lm::{history_dict, parse_solver};
+use crate::lm::history_dict;
 use numpy::{
     ndarray::{Array2, Array3},
     IntoPyArray, PyArray1, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
@@ -8,10 +9,9 @@ use numpy::{
 use pyo3::exceptions::PyKeyboardInterrupt;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use servo_lm::{EpochRecord, Options};
+use servo_lm::EpochRecord;
 use servo_narx::{
-    BatchOptions, ClosedLoop, Division, Episode, FitOptions, Lags, MapMinMax, NarxModel, Network, Normalization,
-    RefineEpisode, RefineOptions, Rollouts, Signal, Structure, Tanh,
+    BatchOptions, ClosedLoop, Episode, Lags, MapMinMax, NarxModel, Network, RefineEpisode, Rollouts, Signal, Tanh,
 };
 use std::borrow::Cow;
 
@@ -84,53 +84,20 @@ pub struct NarxNet {
 
 #[pymethods]
 impl NarxNet {
-    /// Train on episodes `[(u (T, n_u), y (T, n_y)), ...]`. Returns `(net, training dict)`.
-    /// Runs with the GIL released; `progress(epoch, perf, vperf, mu, gradient, val_fail)` is
-    /// called after each epoch (return False to stop); Ctrl-C stops with the best weights so far.
+    /// Train on episodes `[(u (T, n_u), y (T, n_y)), ...]` with `options` (a `FitOptions`).
+    /// Returns `(net, training dict)`. Runs with the GIL released; `progress(epoch, perf, vperf,
+    /// mu, gradient, val_fail)` is called after each epoch (return False to stop); Ctrl-C stops
+    /// with the best weights so far.
     #[staticmethod]
-    #[pyo3(signature = (episodes, input_lags, output_lags, hidden, seed, division, normalization, ratios, epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time, solver, progress=None, threads=0, structure="paper", increment=false))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (episodes, options, progress=None))]
     fn fit<'py>(
         py: Python<'py>,
         episodes: Vec<(PyReadonlyArray2<'py, f64>, PyReadonlyArray2<'py, f64>)>,
-        input_lags: usize,
-        output_lags: Vec<usize>,
-        hidden: usize,
-        seed: u64,
-        division: &str,
-        normalization: &str,
-        ratios: [f64; 3],
-        epochs: usize,
-        goal: f64,
-        max_fail: usize,
-        min_grad: f64,
-        mu: f64,
-        mu_dec: f64,
-        mu_inc: f64,
-        mu_max: f64,
-        time: f64,
-        solver: &str,
+        options: PyRef<'py, PyFitOptions>,
         progress: Option<Py<PyAny>>,
-        threads: usize,
-        structure: &str,
-        increment: bool,
     ) -> PyResult<(NarxNet, Bound<'py, PyDict>)> {
-        let structure = parse_structure(structure)?;
-        let division: Division = errors::parse(division, errors::narx)?;
-        let normalization = parse_normalization(normalization)?;
         let eps: Vec<Episode> = episodes.iter().map(|(u, y)| Episode { u: signal(u), y: signal(y) }).collect();
-        let options = FitOptions {
-            lags: Lags { input: input_lags, output: output_lags },
-            hidden,
-            seed,
-            division,
-            ratios,
-            normalization,
-            structure,
-            increment,
-            train: train_options(epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time, solver)?,
-            threads: if threads == 0 { FitOptions::default().threads } else { threads },
-        };
+        let options = options.inner.clone();
         let (result, interrupted) = run_observed(py, progress, |observer| NarxModel::fit(&eps, &options, observer))?;
         let fitted = result.map_err(errors::narx)?;
         let info = training_dict(py, &fitted.training, interrupted)?;
@@ -146,11 +113,11 @@ impl NarxNet {
         Ok((NarxNet { model: fitted.model }, info))
     }
 
-    /// Refine by trainlm on the windowed free-run error (see `servo_narx::refine`). `episodes`:
-    /// `[(u, y, control), ...]` with `control` None (open loop) or `(gain (n_u, n_y), max_input,
-    /// w (T, n_u))`. Returns `(refined net, training dict)`; progress and Ctrl-C as in `fit`.
-    #[pyo3(signature = (episodes, horizon, stride, validation_fraction, seed, normalization, epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time, solver, progress=None, threads=0))]
-    #[allow(clippy::too_many_arguments)]
+    /// Refine by trainlm on the windowed free-run error (see `servo_narx::refine`) with
+    /// `options` (a `RefineOptions`). `episodes`: `[(u, y, control), ...]` with `control` None
+    /// (open loop) or `(gain (n_u, n_y), max_input, w (T, n_u))`. Returns `(refined net,
+    /// training dict)`; progress and Ctrl-C as in `fit`.
+    #[pyo3(signature = (episodes, options, progress=None))]
     fn refine<'py>(
         &self,
         py: Python<'py>,
@@ -159,23 +126,8 @@ impl NarxNet {
             PyReadonlyArray2<'py, f64>,
             Option<(PyReadonlyArray2<'py, f64>, f64, PyReadonlyArray2<'py, f64>)>,
         )>,
-        horizon: usize,
-        stride: usize,
-        validation_fraction: f64,
-        seed: u64,
-        normalization: &str,
-        epochs: usize,
-        goal: f64,
-        max_fail: usize,
-        min_grad: f64,
-        mu: f64,
-        mu_dec: f64,
-        mu_inc: f64,
-        mu_max: f64,
-        time: f64,
-        solver: &str,
+        options: PyRef<'py, PyRefineOptions>,
         progress: Option<Py<PyAny>>,
-        threads: usize,
     ) -> PyResult<(NarxNet, Bound<'py, PyDict>)> {
         let m = &self.model;
         let mut eps = Vec::with_capacity(episodes.len());
@@ -197,15 +149,7 @@ impl NarxNet {
             };
             eps.push(RefineEpisode { u: signal(u), y: signal(y), control });
         }
-        let options = RefineOptions {
-            horizon,
-            stride,
-            validation_fraction,
-            seed,
-            normalization: parse_normalization(normalization)?,
-            train: train_options(epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time, solver)?,
-            threads: if threads == 0 { RefineOptions::default().threads } else { threads },
-        };
+        let options = options.inner.clone();
         let (result, interrupted) = run_observed(py, progress, |observer| m.refine(&eps, &options, observer))?;
         let refined = result.map_err(errors::narx)?;
         let info = training_dict(py, &refined.training, interrupted)?;
@@ -468,41 +412,6 @@ pub fn _narx_from_state(state: &Bound<'_, PyDict>) -> PyResult<NarxNet> {
         state.get_item("linear")?.map_or(Ok(false), |v| v.extract())?,
         state.get_item("increment")?.map_or(Ok(false), |v| v.extract())?,
     )
-}
-
-fn parse_structure(structure: &str) -> PyResult<Structure> {
-    errors::parse(structure, errors::narx)
-}
-
-fn parse_normalization(normalization: &str) -> PyResult<Normalization> {
-    errors::parse(normalization, errors::narx)
-}
-
-#[allow(clippy::too_many_arguments)]
-fn train_options(
-    epochs: usize,
-    goal: f64,
-    max_fail: usize,
-    min_grad: f64,
-    mu: f64,
-    mu_dec: f64,
-    mu_inc: f64,
-    mu_max: f64,
-    time: f64,
-    solver: &str,
-) -> PyResult<Options> {
-    Ok(Options {
-        epochs,
-        goal,
-        max_fail,
-        min_grad,
-        mu,
-        mu_dec,
-        mu_inc,
-        mu_max,
-        time_s: time,
-        solver: parse_solver(solver)?,
-    })
 }
 
 /// Run `work` with the GIL released, re-attaching after each epoch to check for Ctrl-C and call
