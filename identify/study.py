@@ -240,30 +240,74 @@ def plot_regression(model: NarxModel, data: Dataset, path: Path, max_points: int
     plt.close(fig)
 
 
+_UNITS = ["x [m]", "x_dot [m/s]", "theta [rad]", "theta_dot [rad/s]"]
+
+
+def _plant_envelope(y: np.ndarray, margin: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Per state, the plant's range widened by ``margin`` of its span on each side: the axes'
+    limits, and the band a free run is drawn in until it leaves it."""
+    lo, hi = y.min(axis=0), y.max(axis=0)
+    span = np.where(hi > lo, hi - lo, np.maximum(np.abs(hi), 1e-12))
+    return lo - margin * span, hi + margin * span
+
+
+def _envelope_exit(y_hat: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> int | None:
+    """First sample at which the run is outside the envelope in any state (or not finite), else None."""
+    outside = ~np.isfinite(y_hat) | (y_hat < lo) | (y_hat > hi)
+    rows = np.flatnonzero(outside.any(axis=1))
+    return int(rows[0]) if len(rows) else None
+
+
 def plot_validation(model, arx, heldout: Dataset, path: Path, label: str | None = None) -> None:
-    """Fig. 5 style: the four states and the voltage, held-out data against the closed-loop free run."""
+    """Fig. 5 style: per state and for the voltage, the held-out plant against the closed-loop free
+    run (left) and the model's error (right). The axes follow the plant; a run that diverges is drawn
+    until it leaves the plant's envelope (its range widened by half its span) and marked there."""
     plt = _pyplot()
-    y, y_hat, u_hat = free_run(model, heldout)[0]
     ep = next(heldout.episodes())
-    lag = model.max_lag
-    t = ep.t[lag:]
-    fig, axes = plt.subplots(5, 1, figsize=(9, 10), sharex=True, constrained_layout=True)
-    arx_run = free_run(arx, heldout)[0] if arx is not None else None
-    for i in range(4):
-        axes[i].plot(t, y[:, i], color="k", lw=1.0, label="plant (held out)")
-        axes[i].plot(t, y_hat[:, i], color="tab:red", lw=0.9, ls="--", label=label or f"NARX {model.hidden}")
-        if arx_run is not None:
-            axes[i].plot(t, arx_run[1][:, i], color="tab:blue", lw=0.7, ls=":", label="ARX")
-        finite = y[:, i]
-        span = finite.max() - finite.min()
-        axes[i].set_ylim(finite.min() - 0.5 * span, finite.max() + 0.5 * span)
-        axes[i].set_ylabel(["x [m]", "x_dot [m/s]", "theta [rad]", "theta_dot [rad/s]"][i])
-    axes[0].legend(fontsize=8, loc="upper right")
-    axes[4].plot(t, ep.u[lag:, 0], color="k", lw=0.6, label="plant")
-    axes[4].plot(t, u_hat[:, 0], color="tab:red", lw=0.6, ls="--", label="model loop")
-    axes[4].set_ylabel("V [V]")
-    axes[4].set_xlabel("time [s]")
-    fig.suptitle("Closed-loop free run on held-out data (LSVF on the model's own states)")
+    # Per run: name, colour, line style, time [s], measured (T, 5) and simulated (T, 5) states and voltage.
+    runs = []
+    for name, m, color, ls in [(label or f"NARX {model.hidden}", model, "tab:red", "--"), ("ARX", arx, "tab:blue", ":")]:
+        if m is None:
+            continue
+        y, y_hat, u_hat = free_run(m, heldout)[0]
+        lag = m.max_lag  # ARX may have other lags than the model: each run from its own first sample
+        runs.append((name, color, ls, ep.t[lag:], np.column_stack([y, ep.u[lag:, 0]]), np.column_stack([y_hat, u_hat])))
+    t, meas = runs[0][3], runs[0][4]
+    lo, hi = _plant_envelope(meas)
+    fig, axes = plt.subplots(5, 2, figsize=(13, 11), sharex=True, constrained_layout=True,
+                             gridspec_kw={"width_ratios": [3, 2]})
+    for i in range(5):
+        axes[i, 0].plot(t, meas[:, i], color="k", lw=1.0, label="plant (held out)")
+    notes, inside_errors = [], []
+    for name, color, ls, tr, yr, yr_hat in runs:
+        k = _envelope_exit(yr_hat[:, :4], lo[:4], hi[:4])  # judged on the states; the voltage follows them
+        end = len(tr) if k is None else k + 1  # with the first sample outside, so the line reaches the edge
+        for i in range(5):
+            axes[i, 0].plot(tr[:end], yr_hat[:end, i], color=color, lw=0.9, ls=ls, label=name)
+            axes[i, 1].plot(tr[:end], yr_hat[:end, i] - yr[:end, i], color=color, lw=0.8, label=name,
+                            zorder=3 if name == runs[0][0] else 2)  # the model's error above ARX's
+            if k is not None:
+                axes[i, 0].plot(tr[k], np.clip(yr_hat[k, i], lo[i], hi[i]), marker="X", color=color, ms=9)
+                for ax in axes[i]:
+                    ax.axvline(tr[k], color=color, lw=0.8, alpha=0.6)
+        if k is not None:
+            notes.append(f"{name} left the plant's envelope at t = {tr[k]:.2f} s (X) and is drawn up to there")
+        else:
+            inside_errors.append(np.abs(yr_hat - yr).max(axis=0))
+    for i, unit in enumerate(_UNITS + ["V [V]"]):
+        axes[i, 0].set_ylim(lo[i], hi[i])
+        axes[i, 0].set_ylabel(unit)
+        axes[i, 1].axhline(0.0, color="k", lw=0.5)
+        axes[i, 1].set_ylabel("error " + unit)
+        if notes:  # a diverging run's error would set the scale: the other runs' errors (or the plant's span) do
+            top = 1.2 * max(e[i] for e in inside_errors) if inside_errors else hi[i] - lo[i]
+            axes[i, 1].set_ylim(-top, top)
+    axes[0, 0].legend(fontsize=8, loc="upper right")
+    axes[0, 0].set_title("plant and model")
+    axes[0, 1].set_title("model - plant")
+    axes[4, 0].set_xlabel("time [s]")
+    axes[4, 1].set_xlabel("time [s]")
+    fig.suptitle("\n".join(["Closed-loop free run on held-out data (LSVF on the model's own states)"] + notes))
     fig.savefig(path, dpi=100)
     plt.close(fig)
 

@@ -29,10 +29,12 @@ def plot_dataset(dataset, path: str | os.PathLike, max_seconds: float | None = 2
     for episode in dataset.episodes():
         t = episode.t + offset
         keep = t <= max_seconds if max_seconds is not None else np.ones(len(t), bool)
+        color = None  # one colour per episode in every panel, so an episode's voltage lines up with its states
         for i in range(dataset.y.shape[1]):
-            axes[i].plot(t[keep], episode.y[keep, i], lw=0.8)
+            (line,) = axes[i].plot(t[keep], episode.y[keep, i], lw=0.8, color=color)
+            color = line.get_color()
         for j in range(dataset.u.shape[1]):
-            axes[dataset.y.shape[1] + j].plot(t[keep], episode.u[keep, j], lw=0.6, color="tab:green")
+            axes[dataset.y.shape[1] + j].plot(t[keep], episode.u[keep, j], lw=0.6, color=color)
         offset = t[-1] + dataset.dt
         if max_seconds is not None and offset > max_seconds:
             break
@@ -41,8 +43,11 @@ def plot_dataset(dataset, path: str | os.PathLike, max_seconds: float | None = 2
     axes[-1].set_ylabel("V [V]")
     axes[-1].set_xlabel("time [s] (episodes one after another)")
     meta = dataset.metadata
+    # collect_wide mixes excitation levels, so it has no single noise_std to name.
+    recipe = ("wide-range recipe" if str(meta.get("source", "")).endswith("collect_wide")
+              else f"noise {meta.get('noise_std', '?')} V")
     fig.suptitle(
-        f"closed-loop data: preset {meta.get('preset', '?')}, noise {meta.get('noise_std', '?')} V, "
+        f"closed-loop data: preset {meta.get('preset', '?')}, {recipe}, {dataset.n_episodes} episodes, "
         f"{len(dataset)} samples" + (f" (first {max_seconds:g} s shown)" if max_seconds is not None and len(dataset) * dataset.dt > max_seconds else "")
     )
     fig.savefig(path, dpi=110)

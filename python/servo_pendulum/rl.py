@@ -588,7 +588,10 @@ def plot_returns(progress_csv: str | os.PathLike, path: str | os.PathLike, title
     for ax, column, color, ylabel in ((top, "ep_return_mean", "tab:blue", "episode return (mean)"),
                                       (bottom, "ep_length_mean", "tab:green", "episode length [steps]")):
         values = data[column][keep]
-        ax.plot(steps, values, lw=0.6, color=color, alpha=0.35)
+        if window > 1:  # the raw rows faint behind their smoothed curve
+            ax.plot(steps, values, lw=0.6, color=color, alpha=0.35)
+        else:  # a short run: the rows themselves are the curve
+            ax.plot(steps, values, lw=1.2, color=color, marker="o", ms=3)
         if window > 1:
             kernel = np.ones(window)
             smooth = np.convolve(values * counts, kernel)[: len(values)] / np.convolve(counts, kernel)[: len(values)]
