@@ -266,7 +266,8 @@ def plot_validation(model, arx, heldout: Dataset, path: Path, label: str | None 
     ep = next(heldout.episodes())
     # Per run: name, colour, line style, time [s], measured (T, 5) and simulated (T, 5) states and voltage.
     runs = []
-    for name, m, color, ls in [(label or f"NARX {model.hidden}", model, "tab:red", "--"), ("ARX", arx, "tab:blue", ":")]:
+    styles = [(label or f"NARX {model.hidden}", model, "tab:red", "--"), ("ARX", arx, "tab:blue", ":")]
+    for name, m, color, ls in styles:
         if m is None:
             continue
         y, y_hat, u_hat = free_run(m, heldout)[0]
