@@ -227,7 +227,8 @@ def plot_regression(model: NarxModel, data: Dataset, path: Path, max_points: int
                 continue
             r = np.corrcoef(target[idx, i], pred[idx, i])[0, 1]
             show = idx if len(idx) <= max_points else rng.choice(idx, max_points, replace=False)
-            ax.scatter(target[show, i], pred[show, i], s=3, alpha=0.5, color=colors[name], label=f"{name}: R={r:.5f}")
+            label = f"{name}: R={r:.5f}, 1-R={1 - r:.1e}"  # R rounds to 1.00000 for good fits: 1-R tells them apart
+            ax.scatter(target[show, i], pred[show, i], s=3, alpha=0.5, color=colors[name], label=label)
         lo, hi = target[:, i].min(), target[:, i].max()
         ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
         ax.set_title(STATE_NAMES[i])

@@ -92,7 +92,7 @@ def _run(block: Block, namespace: dict) -> None:
 @pytest.mark.parametrize("block", ALL_BLOCKS, ids=lambda b: b.id)
 def test_example(block: Block, docs_folder, monkeypatch):
     if block.skip is not None:
-        pytest.skip(block.skip)
+        pytest.skip(f"{block.id}: {block.skip}")
     monkeypatch.chdir(docs_folder)
     monkeypatch.setenv("MPLBACKEND", "Agg")
     file_blocks = [b for b in ALL_BLOCKS if b.path == block.path]
