@@ -329,12 +329,20 @@ def plot_sweep(rows: list[StudyRow], path: Path) -> None:
     a.set_xlabel("hidden neurons")
     a.set_ylabel("one-step MSE")
     a.legend()
-    fits = [max(r.free_run_fit[2], -100.0) for r in narx]
-    b.plot(hs, fits, "o-", label="NARX")
+    # A run the table calls diverged has no meaningful fit: marked on a floor below the others.
+    fits = [r.free_run_fit[2] for r in narx]
+    diverged = [_fmt_fit(f) == "diverged" for f in fits]
+    floor = min([-100.0] + [f for f, d in zip(fits, diverged) if not d]) - 20.0
+    kept = [(h, f) for h, f, d in zip(hs, fits, diverged) if not d]
+    if kept:
+        b.plot(*zip(*kept), "o-", label="NARX")
+    if any(diverged):
+        gone = [h for h, d in zip(hs, diverged) if d]
+        b.plot(gone, [floor] * len(gone), "x", color="tab:red", ms=10, mew=2, ls="none", label="NARX, diverged")
     if arx is not None:
         b.axhline(arx.free_run_fit[2], color="gray", ls="--", label="ARX")
     b.set_xlabel("hidden neurons")
-    b.set_ylabel("closed-loop free-run fit, theta [%] (clipped at -100)")
+    b.set_ylabel("closed-loop free-run fit, theta [%]")
     b.legend()
     fig.savefig(path, dpi=100)
     plt.close(fig)
