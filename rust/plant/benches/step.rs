@@ -19,12 +19,12 @@ fn step(bencher: divan::Bencher, substeps: u32) {
 
 /// 1024 plants (paper preset, 2 substeps) through `step_many` on each instruction set: the
 /// per-plant cost is the time divided by 1024.
-#[divan::bench(args = ["scalar", "avx", "avx512"])]
+#[divan::bench(args = ["baseline", "avx2", "avx512"])]
 fn step_many_1024(bencher: divan::Bencher, simd: &str) {
     use servo_plant::{step_many_with, Simd};
     let simd = match simd {
-        "scalar" => Simd::Scalar,
-        "avx" => Simd::Avx,
+        "baseline" => Simd::Baseline,
+        "avx2" => Simd::Avx2,
         _ => Simd::Avx512,
     };
     let plants = vec![Plant::new(Params::PAPER).unwrap(); 1024];

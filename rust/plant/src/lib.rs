@@ -18,4 +18,5 @@ pub mod trig;
 
 pub use model::{Plant, State};
 pub use params::{preset, Bound, ParamError, ParamInfo, Params, Preset, PARAM_INFO, PRESETS};
-pub use simd::{step_many, step_many_with, Simd};
+pub use servo_simd::Simd;
+pub use simd::{step_many, step_many_with};

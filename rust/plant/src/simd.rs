@@ -4,46 +4,11 @@
 //! The lanes run the scalar code's operations in the scalar code's order (no fused
 //! multiply-add, the same [`crate::trig`] functions), and IEEE-754 rounds each `+ - * /` and
 //! `floor` the same way in a vector lane as in a scalar register, so the results are identical,
-//! not merely close. The instruction set is picked at run time; without AVX (or off x86-64)
-//! everything takes the scalar path.
+//! not merely close. The instruction set is picked at run time ([`servo_simd::dispatch`]);
+//! without AVX2 (or off x86-64) everything takes the scalar path.
 
 use crate::model::{Plant, State};
-
-/// Which code [`step_many_with`] may use.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Simd {
-    /// One plant at a time (`Plant::step`).
-    Scalar,
-    /// Four at a time with 256-bit AVX (x86-64).
-    Avx,
-    /// Eight at a time with AVX-512F (x86-64), the remainder with AVX.
-    Avx512,
-}
-
-impl Simd {
-    /// The widest this CPU supports.
-    pub fn detect() -> Simd {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::is_x86_feature_detected!("avx512f") {
-                return Simd::Avx512;
-            }
-            if std::is_x86_feature_detected!("avx") {
-                return Simd::Avx;
-            }
-        }
-        Simd::Scalar
-    }
-
-    /// `self`, or the widest supported below it.
-    fn supported(self) -> Simd {
-        match (self, Simd::detect()) {
-            (Simd::Avx512, best) => best,
-            (Simd::Avx, Simd::Scalar) => Simd::Scalar,
-            (wanted, _) => wanted,
-        }
-    }
-}
+use servo_simd::{dispatch, Kernel, Simd};
 
 /// `states[i] = plants[i].step(&states[i], voltages[i], dt, substeps)` for every `i`, with the
 /// widest SIMD the CPU has. Panics if the slices differ in length.
@@ -56,22 +21,40 @@ pub fn step_many(plants: &[Plant], states: &mut [State], voltages: &[f64], dt: f
 /// every choice gives the same bits, so this is for tests and benchmarks.
 pub fn step_many_with(simd: Simd, plants: &[Plant], states: &mut [State], voltages: &[f64], dt: f64, substeps: u32) {
     assert!(plants.len() == states.len() && states.len() == voltages.len(), "one plant, state and voltage each");
-    let mut done = 0;
-    #[cfg(target_arch = "x86_64")]
-    {
-        let simd = simd.supported();
-        if simd == Simd::Avx512 {
-            // SAFETY: AVX-512F is present (checked by `supported`).
-            done = unsafe { x86::avx512(plants, states, voltages, dt, substeps) };
+    dispatch(simd, StepMany { plants, states, voltages, dt, substeps });
+}
+
+struct StepMany<'a> {
+    plants: &'a [Plant],
+    states: &'a mut [State],
+    voltages: &'a [f64],
+    dt: f64,
+    substeps: u32,
+}
+
+impl Kernel for StepMany<'_> {
+    type Output = ();
+
+    /// The lanes of the instruction set `W` says `dispatch` compiled this for (AVX-512: 16 and 8
+    /// plants at a time, then AVX's 8 and 4; AVX2: AVX's), the remainder one by one.
+    #[inline(always)]
+    fn run<const W: usize>(self) {
+        let StepMany { plants, states, voltages, dt, substeps } = self;
+        let mut done = 0;
+        #[cfg(target_arch = "x86_64")]
+        {
+            if W == Simd::Avx512.lanes() {
+                // SAFETY: `dispatch` runs the `W = 16` kernel only on a CPU with AVX-512F.
+                done = unsafe { x86::avx512(plants, states, voltages, dt, substeps) };
+            }
+            if W >= Simd::Avx2.lanes() {
+                // SAFETY: `W >= 8` only on AVX2 or AVX-512F, both of which imply AVX.
+                done += unsafe { x86::avx(&plants[done..], &mut states[done..], &voltages[done..], dt, substeps) };
+            }
         }
-        if simd != Simd::Scalar {
-            // SAFETY: AVX is present (AVX-512F implies it).
-            done += unsafe { x86::avx(&plants[done..], &mut states[done..], &voltages[done..], dt, substeps) };
+        for ((p, s), &v) in plants[done..].iter().zip(&mut states[done..]).zip(&voltages[done..]) {
+            *s = p.with_portable_trig(true).step(s, v, dt, substeps);
         }
-    }
-    let _ = simd;
-    for ((p, s), &v) in plants[done..].iter().zip(&mut states[done..]).zip(&voltages[done..]) {
-        *s = p.with_portable_trig(true).step(s, v, dt, substeps);
     }
 }
 

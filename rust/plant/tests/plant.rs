@@ -151,7 +151,7 @@ fn step_many_is_plant_step_bit_for_bit() {
             let expected: Vec<[f64; 4]> = (0..n)
                 .map(|i| plants[i].with_portable_trig(true).step(&states[i], voltages[i], 0.01, substeps))
                 .collect();
-            for simd in [Simd::Scalar, Simd::Avx, Simd::Avx512] {
+            for simd in [Simd::Baseline, Simd::Avx2, Simd::Avx512] {
                 let mut got = states.clone();
                 step_many_with(simd, &plants, &mut got, &voltages, 0.01, substeps);
                 for (g, e) in got.iter().zip(&expected) {
