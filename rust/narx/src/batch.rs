@@ -11,9 +11,10 @@
 //! tapped delay lines) as `x[m][lane]`, so every loop of the step runs over the lanes with the
 //! same weight and compiles to vector instructions. A block runs all its steps before the next
 //! starts (its state stays in L1); the instruction set (AVX-512F, AVX2, or the baseline) is
-//! picked at run time, and every choice computes the same bits: the lanes do the scalar code's
-//! operations in its order (Rust never fuses a multiply and an add), and with
-//! [`Tanh::Portable`] the hidden layer's `tanh` is plain arithmetic too ([`crate::tanh`]).
+//! picked at run time ([`servo_simd::dispatch`]), and every choice computes the same bits: the
+//! lanes do the scalar code's operations in its order (Rust never fuses a multiply and an add),
+//! and with [`Tanh::Portable`] the hidden layer's `tanh` is plain arithmetic too
+//! ([`crate::tanh`]).
 //!
 //! [`BatchModel`] and [`Block`] are the step itself ([`BatchModel::predict`], then
 //! [`BatchModel::advance`] with the inputs), for callers that run their own loop over a block
@@ -24,6 +25,7 @@ use crate::regressors::Source;
 use crate::simulate::ClosedLoop;
 use crate::tanh::{self, Tanh};
 use crate::Signal;
+use servo_simd::{dispatch, Kernel};
 
 /// Rollouts stepped together by [`NarxModel::simulate_many`] (the block width `W`). Sixteen
 /// lanes are two AVX-512 or four AVX2 vectors per operation.
@@ -56,41 +58,8 @@ impl Rollouts {
     }
 }
 
-/// Which instruction set the batch kernel may use.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Simd {
-    /// What the crate is compiled for (SSE2 on x86-64 by default).
-    Baseline,
-    /// 256-bit AVX2 (x86-64).
-    Avx2,
-    /// 512-bit AVX-512F (x86-64).
-    Avx512,
-}
-
-impl Simd {
-    /// The widest this CPU supports.
-    pub fn detect() -> Simd {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::is_x86_feature_detected!("avx512f") {
-                return Simd::Avx512;
-            }
-            if std::is_x86_feature_detected!("avx2") {
-                return Simd::Avx2;
-            }
-        }
-        Simd::Baseline
-    }
-
-    /// `self`, or the widest supported below it.
-    fn supported(self) -> Simd {
-        match (self, Simd::detect()) {
-            (Simd::Avx512, best) => best,
-            (Simd::Avx2, Simd::Baseline) => Simd::Baseline,
-            (wanted, _) => wanted,
-        }
-    }
-}
+/// Which instruction set the batch kernel may use (the workspace's one picker).
+pub use servo_simd::Simd;
 
 /// How the batch kernel runs. Every [`Simd`] gives the same bits; the `tanh` decides which
 /// scalar run the batch repeats exactly.
@@ -350,8 +319,8 @@ impl NarxModel {
         let kernel = BatchModel::new(self);
         let run = Open { kernel: &kernel, u, y_init, init_rows: init };
         match options.tanh {
-            Tanh::Portable => run.dispatch::<true>(options.simd, &mut y_out),
-            Tanh::Libm => run.dispatch::<false>(options.simd, &mut y_out),
+            Tanh::Portable => dispatch(options.simd, OpenRun::<true> { run: &run, y_out: &mut y_out }),
+            Tanh::Libm => dispatch(options.simd, OpenRun::<false> { run: &run, y_out: &mut y_out }),
         }
         Ok(y_out)
     }
@@ -408,9 +377,10 @@ impl NarxModel {
         let kernel = BatchModel::new(self);
         let run =
             Closed { kernel: &kernel, gain: &control.gain, max_input: control.max_input, w, y_init, u_init, init_rows };
+        let out = (&mut y_out, &mut u_out);
         match options.tanh {
-            Tanh::Portable => run.dispatch::<true>(options.simd, &mut y_out, &mut u_out),
-            Tanh::Libm => run.dispatch::<false>(options.simd, &mut y_out, &mut u_out),
+            Tanh::Portable => dispatch(options.simd, ClosedRun::<true> { run: &run, out }),
+            Tanh::Libm => dispatch(options.simd, ClosedRun::<false> { run: &run, out }),
         }
         Ok((y_out, u_out))
     }
@@ -438,33 +408,39 @@ struct Closed<'a> {
     init_rows: (usize, usize),
 }
 
-// The kernels compiled once per instruction set: `run` is inlined into each of these, so its lane
-// loops become vectors of that width (the same operations, so the same bits, in each).
+/// An open-loop run as a [`Kernel`]: [`dispatch`] compiles [`Open::run`] once per instruction
+/// set, so its lane loops become vectors of that width (the same operations, so the same bits,
+/// in each). The block width stays [`LANES`] whatever the instruction set: it is the layout of
+/// [`Block`]s the vector env shares.
+struct OpenRun<'a, 'r, const PORTABLE: bool> {
+    run: &'a Open<'a>,
+    y_out: &'r mut Rollouts,
+}
+
+impl<const PORTABLE: bool> Kernel for OpenRun<'_, '_, PORTABLE> {
+    type Output = ();
+    #[inline(always)]
+    fn run<const W: usize>(self) {
+        self.run.run::<LANES, PORTABLE>(self.y_out)
+    }
+}
+
+/// A closed-loop run as a [`Kernel`], as [`OpenRun`].
+struct ClosedRun<'a, 'r, const PORTABLE: bool> {
+    run: &'a Closed<'a>,
+    out: (&'r mut Rollouts, &'r mut Rollouts),
+}
+
+impl<const PORTABLE: bool> Kernel for ClosedRun<'_, '_, PORTABLE> {
+    type Output = ();
+    #[inline(always)]
+    fn run<const W: usize>(self) {
+        let (y_out, u_out) = self.out;
+        self.run.run::<LANES, PORTABLE>(y_out, u_out)
+    }
+}
+
 impl Open<'_> {
-    fn dispatch<const PORTABLE: bool>(&self, simd: Simd, y_out: &mut Rollouts) {
-        #[cfg(target_arch = "x86_64")]
-        match simd.supported() {
-            // SAFETY: `supported` checked that the CPU has the feature.
-            Simd::Avx512 => return unsafe { self.avx512::<PORTABLE>(y_out) },
-            Simd::Avx2 => return unsafe { self.avx2::<PORTABLE>(y_out) },
-            Simd::Baseline => {}
-        }
-        let _ = simd;
-        self.run::<LANES, PORTABLE>(y_out)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn avx512<const PORTABLE: bool>(&self, y_out: &mut Rollouts) {
-        self.run::<LANES, PORTABLE>(y_out)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn avx2<const PORTABLE: bool>(&self, y_out: &mut Rollouts) {
-        self.run::<LANES, PORTABLE>(y_out)
-    }
-
     /// Block by block: each block runs all its steps before the next.
     #[inline(always)]
     fn run<const W: usize, const PORTABLE: bool>(&self, y_out: &mut Rollouts) {
@@ -516,30 +492,6 @@ impl Open<'_> {
 }
 
 impl Closed<'_> {
-    fn dispatch<const PORTABLE: bool>(&self, simd: Simd, y_out: &mut Rollouts, u_out: &mut Rollouts) {
-        #[cfg(target_arch = "x86_64")]
-        match simd.supported() {
-            // SAFETY: `supported` checked that the CPU has the feature.
-            Simd::Avx512 => return unsafe { self.avx512::<PORTABLE>(y_out, u_out) },
-            Simd::Avx2 => return unsafe { self.avx2::<PORTABLE>(y_out, u_out) },
-            Simd::Baseline => {}
-        }
-        let _ = simd;
-        self.run::<LANES, PORTABLE>(y_out, u_out)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn avx512<const PORTABLE: bool>(&self, y_out: &mut Rollouts, u_out: &mut Rollouts) {
-        self.run::<LANES, PORTABLE>(y_out, u_out)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn avx2<const PORTABLE: bool>(&self, y_out: &mut Rollouts, u_out: &mut Rollouts) {
-        self.run::<LANES, PORTABLE>(y_out, u_out)
-    }
-
     /// Block by block: predict, controller on the physical predictions, shift.
     #[inline(always)]
     fn run<const W: usize, const PORTABLE: bool>(&self, y_out: &mut Rollouts, u_out: &mut Rollouts) {
