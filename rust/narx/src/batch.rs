@@ -25,7 +25,7 @@ use crate::regressors::Source;
 use crate::simulate::ClosedLoop;
 use crate::tanh::{self, Tanh};
 use crate::Signal;
-use servo_simd::{dispatch, Kernel};
+use servo_simd::{dispatch, Kernel, Lanes};
 
 /// Rollouts stepped together by [`NarxModel::simulate_many`] (the block width `W`). Sixteen
 /// lanes are two AVX-512 or four AVX2 vectors per operation.
@@ -409,9 +409,10 @@ struct Closed<'a> {
 }
 
 /// An open-loop run as a [`Kernel`]: [`dispatch`] compiles [`Open::run`] once per instruction
-/// set, so its lane loops become vectors of that width (the same operations, so the same bits,
-/// in each). The block width stays [`LANES`] whatever the instruction set: it is the layout of
-/// [`Block`]s the vector env shares.
+/// set, so its lane loops (plain loops over arrays in memory, which the compiler vectorises)
+/// become vectors of that width: the same operations, so the same bits, in each. The block width
+/// stays [`LANES`] whatever the instruction set (the layout of [`Block`]s the vector env shares),
+/// so the kernel's [`Lanes`] type goes unused.
 struct OpenRun<'a, 'r, const PORTABLE: bool> {
     run: &'a Open<'a>,
     y_out: &'r mut Rollouts,
@@ -420,7 +421,7 @@ struct OpenRun<'a, 'r, const PORTABLE: bool> {
 impl<const PORTABLE: bool> Kernel for OpenRun<'_, '_, PORTABLE> {
     type Output = ();
     #[inline(always)]
-    fn run<const W: usize>(self) {
+    fn run<L: Lanes>(self) {
         self.run.run::<LANES, PORTABLE>(self.y_out)
     }
 }
@@ -434,7 +435,7 @@ struct ClosedRun<'a, 'r, const PORTABLE: bool> {
 impl<const PORTABLE: bool> Kernel for ClosedRun<'_, '_, PORTABLE> {
     type Output = ();
     #[inline(always)]
-    fn run<const W: usize>(self) {
+    fn run<L: Lanes>(self) {
         let (y_out, u_out) = self.out;
         self.run.run::<LANES, PORTABLE>(y_out, u_out)
     }

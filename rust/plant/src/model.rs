@@ -3,6 +3,7 @@
 
 use crate::params::{ParamError, Params};
 use crate::trig;
+use servo_simd::Lanes;
 
 /// `[x, x_dot, theta, theta_dot]`: cart position [m], cart velocity [m/s], pendulum angle from
 /// upright [rad] (positive leans toward `+x`), pendulum angular velocity [rad/s].
@@ -63,10 +64,11 @@ impl Plant {
     }
 
     /// This plant with `sin`/`cos` from [`trig::sin_cos`] (plain IEEE operations, within an
-    /// epsilon of `libm`) rather than `libm`: what [`crate::step_many`]'s SIMD lanes compute, so a
-    /// portable plant's [`step`](Self::step) is theirs bit for bit. `libm` stays the default
-    /// because it is about twice as fast near upright (a closed-loop collection runs at half the
-    /// speed with the portable functions); states agree to about 1e-16 either way.
+    /// epsilon of `libm`) rather than `libm`: a portable plant's [`step`](Self::step) is the code
+    /// [`crate::step_many`] runs in SIMD lanes, with one lane, so theirs bit for bit. `libm`
+    /// stays the default because it is about twice as fast near upright (a closed-loop
+    /// collection runs at half the speed with the portable functions); states agree to about
+    /// 1e-16 either way.
     pub fn with_portable_trig(mut self, on: bool) -> Self {
         self.portable_trig = on;
         self
@@ -84,72 +86,29 @@ impl Plant {
     /// Time derivative of the state under armature voltage `voltage` [V].
     ///
     /// `sin` and `cos` come from `libm`, or with [`Plant::with_portable_trig`] from
-    /// [`trig::sin_cos`], which [`crate::step_many`]'s SIMD lanes reproduce exactly.
+    /// [`trig::sin_cos`]: the one-lane case of the code [`crate::step_many`]'s SIMD lanes run.
     #[inline]
     pub fn derivative(&self, s: &State, voltage: f64) -> State {
+        let c = Coefficients::of(|_| self);
         if self.portable_trig {
-            self.derivative_with::<true>(s, voltage)
+            derivative::<f64, true>(&c, s, voltage)
         } else {
-            self.derivative_with::<false>(s, voltage)
+            derivative::<f64, false>(&c, s, voltage)
         }
-    }
-
-    /// [`derivative`](Self::derivative) with the sine and cosine chosen at compile time, so the
-    /// choice is made once per step rather than eight times (measured: a run-time branch in
-    /// here halved the speed of a closed-loop collection).
-    #[inline(always)]
-    fn derivative_with<const PORTABLE: bool>(&self, s: &State, voltage: f64) -> State {
-        let [_, x_dot, theta, theta_dot] = *s;
-        let (sin, cos) = if PORTABLE { trig::sin_cos(theta) } else { theta.sin_cos() };
-        let f_cart = self.alpha * voltage - self.beta * x_dot + self.ml * theta_dot * theta_dot * sin;
-        let f_pend = self.mgl * sin - self.params.pivot_damping * theta_dot;
-        let mlc = self.ml * cos;
-        let det = self.mass_total * self.inertia_pivot - mlc * mlc;
-        let (num_x, num_theta) = (self.inertia_pivot * f_cart - mlc * f_pend, self.mass_total * f_pend - mlc * f_cart);
-        let (x_acc, theta_acc) = if PORTABLE {
-            // One division and two products, as the SIMD lanes do it (a division costs several
-            // products there, and this is evaluated eight times a step).
-            let inv_det = 1.0 / det;
-            (num_x * inv_det, num_theta * inv_det)
-        } else {
-            // The default path's arithmetic is unchanged since the figures in the docs were taken.
-            (num_x / det, num_theta / det)
-        };
-        [x_dot, x_acc, theta_dot, theta_acc]
     }
 
     /// Advance `s` by `dt` [s] with the voltage held constant (zero-order hold), using `substeps`
     /// classic RK4 steps of `dt / substeps` each.
     #[inline]
     pub fn step(&self, s: &State, voltage: f64, dt: f64, substeps: u32) -> State {
+        let c = Coefficients::of(|_| self);
+        // The choice of sine and cosine made once per step, at compile time below (measured: a
+        // run-time branch in the derivative halved the speed of a closed-loop collection).
         if self.portable_trig {
-            self.step_with::<true>(s, voltage, dt, substeps)
+            step_lanes::<f64, true>(&c, *s, voltage, dt, substeps)
         } else {
-            self.step_with::<false>(s, voltage, dt, substeps)
+            step_lanes::<f64, false>(&c, *s, voltage, dt, substeps)
         }
-    }
-
-    #[inline(always)]
-    fn step_with<const PORTABLE: bool>(&self, s: &State, voltage: f64, dt: f64, substeps: u32) -> State {
-        let h = dt / substeps as f64;
-        let mut y = *s;
-        for _ in 0..substeps {
-            y = self.rk4::<PORTABLE>(&y, voltage, h);
-        }
-        y
-    }
-
-    #[inline(always)]
-    fn rk4<const PORTABLE: bool>(&self, y: &State, voltage: f64, h: f64) -> State {
-        let k1 = self.derivative_with::<PORTABLE>(y, voltage);
-        let k2 = self.derivative_with::<PORTABLE>(&axpy(y, 0.5 * h, &k1), voltage);
-        let k3 = self.derivative_with::<PORTABLE>(&axpy(y, 0.5 * h, &k2), voltage);
-        let k4 = self.derivative_with::<PORTABLE>(&axpy(y, h, &k3), voltage);
-        let mut out = *y;
-        for i in 0..4 {
-            out[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-        }
-        out
     }
 
     /// Total mechanical energy [J]: cart with reflected rotor inertia, pendulum translation and
@@ -167,7 +126,91 @@ impl Plant {
     }
 }
 
-#[inline]
-fn axpy(y: &State, a: f64, k: &State) -> State {
+/// The coefficients of the equations of motion of [`Lanes::LANES`] plants, one plant per lane.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Coefficients<L> {
+    alpha: L,
+    beta: L,
+    mass_total: L,
+    ml: L,
+    inertia_pivot: L,
+    mgl: L,
+    pivot_damping: L,
+}
+
+impl<L: Lanes> Coefficients<L> {
+    /// Lane `i` from `plant(i)`.
+    #[inline(always)]
+    pub(crate) fn of<'p>(plant: impl Fn(usize) -> &'p Plant) -> Self {
+        Coefficients {
+            alpha: L::from_fn(|i| plant(i).alpha),
+            beta: L::from_fn(|i| plant(i).beta),
+            mass_total: L::from_fn(|i| plant(i).mass_total),
+            ml: L::from_fn(|i| plant(i).ml),
+            inertia_pivot: L::from_fn(|i| plant(i).inertia_pivot),
+            mgl: L::from_fn(|i| plant(i).mgl),
+            pivot_damping: L::from_fn(|i| plant(i).params.pivot_damping),
+        }
+    }
+}
+
+/// [`Plant::derivative`] of [`Lanes::LANES`] plants, one per lane (`s[j]`: component `j` of
+/// every lane's state): `sin`/`cos` [`trig::sin_cos_lanes`] if `PORTABLE`, else `libm`'s.
+#[inline(always)]
+fn derivative<L: Lanes, const PORTABLE: bool>(p: &Coefficients<L>, s: &[L; 4], voltage: L) -> [L; 4] {
+    let [_, x_dot, theta, theta_dot] = *s;
+    let (sin, cos) = if PORTABLE { trig::sin_cos_lanes(theta) } else { libm_sin_cos(theta) };
+    let f_cart = p.alpha * voltage - p.beta * x_dot + p.ml * theta_dot * theta_dot * sin;
+    let f_pend = p.mgl * sin - p.pivot_damping * theta_dot;
+    let mlc = p.ml * cos;
+    let det = p.mass_total * p.inertia_pivot - mlc * mlc;
+    let (num_x, num_theta) = (p.inertia_pivot * f_cart - mlc * f_pend, p.mass_total * f_pend - mlc * f_cart);
+    let (x_acc, theta_acc) = if PORTABLE {
+        // One division and two products (a division costs several products in vector lanes,
+        // and this is evaluated eight times a step).
+        let inv_det = L::splat(1.0) / det;
+        (num_x * inv_det, num_theta * inv_det)
+    } else {
+        // The default path's arithmetic is unchanged since the figures in the docs were taken.
+        (num_x / det, num_theta / det)
+    };
+    [x_dot, x_acc, theta_dot, theta_acc]
+}
+
+/// `libm`'s sine and cosine, lane by lane (the default plant's, one lane).
+#[inline(always)]
+fn libm_sin_cos<L: Lanes>(x: L) -> (L, L) {
+    let mut xs = [0.0; trig::MAX_LANES];
+    x.write(&mut xs);
+    (L::from_fn(|i| xs[i].sin()), L::from_fn(|i| xs[i].cos()))
+}
+
+/// [`Plant::step`] of [`Lanes::LANES`] plants, one per lane, with `PORTABLE` as in
+/// [`derivative`]: the code of both the single plant (`L = f64`) and [`crate::step_many`].
+#[inline(always)]
+pub(crate) fn step_lanes<L: Lanes, const PORTABLE: bool>(
+    p: &Coefficients<L>,
+    s: [L; 4],
+    voltage: L,
+    dt: f64,
+    substeps: u32,
+) -> [L; 4] {
+    let h = dt / substeps as f64;
+    let (half_h, h6, two) = (L::splat(0.5 * h), L::splat(h / 6.0), L::splat(2.0));
+    let mut y = s;
+    for _ in 0..substeps {
+        let k1 = derivative::<L, PORTABLE>(p, &y, voltage);
+        let k2 = derivative::<L, PORTABLE>(p, &axpy(&y, half_h, &k1), voltage);
+        let k3 = derivative::<L, PORTABLE>(p, &axpy(&y, half_h, &k2), voltage);
+        let k4 = derivative::<L, PORTABLE>(p, &axpy(&y, L::splat(h), &k3), voltage);
+        for i in 0..4 {
+            y[i] = y[i] + h6 * (k1[i] + two * k2[i] + two * k3[i] + k4[i]);
+        }
+    }
+    y
+}
+
+#[inline(always)]
+fn axpy<L: Lanes>(y: &[L; 4], a: L, k: &[L; 4]) -> [L; 4] {
     [y[0] + a * k[0], y[1] + a * k[1], y[2] + a * k[2], y[3] + a * k[3]]
 }

@@ -1,38 +1,40 @@
 //! `sin` and `cos` of the pendulum angle, computed with plain IEEE-754 operations only.
 //!
 //! The platform's `libm` gives no way to evaluate four or eight angles at once, and its results
-//! cannot be reproduced by vector code. This one can: [`sin_cos`] uses only `+ - * /`, `floor`
-//! and sign flips (no fused multiply-add), each correctly rounded, so the SIMD lanes of
-//! [`crate::step_many`] compute exactly the same bits, which is what lets a batch of
-//! environments repeat the single environment bit for bit. Accuracy is that of `libm` for
-//! the purpose: at most about half an `f64::EPSILON` (1.1e-16) from `f64::sin_cos` in absolute
-//! terms (tested over [-100, 100] and near multiples of pi/2).
+//! cannot be reproduced by vector code. This one can: [`sin_cos_lanes`] uses only `+ - * /`,
+//! `floor`, comparisons, selections and sign flips (no fused multiply-add), each exact or
+//! correctly rounded, on [`Lanes`] of any width, and [`sin_cos`] is its one-lane case: the SIMD
+//! lanes of [`crate::step_many`] run the same source as the scalar function, which is what lets
+//! a batch of environments repeat the single environment bit for bit. Accuracy is that of `libm`
+//! for the purpose: at most about half an `f64::EPSILON` (1.1e-16) from `f64::sin_cos` in
+//! absolute terms (tested over [-100, 100] and near multiples of pi/2).
 //!
 //! Method: Cody-Waite reduction by pi/2 split into three parts of 33, 33 and 53 bits (so that
 //! `k * part` is exact for `|k| < 2^20`), Taylor series of sin and cos on `[-pi/4, pi/4]` to
 //! degree 17 and 18 (truncation below 1e-19 there), evaluated by Estrin's scheme, then the
 //! quadrant's rotation (skipped below pi/4, where it changes nothing). Angles beyond
-//! `REDUCE_LIMIT` rad (or not finite) go to `libm`; the vector lanes fall back to this scalar
-//! function then, so every path agrees.
+//! `REDUCE_LIMIT` rad (or not finite) go to `libm`, lane by lane, so every width agrees.
+
+use servo_simd::Lanes;
 
 /// Largest `|x|` [rad] reduced here (about 16,000 turns); beyond it `f64::sin_cos` is used.
-pub(crate) const REDUCE_LIMIT: f64 = 1.0e5;
+const REDUCE_LIMIT: f64 = 1.0e5;
 
 /// Up to this `|x|` [rad] (just below pi/4) the reduction is the identity (`k = 0`, `r = x`, first
-/// quadrant): the SIMD lanes skip it when every lane is below, the scalar code when its angle is
-/// (the same bits, fewer operations, and where an upright pendulum is: with the reduction a
-/// closed-loop collection ran at half the speed of `libm`).
-pub(crate) const NO_REDUCTION: f64 = 0.78;
+/// quadrant): a lane set skips it when every lane is below (the same bits, fewer operations, and
+/// where an upright pendulum is: with the reduction a closed-loop collection ran at half the
+/// speed of `libm`).
+const NO_REDUCTION: f64 = 0.78;
 
 /// `2 / pi`, rounded.
-pub(crate) const TWO_OVER_PI: f64 = std::f64::consts::FRAC_2_PI;
+const TWO_OVER_PI: f64 = std::f64::consts::FRAC_2_PI;
 /// `pi / 2` = `PIO2_1 + PIO2_2 + PIO2_3` to about 1e-37: the first 33 bits, the next 33, the rest.
-pub(crate) const PIO2_1: f64 = 1.570_796_326_734_125_6;
-pub(crate) const PIO2_2: f64 = 6.077_100_506_303_966e-11;
-pub(crate) const PIO2_3: f64 = 2.022_266_248_795_950_6e-21;
+const PIO2_1: f64 = 1.570_796_326_734_125_6;
+const PIO2_2: f64 = 6.077_100_506_303_966e-11;
+const PIO2_3: f64 = 2.022_266_248_795_950_6e-21;
 
 /// `sin(r) = r + r z (S[0] + z (S[1] + ...))`, `z = r^2`: `S[k] = (-1)^(k+1) / (2k+3)!`.
-pub(crate) const SIN: [f64; 8] = [
+const SIN: [f64; 8] = [
     -1.0 / 6.0,
     1.0 / 120.0,
     -1.0 / 5_040.0,
@@ -44,7 +46,7 @@ pub(crate) const SIN: [f64; 8] = [
 ];
 
 /// `cos(r) = (1 - z/2) + z^2 (C[0] + z (C[1] + ...))`: `C[k] = (-1)^k / (2k+4)!`.
-pub(crate) const COS: [f64; 8] = [
+const COS: [f64; 8] = [
     1.0 / 24.0,
     -1.0 / 720.0,
     1.0 / 40_320.0,
@@ -55,46 +57,75 @@ pub(crate) const COS: [f64; 8] = [
     -1.0 / 6_402_373_705_728_000.0,
 ];
 
-/// `c[0] + c[1] z + ... + c[7] z^7` by Estrin's scheme: pairs first, then pairs of pairs. The
-/// same products and sums as the lanes of `simd.rs` do, in the same order; three levels of
-/// dependent multiply-adds instead of Horner's seven, which halves the latency of a step on an
-/// upright pendulum (where `libm` is fast and this has to keep up).
+/// The most lanes a [`Lanes`] type has (AVX-512's pair of vectors).
+pub(crate) const MAX_LANES: usize = 16;
+
+/// `c[0] + c[1] z + ... + c[7] z^7` by Estrin's scheme: pairs first, then pairs of pairs. Three
+/// levels of dependent multiply-adds instead of Horner's seven, which halves the latency of a
+/// step on an upright pendulum (where `libm` is fast and this has to keep up).
 #[inline(always)]
-fn poly(z: f64, c: &[f64; 8]) -> f64 {
+fn poly<L: Lanes>(z: L, c: &[f64; 8]) -> L {
     let z2 = z * z;
     let z4 = z2 * z2;
-    let (a0, a1, a2, a3) = (c[0] + c[1] * z, c[2] + c[3] * z, c[4] + c[5] * z, c[6] + c[7] * z);
+    let pair = |i: usize| L::splat(c[i]) + L::splat(c[i + 1]) * z;
+    let (a0, a1, a2, a3) = (pair(0), pair(2), pair(4), pair(6));
     (a0 + a1 * z2) + (a2 + a3 * z2) * z4
 }
 
-/// `(sin x, cos x)`; see the module documentation for why not `f64::sin_cos`.
+/// `(sin x, cos x)`; see the module documentation for why not `f64::sin_cos`. The one-lane case
+/// of [`sin_cos_lanes`].
 #[inline(always)]
 pub fn sin_cos(x: f64) -> (f64, f64) {
+    sin_cos_lanes(x)
+}
+
+/// [`sin_cos`] of every lane, bit for bit. A lane set entirely below `NO_REDUCTION` skips the
+/// reduction; in one with any lane beyond `REDUCE_LIMIT` (or NaN) those lanes go to `libm`.
+#[inline(always)]
+pub fn sin_cos_lanes<L: Lanes>(x: L) -> (L, L) {
     let ax = x.abs();
-    if ax < NO_REDUCTION {
+    if ax.all_lt(NO_REDUCTION) {
         // Where an upright pendulum lives: no reduction, no rotation (the same bits, tested).
-        let z = x * x;
-        return (x + x * z * poly(z, &SIN), (1.0 - 0.5 * z) + z * z * poly(z, &COS));
+        return (x + x * (x * x) * poly(x * x, &SIN), unreduced_cos(x * x));
     }
-    if x.is_nan() || ax > REDUCE_LIMIT {
-        return x.sin_cos();
+    let (mut s, mut c) = reduced(x);
+    if !ax.all_le(REDUCE_LIMIT) {
+        // Rare: the reduction gave garbage in those lanes.
+        let (mut xs, mut ss, mut cs) = ([0.0; MAX_LANES], [0.0; MAX_LANES], [0.0; MAX_LANES]);
+        x.write(&mut xs);
+        s.write(&mut ss);
+        c.write(&mut cs);
+        for i in 0..L::LANES {
+            if xs[i].is_nan() || xs[i].abs() > REDUCE_LIMIT {
+                (ss[i], cs[i]) = xs[i].sin_cos();
+            }
+        }
+        (s, c) = (L::from_fn(|i| ss[i]), L::from_fn(|i| cs[i]));
     }
-    let k = (x * TWO_OVER_PI + 0.5).floor();
-    let r = ((x - k * PIO2_1) - k * PIO2_2) - k * PIO2_3;
+    (s, c)
+}
+
+/// `cos` from `z = r^2`: `(1 - z/2) + z^2 C(z)`.
+#[inline(always)]
+fn unreduced_cos<L: Lanes>(z: L) -> L {
+    (L::splat(1.0) - L::splat(0.5) * z) + z * z * poly(z, &COS)
+}
+
+/// Reduction by `pi/2`, the polynomials, the quadrant's rotation (`|x| <= REDUCE_LIMIT`).
+#[inline(always)]
+fn reduced<L: Lanes>(x: L) -> (L, L) {
+    let k = (x * L::splat(TWO_OVER_PI) + L::splat(0.5)).floor();
+    let r = ((x - k * L::splat(PIO2_1)) - k * L::splat(PIO2_2)) - k * L::splat(PIO2_3);
     let z = r * r;
     let s = r + r * z * poly(z, &SIN);
-    let c = (1.0 - 0.5 * z) + z * z * poly(z, &COS);
-    // The quadrant k mod 4, exactly (k is an integer below 2^17 here).
-    let q = k - 4.0 * (k * 0.25).floor();
-    if q == 0.0 {
-        (s, c)
-    } else if q == 1.0 {
-        (c, -s)
-    } else if q == 2.0 {
-        (-s, -c)
-    } else {
-        (-c, s)
-    }
+    let c = unreduced_cos(z);
+    // The quadrant k mod 4, exactly (k is an integer below 2^17 here): 0 (s, c), 1 (c, -s),
+    // 2 (-s, -c), 3 (-c, s), by selections and sign flips (exact).
+    let q = k - L::splat(4.0) * (k * L::splat(0.25)).floor();
+    let (q1, q3) = (q.eq(1.0), q.eq(3.0));
+    let odd = q1 | q3;
+    let (s, c) = (L::select(odd, c, s), L::select(odd, s, c));
+    (L::select(q.ge(2.0), -s, s), L::select(q1 | q.eq(2.0), -c, c))
 }
 
 #[cfg(test)]
@@ -124,7 +155,7 @@ mod tests {
         assert_eq!(sin_cos(0.0), (0.0, 1.0));
     }
 
-    /// What the SIMD lanes compute when every angle is below `NO_REDUCTION`: the polynomials on
+    /// What a lane set computes when every angle is below `NO_REDUCTION`: the polynomials on
     /// `x` itself, no reduction, no rotation.
     fn unreduced(x: f64) -> (f64, f64) {
         let z = x * x;
@@ -133,10 +164,12 @@ mod tests {
 
     #[test]
     fn skipping_the_reduction_below_pi_over_4_changes_no_bit() {
+        // A lane set with one angle above NO_REDUCTION reduces all of them: the same bits.
         for i in 0..200_001 {
             let x = (i as f64 / 100_000.0 - 1.0) * NO_REDUCTION;
-            let ((s, c), (s1, c1)) = (sin_cos(x), unreduced(x));
+            let ((s, c), (s1, c1), (s2, c2)) = (sin_cos(x), unreduced(x), reduced(x));
             assert_eq!((s.to_bits(), c.to_bits()), (s1.to_bits(), c1.to_bits()), "{x}");
+            assert_eq!((s.to_bits(), c.to_bits()), (s2.to_bits(), c2.to_bits()), "{x}");
         }
     }
 

@@ -5,27 +5,35 @@
 //! - [`Simd`] names an instruction set and [`Simd::detect`] picks the widest the CPU has;
 //! - [`dispatch`] runs a [`Kernel`] compiled once per instruction set (`#[target_feature]`
 //!   wrappers around the kernel's `#[inline(always)]` body), so the same source becomes AVX-512,
-//!   AVX2 or baseline (SSE2) code.
+//!   AVX2 or baseline (SSE2) code;
+//! - [`Lanes`] is what a kernel computes in: `f64` itself (one lane) or that instruction set's
+//!   vectors, with the arithmetic operators, so a computation written once over `L: Lanes` is
+//!   the scalar code and the vector code.
 //!
-//! Every instruction set computes the same bits when the kernel's lanes do the scalar code's
-//! operations in its order: each `+ - * /` is correctly rounded per lane, and Rust never fuses
-//! a multiply and an add on its own.
+//! Every instruction set computes the same bits when the lanes do the scalar code's operations
+//! in its order, which one source over [`Lanes`] guarantees: each operation is one correctly
+//! rounded (or exact) IEEE-754 operation per lane, and nothing fuses a multiply and an add.
+//!
+//! Why explicit vectors and not arrays the compiler vectorises (as `servo-narx`'s batch does):
+//! a computation that keeps its state in registers across many steps (RK4 of a plant) came out
+//! 1.5 times slower as `[f64; 8]` arrays, which the compiler splits into scalars and then only
+//! partly puts back into vectors; loops over arrays in memory vectorise well.
 //!
 //! ```
-//! use servo_simd::{dispatch, Kernel, Simd};
+//! use servo_simd::{dispatch, Kernel, Lanes, Simd};
 //! struct Axpy<'a>(&'a mut [f64], f64);
 //! impl Kernel for Axpy<'_> {
 //!     type Output = ();
 //!     #[inline(always)]
-//!     fn run<const W: usize>(self) {
-//!         // Blocks of W lanes: one loop per operation, which the compiler vectorises.
-//!         let (blocks, rest) = self.0.as_chunks_mut::<W>();
-//!         for b in blocks {
-//!             for v in b.iter_mut() {
-//!                 *v = *v * self.1 + 1.0;
-//!             }
+//!     fn run<L: Lanes>(self) {
+//!         let mut chunks = self.0.chunks_exact_mut(L::LANES);
+//!         for c in &mut chunks {
+//!             let v = L::from_fn(|i| c[i]) * L::splat(self.1) + L::splat(1.0);
+//!             v.write(c);
 //!         }
-//!         rest.iter_mut().for_each(|v| *v = *v * self.1 + 1.0);
+//!         for v in chunks.into_remainder() {
+//!             *v = *v * self.1 + 1.0; // the same operations, one lane
+//!         }
 //!     }
 //! }
 //! let mut v = [1.0, 2.0, 3.0];
@@ -68,28 +76,21 @@ impl Simd {
         }
     }
 
-    /// The `W` [`dispatch`] gives a kernel on this instruction set: the f64s of two of its
-    /// vectors (two independent dependency chains per operation keep the core busy where one
-    /// would wait on latencies).
-    pub const fn lanes(self) -> usize {
-        match self {
-            Simd::Baseline => 4,
-            Simd::Avx2 => 8,
-            Simd::Avx512 => 16,
-        }
-    }
 }
 
 /// A computation [`dispatch`] compiles once per instruction set.
 ///
 /// `run` must be `#[inline(always)]` (it is inlined into each `#[target_feature]` wrapper, which
-/// is what makes its lane loops vectors of that width), and so must everything it calls in its
-/// lane loops: a function left out of line is compiled for the baseline.
+/// is what makes its loops use that instruction set), and so must everything it calls in its
+/// hot loops: a function left out of line is compiled for the baseline.
 pub trait Kernel {
     type Output;
-    /// The work, with `W` = [`Simd::lanes`] of the instruction set it is compiled for (a kernel
-    /// whose block width is fixed by its data layout may ignore it).
-    fn run<const W: usize>(self) -> Self::Output;
+    /// The work, with `L` the [`Lanes`] of the instruction set it is compiled for: `f64` on the
+    /// baseline, 8 lanes on AVX2, 16 on AVX-512F (two vectors each: two independent dependency
+    /// chains per operation keep the core busy where one would wait on latencies). A kernel
+    /// whose block width is fixed by its data layout may ignore `L` and use plain loops, which
+    /// the compiler vectorises for the instruction set all the same.
+    fn run<L: Lanes>(self) -> Self::Output;
 }
 
 /// Run `kernel` compiled for `simd`, or for the widest instruction set below it the CPU has
@@ -105,23 +106,14 @@ pub fn dispatch<K: Kernel>(simd: Simd, kernel: K) -> K::Output {
         Simd::Baseline => {}
     }
     let _ = simd;
-    kernel.run::<{ Simd::Baseline.lanes() }>()
+    kernel.run::<f64>()
 }
 
+mod lanes;
 #[cfg(target_arch = "x86_64")]
-mod x86 {
-    use super::{Kernel, Simd};
+mod x86;
 
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn avx512<K: Kernel>(kernel: K) -> K::Output {
-        kernel.run::<{ Simd::Avx512.lanes() }>()
-    }
-
-    #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn avx2<K: Kernel>(kernel: K) -> K::Output {
-        kernel.run::<{ Simd::Avx2.lanes() }>()
-    }
-}
+pub use lanes::Lanes;
 
 #[cfg(test)]
 mod tests {
@@ -131,15 +123,20 @@ mod tests {
     impl Kernel for Width {
         type Output = usize;
         #[inline(always)]
-        fn run<const W: usize>(self) -> usize {
-            W
+        fn run<L: Lanes>(self) -> usize {
+            L::LANES
         }
     }
 
     #[test]
-    fn dispatch_runs_the_supported_width() {
+    fn dispatch_runs_the_supported_lanes() {
+        let lanes = |simd| match simd {
+            Simd::Baseline => 1,
+            Simd::Avx2 => 8,
+            Simd::Avx512 => 16,
+        };
         for simd in [Simd::Baseline, Simd::Avx2, Simd::Avx512] {
-            assert_eq!(dispatch(simd, Width), simd.supported().lanes(), "{simd:?}");
+            assert_eq!(dispatch(simd, Width), lanes(simd.supported()), "{simd:?}");
         }
         assert_eq!(Simd::Baseline.supported(), Simd::Baseline);
         assert_eq!(Simd::Avx512.supported(), Simd::detect());
