@@ -13,6 +13,8 @@ trained NARX model in place of the plant)::
 
 import gymnasium as _gym
 
+from servo_pendulum import _native
+
 from .design import (
     DEFAULT_POLES,
     PARAMETERS,
@@ -36,7 +38,7 @@ if "ServoPendulum-v0" not in _gym.registry:
         entry_point="servo_pendulum.envs.servo_pendulum:ServoPendulumEnv",
         # gym.make_vec(..., vectorization_mode="vector_entry_point"): all sub-envs in one Rust call.
         vector_entry_point="servo_pendulum.envs.vector:ServoPendulumVectorEnv",
-        max_episode_steps=1000,
+        max_episode_steps=_native.DEFAULT_MAX_EPISODE_STEPS,
         # The native core enforces reset-before-step itself; the checkers run in the test suite.
         order_enforce=False,
         disable_env_checker=True,
@@ -47,7 +49,7 @@ if "ServoPendulumSurrogate-v0" not in _gym.registry:
         id="ServoPendulumSurrogate-v0",
         entry_point="servo_pendulum.envs.surrogate:ServoPendulumSurrogateEnv",
         vector_entry_point="servo_pendulum.envs.vector:ServoPendulumSurrogateVectorEnv",
-        max_episode_steps=1000,
+        max_episode_steps=_native.DEFAULT_MAX_EPISODE_STEPS,
         # As ServoPendulum-v0: the native core enforces reset-before-step; the checkers run in the tests.
         order_enforce=False,
         disable_env_checker=True,

@@ -45,7 +45,7 @@ def resolve(model, preset: str | None, dt: float | None, unexpected: dict[str, A
     overrides = {k: float(v) for k, v in trained_on.get("overrides", {}).items()} if same_rig else {}
     model_dt = trained_on.get("dt")
     if dt is None:
-        dt = 0.01 if model_dt is None else float(model_dt)
+        dt = keywords.ENV_DEFAULTS.dt if model_dt is None else float(model_dt)
     elif model_dt is not None and not np.isclose(float(dt), float(model_dt), rtol=1e-12, atol=0.0):
         raise ValueError(
             f"dt = {dt} s, but the model was trained on data sampled every {model_dt} s: a NARX model steps at "

@@ -29,6 +29,8 @@ _END = r"(?![\w.])"
 #: (keyword names, value pattern, the one file allowed to spell it).
 DEFAULTS = [
     (("theta_limit",), r"0\.21", "rust/env/src/lib.rs"),
+    # The time limit (truncation) of the registered envs and the vector envs.
+    (("max_episode_steps",), r"(?:Some\()?1000", "rust/vector/src/batch.rs"),
     (("x_limit",), r"0\.5", "rust/plant/src/params.rs"),
     (("max_voltage",), r"24(?:\.0*)?", "rust/plant/src/params.rs"),
     (("mu",), r"(?:1e-0*3|0\.001)", "rust/lm/src/trainlm.rs"),
