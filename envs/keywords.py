@@ -98,9 +98,17 @@ KEYWORDS: tuple[Keyword, ...] = (
     Keyword("theta_limit", ENV_DEFAULTS.theta_limit, _ALL, "angle limit [rad]"),
     Keyword("controller", None, _ALL, '`None`, or `"lsvf"`: action = excitation added to `-K s`'),
     Keyword(
-        "lsvf_gain", None, _ALL,
-        "K (4,) [V/m, V s/m, V/rad, V s/rad] (the plant's vector env: also one per sub-env, (num_envs, 4)); "
-        "default by pole placement (a surrogate's: on the preset with the training data's parameter overrides)",
+        "lsvf_gain", None, frozenset({PLANT}), "K (4,) [V/m, V s/m, V/rad, V s/rad]; default by pole placement",
+    ),
+    Keyword(
+        "lsvf_gain", None, frozenset({VECTOR}),
+        "K (4,) for all sub-envs or one per sub-env (num_envs, 4) [V/m, V s/m, V/rad, V s/rad]; default by pole "
+        "placement on each sub-env's parameters",
+    ),
+    Keyword(
+        "lsvf_gain", None, _SURROGATES,
+        "K (4,) [V/m, V s/m, V/rad, V s/rad]; default by pole placement on the preset (with the training data's "
+        "parameter overrides)",
     ),
     Keyword("lsvf_poles", None, _ALL, "poles [1/s] for the default gain", shown="MODEL.md's"),
     Keyword("reward", ENV_DEFAULTS.reward, _ALL, '`"alive"` or `"quadratic"`'),

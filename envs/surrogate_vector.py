@@ -28,11 +28,10 @@ class ServoPendulumSurrogateVectorEnv(ServoPendulumVectorEnv):
     batch kernel, 16 sub-envs per block in SIMD lanes with the portable ``tanh``. Everything :class:`ServoPendulumVectorEnv` says about spaces, seeding, ``options``
     (``"state"``, ``"reset_mask"``), autoreset modes, infos and rendering holds, except:
 
-    - Arguments are the single surrogate env's (``model`` required; ``preset``, ``dt``,
-      ``max_voltage``, ``x_limit``, ``theta_limit``, ``controller``, ``lsvf_gain`` (4,),
-      ``lsvf_poles``, ``reward``, ``domain_margin``) plus ``num_envs``, ``max_episode_steps``,
-      ``autoreset_mode``, ``render_envs``, ``threads``. A learned model has no physical
-      parameters: per-sub-env parameters and ``randomize`` do not apply (``TypeError``).
+    - Arguments are the single surrogate env's (but ``portable_math``: the batch's ``tanh`` is
+      always the portable one) plus ``num_envs`` and the vector keywords, in the table below. A
+      learned model has no physical parameters: per-sub-env parameters and ``randomize`` do not
+      apply (``TypeError``).
     - A step that leaves the model's domain truncates that sub-env (its state, time and reward
       as the single env leaves them: unchanged, unchanged, 0) and the step's info has
       ``"out_of_domain"`` (object array of reasons, ``None`` elsewhere) with its mask
@@ -45,6 +44,11 @@ class ServoPendulumSurrogateVectorEnv(ServoPendulumVectorEnv):
     envs = gym.make_vec("ServoPendulumSurrogate-v0", num_envs=64, vectorization_mode="vector_entry_point",
                         model="runs/train/model.npz", controller="lsvf")
     ```
+
+    | Argument            | Default      | Meaning                                                      |
+    |---------------------|--------------|--------------------------------------------------------------|
+    | `num_envs`          | 1            | number of sub-envs                                           |
+    <keywords>
     """
 
     def __init__(self, num_envs: int = 1, render_mode: str | None = None, **kwargs: Any) -> None:

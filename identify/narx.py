@@ -34,7 +34,8 @@ import numpy as np
 from servo_pendulum import _native
 
 from . import narx_format
-from .narx_format import FORMAT_NAME, FORMAT_VERSION, READS_VERSIONS, ModelFormatError
+# The file format's names, importable from here as before the format had a module of its own.
+from .narx_format import FORMAT_NAME, FORMAT_VERSION, READS_VERSIONS, ModelFormatError  # noqa: F401
 from .narx_options import (
     _batch,
     _mark_interrupted,
