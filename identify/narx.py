@@ -36,12 +36,15 @@ from servo_pendulum import _native
 from . import narx_format
 # The file format's names, importable from here as before the format had a module of its own.
 from .narx_format import FORMAT_NAME, FORMAT_VERSION, READS_VERSIONS, ModelFormatError  # noqa: F401
-from .narx_options import (
+from .narx_options import (  # noqa: F401 (RANK_TOLERANCE, check_regressor_rank: importable from here as before)
+    RANK_TOLERANCE,
+    RedundantRegressorWarning,
     _batch,
     _mark_interrupted,
     _progress,
     _signal,
     _split_episodes,
+    check_regressor_rank,
     recorded,
     trainlm,
     with_defaults,
@@ -51,48 +54,6 @@ STRUCTURES = ("paper", "linear+tansig")
 #: The Rust defaults of training and refinement (``servo_narx::FitOptions``, ``RefineOptions``).
 _FIT = _native.FitOptions()
 _REFINE = _native.RefineOptions()
-
-
-class RedundantRegressorWarning(UserWarning):
-    """The regressor matrix is numerically rank-deficient: some lags add no information."""
-
-
-#: Singular values of the range-scaled regressor matrix (with a bias column) below this fraction
-#: of the largest count as zero. Measured on this plant's noise-free closed-loop data: lags 2
-#: give ratios of 1e-13..1e-5 (three to four of them), lags 1 give 0.03..0.08.
-RANK_TOLERANCE = 1e-4
-
-
-def check_regressor_rank(episodes, input_lags: int, output_lags: list[int], *, stacklevel: int = 3) -> int:
-    """Warn (:class:`RedundantRegressorWarning`) when the pooled regressor matrix is rank-deficient.
-
-    Returns the number of near-zero singular values (0 when the regressors are independent).
-    """
-    from .arx import regressor_matrix
-
-    lag = max([input_lags, *output_lags])
-    parts = [regressor_matrix(u, y, input_lags, output_lags)[0] for u, y in episodes if len(u) > lag]
-    if not parts:
-        return 0
-    x = np.vstack(parts)
-    if x.shape[1] == 0:
-        return 0
-    lo, hi = x.min(axis=0), x.max(axis=0)
-    span = np.where(hi > lo, hi - lo, 1.0)
-    scaled = np.hstack([2.0 * (x - lo) / span - 1.0, np.ones((len(x), 1))])
-    sv = np.linalg.svd(scaled, compute_uv=False)
-    small = int(np.sum(sv < RANK_TOLERANCE * sv[0]))
-    if small:
-        warnings.warn(
-            f"the regressor matrix (input_lags={input_lags}, output_lags={output_lags}) has {small} "
-            f"singular value(s) below {RANK_TOLERANCE:g} of the largest (smallest ratio {sv[-1] / sv[0]:.1e}): "
-            "some delayed values are (nearly) functions of the others, which leaves the network "
-            "unconstrained in those directions and its free run prone to diverge. With full-state "
-            "outputs use output_lags=1, or train on noisy measurements.",
-            RedundantRegressorWarning,
-            stacklevel=stacklevel,
-        )
-    return small
 
 
 def _sources(input_lags: int, output_lags: list[int], n_inputs: int) -> list[tuple[str, int, int]]:

@@ -1,10 +1,11 @@
 """What :class:`~servo_pendulum.identify.NarxModel` checks and reports around the native
 training: trainlm's keyword options (defaults from ``servo_lm::Options``), the conversion of
-arrays, episodes, and the epoch progress bar."""
+arrays and episodes, the regressors' rank, and the epoch progress bar."""
 
 from __future__ import annotations
 
 import sys
+import warnings
 from typing import Any
 
 import numpy as np
@@ -133,3 +134,45 @@ def _progress(progress, total: int, desc: str):
         bar = _ProgressBar(total, desc)
         return bar, bar
     return None, (progress if callable(progress) else None)
+
+
+class RedundantRegressorWarning(UserWarning):
+    """The regressor matrix is numerically rank-deficient: some lags add no information."""
+
+
+#: Singular values of the range-scaled regressor matrix (with a bias column) below this fraction
+#: of the largest count as zero. Measured on this plant's noise-free closed-loop data: lags 2
+#: give ratios of 1e-13..1e-5 (three to four of them), lags 1 give 0.03..0.08.
+RANK_TOLERANCE = 1e-4
+
+
+def check_regressor_rank(episodes, input_lags: int, output_lags: list[int], *, stacklevel: int = 3) -> int:
+    """Warn (:class:`RedundantRegressorWarning`) when the pooled regressor matrix is rank-deficient.
+
+    Returns the number of near-zero singular values (0 when the regressors are independent).
+    """
+    from .arx import regressor_matrix
+
+    lag = max([input_lags, *output_lags])
+    parts = [regressor_matrix(u, y, input_lags, output_lags)[0] for u, y in episodes if len(u) > lag]
+    if not parts:
+        return 0
+    x = np.vstack(parts)
+    if x.shape[1] == 0:
+        return 0
+    lo, hi = x.min(axis=0), x.max(axis=0)
+    span = np.where(hi > lo, hi - lo, 1.0)
+    scaled = np.hstack([2.0 * (x - lo) / span - 1.0, np.ones((len(x), 1))])
+    sv = np.linalg.svd(scaled, compute_uv=False)
+    small = int(np.sum(sv < RANK_TOLERANCE * sv[0]))
+    if small:
+        warnings.warn(
+            f"the regressor matrix (input_lags={input_lags}, output_lags={output_lags}) has {small} "
+            f"singular value(s) below {RANK_TOLERANCE:g} of the largest (smallest ratio {sv[-1] / sv[0]:.1e}): "
+            "some delayed values are (nearly) functions of the others, which leaves the network "
+            "unconstrained in those directions and its free run prone to diverge. With full-state "
+            "outputs use output_lags=1, or train on noisy measurements.",
+            RedundantRegressorWarning,
+            stacklevel=stacklevel,
+        )
+    return small
