@@ -471,19 +471,8 @@ impl PyTrainlmOptions {
         time: Option<f64>,
         solver: Option<&str>,
     ) -> PyResult<Self> {
-        let inner = Self::over(
-            Options::default(),
-            epochs,
-            goal,
-            max_fail,
-            min_grad,
-            mu,
-            mu_dec,
-            mu_inc,
-            mu_max,
-            time,
-            solver,
-        )?;
+        let inner =
+            Self::over(Options::default(), epochs, goal, max_fail, min_grad, mu, mu_dec, mu_inc, mu_max, time, solver)?;
         Ok(PyTrainlmOptions { inner })
     }
 

@@ -1,10 +1,10 @@
+use crate::config::PyTrainlmOptions;
 use nalgebra::{DMatrix, DVector};
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use crate::config::PyTrainlmOptions;
 use servo_lm::{ClosureProblem, Options, TrainError};
 
 /// The records of a training run as a dict of lists (epoch, perf, vperf, tperf, mu, gradient, val_fail).

@@ -9,9 +9,9 @@ use numpy::{
     PyUntypedArrayMethods,
 };
 use pyo3::exceptions::PyValueError;
+use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
-use pyo3::intern;
 use servo_env::EnvConfig;
 use servo_plant::{Params, Plant, State, PARAM_INFO};
 use servo_vector::{
@@ -273,8 +273,9 @@ impl VectorCore {
             }
         };
         // One gain per sub-env when given, else the config's (None: no inner loop) for all.
-        let configs =
-            (0..n).map(|i| EnvConfig { controller: gains.as_ref().map_or(config.controller, |g| Some(g[i])), ..config }).collect();
+        let configs = (0..n)
+            .map(|i| EnvConfig { controller: gains.as_ref().map_or(config.controller, |g| Some(g[i])), ..config })
+            .collect();
         let mut r = Randomization::new();
         for (name, kind, a, b) in &randomize {
             let spread = match kind.as_str() {
@@ -589,8 +590,9 @@ impl VectorCore {
             return Ok((rebuild, args.into_pyobject(py)?, this.snapshot_dict(py)?));
         }
         let (steps, autoreset, seed, threads) = options;
-        let args = (this.nominal_params(py), shared, this.gains(py), steps, autoreset, this.randomize.clone(), seed, threads)
-            .into_pyobject(py)?;
+        let args =
+            (this.nominal_params(py), shared, this.gains(py), steps, autoreset, this.randomize.clone(), seed, threads)
+                .into_pyobject(py)?;
         Ok((slf.get_type().into_any(), args, this.snapshot_dict(py)?))
     }
 
