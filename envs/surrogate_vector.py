@@ -22,7 +22,7 @@ class ServoPendulumSurrogateVectorEnv(ServoPendulumVectorEnv):
     NARX model, every sub-env its own episode of it.
 
     Sub-env ``i`` reset with ``seed`` repeats, bit for bit, a single
-    :class:`~servo_pendulum.envs.ServoPendulumSurrogateEnv` made with ``portable_trig=True`` and
+    :class:`~servo_pendulum.envs.ServoPendulumSurrogateEnv` made with ``portable_math=True`` and
     reset with ``seed + i`` given the same actions, autoresets and domain exits included (a
     default single env, with ``libm``'s ``tanh``, to about 1e-16). One step runs ``servo-narx``'s
     batch kernel, 16 sub-envs per block in SIMD lanes with the portable ``tanh``. Everything :class:`ServoPendulumVectorEnv` says about spaces, seeding, ``options``
