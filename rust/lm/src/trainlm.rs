@@ -15,7 +15,8 @@ pub enum Solver {
     Qr,
 }
 
-/// trainlm's parameters; `Default` gives the toolbox's defaults.
+/// trainlm's parameters; `Default` gives the toolbox's defaults, written only there (Python reads
+/// them as `servo_pendulum._native.TrainlmOptions()`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Options {
     /// Maximum number of epochs (accepted or failed LM iterations).
