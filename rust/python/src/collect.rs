@@ -17,7 +17,10 @@ pub fn collect<'py>(
     let plant = plant_from(params)?;
     let (hold_s, dt) = (config.noise_hold_s, config.inner.env.dt);
     let noise_hold_steps = servo_excitation::hold_steps(hold_s, dt).ok_or_else(|| {
-        errors::config("noise_hold", format!("noise_hold ({hold_s} s) must be a positive whole multiple of dt ({dt} s)"))
+        errors::config(
+            "noise_hold",
+            format!("noise_hold ({hold_s} s) must be a positive whole multiple of dt ({dt} s)"),
+        )
     })?;
     let config = CollectConfig { noise_hold_steps, ..config.inner };
     let data = py.detach(|| servo_collect::collect(plant, &config)).map_err(errors::env)?;

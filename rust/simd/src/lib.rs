@@ -75,7 +75,6 @@ impl Simd {
             (wanted, _) => wanted,
         }
     }
-
 }
 
 /// A computation [`dispatch`] compiles once per instruction set.

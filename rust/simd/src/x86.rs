@@ -68,7 +68,9 @@ impl Neg for Avx512 {
     #[inline(always)]
     fn neg(self) -> Self {
         // SAFETY: as in `binary!`.
-        unsafe { Avx512(_mm512_castsi512_pd(_mm512_xor_epi64(_mm512_castpd_si512(self.0), _mm512_set1_epi64(i64::MIN)))) }
+        unsafe {
+            Avx512(_mm512_castsi512_pd(_mm512_xor_epi64(_mm512_castpd_si512(self.0), _mm512_set1_epi64(i64::MIN))))
+        }
     }
 }
 
