@@ -9,6 +9,7 @@ import numpy as np
 from gymnasium import spaces
 
 from servo_pendulum import _native
+from servo_pendulum.errors import DataError
 
 from . import design, rendering
 
@@ -87,8 +88,9 @@ class PendulumEnvBase(gym.Env):
         if options is not None and "state" in options:
             state = np.asarray(options["state"], dtype=np.float64)
             if state.shape != (4,) or not np.all(np.isfinite(state)):
-                raise ValueError(
-                    f'options["state"] must be 4 finite numbers [x m, x_dot m/s, theta rad, theta_dot rad/s], got {options["state"]!r}'
+                raise DataError(
+                    f'options["state"] must be 4 finite numbers [x m, x_dot m/s, theta rad, theta_dot rad/s], got {options["state"]!r}',
+                    "state",
                 )
             return self._core.reset([float(v) for v in state])
         bit_generator = self.np_random.bit_generator

@@ -9,6 +9,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from servo_pendulum import _native
+from servo_pendulum.errors import DataError
 
 from . import design
 from .servo_pendulum import PendulumEnvBase
@@ -183,7 +184,7 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
         super().reset(seed=seed)
         if options is not None and "history" in options:
             if "state" in options:
-                raise ValueError('give options["state"] or options["history"], not both')
+                raise DataError('give options["state"] or options["history"], not both', "history")
             obs = self._reset_history(options["history"])
         else:
             obs = self._reset_core(options)
@@ -193,15 +194,16 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
     def _reset_history(self, history) -> np.ndarray:
         n = self.history_len
         if not isinstance(history, dict) or set(history) != {"y", "u"}:
-            raise ValueError(
-                f'options["history"] must be a dict {{"y": states ({n}, 4), "u": voltages ({n - 1},)}}, got {history!r}'
+            raise DataError(
+                f'options["history"] must be a dict {{"y": states ({n}, 4), "u": voltages ({n - 1},)}}, got {history!r}',
+                "history",
             )
         y = np.ascontiguousarray(history["y"], dtype=np.float64)
         u = np.ascontiguousarray(history["u"], dtype=np.float64).reshape(-1)
         if y.shape != (n, 4):
-            raise ValueError(f'options["history"]["y"] must have shape ({n}, 4) (this model\'s largest lag), got {y.shape}')
+            raise DataError(f'options["history"]["y"] must have shape ({n}, 4) (this model\'s largest lag), got {y.shape}', "y")
         if u.shape != (n - 1,):
-            raise ValueError(f'options["history"]["u"] must hold {n - 1} voltage(s) [V], got shape {u.shape}')
+            raise DataError(f'options["history"]["u"] must hold {n - 1} voltage(s) [V], got shape {u.shape}', "u")
         return self._core.reset_history(y, u)
 
     # Extras -----------------------------------------------------------------------------------

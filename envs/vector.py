@@ -13,6 +13,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from servo_pendulum import _native
+from servo_pendulum.errors import DataError
 
 from . import design, rendering
 from .design import ParameterError
@@ -290,18 +291,19 @@ class ServoPendulumVectorEnv(VectorEnv):
         mask = options.pop("reset_mask", None)
         if mask is not None:
             if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (n,):
-                raise ValueError(f'options["reset_mask"] must be a bool numpy array of shape ({n},), got {mask!r}')
+                raise DataError(f'options["reset_mask"] must be a bool numpy array of shape ({n},), got {mask!r}', "reset_mask")
             if not mask.any():
-                raise ValueError('options["reset_mask"] must select at least one sub-env')
+                raise DataError('options["reset_mask"] must select at least one sub-env', "reset_mask")
         states = None
         if "state" in options:
             states = np.asarray(options["state"], dtype=np.float64)
             if states.shape == (4,):
                 states = np.broadcast_to(states, (n, 4))
             if states.shape != (n, 4):
-                raise ValueError(
+                raise DataError(
                     f'options["state"] must be one state (4,) or one per sub-env ({n}, 4) '
-                    f"[x m, x_dot m/s, theta rad, theta_dot rad/s], got shape {states.shape}"
+                    f"[x m, x_dot m/s, theta rad, theta_dot rad/s], got shape {states.shape}",
+                    "state",
                 )
             states = np.ascontiguousarray(states)
         obs = self._core.reset(seeds, states, mask)

@@ -115,3 +115,13 @@ def test_only_errors_rs_turns_rust_errors_into_python_ones():
         if path.name != "errors.rs":
             text = path.read_text()
             assert "PyValueError" not in text and "create_exception!" not in text, path.name
+
+
+def test_reset_options_name_their_field(surrogate_model):
+    env = gym.make("ServoPendulum-v0")
+    raised(lambda: env.reset(options={"state": [0.0, 0.0]}), errors.DataError, "state")
+    v = ServoPendulumVectorEnv(2)
+    raised(lambda: v.reset(options={"reset_mask": np.zeros(2, bool)}), errors.DataError, "reset_mask")
+    raised(lambda: v.reset(options={"state": np.zeros((3, 4))}), errors.DataError, "state")
+    s = gym.make("ServoPendulumSurrogate-v0", model=surrogate_model)
+    raised(lambda: s.reset(options={"history": {"y": np.zeros((3, 4)), "u": np.zeros(2)}}), errors.DataError, "y")

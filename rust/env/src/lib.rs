@@ -35,6 +35,12 @@ impl std::str::FromStr for Reward {
 }
 
 impl Reward {
+    /// The mode by name, `None` for an unknown one (the error, naming the known ones, is
+    /// [`str::parse`]'s).
+    pub fn parse(name: &str) -> Option<Reward> {
+        name.parse().ok()
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Reward::Alive => "alive",

@@ -59,6 +59,12 @@ impl std::str::FromStr for Autoreset {
 }
 
 impl Autoreset {
+    /// The mode by name, `None` for an unknown one (the error, naming the known ones, is
+    /// [`str::parse`]'s).
+    pub fn parse(name: &str) -> Option<Autoreset> {
+        name.parse().ok()
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Autoreset::NextStep => "next_step",
