@@ -164,6 +164,14 @@ mod tests {
         }
     }
 
+    /// The start draw is that uniform over the box, in state order.
+    #[test]
+    fn draw_start_is_the_boxes_uniform_in_state_order() {
+        let s = draw_start(&mut Pcg64::from_seed(0));
+        assert_eq!(s[..2], [0.013696168732145436, -0.02302132862361297]);
+        assert!(s.iter().all(|v| v.abs() <= START_HALF_WIDTH));
+    }
+
     #[test]
     fn parts_round_trip() {
         let mut a = Pcg64::from_seed(7);

@@ -4,8 +4,8 @@ use servo_env::{EnvConfig, EnvCore, Reward};
 use servo_plant::{Params, Plant, State};
 use servo_vector::numpy_rng::Pcg64;
 use servo_vector::{
-    consecutive_seeds, Autoreset, Batch, BatchOptions, Phase, Randomization, Reset, Spread, StepOut, VecError,
-    START_HALF_WIDTH,
+    consecutive_seeds, Autoreset, Batch, BatchOptions, Phase, Randomization, Reset, SnapshotArrays, Spread, StepOut,
+    VecError, START_HALF_WIDTH,
 };
 
 const K: [f64; 4] = [-103.08, -249.34, -407.29, -74.33];
@@ -370,6 +370,13 @@ fn snapshot_restores_mid_episode_and_continues_identically() {
     let mut bad = snap.clone();
     bad.start_rngs[0].1 = 2;
     assert!(matches!(b.restore(&bad), Err(VecError::Snapshot(_))));
+    // As flat arrays (what a pickle holds) and back, unchanged.
+    let arrays = SnapshotArrays::from_snapshot(snap.clone());
+    assert!(arrays.params.is_some() && arrays.param_rngs.is_some());
+    assert_eq!(arrays.clone().into_snapshot(n).unwrap(), snap);
+    let mut phases = arrays;
+    phases.phases[1] = 7;
+    assert!(matches!(phases.into_snapshot(n), Err(VecError::Snapshot(_))));
 }
 
 #[test]
