@@ -23,14 +23,15 @@ pub fn history_dict<'py>(py: Python<'py>, history: &[servo_lm::EpochRecord]) -> 
     Ok(d)
 }
 
+/// `fun`'s residuals (`what`: "fun(x0)" or "fun(x)", for messages) as a vector.
 fn vector_from(py: Python<'_>, value: &Bound<'_, PyAny>, what: &str) -> PyResult<DVector<f64>> {
     let numpy = py.import(intern!(py, "numpy"))?;
     let arr = numpy.call_method1(intern!(py, "asarray"), (value, intern!(py, "float64")))?;
     let arr = arr
         .cast::<numpy::PyArrayDyn<f64>>()
-        .map_err(|_| errors::data(what, format!("{what} must be an array of floats")))?;
+        .map_err(|_| errors::data("fun", format!("{what} must be an array of floats")))?;
     if arr.ndim() != 1 {
-        return Err(errors::data(what, format!("{what} must be 1-D, got shape {:?}", arr.shape())));
+        return Err(errors::data("fun", format!("{what} must be 1-D, got shape {:?}", arr.shape())));
     }
     Ok(DVector::from_iterator(arr.len(), arr.readonly().as_array().iter().copied()))
 }
