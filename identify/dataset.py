@@ -26,7 +26,7 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
-from servo_pendulum.errors import DatasetFormatError
+from servo_pendulum.errors import DataError, DatasetFormatError
 
 from ._files import read_npz
 
@@ -43,10 +43,10 @@ def _as_2d(name: str, a: Any) -> np.ndarray:
     if arr.ndim == 1:
         arr = arr[:, None]
     if arr.ndim != 2:
-        raise ValueError(f"{name} must have shape (T,) or (T, n), got {arr.shape}")
+        raise DataError(f"{name} must have shape (T,) or (T, n), got {arr.shape}", name)
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
-        raise ValueError(f"{name} must be finite; first non-finite value at index {tuple(int(i) for i in bad)}")
+        raise DataError(f"{name} must be finite; first non-finite value at index {tuple(int(i) for i in bad)}", name)
     return arr
 
 
@@ -68,28 +68,28 @@ class Dataset:
         self.y = _as_2d("y", self.y)
         n = len(self.u)
         if len(self.y) != n:
-            raise ValueError(f"u and y must have the same number of samples, got {len(self.u)} and {len(self.y)}")
+            raise DataError(f"u and y must have the same number of samples, got {len(self.u)} and {len(self.y)}", "y")
         if self.w is not None:
             self.w = _as_2d("w", self.w)
             if self.w.shape != self.u.shape:
-                raise ValueError(f"w (the excitation) must have the shape of u {self.u.shape}, got {self.w.shape}")
+                raise DataError(f"w (the excitation) must have the shape of u {self.u.shape}, got {self.w.shape}", "w")
         if n == 0:
-            raise ValueError("a dataset needs at least one sample")
+            raise DataError("a dataset needs at least one sample", "u")
         self.dt = float(self.dt)
         if not (np.isfinite(self.dt) and self.dt > 0):
-            raise ValueError(f"dt must be a positive number of seconds, got {self.dt}")
+            raise DataError(f"dt must be a positive number of seconds, got {self.dt}", "dt")
         if self.episode is None:
             self.episode = np.zeros(n, dtype=np.int64)
         self.episode = np.array(self.episode, dtype=np.int64)
         if self.episode.shape != (n,):
-            raise ValueError(f"episode must have shape ({n},), got {self.episode.shape}")
+            raise DataError(f"episode must have shape ({n},), got {self.episode.shape}", "episode")
         if np.any(np.diff(self.episode) < 0):
-            raise ValueError("episode indices must be non-decreasing (episodes stored one after another)")
+            raise DataError("episode indices must be non-decreasing (episodes stored one after another)", "episode")
         if self.t is None:
             self.t = np.concatenate([np.arange(s.stop - s.start) * self.dt for s in self._slices()])
         self.t = np.array(self.t, dtype=np.float64)
         if self.t.shape != (n,):
-            raise ValueError(f"t must have shape ({n},), got {self.t.shape}")
+            raise DataError(f"t must have shape ({n},), got {self.t.shape}", "t")
         self.metadata = dict(self.metadata)
 
     # Views ------------------------------------------------------------------------------------
@@ -132,9 +132,10 @@ class Dataset:
         if rows is not None:
             gains = np.array(rows, dtype=np.float64)
             if gains.ndim != 2 or gains.shape[0] != self.n_episodes:
-                raise ValueError(
+                raise DataError(
                     f'metadata["episode_gains"] must have one row per episode ({self.n_episodes}), '
-                    f"got shape {gains.shape}"
+                    f"got shape {gains.shape}",
+                    "episode_gains",
                 )
             return gains
         gain = self.metadata.get("gain")
@@ -154,17 +155,18 @@ class Dataset:
         """
         parts = list(datasets)
         if not parts:
-            raise ValueError("concatenate needs at least one dataset")
+            raise DataError("concatenate needs at least one dataset", "parts")
         first = parts[0]
         for i, d in enumerate(parts):
             if not isinstance(d, Dataset):
                 raise TypeError(f"part {i} is a {type(d).__name__}, not a Dataset")
             if d.dt != first.dt:
-                raise ValueError(f"all parts must share dt: part 0 has dt={first.dt} s, part {i} has dt={d.dt} s")
+                raise DataError(f"all parts must share dt: part 0 has dt={first.dt} s, part {i} has dt={d.dt} s", "dt")
             if d.u.shape[1] != first.u.shape[1] or d.y.shape[1] != first.y.shape[1]:
-                raise ValueError(
+                raise DataError(
                     f"all parts must have the same numbers of inputs and outputs: part 0 has "
-                    f"u {first.u.shape[1]}, y {first.y.shape[1]}; part {i} has u {d.u.shape[1]}, y {d.y.shape[1]}"
+                    f"u {first.u.shape[1]}, y {first.y.shape[1]}; part {i} has u {d.u.shape[1]}, y {d.y.shape[1]}",
+                    "parts",
                 )
         episodes, offset = [], 0
         for d in parts:

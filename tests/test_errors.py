@@ -125,3 +125,18 @@ def test_reset_options_name_their_field(surrogate_model):
     raised(lambda: v.reset(options={"state": np.zeros((3, 4))}), errors.DataError, "state")
     s = gym.make("ServoPendulumSurrogate-v0", model=surrogate_model)
     raised(lambda: s.reset(options={"history": {"y": np.zeros((3, 4)), "u": np.zeros(2)}}), errors.DataError, "y")
+
+
+def test_dataset_errors_name_their_field(tmp_path):
+    from servo_pendulum.identify import Dataset
+
+    u, y = np.zeros((5, 1)), np.zeros((5, 4))
+    raised(lambda: Dataset(u, y[:4], 0.01), errors.DataError, "y")
+    raised(lambda: Dataset(u, y, 0.0), errors.DataError, "dt")
+    raised(lambda: Dataset(u, y, 0.01, episode=[0, 1, 0, 1, 1]), errors.DataError, "episode")
+    bad = y.copy()
+    bad[2, 1] = np.inf
+    raised(lambda: Dataset(u, bad, 0.01), errors.DataError, "y")
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(errors.DatasetFormatError):
+        Dataset.load(tmp_path / "other.npz")
