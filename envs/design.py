@@ -1,108 +1,21 @@
-"""Plant parameters, presets, linearisation and LSVF gain design (computed in Rust).
+"""Plant parameters, presets, linearisation and LSVF gain design: a re-export.
 
-Every function takes ``preset`` plus any parameter override by its short name (Table 1 of the
-paper, see :data:`PARAMETERS`), e.g. ``linearize("paper", M=1.2, Bm=0.0)``. A bad name or value
-raises :class:`ParameterError` naming it.
+They live in :mod:`servo_pendulum.plant` and :mod:`servo_pendulum.control`, which import no
+Gymnasium, so that :mod:`servo_pendulum.identify` can use them; this name stays for the envs and
+for code written against it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from types import MappingProxyType
-from typing import Mapping, Sequence
-
-import numpy as np
-
-from servo_pendulum import _native
-from servo_pendulum._native import ControlDesignError, ParameterError
-
-#: Closed-loop poles [1/s] of the default LSVF (MODEL.md's check case).
-DEFAULT_POLES: tuple[complex, ...] = (-2 + 2j, -2 - 2j, -6.0, -8.0)
-
-
-@dataclass(frozen=True)
-class Parameter:
-    """One physical parameter: short name, meaning, unit, and whether it may be zero."""
-
-    name: str
-    description: str
-    unit: str
-    bound: str  # "positive" or "non-negative"
-
-
-@dataclass(frozen=True)
-class Preset:
-    """A named rig: physical parameters, amplifier limit [V] and default track limit [m]."""
-
-    name: str
-    params: Mapping[str, float]
-    max_voltage: float
-    x_limit: float
-
-
-#: The parameter table, in the paper's order.
-PARAMETERS: Mapping[str, Parameter] = MappingProxyType(
-    {name: Parameter(name, desc, unit, bound) for name, desc, unit, bound in _native.param_info()}
+from servo_pendulum.control import (
+    DEFAULT_POLES,
+    ControlDesignError,
+    check_controller,
+    linearize,
+    lqr_gain,
+    lsvf_gain,
 )
-
-#: ``"paper"`` (Table 1, the default) and ``"quanser-ip02"`` (Quanser IP02 cart, long pendulum).
-PRESETS: Mapping[str, Preset] = MappingProxyType(
-    {
-        name: Preset(name, MappingProxyType(dict(p["params"])), p["max_voltage"], p["x_limit"])
-        for name, p in _native.presets().items()
-    }
-)
-
-
-def check_controller(controller: str | None, lsvf_gain, lsvf_poles) -> None:
-    """The env constructors' ``controller`` / ``lsvf_gain`` / ``lsvf_poles`` rules, named when broken."""
-    if controller not in (None, "lsvf"):
-        raise ValueError(f'controller must be None or "lsvf", got {controller!r}')
-    if controller is None and (lsvf_gain is not None or lsvf_poles is not None):
-        raise ValueError('lsvf_gain / lsvf_poles need controller="lsvf"')
-    if lsvf_gain is not None and lsvf_poles is not None:
-        raise ValueError("give lsvf_gain or lsvf_poles, not both")
-
-
-def resolve_params(preset: str = "paper", **overrides: float) -> dict[str, float]:
-    """The full parameter set of ``preset`` with ``overrides`` applied and validated."""
-    return dict(_native.resolve_params(preset, overrides))
-
-
-def linearize(preset: str = "paper", **overrides: float) -> tuple[np.ndarray, np.ndarray]:
-    """Jacobians ``(A (4, 4), B (4, 1))`` at upright: ``ds/dt ~= A s + B V``, ``V`` in volts."""
-    return _native.linearize(resolve_params(preset, **overrides))
-
-
-def lsvf_gain(
-    preset: str = "paper", poles: Sequence[complex] = DEFAULT_POLES, **overrides: float
-) -> np.ndarray:
-    """LSVF gain ``K`` (4,) [V/m, V s/m, V/rad, V s/rad] placing the poles of ``A - B K``.
-
-    The controller is ``V = -K s``. ``poles`` [1/s]: four values, complex ones in conjugate pairs.
-    """
-    poles = [complex(p) for p in poles]
-    return _native.place_poles(resolve_params(preset, **overrides), poles)
-
-
-def lqr_gain(
-    preset: str = "paper",
-    Q: np.ndarray | Sequence[float] = (100.0, 1.0, 100.0, 1.0),
-    R: float = 0.01,
-    **overrides: float,
-) -> np.ndarray:
-    """Continuous-time LQR gain ``K`` (4,) for ``V = -K s``.
-
-    Minimises ``integral(s' Q s + R V^2) dt`` on the linearisation. ``Q``: (4, 4), or its diagonal
-    (4,), in units of 1/(state unit)^2; ``R`` in 1/V^2.
-    """
-    q = np.asarray(Q, dtype=np.float64)
-    if q.shape == (4,):
-        q = np.diag(q)
-    if q.shape != (4, 4):
-        raise ControlDesignError(f"Q must have shape (4, 4) or (4,), got {q.shape}")
-    return _native.lqr_gain(resolve_params(preset, **overrides), np.ascontiguousarray(q), float(R))
-
+from servo_pendulum.plant import PARAMETERS, PRESETS, Parameter, ParameterError, Preset, resolve_params
 
 __all__ = [
     "DEFAULT_POLES",
@@ -112,6 +25,7 @@ __all__ = [
     "Parameter",
     "ParameterError",
     "Preset",
+    "check_controller",
     "linearize",
     "lqr_gain",
     "lsvf_gain",

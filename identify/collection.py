@@ -9,7 +9,7 @@ from typing import Sequence
 import numpy as np
 
 from servo_pendulum import _native
-from servo_pendulum.envs import design
+from servo_pendulum import control as design
 
 from .dataset import Dataset, FallWarning
 

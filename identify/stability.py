@@ -18,7 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
-from servo_pendulum.envs import design
+from servo_pendulum import control as design
 
 
 def closed_loop_matrix(model, gain: Sequence[float] | np.ndarray, x=None) -> np.ndarray:
