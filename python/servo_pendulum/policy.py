@@ -1,0 +1,245 @@
+"""One policy interface for every controller the tools run: a batch of observations to volts.
+
+A :class:`Policy` maps observations ``(n, 4)`` ``[x m, x_dot m/s, theta rad, theta_dot rad/s]``
+to voltages ``(n,)`` [V], before the amplifier's clipping. Three implementations:
+
+- :class:`LinearStateFeedback`: the LSVF ``V = -K obs`` (pole placement, or any gain);
+- :class:`SB3Policy`: a saved stable-baselines3 model (:func:`load_sb3`), deterministic, with the
+  observation statistics (``vecnormalize.pkl``) it was trained with, its ``[-1, 1]`` actions
+  scaled to volts;
+- :class:`FunctionPolicy`: any plain callable of the same signature.
+
+``servo-pendulum compare`` (:mod:`servo_pendulum.identify.compare`) and ``rl eval``
+(:func:`servo_pendulum.rl.evaluate`) both act through this interface. Neither Gymnasium nor
+stable-baselines3 is imported here until an SB3 model is loaded.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import zipfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable, Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+#: The stable-baselines3 algorithms :func:`load_sb3` tries, in this order, when a zip does not name its own.
+SB3_ALGOS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """Observations ``(n, 4)`` -> voltages ``(n,)`` [V]; ``name`` short, ``description`` for reports."""
+
+    name: str
+    description: str
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray: ...
+
+
+def _batch(obs: np.ndarray) -> np.ndarray:
+    obs = np.asarray(obs)
+    return obs[None] if obs.ndim == 1 else obs
+
+
+class _Single:
+    """``action(obs, excitation_V)``: one observation (4,) to one voltage [V], the excitation added."""
+
+    def action(self, obs: np.ndarray, excitation_V: float = 0.0) -> float:
+        return excitation_V + float(self(_batch(obs))[0])  # type: ignore[operator]
+
+
+@dataclass(frozen=True)
+class LinearStateFeedback(_Single):
+    """``V = -K obs``, ``K`` (4,) [V/m, V s/m, V/rad, V s/rad]; clipped to ``+-max_voltage`` [V] if given."""
+
+    gain: np.ndarray
+    name: str = "lsvf"
+    description: str = ""
+    max_voltage: float | None = None
+
+    def __post_init__(self) -> None:
+        k = np.asarray(self.gain, dtype=np.float64)
+        if k.shape != (4,) or not np.all(np.isfinite(k)):
+            raise ValueError(f"the LSVF gain must be 4 finite numbers, got {self.gain!r}")
+        object.__setattr__(self, "gain", k)
+        if not self.description:
+            text = ", ".join(f"{v:.2f}" for v in k)
+            object.__setattr__(self, "description",
+                               f"LSVF V = -K obs, K = [{text}] [V/m, V s/m, V/rad, V s/rad]")
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        volts = -(np.asarray(_batch(obs), np.float64) @ self.gain)
+        if self.max_voltage is not None:
+            volts = np.clip(volts, -self.max_voltage, self.max_voltage)
+        return volts
+
+
+@dataclass(frozen=True)
+class FunctionPolicy(_Single):
+    """A plain callable ``fn(obs (n, 4)) -> volts (n,)`` as a :class:`Policy`."""
+
+    fn: Callable[[np.ndarray], np.ndarray] = field(repr=False)
+    name: str = "callable"
+    description: str = ""
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        obs = _batch(obs)
+        return np.asarray(self.fn(obs), dtype=np.float64).reshape(len(obs))
+
+
+def as_policy(policy: Policy | Callable[[np.ndarray], np.ndarray], name: str | None = None) -> Policy:
+    """``policy`` if it is one, else a callable wrapped in a :class:`FunctionPolicy`."""
+    if isinstance(policy, Policy):
+        return policy
+    if not callable(policy):
+        raise TypeError(f"a policy is a callable of observations (n, 4) -> volts (n,), got {policy!r}")
+    label = name or getattr(policy, "__name__", "callable")
+    return FunctionPolicy(policy, label, f"callable {label}")
+
+
+@dataclass(frozen=True)
+class SB3Policy(_Single):
+    """A saved stable-baselines3 model acting deterministically.
+
+    ``agent``: the loaded algorithm; ``obs_stats``: its ``VecNormalize`` (frozen) or None;
+    ``volts_per_action`` [V]: the scale of its actions (``max_voltage`` for a ``[-1, 1]`` box, 1 for
+    a box in volts); ``run``: the ``run.json`` of ``servo-pendulum rl train`` beside it, if any.
+    """
+
+    agent: Any = field(repr=False)
+    name: str
+    description: str
+    algo: str
+    path: Path
+    volts_per_action: float
+    normalized_actions: bool
+    obs_stats: Any = field(default=None, repr=False)
+    vecnormalize: Path | None = None
+    run: dict[str, Any] | None = field(default=None, repr=False)
+
+    @property
+    def reward(self) -> str | None:
+        """The reward it was trained with (from ``run.json``), if known."""
+        return None if self.run is None else self.run.get("reward")
+
+    @property
+    def model(self) -> str | None:
+        """The surrogate model it was trained on (from ``run.json``), if any."""
+        return None if self.run is None else self.run.get("model")
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The agent's deterministic actions ``(n, 1)`` for observations already normalised."""
+        actions, _ = self.agent.predict(obs, deterministic=True)
+        return actions
+
+    def actions(self, obs: np.ndarray) -> np.ndarray:
+        """The agent's actions ``(n, 1)`` for raw observations (normalised here by ``obs_stats``)."""
+        seen = np.asarray(_batch(obs), np.float32)
+        if self.obs_stats is not None:
+            seen = self.obs_stats.normalize_obs(seen)
+        return self.act(seen)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        a = np.asarray(self.actions(obs))
+        return self.volts_per_action * a.reshape(len(a), -1)[:, 0].astype(np.float64)
+
+    def scaled_to(self, max_voltage: float) -> "SB3Policy":
+        """The same policy with ``[-1, 1]`` actions meaning ``+-max_voltage`` [V] (an env's amplifier)."""
+        if not self.normalized_actions:
+            return self
+        return replace(self, volts_per_action=float(max_voltage))
+
+
+def policy_file(path: str | os.PathLike) -> Path:
+    """``DIR/policy.zip`` for a folder, ``PATH.zip`` when SB3's suffix was left off, else ``path``."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "policy.zip"
+    elif not p.exists() and p.with_name(p.name + ".zip").is_file():
+        p = p.with_name(p.name + ".zip")
+    if not p.is_file():
+        raise FileNotFoundError(f"no policy at {p} (expected the policy.zip written by 'servo-pendulum rl train')")
+    return p
+
+
+def _named_algo(path: Path) -> str | None:
+    """The algorithm an SB3 zip names in its saved policy class, if one of :data:`SB3_ALGOS`."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            data = z.read("data").decode("utf-8", "replace")
+    except (zipfile.BadZipFile, KeyError):
+        return None
+    for algo in SB3_ALGOS:
+        if f"stable_baselines3.{algo.lower()}" in data:
+            return algo
+    return None
+
+
+def load_sb3(path: str | os.PathLike, max_voltage: float = 24.0, *, name: str | None = None,
+             algos: Sequence[str] = SB3_ALGOS) -> SB3Policy:
+    """A saved stable-baselines3 model as an :class:`SB3Policy`.
+
+    ``path``: a folder written by ``servo-pendulum rl train``, its ``policy.zip``, or any SB3 zip
+    (the ``.zip`` may be left off). The algorithm comes from ``run.json`` beside it, else from the
+    zip's saved policy class, else from the first of ``algos`` that loads it. ``vecnormalize.pkl``
+    beside it (``rl train``'s observation statistics) is applied to every observation.
+    ``max_voltage`` [V]: what an action of 1 means when the action box is ``[-1, 1]``.
+    Raises ``FileNotFoundError`` for no file, ``ValueError`` for one no algorithm loads (or
+    without stable-baselines3).
+    """
+    try:
+        import stable_baselines3 as sb3
+    except ImportError as e:
+        raise ValueError(f'policy {str(path)!r} needs stable-baselines3: pip install "servo-pendulum[rl]"') from e
+    file = policy_file(path)
+    run_file = file.parent / "run.json"
+    run = json.loads(run_file.read_text()) if run_file.is_file() else None
+    named = str(run["algo"]).upper() if run is not None else _named_algo(file)
+    order = [named] if named is not None else list(algos)
+    failures = []
+    for algo in order:
+        try:
+            agent = getattr(sb3, algo).load(str(file), device="cpu")
+            break
+        except Exception as e:  # the wrong algorithm fails somewhere while rebuilding its policy
+            failures.append(f"{algo}: {type(e).__name__}: {e}")
+    else:
+        raise ValueError(f"{file}: not a stable-baselines3 model that {', '.join(order)} loads ({failures[0]})")
+    obs_shape = getattr(agent.observation_space, "shape", None)
+    act_shape = getattr(agent.action_space, "shape", None)
+    if obs_shape != (4,) or act_shape != (1,):
+        raise ValueError(f"{file}: the policy maps observations {obs_shape} to actions {act_shape}; this env needs (4,) -> (1,)")
+    low, high = np.asarray(agent.action_space.low, np.float64), np.asarray(agent.action_space.high, np.float64)
+    normalized = bool(np.allclose(low, -1.0) and np.allclose(high, 1.0))
+    # `servo-pendulum rl train` saves the observation statistics it trained with beside the policy
+    # (VecNormalize); the policy only makes sense on observations normalised the same way.
+    stats_file = file.parent / "vecnormalize.pkl"
+    stats = None
+    if stats_file.is_file():
+        with open(stats_file, "rb") as f:
+            stats = pickle.load(f)
+        stats.training = False
+    units = f"actions in [-1, 1] scaled to +-{max_voltage:g} V" if normalized else "actions in volts"
+    normalised = f", observations normalised by {stats_file.name}" if stats is not None else ""
+    label = type(agent).__name__
+    if name is None:
+        name = f"{label} ({run['env']} env)" if run is not None else f"{label} ({file})"
+    return SB3Policy(agent, name, f"stable-baselines3 {label} from {path} (deterministic, {units}{normalised})",
+                     label.lower(), file, float(max_voltage) if normalized else 1.0, normalized, stats,
+                     stats_file if stats is not None else None, run)
+
+
+__all__ = [
+    "SB3_ALGOS",
+    "FunctionPolicy",
+    "LinearStateFeedback",
+    "Policy",
+    "SB3Policy",
+    "as_policy",
+    "load_sb3",
+    "policy_file",
+]
