@@ -38,3 +38,11 @@ __all__ = [
     "metrics",
     "stability",
 ]
+
+import sys as _sys
+
+if "gymnasium" in _sys.modules:
+    # A model unpickled in a worker process (AsyncVectorEnv, SB3's SubprocVecEnv with spawn) is often
+    # the first servo_pendulum import there: register the env ids it is made with. Only when
+    # Gymnasium is loaded already, so that identification alone never imports it.
+    from servo_pendulum import envs as _envs  # noqa: F401

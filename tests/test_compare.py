@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import servo_pendulum.envs  # noqa: F401  (registers ServoPendulum-v0)
-from servo_pendulum import cli
+from servo_pendulum import cli, workflow
 from servo_pendulum.cli import main
 from servo_pendulum.identify import NarxModel, collect_wide
 from servo_pendulum.identify import compare as cmp
@@ -270,20 +270,22 @@ def test_demo_trains_with_train_defaults_then_compares(model_path, tmp_path, cap
     pytest.importorskip("matplotlib", reason="matplotlib is in the test extra")
     seen = {}
 
-    def quick_train(args):  # stands in for the 20-40 s of training; the arguments are the test
-        seen["args"] = args
-        args.out.mkdir(parents=True)
-        (args.out / "model.npz").write_bytes(Path(model_path).read_bytes())
-        return cli._TrainRun("arx", 24, "| model |\n|---|\n| arx |\n", 0.1, args.out)
+    def quick_train(config):  # stands in for the 20-40 s of training; the config is the test
+        seen["args"] = config
+        config.out.mkdir(parents=True)
+        (config.out / "model.npz").write_bytes(Path(model_path).read_bytes())
+        return workflow.TrainRun("arx", 24, "| model |\n|---|\n| arx |\n", 0.1, config.out)
 
-    monkeypatch.setattr(cli, "_train_surrogate", quick_train)
+    monkeypatch.setattr(workflow, "train_surrogate", quick_train)
     out = tmp_path / "demo"
     assert main(["demo", "--seed", "3", "--episodes", "2", "--steps", "120", "--no-progress", "--out", str(out)]) == 0
-    defaults = vars(cli._parser().parse_args(["train"]))
-    got = vars(seen["args"])
+    defaults = cli.train_config(cli._parser().parse_args(["train"])).to_dict()
+    got = seen["args"].to_dict()
+    got["out"], got["progress"] = Path(got["out"]), not got["progress"]
+    defaults["progress"] = not defaults["progress"]
     assert got["out"] == out / "train" and got["seed"] == 3 and got["preset"] == "paper"
-    assert {k: v for k, v in got.items() if k not in ("out", "seed", "no_progress")} == \
-        {k: v for k, v in defaults.items() if k not in ("out", "seed", "no_progress")}
+    assert {k: v for k, v in got.items() if k not in ("out", "seed", "progress")} == \
+        {k: v for k, v in defaults.items() if k not in ("out", "seed", "progress")}
     report = (out / "report.md").read_text()
     for link in ("(train/model.npz)", "(train/table.md)", "(train/regression.png)", "(compare/report.md)",
                  "(compare/trajectories.png)", "(compare/error_growth.png)"):
