@@ -8,8 +8,8 @@ closed-loop free run; above 1 they grow, however good the one-step fit. The plan
 0.978 on the paper preset at dt = 0.01 s with the default poles.
 
 Any model with ``regressor_jacobian(x)``, ``regressor_sources``, ``input_lags``, ``output_lags``,
-``n_inputs`` and ``n_outputs`` works: :class:`~servo_pendulum.identify.NarxModel` and
-:class:`~servo_pendulum.identify.arx.ArxModel`.
+``n_inputs`` and ``n_outputs`` works: :class:`~servo_pendulum.identify.NarxModel` (the ARX
+baseline included: a network without hidden neurons).
 """
 
 from __future__ import annotations

@@ -18,7 +18,6 @@ from typing import Any
 import numpy as np
 
 from . import metrics, stability
-from .arx import ArxModel
 from .dataset import Dataset
 from .narx import NarxModel
 
@@ -122,9 +121,23 @@ def evaluate_narx(model: NarxModel, data: Dataset, heldout: Dataset, seconds: fl
     )
 
 
-def evaluate_arx(data: Dataset, heldout: Dataset, input_lags: int, output_lags) -> tuple[ArxModel, StudyRow]:
+def fit_arx(data: Dataset, input_lags: int = 2, output_lags=2) -> NarxModel:
+    """The ARX baseline: least squares on the NARX regressors (no hidden neurons, never across an
+    episode boundary), held as a :class:`NarxModel` like ``servo-pendulum train``'s ``arx``."""
+    import warnings
+
+    from .narx import RedundantRegressorWarning
+
+    with warnings.catch_warnings():
+        # The networks on the same regressors say it already; least squares takes the minimum-norm fit.
+        warnings.simplefilter("ignore", RedundantRegressorWarning)
+        return NarxModel.fit_dataset(data, input_lags=input_lags, output_lags=output_lags, hidden=0,
+                                     structure="linear+tansig", division="none", max_epochs=0)
+
+
+def evaluate_arx(data: Dataset, heldout: Dataset, input_lags: int, output_lags) -> tuple[NarxModel, StudyRow]:
     start = time.perf_counter()
-    arx = ArxModel.fit([(e.u, e.y) for e in data.episodes()], input_lags, output_lags)
+    arx = fit_arx(data, input_lags, output_lags)
     seconds = time.perf_counter() - start
     pred, target = _pooled_one_step(arx.predict, data, arx.max_lag)
     m = float(np.mean((pred - target) ** 2))
@@ -144,7 +157,7 @@ def run(
     seed: int = 0,
     progress: bool = True,
     **fit_options: Any,
-) -> tuple[list[StudyRow], dict[int, NarxModel], ArxModel]:
+) -> tuple[list[StudyRow], dict[int, NarxModel], NarxModel]:
     """Fit one network per hidden size and the ARX baseline; evaluate all on ``heldout``."""
     rows, models = [], {}
     for h in hidden_sizes:
@@ -191,11 +204,16 @@ def table_markdown(rows: list[StudyRow], heldout_seconds: float, plant_radius: f
     return head + "\n".join(lines) + "\n" + note
 
 
+#: ``table.json`` of ``servo-pendulum sweep``: its format name and version.
+TABLE_FORMAT = "servo-pendulum-sweep-table"
+TABLE_VERSION = 1
+
+
 def write(rows: list[StudyRow], out: Path, heldout_seconds: float, extra: dict[str, Any],
           plant_radius: float | None = None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "table.md").write_text(table_markdown(rows, heldout_seconds, plant_radius))
-    payload = {"rows": [r.__dict__ for r in rows], **extra}
+    payload = {"format": TABLE_FORMAT, "format_version": TABLE_VERSION, "rows": [r.__dict__ for r in rows], **extra}
     (out / "table.json").write_text(json.dumps(payload, indent=2, default=float))
 
 

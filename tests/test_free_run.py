@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from servo_pendulum.identify import FallWarning, ModelFormatError, NarxModel, collect, stability
-from servo_pendulum.identify.arx import ArxModel
+from arx_reference import ArxModel
 from servo_pendulum.identify.narx import RedundantRegressorWarning
 from servo_pendulum.identify.study import excitation
 

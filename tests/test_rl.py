@@ -62,6 +62,7 @@ def test_train_writes_policy_progress_run_json_and_plots(runs, model_path, kind)
     assert finished.any() and np.all(progress["ep_length_mean"][finished] >= 1)
 
     run = json.loads((folder / "run.json").read_text())
+    assert run["format"] == "servo-pendulum-rl-run" and run["format_version"] == 1
     assert run["env"] == kind and run["algo"] == "ppo" and run["steps"] == 512 and run["num_timesteps"] == 512
     assert run["model"] == (str(model_path.resolve()) if kind == "surrogate" else None)
     assert run["seed"] == 0 and run["n_envs"] == 2 and run["reward"] == rl.DEFAULT_REWARD

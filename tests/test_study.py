@@ -7,7 +7,9 @@ import pytest
 
 from servo_pendulum.cli import main
 from servo_pendulum.identify import NarxModel, collect, study
-from servo_pendulum.identify.arx import ArxModel, regressor_matrix
+from arx_reference import ArxModel
+
+from servo_pendulum.identify.arx import regressor_matrix
 
 
 def test_regressor_matrix_uses_toolbox_order():
@@ -84,6 +86,7 @@ def test_sweep_command_compares_sizes(tmp_path):
                "--epochs", "10", "--division", "block", "--no-progress", "--out", str(tmp_path / "s")])
     assert rc == 0
     table = json.loads((tmp_path / "s" / "table.json").read_text())
+    assert table["format"] == "servo-pendulum-sweep-table" and table["format_version"] == 1
     assert [r["hidden"] for r in table["rows"]] == [2, 3, None]
     assert all(r["spectral_radius"] > 0 for r in table["rows"]) and 0.97 < table["plant_spectral_radius"] < 0.99
     assert "rho (plant 0.97" in (tmp_path / "s" / "table.md").read_text()

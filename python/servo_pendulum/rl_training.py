@@ -89,6 +89,11 @@ def _progress_callback(path: Path, total: int, log_every: int, progress: bool):
     return ProgressCSV()
 
 
+#: ``run.json`` of :func:`train`: its format name and version.
+RUN_FORMAT = "servo-pendulum-rl-run"
+RUN_VERSION = 1
+
+
 @dataclass
 class TrainResult:
     """What :func:`train` wrote: ``out/policy.zip``, ``progress.csv``, ``run.json`` (and more)."""
@@ -182,6 +187,8 @@ def train(
     import stable_baselines3
 
     run = {
+        "format": RUN_FORMAT,
+        "format_version": RUN_VERSION,
         "env": kind,
         "model": model_path,
         "algo": algo,
