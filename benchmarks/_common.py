@@ -75,3 +75,43 @@ def machine_base() -> dict:
         "platform": platform.platform(),
         "python": platform.python_version(),
     }
+
+
+class CpuWatch:
+    """CPU taken by other processes (and stolen by the hypervisor) while a section runs."""
+
+    HZ = os.sysconf("SC_CLK_TCK")
+
+    @staticmethod
+    def _sample() -> tuple[float, float, float, float]:
+        try:
+            with open("/proc/stat") as f:
+                v = [int(x) for x in f.readline().split()[1:]]
+            busy = (v[0] + v[1] + v[2] + v[5] + v[6]) / CpuWatch.HZ
+            steal = (v[7] if len(v) > 7 else 0) / CpuWatch.HZ
+        except (OSError, ValueError, IndexError):
+            busy = steal = float("nan")
+        t = os.times()
+        return time.perf_counter(), busy, steal, t.user + t.system
+
+    def __enter__(self):
+        self.start = self._sample()
+        return self
+
+    def __exit__(self, *exc):
+        end = self._sample()
+        wall = end[0] - self.start[0]
+        own = end[3] - self.start[3]
+        self.result = {
+            "wall_s": wall,
+            "own_cores": own / wall,
+            "other_cores": max((end[1] - self.start[1]) - own, 0.0) / wall,
+            "steal_cores": (end[2] - self.start[2]) / wall,
+        }
+
+    def line(self) -> str:
+        r = self.result
+        return (
+            f"   load: this process {r['own_cores']:.2f} cores, other processes {r['other_cores']:.2f} cores, "
+            f"steal {r['steal_cores']:.2f} cores on average over {r['wall_s']:.0f} s"
+        )

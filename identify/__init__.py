@@ -13,7 +13,12 @@
   ``servo-pendulum train``, their report and the choice.
 - :mod:`~servo_pendulum.identify.metrics`: MSE, RMSE, fit percent, range-normalised RMSE.
 - :mod:`~servo_pendulum.identify.compare`: a surrogate env and the true env rolled out side by
-  side from the same starts, policy and excitation (``servo-pendulum compare`` and ``demo``).
+  side from the same starts, policy and excitation (``servo-pendulum compare`` and ``demo``; the
+  rollouts in :mod:`.rollouts`, the numbers and reports in :mod:`.comparison`). It makes the envs
+  when called, so importing this package never imports Gymnasium.
+
+Presets and control design come from :mod:`servo_pendulum.plant` and :mod:`servo_pendulum.control`;
+``identify`` depends on them, the envs depend on ``identify``, never the reverse.
 """
 
 from . import metrics, stability

@@ -1,10 +1,19 @@
 """servo-pendulum: a DC-servo-driven inverted pendulum simulator for RL and system identification.
 
-Subpackages:
+Modules, from the bottom up (each imports only those above it; none below ``envs`` imports Gymnasium):
 
-- :mod:`servo_pendulum.envs` -- the ``ServoPendulum-v0`` Gymnasium environment, the plant's
-  parameters and presets, linearisation and LSVF gain design.
-- :mod:`servo_pendulum.identify` -- closed-loop data collection and the :class:`Dataset` format.
+- :mod:`servo_pendulum.plant` -- physical parameters and presets; :mod:`servo_pendulum.control`
+  -- linearisation, LSVF and LQR gain design.
+- :mod:`servo_pendulum.identify` -- closed-loop data collection, the :class:`Dataset` format, the
+  NARX networks (ARX included: no hidden neurons), the surrogate candidates and the sweep.
+- :mod:`servo_pendulum.envs` -- the ``ServoPendulum-v0`` and ``ServoPendulumSurrogate-v0``
+  Gymnasium environments, single and vector.
+- :mod:`servo_pendulum.policy` -- one :class:`~servo_pendulum.policy.Policy` (observations ->
+  volts): the LSVF, a saved stable-baselines3 run, any callable.
+- :mod:`servo_pendulum.rl` -- stable-baselines3 training and evaluation on either env.
+- :mod:`servo_pendulum.workflow` -- what each ``servo-pendulum`` command does, from the configs of
+  :mod:`servo_pendulum.workflow_config`, each run folder with its ``manifest.json``;
+  :mod:`servo_pendulum.cli` only parses arguments into those configs.
 
 The physics runs in Rust (:mod:`servo_pendulum._native`); these packages are thin Python fronts.
 """

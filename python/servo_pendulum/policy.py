@@ -34,8 +34,11 @@ SB3_ALGOS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
 class Policy(Protocol):
     """Observations ``(n, 4)`` -> voltages ``(n,)`` [V]; ``name`` short, ``description`` for reports."""
 
-    name: str
-    description: str
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def description(self) -> str: ...
 
     def __call__(self, obs: np.ndarray) -> np.ndarray: ...
 
@@ -56,7 +59,7 @@ class _Single:
 class LinearStateFeedback(_Single):
     """``V = -K obs``, ``K`` (4,) [V/m, V s/m, V/rad, V s/rad]; clipped to ``+-max_voltage`` [V] if given."""
 
-    gain: np.ndarray
+    gain: np.ndarray | Sequence[float]
     name: str = "lsvf"
     description: str = ""
     max_voltage: float | None = None
@@ -97,7 +100,7 @@ def as_policy(policy: Policy | Callable[[np.ndarray], np.ndarray], name: str | N
         return policy
     if not callable(policy):
         raise TypeError(f"a policy is a callable of observations (n, 4) -> volts (n,), got {policy!r}")
-    label = name or getattr(policy, "__name__", "callable")
+    label = str(name or getattr(policy, "__name__", None) or "callable")
     return FunctionPolicy(policy, label, f"callable {label}")
 
 
