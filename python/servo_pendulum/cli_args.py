@@ -7,6 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .workflow_config import CompareConfig, NetworkOptions
+
+# Option defaults: the configs' (one spelling, see workflow_config).
+_NET, _CMP = NetworkOptions(), CompareConfig()
+
 
 def _param(text: str) -> tuple[str, float]:
     name, sep, value = text.partition("=")
@@ -125,17 +130,17 @@ def _sensor_arguments(p: argparse.ArgumentParser, scope: str) -> None:
 
 def _paper_network_arguments(t: argparse.ArgumentParser, whose: str) -> None:
     """The paper network's training options, shared by ``train`` and ``sweep``."""
-    t.add_argument("--input-lags", type=int, default=2, help=f"{whose}delays on the voltage")
-    t.add_argument("--output-lags", type=int, default=2, help=f"{whose}feedback delays on each state")
-    t.add_argument("--division", choices=["random", "block", "none"], default="random", help="train/validation/test split of the one-step fits")
-    t.add_argument("--normalization", choices=["none", "standard"], default="none", help=f"{whose}error units: target or mapminmax")
-    t.add_argument("--epochs", type=int, default=1000, help="maximum trainlm epochs of the one-step fits")
-    t.add_argument("--model-seed", type=int, default=0, help="Nguyen-Widrow, division and window seed")
-    t.add_argument("--solver", choices=["cholesky", "qr"], default="cholesky", help="damped-step solve")
+    t.add_argument("--input-lags", type=int, default=_NET.input_lags, help=f"{whose}delays on the voltage")
+    t.add_argument("--output-lags", type=int, default=_NET.output_lags, help=f"{whose}feedback delays on each state")
+    t.add_argument("--division", choices=["random", "block", "none"], default=_NET.division, help="train/validation/test split of the one-step fits")
+    t.add_argument("--normalization", choices=["none", "standard"], default=_NET.normalization, help=f"{whose}error units: target or mapminmax")
+    t.add_argument("--epochs", type=int, default=_NET.epochs, help="maximum trainlm epochs of the one-step fits")
+    t.add_argument("--model-seed", type=int, default=_NET.model_seed, help="Nguyen-Widrow, division and window seed")
+    t.add_argument("--solver", choices=["cholesky", "qr"], default=_NET.solver, help="damped-step solve")
     t.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
-def _compare_arguments(t: argparse.ArgumentParser, *, model: bool, episodes: int = 10) -> None:
+def _compare_arguments(t: argparse.ArgumentParser, *, model: bool, episodes: int = _CMP.episodes) -> None:
     """The options of ``compare``, shared by ``demo`` (which trains the model instead of taking one)."""
     if model:
         t.add_argument("--model", type=Path, required=True,
@@ -143,7 +148,7 @@ def _compare_arguments(t: argparse.ArgumentParser, *, model: bool, episodes: int
                        "and limits set up the true env")
     t.add_argument(
         "--policy",
-        default="lsvf",
+        default=_CMP.policy,
         metavar="lsvf|zero|random|PATH",
         help="lsvf: V = -K obs + w, K the pole-placement LSVF of the rig; zero: V = w; random: uniform over "
         "+-max_voltage (the same draws for both envs) + w; or the path of a saved stable-baselines3 model (PPO, "
@@ -155,10 +160,10 @@ def _compare_arguments(t: argparse.ArgumentParser, *, model: bool, episodes: int
     t.add_argument("--noise-std", type=_non_negative(float), default=None,
                    help="std [V] of the Gaussian excitation w added to the policy's action, one value per sample "
                    "(default: 5 V on the paper rig, 1 V on quanser-ip02, as train's test data)")
-    t.add_argument("--seed", type=_non_negative(int), default=0,
+    t.add_argument("--seed", type=_non_negative(int), default=_CMP.seed,
                    help="episode i starts from the true env's reset with seed K + i; the excitation is seeded from K and i"
                    + ("" if model else "; K is also train's --seed"))
-    t.add_argument("--tolerance", type=_positive(float), default=0.01,
+    t.add_argument("--tolerance", type=_positive(float), default=_CMP.tolerance,
                    help="|theta error| [rad] beyond which the two trajectories have parted")
     if model:
         t.add_argument("--open-loop", action="store_true",

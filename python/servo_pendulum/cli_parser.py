@@ -16,6 +16,18 @@ from .cli_args import (
     _positive,
     _sensor_arguments,
 )
+from .workflow_config import (
+    CollectConfig,
+    CompareConfig,
+    DemoConfig,
+    RlEvalConfig,
+    RlTrainConfig,
+    SweepConfig,
+    TrainConfig,
+)
+
+# The defaults of every option: the configs' (one spelling, see workflow_config).
+_C, _T, _S, _D, _R, _E = CollectConfig(), TrainConfig(), SweepConfig(), DemoConfig(), RlTrainConfig(), RlEvalConfig()
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -67,7 +79,7 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="number of episodes, each from rest (default: 1); with --wide, the number of LSVF episodes (default: 12)",
     )
-    c.add_argument("--preset", default="paper", help="rig: paper (Table 1) or quanser-ip02")
+    c.add_argument("--preset", default=_C.preset, help="rig: paper (Table 1) or quanser-ip02")
     c.add_argument(
         "--noise-std", type=float, default=None, help="excitation standard deviation [V] (default: 5; not with --wide)"
     )
@@ -78,11 +90,11 @@ def _parser() -> argparse.ArgumentParser:
         help="hold time of each noise value [s] (default: 0.01; not with --wide)",
     )
     _sensor_arguments(c, "")
-    c.add_argument("--dt", type=_positive(float), default=0.01, help="sample period [s]")
+    c.add_argument("--dt", type=_positive(float), default=_C.dt, help="sample period [s]")
     c.add_argument(
         "--max-voltage", type=_positive(float), default=None, help="amplifier limit [V] (default: the preset's, 24 V)"
     )
-    c.add_argument("--seed", type=int, default=0, help="noise seed")
+    c.add_argument("--seed", type=int, default=_C.seed, help="noise seed")
     c.add_argument(
         "--param",
         type=_param,
@@ -91,7 +103,7 @@ def _parser() -> argparse.ArgumentParser:
         metavar="NAME=VALUE",
         help="override a physical parameter, e.g. --param Bm=0.06 (repeatable; see 'presets')",
     )
-    c.add_argument("--out", type=Path, default=Path("runs/collect"), help="output folder")
+    c.add_argument("--out", type=Path, default=_C.out, help="output folder")
     c.add_argument("--no-plot", action="store_true", help="skip the PNG (no matplotlib needed)")
 
     t = sub.add_parser(
@@ -116,21 +128,21 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument(
         "--structure",
         choices=["auto", "paper", "linear+tansig", "arx"],
-        default="auto",
+        default=_T.structure,
         help="auto: train ARX, the paper's network, linear+tansig and its refinement, and keep the best on "
         "closed-loop free-run validation; paper: ARX, the paper's network and its closed-loop refinement "
         "over a horizon curriculum (slower: about 20 s more), keeping the better of the two; linear+tansig or arx: "
         "ARX and the named structure (refined too), keeping the named one",
     )
-    t.add_argument("--hidden", type=_positive(int), default=10, help="hidden neurons of the networks")
+    t.add_argument("--hidden", type=_positive(int), default=_T.hidden, help="hidden neurons of the networks")
     t.add_argument(
         "--refine-steps",
         type=int,
-        default=50,
+        default=_T.refine_steps,
         metavar="H",
         help="free-run window of the multi-step refinement [samples]; 0: no refined candidate",
     )
-    t.add_argument("--refine-epochs", type=int, default=100, help="maximum trainlm epochs of the refinement")
+    t.add_argument("--refine-epochs", type=int, default=_T.refine_epochs, help="maximum trainlm epochs of the refinement")
     t.add_argument(
         "--refine-closed-loop",
         action="store_true",
@@ -140,23 +152,23 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument(
         "--recipe",
         choices=["wide", "paper"],
-        default="wide",
+        default=_T.recipe,
         help="training data when --data is not given: wide (collect_wide: random gains, large and held "
         "excitation, uncontrolled falls) or paper (one LSVF episode at --noise-std)",
     )
-    t.add_argument("--preset", default="paper", help="rig to collect from: paper (Table 1) or quanser-ip02")
+    t.add_argument("--preset", default=_T.preset, help="rig to collect from: paper (Table 1) or quanser-ip02")
     _sensor_arguments(t, " (training and validation data only: the test data stays the true state, to judge the surrogate against the plant)")
     t.add_argument("--data", type=Path, default=None, help="training dataset (.npz from 'collect')")
     t.add_argument("--duration", type=_positive(float), default=None, help="seconds of training data to collect (default: 120 wide, 60 paper)")
-    t.add_argument("--noise-std", type=float, default=5.0, help="excitation std [V] of the paper recipe")
-    t.add_argument("--seed", type=int, default=0, help="seed of the collected training data (validation: +500, test: +1000)")
+    t.add_argument("--noise-std", type=float, default=_T.noise_std, help="excitation std [V] of the paper recipe")
+    t.add_argument("--seed", type=int, default=_T.seed, help="seed of the collected training data (validation: +500, test: +1000)")
     t.add_argument("--validation", type=Path, default=None, help="validation dataset for the selection (default: collected with the training recipe)")
-    t.add_argument("--validation-duration", type=_positive(float), default=60.0, help="seconds of validation data to collect")
+    t.add_argument("--validation-duration", type=_positive(float), default=_T.validation_duration, help="seconds of validation data to collect")
     t.add_argument("--heldout", type=Path, default=None, help="test dataset for the closed-loop fit (default: the paper recipe at 5 V)")
-    t.add_argument("--heldout-duration", type=_positive(float), default=20.0, help="seconds of closed-loop test data to collect")
+    t.add_argument("--heldout-duration", type=_positive(float), default=_T.heldout_duration, help="seconds of closed-loop test data to collect")
     _paper_network_arguments(t, "the paper network's ")
     t.add_argument("--no-plot", action="store_true", help="skip the PNGs (no matplotlib needed)")
-    t.add_argument("--out", type=Path, default=Path("runs/train"), help="output folder")
+    t.add_argument("--out", type=Path, default=_T.out, help="output folder")
 
     t = sub.add_parser(
         "sweep",
@@ -170,15 +182,15 @@ def _parser() -> argparse.ArgumentParser:
         ),
         formatter_class=_DefaultsHelp,
     )
-    t.add_argument("--hidden", type=_int_list, default=list(range(10, 101, 10)), help="comma-separated hidden sizes")
+    t.add_argument("--hidden", type=_int_list, default=list(_S.hidden), help="comma-separated hidden sizes")
     t.add_argument("--data", type=Path, default=None, help="training dataset (.npz from 'collect'); when omitted, --duration seconds are collected")
-    t.add_argument("--duration", type=_positive(float), default=60.0, help="seconds to collect when --data is not given")
-    t.add_argument("--noise-std", type=float, default=5.0, help="excitation std [V] when collecting")
-    t.add_argument("--seed", type=int, default=0, help="seed of the collected training data")
+    t.add_argument("--duration", type=_positive(float), default=_S.duration, help="seconds to collect when --data is not given")
+    t.add_argument("--noise-std", type=float, default=_S.noise_std, help="excitation std [V] when collecting")
+    t.add_argument("--seed", type=int, default=_S.seed, help="seed of the collected training data")
     t.add_argument("--heldout", type=Path, default=None, help="held-out dataset; when omitted, collected like the training data with seed + 1000")
-    t.add_argument("--heldout-duration", type=_positive(float), default=20.0, help="seconds of held-out data to collect")
+    t.add_argument("--heldout-duration", type=_positive(float), default=_S.heldout_duration, help="seconds of held-out data to collect")
     _paper_network_arguments(t, "")
-    t.add_argument("--out", type=Path, default=Path("runs/sweep"), help="output folder")
+    t.add_argument("--out", type=Path, default=_S.out, help="output folder")
 
     t = sub.add_parser(
         "compare",
@@ -197,7 +209,7 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=_DefaultsHelp,
     )
     _compare_arguments(t, model=True)
-    t.add_argument("--out", type=Path, default=Path("runs/compare"), help="output folder")
+    t.add_argument("--out", type=Path, default=CompareConfig.out, help="output folder")
 
     t = sub.add_parser(
         "demo",
@@ -211,9 +223,9 @@ def _parser() -> argparse.ArgumentParser:
         ),
         formatter_class=_DefaultsHelp,
     )
-    t.add_argument("--preset", default="paper", help="rig: paper (Table 1) or quanser-ip02")
-    _compare_arguments(t, model=False, episodes=20)
-    t.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder")
+    t.add_argument("--preset", default=_D.preset, help="rig: paper (Table 1) or quanser-ip02")
+    _compare_arguments(t, model=False, episodes=_D.episodes)
+    t.add_argument("--out", type=Path, default=_D.out, help="output folder")
 
     p = sub.add_parser(
         "presets",
@@ -260,21 +272,21 @@ def _add_rl_parser(sub) -> None:
     )
     t.add_argument("--env", choices=rl.KINDS, required=True, help="train on the true plant or on a surrogate")
     t.add_argument("--model", type=Path, default=None, help="surrogate model (.npz from 'servo-pendulum train'); required with --env surrogate")
-    t.add_argument("--algo", choices=rl.ALGOS, default="ppo", help="stable-baselines3 algorithm")
-    t.add_argument("--steps", type=_positive(int), default=500_000, help="env steps to train for (all sub-envs together)")
+    t.add_argument("--algo", choices=rl.ALGOS, default=_R.algo, help="stable-baselines3 algorithm")
+    t.add_argument("--steps", type=_positive(int), default=_R.steps, help="env steps to train for (all sub-envs together)")
     t.add_argument("--n-envs", type=_positive(int), default=None, help="parallel sub-envs (default: 8 for PPO, 1 for SAC)")
-    t.add_argument("--reward", choices=["quadratic", "alive"], default=rl.DEFAULT_REWARD,
+    t.add_argument("--reward", choices=["quadratic", "alive"], default=_R.reward,
                    help="quadratic: 1 - weighted squares of x, theta and V per step, in [0, 1]; alive: 1 per step")
-    t.add_argument("--seed", type=int, default=0, help="seed of SB3 (torch, numpy) and of the sub-envs' starts")
+    t.add_argument("--seed", type=int, default=_R.seed, help="seed of SB3 (torch, numpy) and of the sub-envs' starts")
     t.add_argument("--hp", type=_hyperparam, action="append", default=[], metavar="NAME=VALUE",
                    help="override a hyperparameter of the algorithm, e.g. --hp learning_rate=1e-4 (repeatable; "
                    "defaults in servo_pendulum.rl.DEFAULT_HYPERPARAMS)")
     t.add_argument("--no-normalize-obs", action="store_true", help="feed the raw observations to the policy")
-    t.add_argument("--eval-episodes", type=int, default=20, help="seeded evaluation episodes after training; 0: none")
-    t.add_argument("--eval-seed", type=int, default=1000, help="seed of the first evaluation episode (episode i: seed + i)")
+    t.add_argument("--eval-episodes", type=int, default=_R.eval_episodes, help="seeded evaluation episodes after training; 0: none")
+    t.add_argument("--eval-seed", type=int, default=_R.eval_seed, help="seed of the first evaluation episode (episode i: seed + i)")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.add_argument("--no-plot", action="store_true", help="skip the PNGs (no matplotlib needed)")
-    t.add_argument("--out", type=Path, default=Path("runs/rl"), help="output folder")
+    t.add_argument("--out", type=Path, default=_R.out, help="output folder")
 
     e = actions.add_parser(
         "eval",
@@ -293,8 +305,8 @@ def _add_rl_parser(sub) -> None:
     e.add_argument("--env", choices=rl.KINDS, required=True, help="evaluate on the true plant or on a surrogate")
     e.add_argument("--model", type=Path, default=None,
                    help="surrogate model (.npz) for --env surrogate (default: the one the policy was trained on, if any)")
-    e.add_argument("--episodes", type=_positive(int), default=20, help="number of seeded episodes")
-    e.add_argument("--seed", type=int, default=0, help="seed of the first episode (episode i: seed + i)")
+    e.add_argument("--episodes", type=_positive(int), default=_E.episodes, help="number of seeded episodes")
+    e.add_argument("--seed", type=int, default=_E.seed, help="seed of the first episode (episode i: seed + i)")
     e.add_argument("--reward", choices=["quadratic", "alive"], default=None,
                    help=f"reward to report (default: the policy's training reward; {rl.DEFAULT_REWARD} for the LSVF)")
     e.add_argument("--no-plot", action="store_true", help="skip the PNG (no matplotlib needed)")
