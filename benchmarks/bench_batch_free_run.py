@@ -235,7 +235,8 @@ def main(argv=None) -> int:
         print("| " + " | ".join(row) + " |")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"machine": info, "results": results}, f, indent=1)
+            json.dump({"format": "servo-pendulum-bench-batch-free-run", "format_version": 1, "machine": info,
+                       "results": results}, f, indent=1)
     return 0
 
 

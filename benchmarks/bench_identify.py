@@ -485,7 +485,7 @@ def main(argv: list[str] | None = None) -> int:
           + ", ".join(f"{v:.2f}" for v in results["loadavg_end"]))
     if args.json:
         with open(args.json, "w") as f:
-            json.dump(results, f, indent=2, default=float)
+            json.dump({"format": "servo-pendulum-bench-identify", "format_version": 1, **results}, f, indent=2, default=float)
         print(f"figures written to {args.json}")
     return 0
 

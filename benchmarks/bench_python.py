@@ -394,7 +394,7 @@ def main(argv: list[str] | None = None) -> int:
             "raw_steps": raw,
         }
         with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
+            json.dump({"format": "servo-pendulum-bench-python", "format_version": 1, **results}, f, indent=2)
         print(f"figures written to {args.json}")
     return 0
 

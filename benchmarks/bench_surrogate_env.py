@@ -112,7 +112,8 @@ def main(argv=None) -> int:
         ratio = cases[f"make_vec surrogate, n = {n}"] / cases[f"make_vec true, n = {n}"]
         print(f"surrogate / true through make_vec, n = {n}: {ratio:.2f}")
     if args.json is not None:
-        args.json.write_text(json.dumps({"machine": machine, "model": repr(model), "steps_per_second": cases}, indent=2))
+        args.json.write_text(json.dumps({"format": "servo-pendulum-bench-surrogate-env", "format_version": 1,
+                                         "machine": machine, "model": repr(model), "steps_per_second": cases}, indent=2))
     return 0
 
 

@@ -374,7 +374,7 @@ def main(argv=None) -> int:
         result["ppo"] = ppo
     if args.json:
         with open(args.json, "w") as f:
-            json.dump(result, f, indent=1)
+            json.dump({"format": "servo-pendulum-bench-vector", "format_version": 1, **result}, f, indent=1)
     return 0
 
 

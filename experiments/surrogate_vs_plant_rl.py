@@ -147,6 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     (args.out / "table.md").write_text(table + "\n" + note)
     (args.out / "results.json").write_text(json.dumps({
+        "format": "servo-pendulum-surrogate-vs-plant-rl", "format_version": 1,
         "rows": [{**ev.to_json(), "training_wall_s": wall} for ev, wall in rows],
         "runs": [r.run for _, _, r in runs],
         "surrogate": str(model), "surrogate_train_s": surrogate_s, "wall_s": total, "argv": sys.argv[1:],
