@@ -227,6 +227,10 @@ def test_cli_compare_writes_the_report(model_path, tmp_path, capsys):
     assert all(ep["true"]["length"] <= 150 for ep in report["episodes"])
     assert all(fit is not None and fit > 90 for fit in (s["fit_percent"] for s in report["states"]))
     assert (out / "trajectories.png").exists() and (out / "error_growth.png").exists()
+    from servo_pendulum.workflow_config import CompareConfig, config_from_manifest
+
+    assert config_from_manifest(out) == CompareConfig(model=model_path, episodes=2, steps=150, seed=7, progress=False,
+                                                      out=out)
     text = capsys.readouterr().out
     assert "fit %" in text and "wrote" in text
     assert main(["compare", "--model", str(model_path), "--episodes", "1", "--open-loop", "--no-plot",

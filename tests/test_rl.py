@@ -69,6 +69,13 @@ def test_train_writes_policy_progress_run_json_and_plots(runs, model_path, kind)
     assert run["hyperparameters"]["n_steps"] == 128 and run["hyperparameters"]["n_epochs"] == 10
     assert run["wall_s"] > 0 and run["normalize_obs"] is True
     assert (folder / "returns.png").read_bytes()[:8] == PNG
+    from servo_pendulum.workflow_config import RlTrainConfig, config_from_manifest, read_manifest
+
+    manifest = read_manifest(folder)
+    assert manifest["kind"] == "rl-train" and "policy.zip" in manifest["outputs"]
+    config = config_from_manifest(manifest)
+    assert isinstance(config, RlTrainConfig) and config.env == kind and config.steps == 512
+    assert all(json.loads(p.read_text())["format"] == "servo-pendulum-rl-eval" for p in folder.glob("eval-*.json"))
     # Evaluated after training on its env, and a surrogate policy also on the plant.
     evaluated = {p.stem for p in folder.glob("eval-*.json")}
     assert evaluated == ({"eval-surrogate", "eval-true"} if kind == "surrogate" else {"eval-true"})
