@@ -13,7 +13,12 @@
   ``servo-pendulum train``, their report and the choice.
 - :mod:`~servo_pendulum.identify.metrics`: MSE, RMSE, fit percent, range-normalised RMSE.
 - :mod:`~servo_pendulum.identify.compare`: a surrogate env and the true env rolled out side by
-  side from the same starts, policy and excitation (``servo-pendulum compare`` and ``demo``).
+  side from the same starts, policy and excitation (``servo-pendulum compare`` and ``demo``; the
+  rollouts in :mod:`.rollouts`, the numbers and reports in :mod:`.comparison`). It makes the envs
+  when called, so importing this package never imports Gymnasium.
+
+Presets and control design come from :mod:`servo_pendulum.plant` and :mod:`servo_pendulum.control`;
+``identify`` depends on them, the envs depend on ``identify``, never the reverse.
 """
 
 from . import metrics, stability
@@ -38,3 +43,11 @@ __all__ = [
     "metrics",
     "stability",
 ]
+
+import sys as _sys
+
+if "gymnasium" in _sys.modules:
+    # A model unpickled in a worker process (AsyncVectorEnv, SB3's SubprocVecEnv with spawn) is often
+    # the first servo_pendulum import there: register the env ids it is made with. Only when
+    # Gymnasium is loaded already, so that identification alone never imports it.
+    from servo_pendulum import envs as _envs  # noqa: F401

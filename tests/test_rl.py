@@ -62,12 +62,20 @@ def test_train_writes_policy_progress_run_json_and_plots(runs, model_path, kind)
     assert finished.any() and np.all(progress["ep_length_mean"][finished] >= 1)
 
     run = json.loads((folder / "run.json").read_text())
+    assert run["format"] == "servo-pendulum-rl-run" and run["format_version"] == 1
     assert run["env"] == kind and run["algo"] == "ppo" and run["steps"] == 512 and run["num_timesteps"] == 512
     assert run["model"] == (str(model_path.resolve()) if kind == "surrogate" else None)
     assert run["seed"] == 0 and run["n_envs"] == 2 and run["reward"] == rl.DEFAULT_REWARD
     assert run["hyperparameters"]["n_steps"] == 128 and run["hyperparameters"]["n_epochs"] == 10
     assert run["wall_s"] > 0 and run["normalize_obs"] is True
     assert (folder / "returns.png").read_bytes()[:8] == PNG
+    from servo_pendulum.workflow_config import RlTrainConfig, config_from_manifest, read_manifest
+
+    manifest = read_manifest(folder)
+    assert manifest["kind"] == "rl-train" and "policy.zip" in manifest["outputs"]
+    config = config_from_manifest(manifest)
+    assert isinstance(config, RlTrainConfig) and config.env == kind and config.steps == 512
+    assert all(json.loads(p.read_text())["format"] == "servo-pendulum-rl-eval" for p in folder.glob("eval-*.json"))
     # Evaluated after training on its env, and a surrogate policy also on the plant.
     evaluated = {p.stem for p in folder.glob("eval-*.json")}
     assert evaluated == ({"eval-surrogate", "eval-true"} if kind == "surrogate" else {"eval-true"})
