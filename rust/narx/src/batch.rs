@@ -266,25 +266,26 @@ impl<'m> BatchModel<'m> {
 }
 
 /// The lengths of a batch of signals with at least `min_rows` rows each, checked.
-fn rows_of(what: &str, data: &[f64], batch: usize, cols: usize, min_rows: usize) -> Result<usize, NarxError> {
+fn rows_of(what: &'static str, data: &[f64], batch: usize, cols: usize, min_rows: usize) -> Result<usize, NarxError> {
     if batch == 0 {
         if !data.is_empty() {
-            return Err(NarxError(format!("{what}: {} values for a batch of 0 rollouts", data.len())));
+            return Err(NarxError::data(what, format!("{what}: {} values for a batch of 0 rollouts", data.len())));
         }
         return Ok(0);
     }
     let per = batch * cols;
     if per == 0 || !data.len().is_multiple_of(per) {
-        return Err(NarxError(format!(
-            "{what}: {} values are not {batch} rollouts of whole samples of {cols} channels",
-            data.len()
-        )));
+        return Err(NarxError::data(
+            what,
+            format!("{what}: {} values are not {batch} rollouts of whole samples of {cols} channels", data.len()),
+        ));
     }
     let rows = data.len() / per;
     if rows < min_rows {
-        return Err(NarxError(format!(
-            "{what} needs at least {min_rows} samples per rollout (the largest lag), got {rows}"
-        )));
+        return Err(NarxError::data(
+            what,
+            format!("{what} needs at least {min_rows} samples per rollout (the largest lag), got {rows}"),
+        ));
     }
     Ok(rows)
 }
@@ -358,14 +359,16 @@ impl NarxModel {
     ) -> Result<(Rollouts, Rollouts), NarxError> {
         let (l, nu, ny) = (self.max_lag(), self.n_inputs, self.n_outputs);
         if control.gain.len() != nu * ny {
-            return Err(NarxError(format!(
-                "the gain has {} entries, a {nu} x {ny} matrix needs {}",
-                control.gain.len(),
-                nu * ny
-            )));
+            return Err(NarxError::data(
+                "gain",
+                format!("the gain has {} entries, a {nu} x {ny} matrix needs {}", control.gain.len(), nu * ny),
+            ));
         }
         if control.max_input.is_nan() || control.max_input < 0.0 {
-            return Err(NarxError(format!("max_input must be >= 0 (may be infinite), got {}", control.max_input)));
+            return Err(NarxError::data(
+                "max_input",
+                format!("max_input must be >= 0 (may be infinite), got {}", control.max_input),
+            ));
         }
         let t = rows_of("w", w, batch, nu, 0)?;
         let init_rows = (rows_of("y_init", y_init, batch, ny, l)?, rows_of("u_init", u_init, batch, nu, l)?);

@@ -171,15 +171,6 @@ named!(Normalization, "normalization", "none" => Normalization::None, "standard"
 named!(Structure, "structure", "paper" => Structure::Paper, "linear+tansig" => Structure::LinearTansig);
 named!(crate::tanh::Tanh, "tanh", "portable" => crate::tanh::Tanh::Portable, "libm" => crate::tanh::Tanh::Libm);
 
-/// The constructor of the string error this type replaced, for the batch free run's argument
-/// checks (`batch.rs`, whose messages start with the argument's name), until they name their
-/// field as data.
-#[doc(hidden)]
-#[allow(non_snake_case)]
-pub fn NarxError(why: String) -> NarxError {
-    NarxError::Data { field: "rollouts", why }
-}
-
 fn err<T>(field: &'static str, why: impl Into<String>) -> Result<T, NarxError> {
     Err(NarxError::data(field, why))
 }
