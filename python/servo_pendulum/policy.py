@@ -26,6 +26,8 @@ from typing import Any, Callable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from servo_pendulum import _native
+
 #: The stable-baselines3 algorithms :func:`load_sb3` tries, in this order, when a zip does not name its own.
 SB3_ALGOS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
 
@@ -182,7 +184,7 @@ def _named_algo(path: Path) -> str | None:
     return None
 
 
-def load_sb3(path: str | os.PathLike, max_voltage: float = 24.0, *, name: str | None = None,
+def load_sb3(path: str | os.PathLike, max_voltage: float = _native.EnvConfig().max_voltage, *, name: str | None = None,
              algos: Sequence[str] = SB3_ALGOS) -> SB3Policy:
     """A saved stable-baselines3 model as an :class:`SB3Policy`.
 

@@ -21,7 +21,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar, Mapping, Sequence
 
+from servo_pendulum import _native
+
 from .rl_envs import DEFAULT_REWARD
+
+#: The Rust defaults of training and refinement (one spelling: ``servo_narx::FitOptions``,
+#: ``RefineOptions``; a compiled module, so no import cost).
+_FIT = _native.FitOptions()
+_REFINE = _native.RefineOptions()
 
 MANIFEST_FORMAT = "servo-pendulum-run"
 MANIFEST_VERSION = 1
@@ -95,13 +102,13 @@ class CollectConfig(_Config):
 class NetworkOptions:
     """The paper network's training options, shared by ``train`` and ``sweep`` (their defaults)."""
 
-    input_lags: int = 2
-    output_lags: int = 2
-    division: str = "random"
-    normalization: str = "none"
-    epochs: int = 1000
-    model_seed: int = 0
-    solver: str = "cholesky"
+    input_lags: int = _FIT.input_lags
+    output_lags: int = _FIT.output_lags[0]
+    division: str = _FIT.division
+    normalization: str = _FIT.normalization
+    epochs: int = _FIT.train.epochs
+    model_seed: int = _FIT.seed
+    solver: str = _FIT.train.solver
 
 
 _NET = NetworkOptions()
@@ -116,9 +123,9 @@ class TrainConfig(_Config):
     STRUCTURES: ClassVar[tuple[str, ...]] = ("auto", "paper", "linear+tansig", "arx")
 
     structure: str = "auto"
-    hidden: int = 10
-    refine_steps: int = 50  # [samples]; 0: no refined candidate
-    refine_epochs: int = 100
+    hidden: int = _FIT.hidden
+    refine_steps: int = _REFINE.horizon  # [samples]; 0: no refined candidate
+    refine_epochs: int = _REFINE.train.epochs
     refine_closed_loop: bool = False
     recipe: str = "wide"
     preset: str = "paper"
