@@ -6,7 +6,7 @@ import gc
 import os
 import platform
 import time
-from typing import Callable
+from collections.abc import Callable
 
 
 class gc_off:

@@ -8,7 +8,7 @@ import os
 import statistics
 import tempfile
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from _common import gc_off  # noqa: E402  (benchmarks/ is on sys.path)
@@ -54,7 +54,7 @@ class NumpyNarx:
     def unpack(self, w: np.ndarray):
         r, S, O = self.r, self.S, self.O
         h = w[: S * (r + 1)].reshape(S, r + 1)
-        o = w[S * (r + 1):].reshape(O, S + 1)
+        o = w[S * (r + 1) :].reshape(O, S + 1)
         return h[:, :r], h[:, r], o[:, :S], o[:, S]
 
     def residuals(self, w: np.ndarray, which: str = "train") -> np.ndarray:
@@ -87,8 +87,8 @@ class NumpyNarx:
             base = off + o * (S + 1)
             if out is not None:  # the other outputs' blocks of this output's rows are zero
                 jac[:, o, off:base] = 0.0
-                jac[:, o, base + S + 1:] = 0.0
-            jac[:, o, base:base + S] = -self.c[o] * a
+                jac[:, o, base + S + 1 :] = 0.0
+            jac[:, o, base : base + S] = -self.c[o] * a
             jac[:, o, base + S] = -self.c[o]
         return jac.reshape(q * O, self.P)
 
@@ -260,5 +260,12 @@ def run_numpy_traj(net: NumpyNarx, w0: np.ndarray) -> dict:
         t0 = time.perf_counter()
         out = numpy_trainlm(net, w0, on_epoch=lambda e, pf, v, m, g, f: traj.append((time.perf_counter() - t0, v)))
         wall = time.perf_counter() - t0
-    return {"trajectory": traj, "wall_s": wall, "epochs": out["epochs"], "stop_reason": out["stop_reason"],
-            "best_epoch": out["best_epoch"], "best_vmse": out["best_vperf"], "final_vmse": traj[-1][1]}
+    return {
+        "trajectory": traj,
+        "wall_s": wall,
+        "epochs": out["epochs"],
+        "stop_reason": out["stop_reason"],
+        "best_epoch": out["best_epoch"],
+        "best_vmse": out["best_vperf"],
+        "final_vmse": traj[-1][1],
+    }

@@ -80,11 +80,11 @@ class TorchLoop:
         wts = np.asarray(st["weights"])
         width = s + 1 + (r if model.linear else 0)
         hidden = wts[: s * (r + 1)].reshape(s, r + 1)
-        out = wts[s * (r + 1):].reshape(o, width)
+        out = wts[s * (r + 1) :].reshape(o, width)
         t = lambda a: torch.tensor(np.ascontiguousarray(a), dtype=dtype)  # noqa: E731
         self.w1, self.b1 = t(hidden[:, :r].T), t(hidden[:, r])  # (r, S), (S,)
         self.w2, self.b2 = t(out[:, :s].T), t(out[:, s])  # (S, O), (O,)
-        self.lin = t(out[:, s + 1:].T) if model.linear else None  # (r, O)
+        self.lin = t(out[:, s + 1 :].T) if model.linear else None  # (r, O)
 
         def gain_offset(lo, hi):
             lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
@@ -162,14 +162,22 @@ def main(argv=None) -> int:
     model = load_model(args.model)
     w, y_init, u_init, gain, vmax = workload(model, args.batch, args.steps)
     n = args.batch * (args.steps - model.max_lag)
-    info = {**machine_base(), "numpy": np.__version__, "torch": torch.__version__, "model": repr(model),
-            "batch": args.batch, "steps": args.steps, "rollout_steps_per_run": n,
-            "load_average_before": os.getloadavg()}
+    info = {
+        **machine_base(),
+        "numpy": np.__version__,
+        "torch": torch.__version__,
+        "model": repr(model),
+        "batch": args.batch,
+        "steps": args.steps,
+        "rollout_steps_per_run": n,
+        "load_average_before": os.getloadavg(),
+    }
     print(json.dumps(info))
 
     results: dict[str, dict] = {}
     rust = {}
     for tanh in ("portable", "libm"):
+
         def call(tanh=tanh):
             return model.simulate_closed_loop_many(w, y_init, u_init, gain, max_voltage=vmax, tanh=tanh)
 
@@ -184,13 +192,16 @@ def main(argv=None) -> int:
     results["Rust batch, libm tanh"]["max_abs_diff_y"] = float(np.abs(rust["libm"][0] - y_ref).max())
     results["Rust batch, portable tanh"]["max_abs_diff_y"] = 0.0
     finite = np.isfinite(y_ref).all()
-    print(f"Rust rollouts finite: {finite}; largest |theta| {np.abs(y_ref[..., 2]).max():.4f} rad, "
-          f"saturated fraction {np.mean(np.abs(u_ref) >= vmax):.3f}")
+    print(
+        f"Rust rollouts finite: {finite}; largest |theta| {np.abs(y_ref[..., 2]).max():.4f} rad, "
+        f"saturated fraction {np.mean(np.abs(u_ref) >= vmax):.3f}"
+    )
 
     # The scalar loop: B calls.
     def scalar():
-        return [model.simulate_closed_loop(w[b], y_init[b], u_init[b], gain, max_voltage=vmax)
-                for b in range(args.batch)]
+        return [
+            model.simulate_closed_loop(w[b], y_init[b], u_init[b], gain, max_voltage=vmax) for b in range(args.batch)
+        ]
 
     times = []
     for _ in range(args.scalar_repeats):
@@ -198,7 +209,11 @@ def main(argv=None) -> int:
         times.append(dt)
     y_scalar = np.stack([o[0] for o in out])
     results["Rust scalar loop (B simulate_closed_loop calls)"] = {
-        **rate(times, n), "threads": 1, "dtype": "float64", "max_abs_diff_y": float(np.abs(y_scalar - y_ref).max())}
+        **rate(times, n),
+        "threads": 1,
+        "dtype": "float64",
+        "max_abs_diff_y": float(np.abs(y_scalar - y_ref).max()),
+    }
 
     for dtype, name in ((torch.float64, "float64"), (torch.float32, "float32")):
         loop = TorchLoop(model, dtype)
@@ -214,18 +229,38 @@ def main(argv=None) -> int:
                 times.append(dt)
             y_t = out[0].double().numpy()
             results[f"torch {name}, {threads} thread{'s' if threads > 1 else ''}"] = {
-                **rate(times, n), "threads": threads, "dtype": name, "max_abs_diff_y": float(np.abs(y_t - y_ref).max())}
+                **rate(times, n),
+                "threads": threads,
+                "dtype": name,
+                "max_abs_diff_y": float(np.abs(y_t - y_ref).max()),
+            }
 
     base = results["Rust batch, portable tanh"]["median_s"]
     rows = []
     for label, r in results.items():
-        rows.append([label, f"{r['median_s'] * 1e3:.1f}", f"{r['steps_per_s'] / 1e6:.2f}", f"{r['ns_per_step']:.1f}",
-                     f"{r['median_s'] / base:.2f}", f"{r['max_abs_diff_y']:.1e}"])
-    headers = ["implementation", "ms per run", "M rollout-steps/s", "ns per rollout-step", "time / Rust batch",
-               "max abs diff from Rust batch"]
+        rows.append(
+            [
+                label,
+                f"{r['median_s'] * 1e3:.1f}",
+                f"{r['steps_per_s'] / 1e6:.2f}",
+                f"{r['ns_per_step']:.1f}",
+                f"{r['median_s'] / base:.2f}",
+                f"{r['max_abs_diff_y']:.1e}",
+            ]
+        )
+    headers = [
+        "implementation",
+        "ms per run",
+        "M rollout-steps/s",
+        "ns per rollout-step",
+        "time / Rust batch",
+        "max abs diff from Rust batch",
+    ]
     info["load_average_after"] = os.getloadavg()
-    print(f"\nload average before {info['load_average_before']}, after {info['load_average_after']}"
-          " (a busy core stalls torch's 2-thread parallel regions: compare its 1-thread rows)")
+    print(
+        f"\nload average before {info['load_average_before']}, after {info['load_average_after']}"
+        " (a busy core stalls torch's 2-thread parallel regions: compare its 1-thread rows)"
+    )
     print()
     print(table(headers, rows))
     print()
@@ -235,8 +270,16 @@ def main(argv=None) -> int:
         print("| " + " | ".join(row) + " |")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"format": "servo-pendulum-bench-batch-free-run", "format_version": 1, "machine": info,
-                       "results": results}, f, indent=1)
+            json.dump(
+                {
+                    "format": "servo-pendulum-bench-batch-free-run",
+                    "format_version": 1,
+                    "machine": info,
+                    "results": results,
+                },
+                f,
+                indent=1,
+            )
     return 0
 
 

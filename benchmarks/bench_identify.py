@@ -83,17 +83,12 @@ import os
 import statistics
 import sys
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
-
-from _common import CpuWatch, machine_base, gc_off, table, timed  # noqa: E402  (benchmarks/ is on sys.path)
 import scipy
 import scipy.linalg
-
-import servo_pendulum
-from servo_pendulum.identify import collect, NarxModel
-
+from _common import CpuWatch, gc_off, machine_base, table, timed  # noqa: E402  (benchmarks/ is on sys.path)
 from _numpy_narx import (  # noqa: E402  (benchmarks/ is on sys.path)
     check_numpy_net,
     initial_weights,
@@ -103,6 +98,9 @@ from _numpy_narx import (  # noqa: E402  (benchmarks/ is on sys.path)
     run_scipy,
     trials_per_epoch,
 )
+
+import servo_pendulum
+from servo_pendulum.identify import NarxModel, collect
 
 DT = 0.01
 PART1_DURATION_S = 60.02  # 6,002 samples -> 6,000 regression samples -> 4,200 / 900 / 900
@@ -165,7 +163,9 @@ def bench_epoch(n_epochs: int, numpy_epochs: int, repeats: int) -> dict:
         "J.T @ J": lambda: jr.T @ jr,
         "J.T @ e": lambda: jr.T @ er,
         "scipy cho_factor + cho_solve": lambda: scipy.linalg.cho_solve(
-            scipy.linalg.cho_factor(damped(), lower=True, overwrite_a=True, check_finite=False), je_r, check_finite=False
+            scipy.linalg.cho_factor(damped(), lower=True, overwrite_a=True, check_finite=False),
+            je_r,
+            check_finite=False,
         ),
         "np.linalg.solve": lambda: np.linalg.solve(damped(), je_r),
         "np.linalg.cholesky (factor only)": lambda: np.linalg.cholesky(damped()),
@@ -182,7 +182,9 @@ def bench_epoch(n_epochs: int, numpy_epochs: int, repeats: int) -> dict:
 
         with gc_off():
             t0 = time.perf_counter()
-            model = NarxModel.fit_dataset(data, hidden=PART1_HIDDEN, seed=0, division="random", max_epochs=n_epochs, progress=cb)
+            model = NarxModel.fit_dataset(
+                data, hidden=PART1_HIDDEN, seed=0, division="random", max_epochs=n_epochs, progress=cb
+            )
         assert model.counts == [4200, 900, 900], model.counts
         assert len(stamps) == n_epochs + 1, "ours stopped before max_epochs"
         return {
@@ -196,8 +198,12 @@ def bench_epoch(n_epochs: int, numpy_epochs: int, repeats: int) -> dict:
         stamps: list[float] = []
         mus: list[float] = []
         with gc_off():
-            numpy_trainlm(net, w0, max_epochs=numpy_epochs,
-                          on_epoch=lambda e, pf, v, m, g, f: (stamps.append(time.perf_counter()), mus.append(m)))
+            numpy_trainlm(
+                net,
+                w0,
+                max_epochs=numpy_epochs,
+                on_epoch=lambda e, pf, v, m, g, f: (stamps.append(time.perf_counter()), mus.append(m)),
+            )
         return {"per_epoch_s": (stamps[-1] - stamps[0]) / numpy_epochs, "trials": trials_per_epoch(mus)}
 
     run_ours()  # warm up
@@ -218,7 +224,8 @@ def bench_epoch(n_epochs: int, numpy_epochs: int, repeats: int) -> dict:
     return {
         "shapes": {"rows": n_rows, "params": p, "train_samples": len(net.sets["train"][0]), "hidden": PART1_HIDDEN},
         "epochs_per_run": n_epochs,
-        "ours": summary(ours_t) | {
+        "ours": summary(ours_t)
+        | {
             "setup_median_s": statistics.median(r["setup_s"] for r in ours),
             "epoch_diff_median_s": statistics.median(all_diffs),
             "trials_per_epoch": statistics.mean(r["trials"] for r in ours),
@@ -226,13 +233,15 @@ def bench_epoch(n_epochs: int, numpy_epochs: int, repeats: int) -> dict:
         "numpy_kernels": k,
         "numpy_solve_used": solve_name,
         "numpy_kernels_total": summary(numpy_total),
-        "numpy_trainlm_epoch": summary([r["per_epoch_s"] for r in numpy_lm]) | {
+        "numpy_trainlm_epoch": summary([r["per_epoch_s"] for r in numpy_lm])
+        | {
             "epochs_per_run": numpy_epochs,
             "trials_per_epoch": statistics.mean(r["trials"] for r in numpy_lm),
         },
         "ratio_ours_vs_numpy_kernels": statistics.median(ours_t) / statistics.median(numpy_total),
         "best_ratio_ours_vs_numpy_kernels": min(ours_t) / min(numpy_total),
-        "ratio_ours_vs_numpy_trainlm": statistics.median(ours_t) / statistics.median(r["per_epoch_s"] for r in numpy_lm),
+        "ratio_ours_vs_numpy_trainlm": statistics.median(ours_t)
+        / statistics.median(r["per_epoch_s"] for r in numpy_lm),
     }
 
 
@@ -252,8 +261,12 @@ def run_ours_traj(data, hidden: int, **options) -> dict:
         model = NarxModel.fit_dataset(data, hidden=hidden, seed=0, division="block", progress=cb, **options)
         wall = time.perf_counter() - t0
     return {
-        "trajectory": traj, "wall_s": wall, "epochs": int(model.history["epoch"][-1]), "stop_reason": model.stop_reason,
-        "best_epoch": model.best_epoch, "best_vmse": float(np.nanmin(model.history["vperf"])),
+        "trajectory": traj,
+        "wall_s": wall,
+        "epochs": int(model.history["epoch"][-1]),
+        "stop_reason": model.stop_reason,
+        "best_epoch": model.best_epoch,
+        "best_vmse": float(np.nanmin(model.history["vperf"])),
         "final_vmse": float(model.history["vperf"][-1]),
     }
 
@@ -295,8 +308,13 @@ def bench_vs_scipy(hidden: int, budget_s: float, rounds: int) -> dict:
         "scipy least_squares lm": [scipy_run],
     }
     out = {
-        "hidden": hidden, "n_params": net.P, "counts": list(model0.counts), "budget_s": budget_s, "rounds": rounds,
-        "check": check, "target_vmse": target,
+        "hidden": hidden,
+        "n_params": net.P,
+        "counts": list(model0.counts),
+        "budget_s": budget_s,
+        "rounds": rounds,
+        "check": check,
+        "target_vmse": target,
         "parties": {},
     }
     for name, runs in parties.items():
@@ -336,13 +354,26 @@ def bench_sweep(sizes: list[int], max_epochs: int) -> dict:
             m = NarxModel.fit_dataset(data, hidden=h, seed=0, max_epochs=max_epochs)
             wall = time.perf_counter() - t0
         epochs = int(m.history["epoch"][-1])
-        rows.append({
-            "hidden": h, "n_params": m.n_params, "epochs": epochs, "best_epoch": m.best_epoch,
-            "stop_reason": m.stop_reason, "wall_s": wall, "ms_per_epoch": 1e3 * wall / max(epochs, 1),
-            "best_vmse": float(np.nanmin(m.history["vperf"])), "counts": list(m.counts),
-        })
-    return {"collect_s": t_collect, "samples": len(data.u), "max_epochs": max_epochs, "rows": rows,
-            "total_fit_s": sum(r["wall_s"] for r in rows)}
+        rows.append(
+            {
+                "hidden": h,
+                "n_params": m.n_params,
+                "epochs": epochs,
+                "best_epoch": m.best_epoch,
+                "stop_reason": m.stop_reason,
+                "wall_s": wall,
+                "ms_per_epoch": 1e3 * wall / max(epochs, 1),
+                "best_vmse": float(np.nanmin(m.history["vperf"])),
+                "counts": list(m.counts),
+            }
+        )
+    return {
+        "collect_s": t_collect,
+        "samples": len(data.u),
+        "max_epochs": max_epochs,
+        "rows": rows,
+        "total_fit_s": sum(r["wall_s"] for r in rows),
+    }
 
 
 # --- report ------------------------------------------------------------------------------------
@@ -390,19 +421,35 @@ def main(argv: list[str] | None = None) -> int:
         f"(J {s['rows']:,} x {s['params']:,}); {epoch_repeats} repeats"
     )
     o = ep["ours"]
-    rows = [[
-        f"ours: NarxModel.fit epoch ({n_epochs} epochs a run, epoch 0 excluded)",
-        f"{o['median_s'] * 1e3:.1f}", f"{o['min_s'] * 1e3:.1f}", f"{o['trials_per_epoch']:.2f}",
-    ]]
+    rows = [
+        [
+            f"ours: NarxModel.fit epoch ({n_epochs} epochs a run, epoch 0 excluded)",
+            f"{o['median_s'] * 1e3:.1f}",
+            f"{o['min_s'] * 1e3:.1f}",
+            f"{o['trials_per_epoch']:.2f}",
+        ]
+    ]
     for name, r in ep["numpy_kernels"].items():
         mark = " <- used" if name == ep["numpy_solve_used"] else ""
         rows.append([f"numpy: {name}{mark}", f"{r['median_s'] * 1e3:.1f}", f"{r['min_s'] * 1e3:.1f}", "-"])
     nt = ep["numpy_kernels_total"]
-    rows.append([f"numpy kernels: J.T @ J + J.T @ e + {ep['numpy_solve_used']}", f"{nt['median_s'] * 1e3:.1f}",
-                 f"{nt['min_s'] * 1e3:.1f}", "1"])
+    rows.append(
+        [
+            f"numpy kernels: J.T @ J + J.T @ e + {ep['numpy_solve_used']}",
+            f"{nt['median_s'] * 1e3:.1f}",
+            f"{nt['min_s'] * 1e3:.1f}",
+            "1",
+        ]
+    )
     nl = ep["numpy_trainlm_epoch"]
-    rows.append([f"numpy trainlm, whole epoch ({nl['epochs_per_run']} epochs a run)", f"{nl['median_s'] * 1e3:.1f}",
-                 f"{nl['min_s'] * 1e3:.1f}", f"{nl['trials_per_epoch']:.2f}"])
+    rows.append(
+        [
+            f"numpy trainlm, whole epoch ({nl['epochs_per_run']} epochs a run)",
+            f"{nl['median_s'] * 1e3:.1f}",
+            f"{nl['min_s'] * 1e3:.1f}",
+            f"{nl['trials_per_epoch']:.2f}",
+        ]
+    )
     print(table(["what", "ms (median)", "ms (best)", "solves/epoch"], rows))
     print(
         f"   ours' epoch 0 (data preparation + first normal equations): {o['setup_median_s'] * 1e3:.0f} ms; "
@@ -438,14 +485,35 @@ def main(argv: list[str] | None = None) -> int:
         )
         rows = []
         for name, p in r["parties"].items():
-            rows.append([
-                name, fmt_s(p["time_to_target_s"]), fmt_s(p["time_to_scipy_best_s"]), f"{p['best_vmse']:.3e}",
-                f"{p['final_vmse']:.3e}", str(p["iterations"]), fmt_s(p["wall_s"]),
-                f"{1e3 * p['wall_s'] / max(p['iterations'], 1):.1f}", str(p["stop"])[:40],
-            ])
-        print(table(
-            ["run", f"to target {r['target_vmse']:.3e}", "to scipy's best", "best val MSE", "final val MSE",
-             "epochs or jacobians", "wall", "ms each", "stop"], rows))
+            rows.append(
+                [
+                    name,
+                    fmt_s(p["time_to_target_s"]),
+                    fmt_s(p["time_to_scipy_best_s"]),
+                    f"{p['best_vmse']:.3e}",
+                    f"{p['final_vmse']:.3e}",
+                    str(p["iterations"]),
+                    fmt_s(p["wall_s"]),
+                    f"{1e3 * p['wall_s'] / max(p['iterations'], 1):.1f}",
+                    str(p["stop"])[:40],
+                ]
+            )
+        print(
+            table(
+                [
+                    "run",
+                    f"to target {r['target_vmse']:.3e}",
+                    "to scipy's best",
+                    "best val MSE",
+                    "final val MSE",
+                    "epochs or jacobians",
+                    "wall",
+                    "ms each",
+                    "stop",
+                ],
+                rows,
+            )
+        )
         rows = [[name] + [fmt_s(p["ladder_s"][f"{lv:.0e}"]) for lv in LADDER] for name, p in r["parties"].items()]
         print("   time to reach a validation MSE of:")
         print(table(["run"] + [f"{lv:.0e}" for lv in LADDER], rows))
@@ -471,21 +539,34 @@ def main(argv: list[str] | None = None) -> int:
         f"3. Sweep: NarxModel.fit_dataset(collect(60.0, seed=0), hidden=h, seed=0), max_epochs={sweep_epochs}, "
         f"division 'random', {sw['samples']:,} samples (collect took {sw['collect_s'] * 1e3:.0f} ms); one run each"
     )
-    rows = [[
-        str(r["hidden"]), str(r["n_params"]), str(r["epochs"]), str(r["best_epoch"]), r["stop_reason"],
-        f"{r['best_vmse']:.3e}", f"{r['wall_s']:.2f}", f"{r['ms_per_epoch']:.1f}",
-    ] for r in sw["rows"]]
+    rows = [
+        [
+            str(r["hidden"]),
+            str(r["n_params"]),
+            str(r["epochs"]),
+            str(r["best_epoch"]),
+            r["stop_reason"],
+            f"{r['best_vmse']:.3e}",
+            f"{r['wall_s']:.2f}",
+            f"{r['ms_per_epoch']:.1f}",
+        ]
+        for r in sw["rows"]
+    ]
     print(table(["hidden", "params", "epochs", "best epoch", "stop", "best val MSE", "wall s", "ms/epoch"], rows))
     print(f"   total training wall time: {sw['total_fit_s']:.1f} s on {info['logical_cpus']} logical CPUs")
     print(w3.line() + "\n")
 
     results["total_s"] = time.perf_counter() - t_start
     results["loadavg_end"] = os.getloadavg()
-    print(f"total benchmark time {results['total_s']:.1f} s; load average at end "
-          + ", ".join(f"{v:.2f}" for v in results["loadavg_end"]))
+    print(
+        f"total benchmark time {results['total_s']:.1f} s; load average at end "
+        + ", ".join(f"{v:.2f}" for v in results["loadavg_end"])
+    )
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"format": "servo-pendulum-bench-identify", "format_version": 1, **results}, f, indent=2, default=float)
+            json.dump(
+                {"format": "servo-pendulum-bench-identify", "format_version": 1, **results}, f, indent=2, default=float
+            )
         print(f"figures written to {args.json}")
     return 0
 

@@ -45,24 +45,14 @@ every run prints its own machine at the top. Absolute rates vary with the machin
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 import json
-import math
 import statistics
 import sys
 import time
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
-
-from _common import machine_base, run_env, table, timed  # noqa: E402  (benchmarks/ is on sys.path)
-
-import servo_pendulum
-import servo_pendulum.envs  # registers ServoPendulum-v0
-from servo_pendulum import _native
-from servo_pendulum.envs import lsvf_gain, resolve_params
-from servo_pendulum.identify import collect
-
 from _collect_reference import (  # noqa: E402  (benchmarks/ is on sys.path)
     DT,
     MAX_VOLTAGE,
@@ -73,6 +63,13 @@ from _collect_reference import (  # noqa: E402  (benchmarks/ is on sys.path)
     reference_python,
     sanity_check,
 )
+from _common import machine_base, run_env, table, timed  # noqa: E402  (benchmarks/ is on sys.path)
+
+import servo_pendulum
+import servo_pendulum.envs  # registers ServoPendulum-v0
+from servo_pendulum import _native
+from servo_pendulum.envs import lsvf_gain, resolve_params
+from servo_pendulum.identify import collect
 
 HOUR_S = 3600.0
 EPISODE = 1000  # ServoPendulum-v0's TimeLimit
@@ -184,8 +181,13 @@ def bench_raw_steps(n_steps: int, repeats: int) -> dict:
     raw = env.unwrapped
     params = resolve_params("paper")
     config = _native.EnvConfig(
-        dt=DT, substeps=SUBSTEPS, max_voltage=MAX_VOLTAGE, x_limit=X_LIMIT, theta_limit=THETA_LIMIT,
-        gain=[float(k) for k in lsvf_gain()], reward="alive",
+        dt=DT,
+        substeps=SUBSTEPS,
+        max_voltage=MAX_VOLTAGE,
+        x_limit=X_LIMIT,
+        theta_limit=THETA_LIMIT,
+        gain=[float(k) for k in lsvf_gain()],
+        reward="alive",
     )
     core = _native.EnvCore(params, config)
 
@@ -310,9 +312,7 @@ def main(argv: list[str] | None = None) -> int:
     gain = lsvf_gain()
     sanity = sanity_check(params, gain)
     col = bench_collect(ref_duration, collect_rounds)
-    print(
-        "2. Closed-loop collection, one simulated hour (360,000 samples, dt 0.01 s, LSVF + 5 V noise, RK4 x2)"
-    )
+    print("2. Closed-loop collection, one simulated hour (360,000 samples, dt 0.01 s, LSVF + 5 V noise, RK4 x2)")
     n = col["native"]
     rows = [
         [
@@ -371,9 +371,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     rows = [[name, f"{r['ns_per_step']:.0f}", fmt_rate(r["rate_per_s"])] for name, r in raw.items()]
     print(table(["call", "ns/step", "steps/s"], rows))
-    print(
-        "   for the bare Rust plant step, with no Python at all, see `cargo bench -p servo-plant`\n"
-    )
+    print("   for the bare Rust plant step, with no Python at all, see `cargo bench -p servo-plant`\n")
 
     print(f"total benchmark time {time.perf_counter() - t_start:.1f} s")
 

@@ -22,8 +22,6 @@ import time
 import warnings
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import machine_base, table  # noqa: E402
 
@@ -57,17 +55,32 @@ def main() -> int:
     print(f"data: collect_wide(120, seed=0): {len(data)} samples in {data.n_episodes} episodes\n")
     rows = []
     for hidden in (10, 30):
-        fit = dict(input_lags=1, output_lags=1, hidden=hidden, structure="linear+tansig", normalization="standard",
-                   min_grad=0.0, max_fail=10**6)
+        fit = dict(
+            input_lags=1,
+            output_lags=1,
+            hidden=hidden,
+            structure="linear+tansig",
+            normalization="standard",
+            min_grad=0.0,
+            max_fail=10**6,
+        )
         sp, n_sp = per_epoch(lambda cb: NarxModel.fit_dataset(data, max_epochs=EPOCHS, progress=cb, **fit))
         base = NarxModel.fit_dataset(data, max_epochs=20, **fit)
-        rows.append([f"hidden {hidden} (P = {base.n_params}): series-parallel", f"{sp * 1e3:.2f}", "1.0", str(n_sp - 1)])
+        rows.append(
+            [f"hidden {hidden} (P = {base.n_params}): series-parallel", f"{sp * 1e3:.2f}", "1.0", str(n_sp - 1)]
+        )
         for horizon, closed in ((10, False), (50, False), (50, True)):
             kw = dict(horizon=horizon, max_epochs=EPOCHS, min_grad=0.0, max_fail=10**6, closed_loop=closed)
             t, n = per_epoch(lambda cb: base.refine_dataset(data, progress=cb, **kw))
             loop = "closed" if closed else "open"
-            rows.append([f"hidden {hidden}: refinement H = {horizon} ({loop} loop)", f"{t * 1e3:.2f}",
-                         f"{t / sp:.1f}", str(n - 1)])
+            rows.append(
+                [
+                    f"hidden {hidden}: refinement H = {horizon} ({loop} loop)",
+                    f"{t * 1e3:.2f}",
+                    f"{t / sp:.1f}",
+                    str(n - 1),
+                ]
+            )
     print(table(["what", "ms per epoch", "x series-parallel", "epochs timed"], rows))
     return 0
 

@@ -31,12 +31,10 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-
 from _common import machine_base, run_env, table, timed  # noqa: E402  (benchmarks/ is on sys.path)
 
 import servo_pendulum.envs  # noqa: F401  (registers the envs)
 from servo_pendulum.identify import NarxModel
-
 
 # 0.5 V excitation for the raw costs: zero excitation under the LSVF decays the true plant's state
 # into subnormal floats within minutes simulated, which costs ten times a normal step.
@@ -77,8 +75,10 @@ def main(argv=None) -> int:
         label = "zero voltage" if controller is None else "LSVF"
         for name in ("true", "surrogate"):
             cases[f"{name}, {label}"] = steps / statistics.median(times[name])
-    for name, env in (("true", gym.make("ServoPendulum-v0", controller="lsvf")),
-                      ("surrogate", gym.make("ServoPendulumSurrogate-v0", model=model, controller="lsvf"))):
+    for name, env in (
+        ("true", gym.make("ServoPendulum-v0", controller="lsvf")),
+        ("surrogate", gym.make("ServoPendulumSurrogate-v0", model=model, controller="lsvf")),
+    ):
         # A start the LSVF recovers from (seed 0's falls), so no step leaves the envs' normal path.
         env.reset(options={"state": [0.0, 0.0, 0.01, 0.0]})
         unwrapped = [timed(lambda: raw(env.unwrapped.step, steps))[0] for _ in range(repeats)]
@@ -89,8 +89,10 @@ def main(argv=None) -> int:
     vec_steps = 200 if args.quick else 1000
     for n in (64, 1024):
         acts = [np.random.default_rng(k).normal(0.0, 0.5, (n, 1)).astype(np.float32) for k in range(16)]
-        for name, env_id, kw in (("true", "ServoPendulum-v0", {}),
-                                 ("surrogate", "ServoPendulumSurrogate-v0", {"model": model})):
+        for name, env_id, kw in (
+            ("true", "ServoPendulum-v0", {}),
+            ("surrogate", "ServoPendulumSurrogate-v0", {"model": model}),
+        ):
             envs = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", controller="lsvf", **kw)
             envs.reset(seed=0)
 
@@ -98,8 +100,9 @@ def main(argv=None) -> int:
                 for k in range(vec_steps):
                     envs.step(acts[k & 15])
 
-            cases[f"make_vec {name}, n = {n}"] = n * vec_steps / statistics.median(
-                [timed(run)[0] for _ in range(repeats)])
+            cases[f"make_vec {name}, n = {n}"] = (
+                n * vec_steps / statistics.median([timed(run)[0] for _ in range(repeats)])
+            )
 
     machine = machine_base()
     print(f"machine: {machine['cpu']}, {machine['logical_cpus']} logical CPUs; model: {model!r}")
@@ -112,8 +115,18 @@ def main(argv=None) -> int:
         ratio = cases[f"make_vec surrogate, n = {n}"] / cases[f"make_vec true, n = {n}"]
         print(f"surrogate / true through make_vec, n = {n}: {ratio:.2f}")
     if args.json is not None:
-        args.json.write_text(json.dumps({"format": "servo-pendulum-bench-surrogate-env", "format_version": 1,
-                                         "machine": machine, "model": repr(model), "steps_per_second": cases}, indent=2))
+        args.json.write_text(
+            json.dumps(
+                {
+                    "format": "servo-pendulum-bench-surrogate-env",
+                    "format_version": 1,
+                    "machine": machine,
+                    "model": repr(model),
+                    "steps_per_second": cases,
+                },
+                indent=2,
+            )
+        )
     return 0
 
 

@@ -43,15 +43,15 @@ import statistics
 import subprocess
 import sys
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from _common import gc_off, machine_base, table  # noqa: E402  (benchmarks/ is on sys.path)
 from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
-
-from _common import gc_off, machine_base, table  # noqa: E402  (benchmarks/ is on sys.path)
 
 import servo_pendulum
 import servo_pendulum.envs  # registers ServoPendulum-v0
@@ -76,9 +76,17 @@ class NumpyServoVectorEnv(VectorEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int, max_episode_steps: int | None = 1000, preset: str = "paper",
-                 dt: float = 0.01, substeps: int = 2, max_voltage: float = 24.0, x_limit: float = 0.5,
-                 theta_limit: float = 0.21):
+    def __init__(
+        self,
+        num_envs: int,
+        max_episode_steps: int | None = 1000,
+        preset: str = "paper",
+        dt: float = 0.01,
+        substeps: int = 2,
+        max_voltage: float = 24.0,
+        x_limit: float = 0.5,
+        theta_limit: float = 0.21,
+    ):
         p = resolve_params(preset)
         nr = p["n"] * p["r"]
         self.alpha = p["Ki"] / (p["Ra"] * nr)
@@ -178,7 +186,13 @@ def check_numpy_reference(steps: int = 100, n: int = 64) -> float:
 
 def summary(times: list[float], work: float) -> dict:
     med, best = statistics.median(times), min(times)
-    return {"median_s": med, "min_s": best, "repeats": len(times), "rate_per_s": work / med, "best_rate_per_s": work / best}
+    return {
+        "median_s": med,
+        "min_s": best,
+        "repeats": len(times),
+        "rate_per_s": work / med,
+        "best_rate_per_s": work / best,
+    }
 
 
 def make_runner(env, action) -> Callable[[int], None]:
@@ -210,14 +224,21 @@ def kernel_binary() -> str | None:
     try:
         out = subprocess.run(
             ["cargo", "bench", "-p", "servo-vector", "--bench", "kernel", "--no-run", "--message-format=json"],
-            cwd=root, capture_output=True, text=True, check=True,
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
         )
     except (OSError, subprocess.CalledProcessError) as e:
         print(f"(no bare-kernel figure: cargo failed: {e})", file=sys.stderr)
         return None
     for line in out.stdout.splitlines():
         msg = json.loads(line)
-        if msg.get("reason") == "compiler-artifact" and msg.get("target", {}).get("name") == "kernel" and msg.get("executable"):
+        if (
+            msg.get("reason") == "compiler-artifact"
+            and msg.get("target", {}).get("name") == "kernel"
+            and msg.get("executable")
+        ):
             return msg["executable"]
     return None
 
@@ -226,8 +247,10 @@ def bench_envs(sizes, seconds: float, repeats: int, kernel: str | None) -> dict:
     results: dict[str, dict] = {}
     for n in sizes:
         cases: dict[str, Any] = {
-            "ours": (gym.make_vec("ServoPendulum-v0", num_envs=n, vectorization_mode="vector_entry_point"),
-                     np.zeros((n, 1), np.float32)),
+            "ours": (
+                gym.make_vec("ServoPendulum-v0", num_envs=n, vectorization_mode="vector_entry_point"),
+                np.zeros((n, 1), np.float32),
+            ),
             "numpy servo": (NumpyServoVectorEnv(n), np.zeros((n, 1), np.float32)),
             "CartPoleVectorEnv": (CartPoleVectorEnv(num_envs=n), np.zeros(n, np.int64)),
         }
@@ -252,11 +275,16 @@ def bench_envs(sizes, seconds: float, repeats: int, kernel: str | None) -> dict:
                     times[name].append(time.perf_counter() - start)
             if kernel and n == 1024:
                 kernel_steps = steps["ours"]
-                out = subprocess.run([kernel, str(n), str(kernel_steps), "1"], capture_output=True, text=True, check=True)
+                out = subprocess.run(
+                    [kernel, str(n), str(kernel_steps), "1"], capture_output=True, text=True, check=True
+                )
                 kernel_times += json.loads(out.stdout.strip().splitlines()[-1])["times_s"]
         results[str(n)] = {name: {**summary(times[name], n * steps[name]), "steps": steps[name]} for name in runners}
         if kernel_times:
-            results[str(n)]["bare kernel (Rust, no Python)"] = {**summary(kernel_times, n * kernel_steps), "steps": kernel_steps}
+            results[str(n)]["bare kernel (Rust, no Python)"] = {
+                **summary(kernel_times, n * kernel_steps),
+                "steps": kernel_steps,
+            }
         for env, _ in cases.values():
             env.close()
     return results
@@ -273,7 +301,10 @@ def bench_sb3_step(sizes, seconds: float, repeats: int) -> dict:
         cases = {
             "adapter": VecMonitor(ServoPendulumSB3VecEnv(n)),
             "DummyVecEnv": VecMonitor(
-                DummyVecEnv([lambda: gym.wrappers.RescaleAction(gym.make("ServoPendulum-v0"), np.float32(-1), np.float32(1))] * n)
+                DummyVecEnv(
+                    [lambda: gym.wrappers.RescaleAction(gym.make("ServoPendulum-v0"), np.float32(-1), np.float32(1))]
+                    * n
+                )
             ),
         }
         action = np.zeros((n, 1), np.float32)
@@ -305,7 +336,11 @@ def bench_ppo(sizes, rollouts: int, repeats: int) -> dict:
     from servo_pendulum.envs import ServoPendulumSB3VecEnv
 
     def dummy(n):
-        return VecMonitor(DummyVecEnv([lambda: gym.wrappers.RescaleAction(gym.make("ServoPendulum-v0"), np.float32(-1), np.float32(1))] * n))
+        return VecMonitor(
+            DummyVecEnv(
+                [lambda: gym.wrappers.RescaleAction(gym.make("ServoPendulum-v0"), np.float32(-1), np.float32(1))] * n
+            )
+        )
 
     out: dict[str, dict] = {}
     for n in sizes:
@@ -316,7 +351,9 @@ def bench_ppo(sizes, rollouts: int, repeats: int) -> dict:
         for r in range(repeats):
             for name, make in makers.items():
                 env = make()
-                model = PPO("MlpPolicy", env, n_steps=n_steps, batch_size=256, n_epochs=4, seed=r, device="cpu", verbose=0)
+                model = PPO(
+                    "MlpPolicy", env, n_steps=n_steps, batch_size=256, n_epochs=4, seed=r, device="cpu", verbose=0
+                )
                 with gc_off():
                     start = time.perf_counter()
                     model.learn(total_timesteps=total)
@@ -354,7 +391,8 @@ def main(argv=None) -> int:
         if "bare kernel (Rust, no Python)" in cases:
             ratios[n]["ours / bare kernel"] = ours["rate_per_s"] / cases["bare kernel (Rust, no Python)"]["rate_per_s"]
             ratios[n]["binding / bare kernel"] = (
-                cases["binding only (env.core.step)"]["rate_per_s"] / cases["bare kernel (Rust, no Python)"]["rate_per_s"]
+                cases["binding only (env.core.step)"]["rate_per_s"]
+                / cases["bare kernel (Rust, no Python)"]["rate_per_s"]
             )
     for n, r in ratios.items():
         print(f"n={n}: " + ", ".join(f"{k} {v:.2f}" for k, v in r.items()))
@@ -363,14 +401,18 @@ def main(argv=None) -> int:
         sb3_step = bench_sb3_step((16, 256), seconds, repeats)
         for n, cases in sb3_step.items():
             a, d = cases["adapter"], cases["DummyVecEnv"]
-            print(f"SB3 VecEnv.step n={n}: adapter {a['rate_per_s'] / 1e6:.3f} M steps/s, "
-                  f"DummyVecEnv {d['rate_per_s'] / 1e6:.3f} M steps/s, ratio {a['rate_per_s'] / d['rate_per_s']:.1f}")
+            print(
+                f"SB3 VecEnv.step n={n}: adapter {a['rate_per_s'] / 1e6:.3f} M steps/s, "
+                f"DummyVecEnv {d['rate_per_s'] / 1e6:.3f} M steps/s, ratio {a['rate_per_s'] / d['rate_per_s']:.1f}"
+            )
         result["sb3_step"] = sb3_step
         ppo = bench_ppo((16, 256), rollouts=2 if args.quick else 4, repeats=2 if args.quick else 3)
         for n, cases in ppo.items():
             a, d = cases["adapter"], cases["DummyVecEnv"]
-            print(f"PPO n={n}: adapter {a['rate_per_s']:.0f} steps/s, DummyVecEnv {d['rate_per_s']:.0f} steps/s, "
-                  f"ratio {a['rate_per_s'] / d['rate_per_s']:.2f}")
+            print(
+                f"PPO n={n}: adapter {a['rate_per_s']:.0f} steps/s, DummyVecEnv {d['rate_per_s']:.0f} steps/s, "
+                f"ratio {a['rate_per_s'] / d['rate_per_s']:.2f}"
+            )
         result["ppo"] = ppo
     if args.json:
         with open(args.json, "w") as f:

@@ -14,9 +14,10 @@ constructors take them with :func:`take`, their signatures come from :func:`sign
 from __future__ import annotations
 
 import inspect
+from collections.abc import Iterable
 from dataclasses import dataclass
 from types import SimpleNamespace
-from typing import Any, Iterable
+from typing import Any
 
 from gymnasium.vector import AutoresetMode
 
@@ -71,11 +72,16 @@ KEYWORDS: tuple[Keyword, ...] = (
     Keyword("model", REQUIRED, _SURROGATES, "a `NarxModel` or the path of a saved one (`.npz`)"),
     Keyword("max_episode_steps", _native.DEFAULT_MAX_EPISODE_STEPS, _VECTORS, "truncation; `None`: never"),
     Keyword(
-        "autoreset_mode", AutoresetMode.NEXT_STEP, _VECTORS,
-        "`AutoresetMode.NEXT_STEP`, `SAME_STEP` or `DISABLED` (or `\"next_step\"`, ...)", shown="`NEXT_STEP`",
+        "autoreset_mode",
+        AutoresetMode.NEXT_STEP,
+        _VECTORS,
+        '`AutoresetMode.NEXT_STEP`, `SAME_STEP` or `DISABLED` (or `"next_step"`, ...)',
+        shown="`NEXT_STEP`",
     ),
     Keyword(
-        "randomize", None, frozenset({VECTOR}),
+        "randomize",
+        None,
+        frozenset({VECTOR}),
         "`{name: (lo, hi)}` (uniform, in the parameter's unit) or `{name: s}` (uniform within +-s relative to "
         "each sub-env's value), redrawn at every reset of each sub-env",
     ),
@@ -83,12 +89,17 @@ KEYWORDS: tuple[Keyword, ...] = (
     Keyword("threads", 0, _VECTORS, "worker threads for large batches (0: one per core)"),
     Keyword("preset", "paper", _PLANTS, '`"paper"` (Table 1) or `"quanser-ip02"`'),
     Keyword(
-        "preset", None, _SURROGATES,
-        "rig whose limits and LSVF gain are used (`\"paper\"` when unrecorded)", shown="the model's training preset",
+        "preset",
+        None,
+        _SURROGATES,
+        'rig whose limits and LSVF gain are used (`"paper"` when unrecorded)',
+        shown="the model's training preset",
     ),
     Keyword("dt", ENV_DEFAULTS.dt, _PLANTS, "sample period [s]"),
     Keyword(
-        "dt", None, _SURROGATES,
+        "dt",
+        None,
+        _SURROGATES,
         "sample period [s]; a NARX model steps at the period it was trained at, so another value is an error",
         shown="the model's sample period",
     ),
@@ -98,39 +109,55 @@ KEYWORDS: tuple[Keyword, ...] = (
     Keyword("theta_limit", ENV_DEFAULTS.theta_limit, _ALL, "angle limit [rad]"),
     Keyword("controller", None, _ALL, '`None`, or `"lsvf"`: action = excitation added to `-K s`'),
     Keyword(
-        "lsvf_gain", None, frozenset({PLANT}), "K (4,) [V/m, V s/m, V/rad, V s/rad]; default by pole placement",
+        "lsvf_gain",
+        None,
+        frozenset({PLANT}),
+        "K (4,) [V/m, V s/m, V/rad, V s/rad]; default by pole placement",
     ),
     Keyword(
-        "lsvf_gain", None, frozenset({VECTOR}),
+        "lsvf_gain",
+        None,
+        frozenset({VECTOR}),
         "K (4,) for all sub-envs or one per sub-env (num_envs, 4) [V/m, V s/m, V/rad, V s/rad]; default by pole "
         "placement on each sub-env's parameters",
     ),
     Keyword(
-        "lsvf_gain", None, _SURROGATES,
+        "lsvf_gain",
+        None,
+        _SURROGATES,
         "K (4,) [V/m, V s/m, V/rad, V s/rad]; default by pole placement on the preset (with the training data's "
         "parameter overrides)",
     ),
     Keyword("lsvf_poles", None, _ALL, "poles [1/s] for the default gain", shown="MODEL.md's"),
     Keyword("reward", ENV_DEFAULTS.reward, _ALL, '`"alive"` or `"quadratic"`'),
     Keyword(
-        "domain_margin", 0.1, _SURROGATES,
+        "domain_margin",
+        0.1,
+        _SURROGATES,
         'fraction of each training span allowed beyond it; `float("inf")` checks only for non-finite predictions',
     ),
     Keyword(
-        "portable_trig", False, frozenset({PLANT}),
+        "portable_trig",
+        False,
+        frozenset({PLANT}),
         "sin/cos of the vector env's SIMD lanes instead of `libm`: then sub-env `i` of `make_vec` repeats this env "
         "bit for bit (otherwise to ~1e-16); `libm` is twice as fast near upright",
     ),
     Keyword(
-        "portable_math", False, frozenset({SURROGATE}),
+        "portable_math",
+        False,
+        frozenset({SURROGATE}),
         "the hidden layer's `tanh` from the vector env's SIMD lanes instead of `libm`: then sub-env `i` of "
         "`make_vec` repeats this env bit for bit (otherwise to ~1e-16); `libm`'s makes an episode "
         "`NarxModel.simulate` bit for bit",
     ),
     Keyword(
-        "portable_trig", None, frozenset({SURROGATE}),
+        "portable_trig",
+        None,
+        frozenset({SURROGATE}),
         "the earlier name of `portable_math` (it selects `tanh`, not sine and cosine); still accepted",
-        shown="`None`", alias_of="portable_math",
+        shown="`None`",
+        alias_of="portable_math",
     ),
 )
 

@@ -7,7 +7,8 @@ first use.
 
 from __future__ import annotations
 
-from typing import Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -104,7 +105,9 @@ class ServoPendulumSB3VecEnv(VecEnv):
             volts
         )
         dones = terminated | truncated
-        infos = [{"voltage": v, "time": t, "TimeLimit.truncated": False} for v, t in zip(voltage.tolist(), time.tolist())]
+        infos = [
+            {"voltage": v, "time": t, "TimeLimit.truncated": False} for v, t in zip(voltage.tolist(), time.tolist())
+        ]
         for i in np.flatnonzero(dones).tolist():
             info = infos[i]
             info["voltage"], info["time"] = float(final_voltage[i]), float(final_time[i])

@@ -138,8 +138,12 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
         self._pole_length = float(design.resolve_params(kw.preset, **overrides)["l"])
         self.domain_margin = float(kw.domain_margin)
         config = _native.EnvConfig(
-            dt=float(dt), max_voltage=self.max_voltage, x_limit=self.x_limit, theta_limit=self.theta_limit,
-            gain=gain, reward=kw.reward,
+            dt=float(dt),
+            max_voltage=self.max_voltage,
+            x_limit=self.x_limit,
+            theta_limit=self.theta_limit,
+            gain=gain,
+            reward=kw.reward,
         )
         self._core = _native.SurrogateCore(self.model._net, config, self.domain_margin, bool(kw.portable_math))
         if self.max_voltage > self.domain["voltage_high"] or -self.max_voltage < self.domain["voltage_low"]:
@@ -173,7 +177,9 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
         y = np.ascontiguousarray(history["y"], dtype=np.float64)
         u = np.ascontiguousarray(history["u"], dtype=np.float64).reshape(-1)
         if y.shape != (n, 4):
-            raise DataError(f'options["history"]["y"] must have shape ({n}, 4) (this model\'s largest lag), got {y.shape}', "y")
+            raise DataError(
+                f'options["history"]["y"] must have shape ({n}, 4) (this model\'s largest lag), got {y.shape}', "y"
+            )
         if u.shape != (n - 1,):
             raise DataError(f'options["history"]["u"] must hold {n - 1} voltage(s) [V], got shape {u.shape}', "u")
         return self._core.reset_history(y, u)

@@ -66,12 +66,22 @@ class ServoPendulumSurrogateVectorEnv(ServoPendulumVectorEnv):
             gain = self._gains(np.array([[params[k] for k in _NAMES]]), kw.lsvf_gain, kw.lsvf_poles, 1)[0]
         self.domain_margin = float(kw.domain_margin)
         config = _native.EnvConfig(
-            dt=dt, max_voltage=self.max_voltage, x_limit=self.x_limit, theta_limit=self.theta_limit,
-            gain=None if gain is None else [float(k) for k in gain], reward=kw.reward,
+            dt=dt,
+            max_voltage=self.max_voltage,
+            x_limit=self.x_limit,
+            theta_limit=self.theta_limit,
+            gain=None if gain is None else [float(k) for k in gain],
+            reward=kw.reward,
         )
         self._core = _native.VectorCore.surrogate(
-            self.model._net, n, self.domain_margin, config, max_episode_steps, _MODES[mode],
-            secrets.randbits(62), operator.index(kw.threads),
+            self.model._net,
+            n,
+            self.domain_margin,
+            config,
+            max_episode_steps,
+            _MODES[mode],
+            secrets.randbits(62),
+            operator.index(kw.threads),
         )
         self.lsvf_gain = None if gain is None else np.broadcast_to(gain, (n, 4)).copy()
         self._pole_length = float(params["l"])
@@ -122,6 +132,7 @@ class ServoPendulumSurrogateVectorEnv(ServoPendulumVectorEnv):
     @property
     def randomize(self) -> dict:
         return {}
+
 
 keywords.document(ServoPendulumSurrogateVectorEnv, keywords.SURROGATE_VECTOR)
 

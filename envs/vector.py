@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import operator
 import secrets
-from typing import Any, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -35,9 +36,7 @@ def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
     try:
         return AutoresetMode(aliases.get(str(mode).lower(), mode))
     except ValueError:
-        raise ValueError(
-            f"autoreset_mode must be an AutoresetMode or one of {sorted(aliases)}, got {mode!r}"
-        ) from None
+        raise ValueError(f"autoreset_mode must be an AutoresetMode or one of {sorted(aliases)}, got {mode!r}") from None
 
 
 def _per_env(name: str, value: Any, n: int) -> np.ndarray:
@@ -180,8 +179,12 @@ class ServoPendulumVectorEnv(VectorEnv):
         if controller == "lsvf":
             gains = self._gains(table, kw.lsvf_gain, kw.lsvf_poles, n)
         config = _native.EnvConfig(
-            dt=float(kw.dt), substeps=int(kw.substeps), max_voltage=self.max_voltage, x_limit=self.x_limit,
-            theta_limit=self.theta_limit, reward=kw.reward,
+            dt=float(kw.dt),
+            substeps=int(kw.substeps),
+            max_voltage=self.max_voltage,
+            x_limit=self.x_limit,
+            theta_limit=self.theta_limit,
+            reward=kw.reward,
         )
         self._core = _native.VectorCore(
             table,
@@ -269,7 +272,9 @@ class ServoPendulumVectorEnv(VectorEnv):
         mask = options.pop("reset_mask", None)
         if mask is not None:
             if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (n,):
-                raise DataError(f'options["reset_mask"] must be a bool numpy array of shape ({n},), got {mask!r}', "reset_mask")
+                raise DataError(
+                    f'options["reset_mask"] must be a bool numpy array of shape ({n},), got {mask!r}', "reset_mask"
+                )
             if not mask.any():
                 raise DataError('options["reset_mask"] must select at least one sub-env', "reset_mask")
         states = None

@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import warnings
 
-import numpy as np
-
 from servo_pendulum.identify import IP02_ENCODER_QUANTIZATION, NarxModel, collect, collect_wide, stability
 from servo_pendulum.identify.surrogate import closed_loop_fit
 
@@ -38,15 +36,33 @@ def main() -> int:
     print("|---|---|---|---|")
     for label, sensor in SENSORS.items():
         data = collect_wide(120.0, seed=0, **sensor)
-        arx = NarxModel.fit_dataset(data, input_lags=1, output_lags=1, hidden=0, structure="linear+tansig",
-                                    division="none", max_epochs=0)
-        net = NarxModel.fit_dataset(data, input_lags=1, output_lags=1, hidden=10, structure="linear+tansig",
-                                    normalization="standard", min_grad=0.0, max_epochs=300)
+        arx = NarxModel.fit_dataset(
+            data, input_lags=1, output_lags=1, hidden=0, structure="linear+tansig", division="none", max_epochs=0
+        )
+        net = NarxModel.fit_dataset(
+            data,
+            input_lags=1,
+            output_lags=1,
+            hidden=10,
+            structure="linear+tansig",
+            normalization="standard",
+            min_grad=0.0,
+            max_epochs=300,
+        )
         rows = [("ARX", arx), ("linear+tansig", net)]
-        for name, horizon, closed in (("refined open loop H=50", 50, False), ("refined closed loop H=50", 50, True),
-                                      ("refined closed loop 5, 20, 50", (5, 20, 50), True)):
-            rows.append((name, net.refine_dataset(data, horizon=horizon, closed_loop=closed, max_epochs=40,
-                                                  min_grad=0.0, max_fail=1000)))
+        for name, horizon, closed in (
+            ("refined open loop H=50", 50, False),
+            ("refined closed loop H=50", 50, True),
+            ("refined closed loop 5, 20, 50", (5, 20, 50), True),
+        ):
+            rows.append(
+                (
+                    name,
+                    net.refine_dataset(
+                        data, horizon=horizon, closed_loop=closed, max_epochs=40, min_grad=0.0, max_fail=1000
+                    ),
+                )
+            )
         for name, m in rows:
             rho = stability.model_spectral_radius(m, gain)
             print(f"| {label} | {name} | {fmt(closed_loop_fit(m, test))} | {rho:.4f} |")

@@ -68,20 +68,31 @@ def _seeds(text: str) -> list[int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--model", type=Path, default=None, help="surrogate .npz (default: train one with 'servo-pendulum train')")
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
+    p.add_argument(
+        "--model", type=Path, default=None, help="surrogate .npz (default: train one with 'servo-pendulum train')"
+    )
     p.add_argument("--algo", choices=rl.ALGOS, default="ppo")
     p.add_argument("--steps", type=int, default=1_000_000, help="training steps of each policy")
     p.add_argument("--reward", choices=["quadratic", "alive"], default=rl.DEFAULT_REWARD, help="training reward")
-    p.add_argument("--eval-reward", choices=["quadratic", "alive"], default="quadratic", help="reward the returns are reported in")
+    p.add_argument(
+        "--eval-reward", choices=["quadratic", "alive"], default="quadratic", help="reward the returns are reported in"
+    )
     p.add_argument("--seeds", type=_seeds, default=[0, 1, 2], help="training seeds, comma-separated")
     p.add_argument("--episodes", type=int, default=1000, help="evaluation episodes per row")
-    p.add_argument("--eval-seed", type=int, default=10_000, help="seed of evaluation episode 0 (far from training starts)")
+    p.add_argument(
+        "--eval-seed", type=int, default=10_000, help="seed of evaluation episode 0 (far from training starts)"
+    )
     p.add_argument("--out", type=Path, default=Path("runs/surrogate_vs_plant"))
     p.add_argument("--progress", action="store_true", help="progress bars while training")
-    p.add_argument("--reuse", action="store_true",
-                   help="evaluate the surrogate and policies already in OUT (from an earlier run with the same settings) "
-                   "instead of training them again; training wall times come from their run.json")
+    p.add_argument(
+        "--reuse",
+        action="store_true",
+        help="evaluate the surrogate and policies already in OUT (from an earlier run with the same settings) "
+        "instead of training them again; training wall times come from their run.json",
+    )
     args = p.parse_args(argv)
 
     start_all = time.perf_counter()
@@ -103,12 +114,24 @@ def main(argv: list[str] | None = None) -> int:
             folder = args.out / f"{name}-{kind}-seed{seed}"
             if args.reuse and (folder / "run.json").exists():
                 run = json.loads((folder / "run.json").read_text())
-                runs.append((name, seed, rl.TrainResult(folder, folder / "policy.zip", folder / "progress.csv", run, None)))
+                runs.append(
+                    (name, seed, rl.TrainResult(folder, folder / "policy.zip", folder / "progress.csv", run, None))
+                )
                 continue
-            print(f"training {name}: {args.algo.upper()} on the {kind} env, {args.steps} steps, seed {seed}", file=sys.stderr)
-            result = rl.train(kind, out=folder, algo=args.algo, steps=args.steps,
-                              model=model if kind == "surrogate" else None, seed=seed, reward=args.reward,
-                              progress=args.progress)
+            print(
+                f"training {name}: {args.algo.upper()} on the {kind} env, {args.steps} steps, seed {seed}",
+                file=sys.stderr,
+            )
+            result = rl.train(
+                kind,
+                out=folder,
+                algo=args.algo,
+                steps=args.steps,
+                model=model if kind == "surrogate" else None,
+                seed=seed,
+                reward=args.reward,
+                progress=args.progress,
+            )
             print(f"  {result.run['wall_s']:.0f} s ({result.run['steps_per_s']:.0f} steps/s)", file=sys.stderr)
             runs.append((name, seed, result))
 
@@ -117,12 +140,33 @@ def main(argv: list[str] | None = None) -> int:
     for kind in ("true", "surrogate"):
         surrogate = model if kind == "surrogate" else None
         for name, seed, result in runs:
-            label = f"{name}: trained on the {result.run['env']} env" + (f" (seed {seed})" if len(args.seeds) > 1 else "")
-            ev = rl.evaluate(result.policy_path, kind, args.episodes, args.eval_seed, model=surrogate,
-                             reward=args.eval_reward, label=label)
+            label = f"{name}: trained on the {result.run['env']} env" + (
+                f" (seed {seed})" if len(args.seeds) > 1 else ""
+            )
+            ev = rl.evaluate(
+                result.policy_path,
+                kind,
+                args.episodes,
+                args.eval_seed,
+                model=surrogate,
+                reward=args.eval_reward,
+                label=label,
+            )
             rows.append((ev, result.run["wall_s"]))
-        rows.append((rl.evaluate(lsvf, kind, args.episodes, args.eval_seed, model=surrogate, reward=args.eval_reward,
-                                 label="LSVF (pole placement)"), None))
+        rows.append(
+            (
+                rl.evaluate(
+                    lsvf,
+                    kind,
+                    args.episodes,
+                    args.eval_seed,
+                    model=surrogate,
+                    reward=args.eval_reward,
+                    label="LSVF (pole placement)",
+                ),
+                None,
+            )
+        )
 
     lines = rl.markdown_table([ev for ev, _ in rows]).splitlines()
     lines[0] += " training wall [s] |"
@@ -136,23 +180,36 @@ def main(argv: list[str] | None = None) -> int:
     hyper = runs[0][2].run
     note = (
         f"Ceiling: {100 * ceiling.mean():.1f} % of these starts are inside the +-24 V recoverability bound of the "
-        f"linearised plant" + (f" (held beyond it: {', '.join(beyond)})" if beyond else " (no policy held one beyond it)")
+        f"linearised plant"
+        + (f" (held beyond it: {', '.join(beyond)})" if beyond else " (no policy held one beyond it)")
         + ".\n"
         f"{args.algo.upper()}, {args.steps} steps per policy, {hyper['n_envs']} envs, training reward {args.reward}, "
         f"returns in the {args.eval_reward} reward, "
         f"hyperparameters {json.dumps(hyper['hyperparameters'])}, observations normalised; "
         f"{args.episodes} episodes per row from seeds {args.eval_seed}..{args.eval_seed + args.episodes - 1}; "
-        f"surrogate {model}" + (f" (trained in {surrogate_s:.0f} s)" if surrogate_s is not None else "")
+        f"surrogate {model}"
+        + (f" (trained in {surrogate_s:.0f} s)" if surrogate_s is not None else "")
         + (f"; evaluation only (--reuse): {total:.0f} s wall\n" if args.reuse else f"; whole run {total:.0f} s wall\n")
     )
     (args.out / "table.md").write_text(table + "\n" + note)
-    (args.out / "results.json").write_text(json.dumps({
-        "format": "servo-pendulum-surrogate-vs-plant-rl", "format_version": 1,
-        "rows": [{**ev.to_json(), "training_wall_s": wall} for ev, wall in rows],
-        "runs": [r.run for _, _, r in runs],
-        "surrogate": str(model), "surrogate_train_s": surrogate_s, "wall_s": total, "argv": sys.argv[1:],
-        "recoverable_fraction": float(ceiling.mean()),
-    }, indent=2, default=str) + "\n")
+    (args.out / "results.json").write_text(
+        json.dumps(
+            {
+                "format": "servo-pendulum-surrogate-vs-plant-rl",
+                "format_version": 1,
+                "rows": [{**ev.to_json(), "training_wall_s": wall} for ev, wall in rows],
+                "runs": [r.run for _, _, r in runs],
+                "surrogate": str(model),
+                "surrogate_train_s": surrogate_s,
+                "wall_s": total,
+                "argv": sys.argv[1:],
+                "recoverable_fraction": float(ceiling.mean()),
+            },
+            indent=2,
+            default=str,
+        )
+        + "\n"
+    )
     rl.plot_evaluations([ev for ev, _ in rows], args.out / "evaluation.png")
     print()
     print(table)

@@ -40,8 +40,9 @@ from __future__ import annotations
 import os
 import sys
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -211,12 +212,16 @@ def compare(
     from servo_pendulum import control as design
 
     if true_env is None:
+
         def true_env():
             return gym.make(TRUE_ID, preset=preset, max_episode_steps=int(steps), **sampling, **limits, **overrides)
+
     if surrogate_env is None:
         if SURROGATE_ID not in gym.registry:
-            raise ValueError(f"{SURROGATE_ID} is not registered (importing servo_pendulum.envs registers it); "
-                             "from Python, pass surrogate_env=, a factory of the surrogate env")
+            raise ValueError(
+                f"{SURROGATE_ID} is not registered (importing servo_pendulum.envs registers it); "
+                "from Python, pass surrogate_env=, a factory of the surrogate env"
+            )
 
         def surrogate_env():
             return gym.make(SURROGATE_ID, model=net, preset=preset, max_episode_steps=int(steps), **limits)
@@ -229,28 +234,50 @@ def compare(
         dt = float(getattr(true.unwrapped, "dt", 0.01))
         plant = true.unwrapped
         settings = {
-            "model": model_name, "model_summary": _model_summary(net), "preset": preset, "overrides": overrides,
-            "policy": pol.name, "policy_description": pol.description, "episodes": int(episodes), "steps": int(steps),
-            "noise_std_V": noise_std, "seed": int(seed), "open_loop": bool(open_loop), "tolerance_rad": float(tolerance),
-            "dt_s": dt, "max_voltage_V": max_voltage,
+            "model": model_name,
+            "model_summary": _model_summary(net),
+            "preset": preset,
+            "overrides": overrides,
+            "policy": pol.name,
+            "policy_description": pol.description,
+            "episodes": int(episodes),
+            "steps": int(steps),
+            "noise_std_V": noise_std,
+            "seed": int(seed),
+            "open_loop": bool(open_loop),
+            "tolerance_rad": float(tolerance),
+            "dt_s": dt,
+            "max_voltage_V": max_voltage,
             "x_limit_m": float(getattr(plant, "x_limit", limits.get("x_limit", np.nan))),
             "theta_limit_rad": float(getattr(plant, "theta_limit", limits.get("theta_limit", np.nan))),
-            "true_id": _env_id(true, TRUE_ID), "surrogate_id": _env_id(sur, SURROGATE_ID),
+            "true_id": _env_id(true, TRUE_ID),
+            "surrogate_id": _env_id(sur, SURROGATE_ID),
         }
         from tqdm.auto import tqdm
 
         start = time.perf_counter()
         results = []
-        bar = tqdm(range(int(episodes)), desc="compare", unit="episode", file=sys.stderr, disable=not progress,
-                   dynamic_ncols=True)
+        bar = tqdm(
+            range(int(episodes)),
+            desc="compare",
+            unit="episode",
+            file=sys.stderr,
+            disable=not progress,
+            dynamic_ncols=True,
+        )
         for i in bar:
             rng = np.random.default_rng([int(seed), i])
             w = rng.normal(0.0, noise_std, int(steps)) if noise_std > 0 else np.zeros(int(steps))
-            uniform = (np.random.default_rng([int(seed), i, 1]).uniform(-max_voltage, max_voltage, int(steps))
-                       if getattr(pol, "uniform", False) else None)
+            uniform = (
+                np.random.default_rng([int(seed), i, 1]).uniform(-max_voltage, max_voltage, int(steps))
+                if getattr(pol, "uniform", False)
+                else None
+            )
             t, s = run_episode(true, sur, pol, w, uniform, int(seed) + i, open_loop=open_loop)
             results.append(EpisodeComparison(i, int(seed) + i, t, s, parting_step(t, s, tolerance)))
-            bar.set_postfix_str(f"parted {sum(r.parting_step is not None for r in results)}/{len(results)}", refresh=False)
+            bar.set_postfix_str(
+                f"parted {sum(r.parting_step is not None for r in results)}/{len(results)}", refresh=False
+            )
         bar.close()
         return Comparison(settings, results, time.perf_counter() - start)
     finally:
@@ -268,8 +295,29 @@ def _env_id(env, fallback: str) -> str:
 
 
 __all__ = [
-    "BAND", "CLOSED_LOOP_STEPS", "OPEN_LOOP_STEPS", "PAPER_NOISE_STD", "PLOTTED_EPISODES", "POLICIES",
-    "REPORT_FORMAT", "REPORT_VERSION", "STATE_NAMES", "STATE_UNITS", "SURROGATE_ID", "TRUE_ID",
-    "Comparison", "EpisodeComparison", "Policy", "Rollout", "UniformRandom", "check_policy", "compare",
-    "default_noise_std", "lsvf_policy", "make_policy", "parting_step", "run_episode", "sb3_policy",
+    "BAND",
+    "CLOSED_LOOP_STEPS",
+    "OPEN_LOOP_STEPS",
+    "PAPER_NOISE_STD",
+    "PLOTTED_EPISODES",
+    "POLICIES",
+    "REPORT_FORMAT",
+    "REPORT_VERSION",
+    "STATE_NAMES",
+    "STATE_UNITS",
+    "SURROGATE_ID",
+    "TRUE_ID",
+    "Comparison",
+    "EpisodeComparison",
+    "Policy",
+    "Rollout",
+    "UniformRandom",
+    "check_policy",
+    "compare",
+    "default_noise_std",
+    "lsvf_policy",
+    "make_policy",
+    "parting_step",
+    "run_episode",
+    "sb3_policy",
 ]

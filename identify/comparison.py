@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -102,13 +103,21 @@ class Comparison:
         parted = sorted(s for s in steps if s is not None)
         ranked = parted + [float("inf")] * (len(steps) - len(parted))
         median = float(np.median(ranked)) if ranked else float("inf")
-        return {"tolerance_rad": self.settings["tolerance_rad"], "parted": len(parted), "episodes": len(steps),
-                "median_step": _finite(median), "min_step": parted[0] if parted else None}
+        return {
+            "tolerance_rad": self.settings["tolerance_rad"],
+            "parted": len(parted),
+            "episodes": len(steps),
+            "median_step": _finite(median),
+            "min_step": parted[0] if parted else None,
+        }
 
     def out_of_domain(self) -> list[dict[str, Any]]:
         """The surrogate's out-of-domain endings: episode, the refused step (1-based) and message."""
-        return [{"episode": e.index, "step": e.surrogate.length + 1, "message": e.surrogate.out_of_domain}
-                for e in self.episodes if e.surrogate.end == "out_of_domain"]
+        return [
+            {"episode": e.index, "step": e.surrogate.length + 1, "message": e.surrogate.out_of_domain}
+            for e in self.episodes
+            if e.surrogate.end == "out_of_domain"
+        ]
 
     def speed(self) -> dict[str, float]:
         """Calls of ``step`` and wall time inside it [s] of each env, and steps per second."""
@@ -116,18 +125,23 @@ class Comparison:
         for side in ("true", "surrogate"):
             n = sum(getattr(e, side).step_calls for e in self.episodes)
             s = sum(getattr(e, side).step_seconds for e in self.episodes)
-            out.update({f"{side}_steps": n, f"{side}_step_seconds": s, f"{side}_steps_per_s": n / s if s > 0 else float("nan")})
+            out.update(
+                {f"{side}_steps": n, f"{side}_step_seconds": s, f"{side}_steps_per_s": n / s if s > 0 else float("nan")}
+            )
         return out
 
     def returns(self) -> dict[str, float]:
         """Means over episodes of each env's return and length and of their differences."""
+
         def mean(f):
             return float(np.mean([f(e) for e in self.episodes]))
 
         return {
-            "true_return_mean": mean(lambda e: e.true.ret), "surrogate_return_mean": mean(lambda e: e.surrogate.ret),
+            "true_return_mean": mean(lambda e: e.true.ret),
+            "surrogate_return_mean": mean(lambda e: e.surrogate.ret),
             "return_difference_mean": mean(lambda e: e.return_difference),
-            "true_length_mean": mean(lambda e: e.true.length), "surrogate_length_mean": mean(lambda e: e.surrogate.length),
+            "true_length_mean": mean(lambda e: e.true.length),
+            "surrogate_length_mean": mean(lambda e: e.surrogate.length),
             "length_difference_mean": mean(lambda e: e.length_difference),
         }
 
@@ -152,38 +166,46 @@ class Comparison:
 
     def to_dict(self) -> dict[str, Any]:
         """Everything as JSON-able values (the report.json schema)."""
-        return _jsonable({
-            "format": REPORT_FORMAT,
-            "format_version": REPORT_VERSION,
-            "settings": self.settings,
-            "states": [
-                {"name": n, "unit": u, "rmse": _finite(r), "fit_percent": _finite(f)}
-                for n, u, r, f in zip(STATE_NAMES, STATE_UNITS, self.rmse, self.fit_percent)
-            ],
-            "compared_steps": self.compared_steps,
-            "parting": self.parting_summary(),
-            "returns": self.returns(),
-            "out_of_domain": self.out_of_domain(),
-            "speed": self.speed(),
-            "wall_seconds": self.wall_seconds,
-            "episodes": [e.to_dict() for e in self.episodes],
-        })
+        return _jsonable(
+            {
+                "format": REPORT_FORMAT,
+                "format_version": REPORT_VERSION,
+                "settings": self.settings,
+                "states": [
+                    {"name": n, "unit": u, "rmse": _finite(r), "fit_percent": _finite(f)}
+                    for n, u, r, f in zip(STATE_NAMES, STATE_UNITS, self.rmse, self.fit_percent)
+                ],
+                "compared_steps": self.compared_steps,
+                "parting": self.parting_summary(),
+                "returns": self.returns(),
+                "out_of_domain": self.out_of_domain(),
+                "speed": self.speed(),
+                "wall_seconds": self.wall_seconds,
+                "episodes": [e.to_dict() for e in self.episodes],
+            }
+        )
 
     def _headline(self) -> str:
         s = self.settings
-        mode = ("open loop: the surrogate replays the true env's applied voltages" if s["open_loop"]
-                else "closed loop: the policy acts on each env's own observation")
+        mode = (
+            "open loop: the surrogate replays the true env's applied voltages"
+            if s["open_loop"]
+            else "closed loop: the policy acts on each env's own observation"
+        )
         return (
             f"Model `{s['model']}` ({s['model_summary']}) against `{TRUE_ID}` (preset {s['preset']}"
-            + (f", overrides {s['overrides']}" if s["overrides"] else "") + f"). Policy: {s['policy_description']}; "
+            + (f", overrides {s['overrides']}" if s["overrides"] else "")
+            + f"). Policy: {s['policy_description']}; "
             f"excitation: Gaussian, std {s['noise_std_V']:g} V, one value per sample; {s['episodes']} episodes of up to "
             f"{s['steps']} steps (dt {s['dt_s']:g} s), starts from true-env seeds {s['seed']}..{s['seed'] + s['episodes'] - 1}; "
             f"{mode}."
         )
 
     def _state_rows(self) -> list[list[str]]:
-        return [[f"{n} [{u}]", _fmt_num(r), _fmt_fit(f)]
-                for n, u, r, f in zip(STATE_NAMES, STATE_UNITS, self.rmse, self.fit_percent)]
+        return [
+            [f"{n} [{u}]", _fmt_num(r), _fmt_fit(f)]
+            for n, u, r, f in zip(STATE_NAMES, STATE_UNITS, self.rmse, self.fit_percent)
+        ]
 
     def _parting_line(self) -> str:
         p = self.parting_summary()
@@ -191,75 +213,149 @@ class Comparison:
             return f"never parted (|theta error| <= {p['tolerance_rad']:g} rad over every step of all {p['episodes']} episodes)"
         median = "never" if p["median_step"] is None else f"step {p['median_step']:g}"
         dt = self.settings["dt_s"]
-        return (f"parted in {p['parted']} of {p['episodes']} episodes (|theta error| > {p['tolerance_rad']:g} rad, or one "
-                f"episode went on alone); earliest at step {p['min_step']} ({p['min_step'] * dt:g} s), median {median}")
+        return (
+            f"parted in {p['parted']} of {p['episodes']} episodes (|theta error| > {p['tolerance_rad']:g} rad, or one "
+            f"episode went on alone); earliest at step {p['min_step']} ({p['min_step'] * dt:g} s), median {median}"
+        )
 
     def _episode_rows(self) -> list[list[str]]:
         rows = []
         for e in self.episodes:
-            rows.append([str(e.index), str(e.seed), f"{e.true.ret:g}", str(e.true.length), e.true.end,
-                         f"{e.surrogate.ret:g}", str(e.surrogate.length), e.surrogate.end, f"{e.return_difference:+g}",
-                         f"{e.length_difference:+d}", "never" if e.parting_step is None else str(e.parting_step)])
+            rows.append(
+                [
+                    str(e.index),
+                    str(e.seed),
+                    f"{e.true.ret:g}",
+                    str(e.true.length),
+                    e.true.end,
+                    f"{e.surrogate.ret:g}",
+                    str(e.surrogate.length),
+                    e.surrogate.end,
+                    f"{e.return_difference:+g}",
+                    f"{e.length_difference:+d}",
+                    "never" if e.parting_step is None else str(e.parting_step),
+                ]
+            )
         return rows
 
-    _EPISODE_HEAD = ["episode", "seed", "true return", "true length", "true end", "surrogate return",
-                     "surrogate length", "surrogate end", "return diff", "length diff", "parts at step"]
+    _EPISODE_HEAD = [
+        "episode",
+        "seed",
+        "true return",
+        "true length",
+        "true end",
+        "surrogate return",
+        "surrogate length",
+        "surrogate end",
+        "return diff",
+        "length diff",
+        "parts at step",
+    ]
 
     def _speed_rows(self) -> list[list[str]]:
         sp = self.speed()
-        return [[name, str(sp[f"{side}_steps"]), f"{sp[f'{side}_step_seconds']:.3f}", f"{sp[f'{side}_steps_per_s']:,.0f}"]
-                for name, side in ((TRUE_ID, "true"), (self.settings["surrogate_id"], "surrogate"))]
+        return [
+            [name, str(sp[f"{side}_steps"]), f"{sp[f'{side}_step_seconds']:.3f}", f"{sp[f'{side}_steps_per_s']:,.0f}"]
+            for name, side in ((TRUE_ID, "true"), (self.settings["surrogate_id"], "surrogate"))
+        ]
 
     def summary_markdown(self) -> str:
         """The headline, the per-state table, parting, returns, out-of-domain count and speed, in
         Markdown without headings (the demo's report embeds it)."""
         ood = self.out_of_domain()
-        lines = [self._headline(), "", f"Over the {self.compared_steps} steps at which both episodes are alive:", "",
-                 *_md_table(["state", "RMSE", "fit %"], self._state_rows()), "",
-                 f"- Parting horizon: {self._parting_line()}.",
-                 f"- {self._returns_line()}",
-                 f"- Out-of-domain endings: {len(ood)} of {len(self.episodes)} surrogate episodes.",
-                 "- Speed (inside `step`): " + "; ".join(f"{row[0]} {row[3]} steps/s" for row in self._speed_rows()) + "."]
+        lines = [
+            self._headline(),
+            "",
+            f"Over the {self.compared_steps} steps at which both episodes are alive:",
+            "",
+            *_md_table(["state", "RMSE", "fit %"], self._state_rows()),
+            "",
+            f"- Parting horizon: {self._parting_line()}.",
+            f"- {self._returns_line()}",
+            f"- Out-of-domain endings: {len(ood)} of {len(self.episodes)} surrogate episodes.",
+            "- Speed (inside `step`): " + "; ".join(f"{row[0]} {row[3]} steps/s" for row in self._speed_rows()) + ".",
+        ]
         return "\n".join(lines) + "\n"
 
     def markdown(self, images: bool = True) -> str:
         """The report as Markdown (``images``: link trajectories.png and error_growth.png)."""
-        lines = ["# Surrogate against plant", "", self._headline(), "",
-                 f"## Per state, over the {self.compared_steps} steps at which both episodes are alive", "",
-                 *_md_table(["state", "RMSE", "fit %"], self._state_rows()), "",
-                 "Fit: MATLAB `compare`'s, 100 (1 - ||error|| / ||true - mean(true)||), pooled over episodes; "
-                 "'diverged' when not finite or below -999 %.", "",
-                 "## Parting horizon", "", self._parting_line() + ".", "",
-                 "## Returns and lengths", "", self._returns_line(), "",
-                 *_md_table(self._EPISODE_HEAD, self._episode_rows()), "",
-                 "Differences are surrogate minus true. Parts at step: the first step after which |theta error| "
-                 "exceeds the tolerance, or at which only one episode goes on.", "",
-                 "## Out-of-domain endings", ""]
+        lines = [
+            "# Surrogate against plant",
+            "",
+            self._headline(),
+            "",
+            f"## Per state, over the {self.compared_steps} steps at which both episodes are alive",
+            "",
+            *_md_table(["state", "RMSE", "fit %"], self._state_rows()),
+            "",
+            "Fit: MATLAB `compare`'s, 100 (1 - ||error|| / ||true - mean(true)||), pooled over episodes; "
+            "'diverged' when not finite or below -999 %.",
+            "",
+            "## Parting horizon",
+            "",
+            self._parting_line() + ".",
+            "",
+            "## Returns and lengths",
+            "",
+            self._returns_line(),
+            "",
+            *_md_table(self._EPISODE_HEAD, self._episode_rows()),
+            "",
+            "Differences are surrogate minus true. Parts at step: the first step after which |theta error| "
+            "exceeds the tolerance, or at which only one episode goes on.",
+            "",
+            "## Out-of-domain endings",
+            "",
+        ]
         ood = self.out_of_domain()
-        lines += [f"{len(ood)} of {len(self.episodes)} surrogate episodes left the model's training domain"
-                  + (":" if ood else "."), ""]
+        lines += [
+            f"{len(ood)} of {len(self.episodes)} surrogate episodes left the model's training domain"
+            + (":" if ood else "."),
+            "",
+        ]
         lines += [f"- episode {o['episode']}, step {o['step']}: {o['message']}" for o in ood]
-        lines += ["", "## Speed", "", *_md_table(["env", "steps", "s in step()", "steps/s"], self._speed_rows()), "",
-                  f"Timed inside `step` only; the whole comparison took {self.wall_seconds:.1f} s of wall time."]
+        lines += [
+            "",
+            "## Speed",
+            "",
+            *_md_table(["env", "steps", "s in step()", "steps/s"], self._speed_rows()),
+            "",
+            f"Timed inside `step` only; the whole comparison took {self.wall_seconds:.1f} s of wall time.",
+        ]
         if images:
-            lines += ["", "## Plots", "", "![true against surrogate](trajectories.png)", "",
-                      "![error growth with horizon](error_growth.png)"]
+            lines += [
+                "",
+                "## Plots",
+                "",
+                "![true against surrogate](trajectories.png)",
+                "",
+                "![error growth with horizon](error_growth.png)",
+            ]
         return "\n".join(lines) + "\n"
 
     def _returns_line(self) -> str:
         r = self.returns()
-        return (f"Mean return: true {r['true_return_mean']:g}, surrogate {r['surrogate_return_mean']:g} "
-                f"(difference {r['return_difference_mean']:+g}); mean length: true {r['true_length_mean']:g}, "
-                f"surrogate {r['surrogate_length_mean']:g} steps (difference {r['length_difference_mean']:+g}).")
+        return (
+            f"Mean return: true {r['true_return_mean']:g}, surrogate {r['surrogate_return_mean']:g} "
+            f"(difference {r['return_difference_mean']:+g}); mean length: true {r['true_length_mean']:g}, "
+            f"surrogate {r['surrogate_length_mean']:g} steps (difference {r['length_difference_mean']:+g})."
+        )
 
     def text(self, max_episodes: int = 10) -> str:
         """A terminal summary: the per-state table, parting, the first ``max_episodes`` episodes, speed."""
-        out = [self._headline(), "", *_text_table(["state", "RMSE", "fit %"], self._state_rows()), "",
-               self._parting_line()]
+        out = [
+            self._headline(),
+            "",
+            *_text_table(["state", "RMSE", "fit %"], self._state_rows()),
+            "",
+            self._parting_line(),
+        ]
         ood = self.out_of_domain()
         if ood:
-            out.append(f"{len(ood)} out-of-domain ending(s), first: episode {ood[0]['episode']} step {ood[0]['step']}: "
-                       f"{ood[0]['message']}")
+            out.append(
+                f"{len(ood)} out-of-domain ending(s), first: episode {ood[0]['episode']} step {ood[0]['step']}: "
+                f"{ood[0]['message']}"
+            )
         rows = self._episode_rows()
         out += ["", *_text_table(self._EPISODE_HEAD, rows[:max_episodes])]
         if len(rows) > max_episodes:
@@ -315,9 +411,11 @@ class Comparison:
         axes[4].set_xlabel("time [s]")
         axes[0].legend(fontsize=7, ncol=2, loc="upper right")
         s = self.settings
-        fig.suptitle(f"True env (solid) against surrogate (dashed), policy {s['policy']}, "
-                     f"{'open' if s['open_loop'] else 'closed'} loop; dotted: parting (|theta error| > {s['tolerance_rad']:g} rad)",
-                     fontsize=10)
+        fig.suptitle(
+            f"True env (solid) against surrogate (dashed), policy {s['policy']}, "
+            f"{'open' if s['open_loop'] else 'closed'} loop; dotted: parting (|theta error| > {s['tolerance_rad']:g} rad)",
+            fontsize=10,
+        )
         fig.savefig(path, dpi=100)
         plt.close(fig)
 

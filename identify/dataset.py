@@ -21,8 +21,9 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -106,7 +107,7 @@ class Dataset:
         edges = [0, *cuts.tolist(), len(self.episode)]
         return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
 
-    def episodes(self) -> Iterator["Dataset"]:
+    def episodes(self) -> Iterator[Dataset]:
         """Each episode as a dataset of its own (copies, with ``w`` when known).
 
         Where the gain varies by episode (``metadata["episode_gains"]``), each episode's metadata
@@ -144,7 +145,7 @@ class Dataset:
         return np.tile(np.asarray(gain, dtype=np.float64), (self.n_episodes, 1))
 
     @classmethod
-    def concatenate(cls, datasets: Sequence["Dataset"]) -> "Dataset":
+    def concatenate(cls, datasets: Sequence[Dataset]) -> Dataset:
         """One dataset from several, episode boundaries kept.
 
         Episodes are renumbered ``0, 1, ...`` in order (an episode never runs across parts);
@@ -213,7 +214,7 @@ class Dataset:
             )
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "Dataset":
+    def load(cls, path: str | os.PathLike) -> Dataset:
         """Read a dataset written by :meth:`save`; raises :class:`DatasetFormatError` otherwise."""
         fields = read_npz(
             path,

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -65,8 +65,14 @@ def least_squares(
     if int(max_iter) != max_iter or max_iter < 0:
         raise ValueError(f"max_iter must be a non-negative integer, got {max_iter}")
     options = _native.TrainlmOptions(
-        epochs=int(max_iter), goal=float(goal), min_grad=float(min_grad), mu=float(mu), mu_dec=float(mu_dec),
-        mu_inc=float(mu_inc), mu_max=float(mu_max), solver=solver,
+        epochs=int(max_iter),
+        goal=float(goal),
+        min_grad=float(min_grad),
+        mu=float(mu),
+        mu_dec=float(mu_dec),
+        mu_inc=float(mu_inc),
+        mu_max=float(mu_max),
+        solver=solver,
     )
     raw = _native.least_squares(fun, x0.tolist(), jac, options)
     m = raw["m"]

@@ -26,14 +26,15 @@ from __future__ import annotations
 
 import json
 import os
-import warnings
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
 from servo_pendulum import _native
 
 from . import narx_format
+
 # The file format's names, importable from here as before the format had a module of its own.
 from .narx_format import FORMAT_NAME, FORMAT_VERSION, READS_VERSIONS, ModelFormatError  # noqa: F401
 from .narx_options import (  # noqa: F401 (RANK_TOLERANCE, check_regressor_rank: importable from here as before)
@@ -75,7 +76,7 @@ class NarxModel:
     ``"refinement"`` after :meth:`refine`).
     """
 
-    def __init__(self, net: "_native.NarxNet", training: dict[str, Any], provenance: dict[str, Any]) -> None:
+    def __init__(self, net: _native.NarxNet, training: dict[str, Any], provenance: dict[str, Any]) -> None:
         self._net = net
         self.history = {k: np.asarray(v) for k, v in training.get("history", {}).items()}
         self.best_epoch = int(training.get("best_epoch", 0))
@@ -109,7 +110,7 @@ class NarxModel:
         structure: str = _FIT.structure,
         increment: bool = _FIT.increment,
         **trainlm_options: Any,
-    ) -> "NarxModel":
+    ) -> NarxModel:
         """Train by series-parallel Levenberg-Marquardt (trainlm), in Rust with the GIL released.
 
         ``u`` (T, n_u) inputs and ``y`` (T, n_y) outputs, one row per sample (``u[k]`` held over
@@ -170,9 +171,17 @@ class NarxModel:
         check_regressor_rank(episodes, int(input_lags), lags)
 
         options = _native.FitOptions(
-            input_lags=int(input_lags), output_lags=lags, hidden=int(hidden), seed=int(seed), division=division,
-            ratios=[float(r) for r in ratios], normalization=normalization, structure=structure,
-            increment=bool(increment), train=trainlm(opts, max_epochs), threads=int(threads),
+            input_lags=int(input_lags),
+            output_lags=lags,
+            hidden=int(hidden),
+            seed=int(seed),
+            division=division,
+            ratios=[float(r) for r in ratios],
+            normalization=normalization,
+            structure=structure,
+            increment=bool(increment),
+            train=trainlm(opts, max_epochs),
+            threads=int(threads),
         )
         bar, callback = _progress(progress, int(max_epochs), f"trainlm {hidden} hidden")
         try:
@@ -186,10 +195,17 @@ class NarxModel:
             "n_samples": int(len(u)),
             "n_episodes": len(episodes),
             "training": {
-                "input_lags": int(input_lags), "output_lags": lags, "hidden": int(hidden), "seed": int(seed),
-                "division": division, "normalization": normalization, "max_epochs": int(max_epochs),
-                "structure": structure, "increment": bool(increment),
-                "ratios": [float(r) for r in ratios], **recorded(opts),
+                "input_lags": int(input_lags),
+                "output_lags": lags,
+                "hidden": int(hidden),
+                "seed": int(seed),
+                "division": division,
+                "normalization": normalization,
+                "max_epochs": int(max_epochs),
+                "structure": structure,
+                "increment": bool(increment),
+                "ratios": [float(r) for r in ratios],
+                **recorded(opts),
             },
             "stop_reason": training["stop_reason"],
             "best_epoch": int(training["best_epoch"]),
@@ -201,7 +217,7 @@ class NarxModel:
         return cls(net, training, provenance)
 
     @classmethod
-    def fit_dataset(cls, dataset, **kwargs) -> "NarxModel":
+    def fit_dataset(cls, dataset, **kwargs) -> NarxModel:
         """:meth:`fit` on a :class:`~servo_pendulum.identify.Dataset`, episodes and metadata included."""
         # The sample period travels with the model: a surrogate env must step at it.
         metadata = {**dataset.metadata, "dt": float(dataset.dt)}
@@ -225,7 +241,7 @@ class NarxModel:
         progress: bool | Callable[..., Any] = False,
         threads: int = 0,
         **trainlm_options: Any,
-    ) -> "NarxModel":
+    ) -> NarxModel:
         """A copy of this model retrained by trainlm on the free-run error over windows of ``horizon`` steps.
 
         Every window starts from measured history and runs ``horizon`` steps on the model's own
@@ -256,10 +272,23 @@ class NarxModel:
             model = self
             done = []
             for h in stages:
-                model = model.refine(u, y, horizon=int(h), episode=episode, w=w, gain=gain, max_voltage=max_voltage,
-                                     stride=stride, validation_fraction=validation_fraction, seed=seed,
-                                     normalization=normalization, max_epochs=max_epochs, progress=progress,
-                                     threads=threads, **trainlm_options)
+                model = model.refine(
+                    u,
+                    y,
+                    horizon=int(h),
+                    episode=episode,
+                    w=w,
+                    gain=gain,
+                    max_voltage=max_voltage,
+                    stride=stride,
+                    validation_fraction=validation_fraction,
+                    seed=seed,
+                    normalization=normalization,
+                    max_epochs=max_epochs,
+                    progress=progress,
+                    threads=threads,
+                    **trainlm_options,
+                )
                 done.append(model.provenance["refinement"])
                 if model.stop_reason == "interrupted":
                     break
@@ -305,8 +334,13 @@ class NarxModel:
         elif gain is not None:
             raise ValueError("gain was given without w: closed-loop refinement needs the excitation w too")
         options = _native.RefineOptions(
-            horizon=int(horizon), stride=int(stride), validation_fraction=float(validation_fraction), seed=int(seed),
-            normalization=normalization, train=trainlm(opts, max_epochs), threads=int(threads),
+            horizon=int(horizon),
+            stride=int(stride),
+            validation_fraction=float(validation_fraction),
+            seed=int(seed),
+            normalization=normalization,
+            train=trainlm(opts, max_epochs),
+            threads=int(threads),
         )
         bar, callback = _progress(progress, int(max_epochs), f"refine H={horizon}")
         try:
@@ -318,17 +352,24 @@ class NarxModel:
         provenance = json.loads(json.dumps(self.provenance))
         provenance.pop("refinement", None)
         provenance["refinement"] = {
-            "horizon": int(horizon), "stride": int(stride), "closed_loop": w is not None,
-            "validation_fraction": float(validation_fraction), "seed": int(seed), "normalization": normalization,
-            "max_epochs": int(max_epochs), "windows": list(training["windows"]),
-            "stop_reason": training["stop_reason"], "best_epoch": int(training["best_epoch"]),
-            "best_perf": float(training["best_perf"]), "best_vperf": float(training["best_vperf"]),
+            "horizon": int(horizon),
+            "stride": int(stride),
+            "closed_loop": w is not None,
+            "validation_fraction": float(validation_fraction),
+            "seed": int(seed),
+            "normalization": normalization,
+            "max_epochs": int(max_epochs),
+            "windows": list(training["windows"]),
+            "stop_reason": training["stop_reason"],
+            "best_epoch": int(training["best_epoch"]),
+            "best_perf": float(training["best_perf"]),
+            "best_vperf": float(training["best_vperf"]),
             **recorded(opts),
         }
         training.setdefault("counts", self.counts)
         return NarxModel(net, training, provenance)
 
-    def refine_dataset(self, dataset, *, closed_loop: bool = False, **kwargs) -> "NarxModel":
+    def refine_dataset(self, dataset, *, closed_loop: bool = False, **kwargs) -> NarxModel:
         """:meth:`refine` on a :class:`~servo_pendulum.identify.Dataset`; with ``closed_loop``, its
         recorded excitation ``w`` and per-episode LSVF gains drive closed-loop windows."""
         if closed_loop:
@@ -449,7 +490,9 @@ class NarxModel:
     n_outputs = property(lambda self: self._net.n_outputs)
 
     def __repr__(self) -> str:
-        extra = (f", structure={self.structure!r}" if self.linear else "") + (", increment=True" if self.increment else "")
+        extra = (f", structure={self.structure!r}" if self.linear else "") + (
+            ", increment=True" if self.increment else ""
+        )
         return (
             f"NarxModel({self.n_inputs} in, {self.n_outputs} out, hidden={self.hidden}{extra}, "
             f"input_lags={self.input_lags}, output_lags={self.output_lags}, {self.n_params} params, "
@@ -460,11 +503,15 @@ class NarxModel:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the model as ``.npz`` (format in the module docstring)."""
-        training = {"stop_reason": self.stop_reason, "message": self.message, "best_epoch": self.best_epoch,
-                    "counts": self.counts}
+        training = {
+            "stop_reason": self.stop_reason,
+            "message": self.message,
+            "best_epoch": self.best_epoch,
+            "counts": self.counts,
+        }
         narx_format.save(path, self._net, self.history, self.provenance, training)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "NarxModel":
+    def load(cls, path: str | os.PathLike) -> NarxModel:
         """Read a model written by :meth:`save`; raises :class:`ModelFormatError` naming what is wrong."""
         return cls(*narx_format.load(path))

@@ -19,8 +19,13 @@ FORMAT_VERSION = 2
 READS_VERSIONS = (1, 2)
 
 
-def save(path: str | os.PathLike, net: "_native.NarxNet", history: dict[str, Any], provenance: dict[str, Any],
-         training: dict[str, Any]) -> None:
+def save(
+    path: str | os.PathLike,
+    net: _native.NarxNet,
+    history: dict[str, Any],
+    provenance: dict[str, Any],
+    training: dict[str, Any],
+) -> None:
     """Write ``net`` with its training ``history`` (per-epoch arrays), ``provenance`` and the
     ``training`` summary (stop reason, message, best epoch, counts)."""
     state = net.state()
@@ -50,14 +55,25 @@ def save(path: str | os.PathLike, net: "_native.NarxNet", history: dict[str, Any
         )
 
 
-def load(path: str | os.PathLike) -> tuple["_native.NarxNet", dict[str, Any], dict[str, Any]]:
+def load(path: str | os.PathLike) -> tuple[_native.NarxNet, dict[str, Any], dict[str, Any]]:
     """``(net, training, provenance)`` from a model file; :class:`ModelFormatError` names what is wrong."""
     fields = read_npz(
         path,
         format_name=FORMAT_NAME,
         version=READS_VERSIONS,
-        required={"weights", "input_lags", "output_lags", "n_inputs", "hidden", "input_min", "input_max",
-                  "output_min", "output_max", "provenance", "training"},
+        required={
+            "weights",
+            "input_lags",
+            "output_lags",
+            "n_inputs",
+            "hidden",
+            "input_min",
+            "input_max",
+            "output_min",
+            "output_max",
+            "provenance",
+            "training",
+        },
         what="servo-pendulum NARX model",
         error=ModelFormatError,
     )
@@ -71,13 +87,19 @@ def load(path: str | os.PathLike) -> tuple["_native.NarxNet", dict[str, Any], di
         raise ModelFormatError(f"{path}: version {version} model file is missing 'linear' or 'increment'")
     try:
         net = _native.NarxNet.from_parts(
-            int(fields["input_lags"]), [int(v) for v in fields["output_lags"]], int(fields["n_inputs"]),
-            int(fields["hidden"]), np.ascontiguousarray(fields["weights"], dtype=np.float64),
-            [float(v) for v in fields["input_min"]], [float(v) for v in fields["input_max"]],
-            [float(v) for v in fields["output_min"]], [float(v) for v in fields["output_max"]],
-            bool(fields["linear"]) if version >= 2 else False, bool(fields["increment"]) if version >= 2 else False,
+            int(fields["input_lags"]),
+            [int(v) for v in fields["output_lags"]],
+            int(fields["n_inputs"]),
+            int(fields["hidden"]),
+            np.ascontiguousarray(fields["weights"], dtype=np.float64),
+            [float(v) for v in fields["input_min"]],
+            [float(v) for v in fields["input_max"]],
+            [float(v) for v in fields["output_min"]],
+            [float(v) for v in fields["output_max"]],
+            bool(fields["linear"]) if version >= 2 else False,
+            bool(fields["increment"]) if version >= 2 else False,
         )
     except (ValueError, TypeError) as e:
         raise ModelFormatError(f"{path}: model file is inconsistent: {e}", getattr(e, "field", None)) from e
-    training["history"] = {k[len("history_"):]: fields[k] for k in fields if k.startswith("history_")}
+    training["history"] = {k[len("history_") :]: fields[k] for k in fields if k.startswith("history_")}
     return net, training, provenance

@@ -29,12 +29,18 @@ def with_defaults(given: dict[str, Any]) -> dict[str, Any]:
     return opts
 
 
-def trainlm(opts: dict[str, Any], epochs: int) -> "_native.TrainlmOptions":
+def trainlm(opts: dict[str, Any], epochs: int) -> _native.TrainlmOptions:
     """The native options of :func:`with_defaults`' dict and an epoch limit."""
     return _native.TrainlmOptions(
-        epochs=int(epochs), goal=float(opts["goal"]), max_fail=int(opts["max_fail"]),
-        min_grad=float(opts["min_grad"]), mu=float(opts["mu"]), mu_dec=float(opts["mu_dec"]),
-        mu_inc=float(opts["mu_inc"]), mu_max=float(opts["mu_max"]), time=float(opts["time"]),
+        epochs=int(epochs),
+        goal=float(opts["goal"]),
+        max_fail=int(opts["max_fail"]),
+        min_grad=float(opts["min_grad"]),
+        mu=float(opts["mu"]),
+        mu_dec=float(opts["mu_dec"]),
+        mu_inc=float(opts["mu_inc"]),
+        mu_max=float(opts["mu_max"]),
+        time=float(opts["time"]),
         solver=str(opts["solver"]),
     )
 

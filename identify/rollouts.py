@@ -71,8 +71,12 @@ class EpisodeComparison:
             "seed": self.seed,
             "initial_state": self.true.states[0].tolist(),
             "true": {"return": self.true.ret, "length": self.true.length, "end": self.true.end},
-            "surrogate": {"return": self.surrogate.ret, "length": self.surrogate.length, "end": self.surrogate.end,
-                          "out_of_domain": self.surrogate.out_of_domain},
+            "surrogate": {
+                "return": self.surrogate.ret,
+                "length": self.surrogate.length,
+                "end": self.surrogate.end,
+                "out_of_domain": self.surrogate.out_of_domain,
+            },
             "return_difference": self.return_difference,
             "length_difference": self.length_difference,
             "compared_steps": self.overlap,
@@ -121,17 +125,41 @@ def _step(env, action: float, rollout: dict, clock=time.perf_counter) -> tuple[n
 
 
 def _new(state) -> dict:
-    return {"states": [np.array(state, dtype=np.float64)], "voltage": [], "length": 0, "calls": 0, "ret": 0.0,
-            "end": "steps", "out_of_domain": None, "seconds": 0.0}
+    return {
+        "states": [np.array(state, dtype=np.float64)],
+        "voltage": [],
+        "length": 0,
+        "calls": 0,
+        "ret": 0.0,
+        "end": "steps",
+        "out_of_domain": None,
+        "seconds": 0.0,
+    }
 
 
 def _finish(r: dict) -> Rollout:
-    return Rollout(np.array(r["states"]), np.array(r["voltage"]), r["length"], r["ret"], r["end"], r["out_of_domain"],
-                   r["seconds"], r["calls"])
+    return Rollout(
+        np.array(r["states"]),
+        np.array(r["voltage"]),
+        r["length"],
+        r["ret"],
+        r["end"],
+        r["out_of_domain"],
+        r["seconds"],
+        r["calls"],
+    )
 
 
-def run_episode(true_env, surrogate_env, policy: Policy, excitation: np.ndarray, uniform: np.ndarray | None,
-                seed: int, *, open_loop: bool = False) -> tuple[Rollout, Rollout]:
+def run_episode(
+    true_env,
+    surrogate_env,
+    policy: Policy,
+    excitation: np.ndarray,
+    uniform: np.ndarray | None,
+    seed: int,
+    *,
+    open_loop: bool = False,
+) -> tuple[Rollout, Rollout]:
     """Both envs through one episode of at most ``len(excitation)`` steps (see the module docstring).
 
     ``excitation`` (steps,) [V]; ``uniform`` (steps,) [V] the random policy's draws, or None."""

@@ -131,8 +131,15 @@ def fit_arx(data: Dataset, input_lags: int = 2, output_lags=2) -> NarxModel:
     with warnings.catch_warnings():
         # The networks on the same regressors say it already; least squares takes the minimum-norm fit.
         warnings.simplefilter("ignore", RedundantRegressorWarning)
-        return NarxModel.fit_dataset(data, input_lags=input_lags, output_lags=output_lags, hidden=0,
-                                     structure="linear+tansig", division="none", max_epochs=0)
+        return NarxModel.fit_dataset(
+            data,
+            input_lags=input_lags,
+            output_lags=output_lags,
+            hidden=0,
+            structure="linear+tansig",
+            division="none",
+            max_epochs=0,
+        )
 
 
 def evaluate_arx(data: Dataset, heldout: Dataset, input_lags: int, output_lags) -> tuple[NarxModel, StudyRow]:
@@ -141,9 +148,21 @@ def evaluate_arx(data: Dataset, heldout: Dataset, input_lags: int, output_lags) 
     seconds = time.perf_counter() - start
     pred, target = _pooled_one_step(arx.predict, data, arx.max_lag)
     m = float(np.mean((pred - target) ** 2))
-    row = StudyRow("ARX (linear)", None, arx.n_params, None, None, "least squares", m, float("nan"), float("nan"),
-                   free_run_fit(free_run(arx, heldout)), seconds, _radius(arx, heldout),
-                   {"note": "one-step MSE over all samples"})
+    row = StudyRow(
+        "ARX (linear)",
+        None,
+        arx.n_params,
+        None,
+        None,
+        "least squares",
+        m,
+        float("nan"),
+        float("nan"),
+        free_run_fit(free_run(arx, heldout)),
+        seconds,
+        _radius(arx, heldout),
+        {"note": "one-step MSE over all samples"},
+    )
     return arx, row
 
 
@@ -162,8 +181,9 @@ def run(
     rows, models = [], {}
     for h in hidden_sizes:
         start = time.perf_counter()
-        model = NarxModel.fit_dataset(data, input_lags=input_lags, output_lags=output_lags, hidden=h, seed=seed,
-                                      progress=progress, **fit_options)
+        model = NarxModel.fit_dataset(
+            data, input_lags=input_lags, output_lags=output_lags, hidden=h, seed=seed, progress=progress, **fit_options
+        )
         seconds = time.perf_counter() - start
         models[h] = model
         rows.append(evaluate_narx(model, data, heldout, seconds))
@@ -209,8 +229,9 @@ TABLE_FORMAT = "servo-pendulum-sweep-table"
 TABLE_VERSION = 1
 
 
-def write(rows: list[StudyRow], out: Path, heldout_seconds: float, extra: dict[str, Any],
-          plant_radius: float | None = None) -> None:
+def write(
+    rows: list[StudyRow], out: Path, heldout_seconds: float, extra: dict[str, Any], plant_radius: float | None = None
+) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "table.md").write_text(table_markdown(rows, heldout_seconds, plant_radius))
     payload = {"format": TABLE_FORMAT, "format_version": TABLE_VERSION, "rows": [r.__dict__ for r in rows], **extra}
@@ -294,8 +315,9 @@ def plot_validation(model, arx, heldout: Dataset, path: Path, label: str | None 
         runs.append((name, color, ls, ep.t[lag:], np.column_stack([y, ep.u[lag:, 0]]), np.column_stack([y_hat, u_hat])))
     t, meas = runs[0][3], runs[0][4]
     lo, hi = _plant_envelope(meas)
-    fig, axes = plt.subplots(5, 2, figsize=(13, 11), sharex=True, constrained_layout=True,
-                             gridspec_kw={"width_ratios": [3, 2]})
+    fig, axes = plt.subplots(
+        5, 2, figsize=(13, 11), sharex=True, constrained_layout=True, gridspec_kw={"width_ratios": [3, 2]}
+    )
     for i in range(5):
         axes[i, 0].plot(t, meas[:, i], color="k", lw=1.0, label="plant (held out)")
     notes, inside_errors = [], []
@@ -304,8 +326,14 @@ def plot_validation(model, arx, heldout: Dataset, path: Path, label: str | None 
         end = len(tr) if k is None else k + 1  # with the first sample outside, so the line reaches the edge
         for i in range(5):
             axes[i, 0].plot(tr[:end], yr_hat[:end, i], color=color, lw=0.9, ls=ls, label=name)
-            axes[i, 1].plot(tr[:end], yr_hat[:end, i] - yr[:end, i], color=color, lw=0.8, label=name,
-                            zorder=3 if name == runs[0][0] else 2)  # the model's error above ARX's
+            axes[i, 1].plot(
+                tr[:end],
+                yr_hat[:end, i] - yr[:end, i],
+                color=color,
+                lw=0.8,
+                label=name,
+                zorder=3 if name == runs[0][0] else 2,
+            )  # the model's error above ARX's
             if k is not None:
                 axes[i, 0].plot(tr[k], np.clip(yr_hat[k, i], lo[i], hi[i]), marker="X", color=color, ms=9)
                 for ax in axes[i]:

@@ -27,17 +27,19 @@ test data of yet another seed.
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
 from servo_pendulum import _native
 
 from . import stability
-from .study import free_run, free_run_fit
 from .dataset import Dataset
 from .narx import NarxModel
+from .study import free_run, free_run_fit
+
 
 def curriculum(horizon: int) -> list[int]:
     """Horizons for refining a model far from closed-loop stability: a tenth, two fifths, all
@@ -116,8 +118,9 @@ def train_candidates(
     out: list[Candidate] = []
     if "arx" in names:
         start = time.perf_counter()
-        arx = NarxModel.fit_dataset(data, input_lags=1, output_lags=1, hidden=0, structure="linear+tansig",
-                                    division="none", max_epochs=0)
+        arx = NarxModel.fit_dataset(
+            data, input_lags=1, output_lags=1, hidden=0, structure="linear+tansig", division="none", max_epochs=0
+        )
         out.append(Candidate("arx", arx, time.perf_counter() - start))
     if "paper" in names or "paper+refined" in names:
         start = time.perf_counter()
@@ -135,21 +138,44 @@ def train_candidates(
             out.append(Candidate("paper", m, paper_seconds))
         if "paper+refined" in names:
             start = time.perf_counter()
-            refined = m.refine_dataset(data, closed_loop=True, horizon=curriculum(refine_steps), max_epochs=refine_epochs,
-                                       seed=seed, min_grad=0.0, progress=progress)
+            refined = m.refine_dataset(
+                data,
+                closed_loop=True,
+                horizon=curriculum(refine_steps),
+                max_epochs=refine_epochs,
+                seed=seed,
+                min_grad=0.0,
+                progress=progress,
+            )
             out.append(Candidate("paper+refined", refined, paper_seconds + time.perf_counter() - start))
     if "linear+tansig" in names or "linear+tansig+refined" in names:
         start = time.perf_counter()
-        base = NarxModel.fit_dataset(data, input_lags=1, output_lags=1, hidden=hidden, seed=seed,
-                                     structure="linear+tansig", normalization="standard", max_epochs=epochs,
-                                     min_grad=0.0, progress=progress)
+        base = NarxModel.fit_dataset(
+            data,
+            input_lags=1,
+            output_lags=1,
+            hidden=hidden,
+            seed=seed,
+            structure="linear+tansig",
+            normalization="standard",
+            max_epochs=epochs,
+            min_grad=0.0,
+            progress=progress,
+        )
         base_seconds = time.perf_counter() - start
         if "linear+tansig" in names:
             out.append(Candidate("linear+tansig", base, base_seconds))
         if "linear+tansig+refined" in names:
             start = time.perf_counter()
-            refined = base.refine_dataset(data, closed_loop=refine_closed_loop, horizon=refine_steps,
-                                          max_epochs=refine_epochs, seed=seed, min_grad=0.0, progress=progress)
+            refined = base.refine_dataset(
+                data,
+                closed_loop=refine_closed_loop,
+                horizon=refine_steps,
+                max_epochs=refine_epochs,
+                seed=seed,
+                min_grad=0.0,
+                progress=progress,
+            )
             out.append(Candidate("linear+tansig+refined", refined, base_seconds + time.perf_counter() - start))
     return out
 
@@ -192,8 +218,11 @@ def evaluate(
         if c.name == "arx" or not isinstance(m, NarxModel):
             report.update(epochs=None, best_epoch=None, stop_reason="least squares")
         else:
-            report.update(epochs=int(m.history["epoch"][-1]) if len(m.history.get("epoch", [])) else 0,
-                          best_epoch=m.best_epoch, stop_reason=m.stop_reason)
+            report.update(
+                epochs=int(m.history["epoch"][-1]) if len(m.history.get("epoch", [])) else 0,
+                best_epoch=m.best_epoch,
+                stop_reason=m.stop_reason,
+            )
         c.report = report
     return plant_rho
 
@@ -213,10 +242,12 @@ def table_markdown(
     """The side-by-side table of every candidate (one row each)."""
     states = ["x", "x_dot", "theta", "theta_dot"]
     wide = any("k_step_rmse_wide" in c.report for c in candidates)
-    head = ["model", "params", "epochs (best)", "stop", "val criterion %", "rho (plant %.4f)" % plant_rho]
+    head = ["model", "params", "epochs (best)", "stop", "val criterion %", f"rho (plant {plant_rho:.4f})"]
     head += [f"closed-loop fit {s} %" for s in states]
     if wide:
-        head += [f"{k}-step RMSE theta [rad]" for k in K_STEPS[1:]] + [f"{k}-step RMSE theta_dot [rad/s]" for k in K_STEPS[1:]]
+        head += [f"{k}-step RMSE theta [rad]" for k in K_STEPS[1:]] + [
+            f"{k}-step RMSE theta_dot [rad/s]" for k in K_STEPS[1:]
+        ]
         head += ["wide closed-loop fit theta %"]
     head += ["train s"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -224,8 +255,14 @@ def table_markdown(
         r = c.report
         epochs = "-" if r["epochs"] is None else f"{r['epochs']} ({r['best_epoch']})"
         name = f"**{c.name}** (chosen)" if c.name == chosen else c.name
-        cells = [name, str(c.n_params), epochs, r["stop_reason"],
-                 "inf" if not np.isfinite(r["criterion"]) else f"{r['criterion']:.4f}", f"{r['spectral_radius']:.4f}"]
+        cells = [
+            name,
+            str(c.n_params),
+            epochs,
+            r["stop_reason"],
+            "inf" if not np.isfinite(r["criterion"]) else f"{r['criterion']:.4f}",
+            f"{r['spectral_radius']:.4f}",
+        ]
         cells += [_fmt_fit(v) for v in r["closed_loop_fit_test"]]
         if wide:
             ks = r["k_step_rmse_wide"]

@@ -22,7 +22,7 @@ class ArxModel:
         self.n_params = coef.size
 
     @classmethod
-    def fit(cls, episodes: list[tuple[np.ndarray, np.ndarray]], input_lags: int = 2, output_lags=2) -> "ArxModel":
+    def fit(cls, episodes: list[tuple[np.ndarray, np.ndarray]], input_lags: int = 2, output_lags=2) -> ArxModel:
         """Fit on ``[(u, y), ...]`` (regressors never cross an episode boundary)."""
         n_y = np.asarray(episodes[0][1]).reshape(len(episodes[0][1]), -1).shape[1]
         lags = [int(output_lags)] * n_y if np.isscalar(output_lags) else list(output_lags)
@@ -35,8 +35,15 @@ class ArxModel:
     n_outputs = property(lambda self: self.coef.shape[1])
     n_inputs = property(lambda self: (self.coef.shape[0] - 1 - sum(self.output_lags)) // max(self.input_lags, 1))
     regressor_sources = property(
-        lambda self: [("u", d, c) for d in range(1, self.input_lags + 1) for c in range(self.n_inputs)]
-        + [("y", d, c) for d in range(1, max(self.output_lags, default=0) + 1) for c, n in enumerate(self.output_lags) if n >= d],
+        lambda self: (
+            [("u", d, c) for d in range(1, self.input_lags + 1) for c in range(self.n_inputs)]
+            + [
+                ("y", d, c)
+                for d in range(1, max(self.output_lags, default=0) + 1)
+                for c, n in enumerate(self.output_lags)
+                if n >= d
+            ]
+        ),
         doc='Each regressor as ("u" or "y", delay, channel), in regressor order.',
     )
 

@@ -43,5 +43,14 @@ def surrogate_model(surrogate_data):
     """A small linear+tansig surrogate (lags 1, 5 hidden neurons), trained in about a second."""
     from servo_pendulum.identify import NarxModel
 
-    return NarxModel.fit_dataset(surrogate_data, input_lags=1, output_lags=1, hidden=5, structure="linear+tansig",
-                                 normalization="standard", max_epochs=30, min_grad=0.0, seed=0)
+    return NarxModel.fit_dataset(
+        surrogate_data,
+        input_lags=1,
+        output_lags=1,
+        hidden=5,
+        structure="linear+tansig",
+        normalization="standard",
+        max_epochs=30,
+        min_grad=0.0,
+        seed=0,
+    )

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
+from conftest import reference_derivative
 
 from servo_pendulum import _native
 from servo_pendulum.envs import lsvf_gain, resolve_params
-from conftest import reference_derivative
 
 integrate = pytest.importorskip("scipy.integrate", reason="scipy is in the test extra")
 
@@ -17,7 +17,7 @@ def reference_closed_loop(p, gain, state0, noise, dt, max_voltage):
     for w in noise:
         v = float(np.clip(-gain @ s + w, -max_voltage, max_voltage))
         sol = integrate.solve_ivp(
-            lambda _t, y: reference_derivative(p, y, v), (0.0, dt), s, method="DOP853", rtol=1e-12, atol=1e-12
+            lambda _t, y, v=v: reference_derivative(p, y, v), (0.0, dt), s, method="DOP853", rtol=1e-12, atol=1e-12
         )
         s = sol.y[:, -1]
         states.append(s.copy())
@@ -33,7 +33,9 @@ def test_default_rk4_is_within_1e6_of_reference_over_10s_closed_loop(preset):
     state0 = [0.01, 0.0, 0.04, 0.0]
     ref = reference_closed_loop(p, gain, state0, noise, 0.01, 24.0)
 
-    core = _native.EnvCore(p, _native.EnvConfig(gain=[float(k) for k in gain], x_limit=np.inf, theta_limit=np.inf))  # dt 0.01, 2 substeps
+    core = _native.EnvCore(
+        p, _native.EnvConfig(gain=[float(k) for k in gain], x_limit=np.inf, theta_limit=np.inf)
+    )  # dt 0.01, 2 substeps
     core.reset(state0)
     ours = [core.state]
     for w in noise:
@@ -62,4 +64,6 @@ def test_native_derivative_matches_reference():
         for _ in range(20):
             s = rng.uniform(-1, 1, 4) * [0.4, 0.5, 3.0, 5.0]
             v = rng.uniform(-24, 24)
-            np.testing.assert_allclose(_native.derivative(p, list(s), v), reference_derivative(p, s, v), rtol=1e-10, atol=1e-10)
+            np.testing.assert_allclose(
+                _native.derivative(p, list(s), v), reference_derivative(p, s, v), rtol=1e-10, atol=1e-10
+            )

@@ -29,7 +29,7 @@ def model(request, data):
 
 def _windows(a: np.ndarray, length: int) -> np.ndarray:
     """B consecutive windows of ``a`` (T, n) as (B, length, n)."""
-    return np.stack([a[b * length:(b + 1) * length] for b in range(B)])
+    return np.stack([a[b * length : (b + 1) * length] for b in range(B)])
 
 
 def _close(got: np.ndarray, want: np.ndarray) -> None:
@@ -80,8 +80,9 @@ def test_empty_batches_and_short_runs(model):
     assert out.shape == (0, 0, 4)
     for t in range(lag + 1):
         assert model.simulate_many(np.zeros((3, t, 1)), np.zeros((3, lag, 4))).shape == (3, 0, 4)
-        y, u = model.simulate_closed_loop_many(np.zeros((3, t, 1)), np.zeros((3, lag, 4)), np.zeros((3, lag, 1)),
-                                               np.ones(4))
+        y, u = model.simulate_closed_loop_many(
+            np.zeros((3, t, 1)), np.zeros((3, lag, 4)), np.zeros((3, lag, 1)), np.ones(4)
+        )
         assert y.shape == (3, 0, 4) and u.shape == (3, 0, 1)
 
 
@@ -95,8 +96,10 @@ def test_bad_arguments_are_named(model):
         (lambda: model.simulate_many(u, np.zeros((3, lag, 3))), r"y_init must have 4 channel"),
         (lambda: model.simulate_many(u, np.zeros((2, lag, 4))), r"y_init has 2 rollouts .* the inputs have 3"),
         (lambda: model.simulate_many(u, np.zeros((3, lag - 1, 4))), rf"y_init needs at least {lag} rows"),
-        (lambda: model.simulate_many(np.where(np.arange(20)[None, :, None] == 7, np.nan, u), y0),
-         r"u contains NaN .* rollout 0, sample 7"),
+        (
+            lambda: model.simulate_many(np.where(np.arange(20)[None, :, None] == 7, np.nan, u), y0),
+            r"u contains NaN .* rollout 0, sample 7",
+        ),
         (lambda: model.simulate_many(u, y0, tanh="fast"), r"tanh must be \"portable\" or \"libm\""),
         (lambda: model.simulate_closed_loop_many(u, y0, np.zeros((3, lag, 2)), k), r"u_init must have 1 channel"),
         (lambda: model.simulate_closed_loop_many(u, y0, np.zeros((4, lag, 1)), k), r"u_init has 4 rollouts"),
@@ -117,8 +120,10 @@ def test_native_binding_checks_too(model):
     with pytest.raises(ValueError, match=r"y_init must have shape \(3, T, 4\) with T >= "):
         net.simulate_many(np.zeros((3, 20, 1)), np.zeros((2, lag, 4)))
     with pytest.raises(ValueError, match=r"gain must have shape \(1, 4\)"):
-        net.simulate_closed_loop_many(np.zeros((3, 20, 1)), np.zeros((3, lag, 4)), np.zeros((3, lag, 1)),
-                                      np.ones((4, 1)), 1.0)
+        net.simulate_closed_loop_many(
+            np.zeros((3, 20, 1)), np.zeros((3, lag, 4)), np.zeros((3, lag, 1)), np.ones((4, 1)), 1.0
+        )
     with pytest.raises(ValueError, match="max_input must be >= 0"):
-        net.simulate_closed_loop_many(np.zeros((3, 20, 1)), np.zeros((3, lag, 4)), np.zeros((3, lag, 1)),
-                                      np.ones((1, 4)), float("nan"))
+        net.simulate_closed_loop_many(
+            np.zeros((3, 20, 1)), np.zeros((3, lag, 4)), np.zeros((3, lag, 1)), np.ones((1, 4)), float("nan")
+        )

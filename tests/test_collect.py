@@ -168,7 +168,6 @@ def test_dataset_from_logged_data_is_validated():
         Dataset(np.zeros(3), np.zeros(3), 0.1, episode=[1, 0, 0])
 
 
-
 # Sensor realism --------------------------------------------------------------------------------
 
 

@@ -19,8 +19,9 @@ from servo_pendulum.identify.compare import compare, make_policy, parting_step
 def model_path(tmp_path_factory):
     """A quick surrogate (ARX, lags 1) on wide-range data, saved: its provenance names the preset."""
     data = collect_wide(60.0, seed=0)
-    model = NarxModel.fit_dataset(data, input_lags=1, output_lags=1, hidden=0, structure="linear+tansig",
-                                  division="none", max_epochs=0)
+    model = NarxModel.fit_dataset(
+        data, input_lags=1, output_lags=1, hidden=0, structure="linear+tansig", division="none", max_epochs=0
+    )
     path = tmp_path_factory.mktemp("model") / "model.npz"
     model.save(path)
     return path
@@ -50,8 +51,9 @@ def test_true_env_against_itself_is_exact_and_never_parts(model_path, policy):
 
 
 def test_excitation_is_seeded_gaussian_per_sample(model_path):
-    c = compare(model_path, policy="zero", episodes=2, steps=100, noise_std=2.0, seed=3, true_env=plant(),
-                surrogate_env=plant())
+    c = compare(
+        model_path, policy="zero", episodes=2, steps=100, noise_std=2.0, seed=3, true_env=plant(), surrogate_env=plant()
+    )
     for e in c.episodes:
         w = np.random.default_rng([3, e.index]).normal(0.0, 2.0, 100)
         np.testing.assert_array_equal(e.true.voltage, w[: e.true.length].astype(np.float32))
@@ -59,8 +61,9 @@ def test_excitation_is_seeded_gaussian_per_sample(model_path):
 
 
 def test_a_perturbed_plant_differs_and_parts(model_path):
-    c = compare(model_path, policy="zero", episodes=4, steps=300, true_env=plant(),
-                surrogate_env=plant(Bm=0.08))  # 0.05 on the paper rig
+    c = compare(
+        model_path, policy="zero", episodes=4, steps=300, true_env=plant(), surrogate_env=plant(Bm=0.08)
+    )  # 0.05 on the paper rig
     assert np.all(c.rmse > 0) and np.all(c.fit_percent < 100) and np.all(np.isfinite(c.fit_percent))
     parted = [e for e in c.episodes if e.parting_step is not None]
     assert parted, c.parting_steps
@@ -80,7 +83,9 @@ def test_lengths_and_returns_when_one_env_ends_first(model_path, short):
     # The same plant with a tighter angle limit on one side: identical until that one terminates.
     envs = {"true": plant(), "surrogate": plant()}
     envs[short] = plant(theta_limit=0.08)
-    c = compare(model_path, policy="zero", episodes=4, steps=400, true_env=envs["true"], surrogate_env=envs["surrogate"])
+    c = compare(
+        model_path, policy="zero", episodes=4, steps=400, true_env=envs["true"], surrogate_env=envs["surrogate"]
+    )
     assert np.all(c.rmse == 0.0)
     earlier = 0
     for e in c.episodes:
@@ -136,15 +141,23 @@ def test_open_loop_replays_the_true_voltages(model_path):
     c = compare(model_path, policy="lsvf", episodes=2, open_loop=True, true_env=plant(), surrogate_env=plant())
     assert c.settings["steps"] == cmp.OPEN_LOOP_STEPS and c.settings["open_loop"]
     assert np.all(c.rmse == 0.0) and c.parting_steps == [None, None]
-    c = compare(model_path, policy="lsvf", episodes=2, steps=200, open_loop=True, true_env=plant(),
-                surrogate_env=plant(Bm=0.08))
+    c = compare(
+        model_path, policy="lsvf", episodes=2, steps=200, open_loop=True, true_env=plant(), surrogate_env=plant(Bm=0.08)
+    )
     for e in c.episodes:
         n = e.surrogate.length
         np.testing.assert_array_equal(e.surrogate.voltage, e.true.voltage[:n])
     assert np.all(c.rmse > 0)
     # A surrogate that outlives the true episode runs out of voltages to replay.
-    c = compare(model_path, policy="zero", episodes=2, steps=300, open_loop=True, true_env=plant(theta_limit=0.08),
-                surrogate_env=plant())
+    c = compare(
+        model_path,
+        policy="zero",
+        episodes=2,
+        steps=300,
+        open_loop=True,
+        true_env=plant(theta_limit=0.08),
+        surrogate_env=plant(),
+    )
     for e in c.episodes:
         assert e.true.end == "terminated" and e.surrogate.end == "replay_ended"
         assert e.surrogate.length == e.true.length and e.parting_step is None
@@ -169,17 +182,35 @@ def test_report_files_and_json_schema(model_path, tmp_path):
     settings = report["settings"]
     assert settings["preset"] == "paper" and settings["steps"] == 200 and settings["tolerance_rad"] == 0.01
     assert settings["dt_s"] == 0.01 and settings["max_voltage_V"] == 24.0 and settings["model"] == str(model_path)
-    assert set(report["speed"]) == {f"{side}_{k}" for side in ("true", "surrogate")
-                                    for k in ("steps", "step_seconds", "steps_per_s")}
+    assert set(report["speed"]) == {
+        f"{side}_{k}" for side in ("true", "surrogate") for k in ("steps", "step_seconds", "steps_per_s")
+    }
     assert report["speed"]["true_steps"] == sum(e.true.length for e in c.episodes)
     assert len(report["episodes"]) == 3
     ep = report["episodes"][0]
-    assert set(ep) >= {"index", "seed", "initial_state", "true", "surrogate", "return_difference",
-                       "length_difference", "parting_step", "compared_steps", "rmse"}
+    assert set(ep) >= {
+        "index",
+        "seed",
+        "initial_state",
+        "true",
+        "surrogate",
+        "return_difference",
+        "length_difference",
+        "parting_step",
+        "compared_steps",
+        "rmse",
+    }
     assert ep["surrogate"]["length"] - ep["true"]["length"] == ep["length_difference"]
     md = (tmp_path / "report.md").read_text()
-    for text in ("# Surrogate against plant", "| x [m] |", "## Parting horizon", "## Out-of-domain endings",
-                 "](trajectories.png)", "](error_growth.png)", "steps/s"):
+    for text in (
+        "# Surrogate against plant",
+        "| x [m] |",
+        "## Parting horizon",
+        "## Out-of-domain endings",
+        "](trajectories.png)",
+        "](error_growth.png)",
+        "steps/s",
+    ):
         assert text in md, text
     assert "theta [rad]" in c.text() and "parts at step" in c.text()
 
@@ -218,8 +249,22 @@ def test_a_saved_sb3_policy_acts_in_volts(tmp_path, model_path):
 def test_cli_compare_writes_the_report(model_path, tmp_path, capsys):
     pytest.importorskip("matplotlib", reason="matplotlib is in the test extra")
     out = tmp_path / "cmp"
-    rc = main(["compare", "--model", str(model_path), "--episodes", "2", "--steps", "150", "--seed", "7",
-               "--no-progress", "--out", str(out)])
+    rc = main(
+        [
+            "compare",
+            "--model",
+            str(model_path),
+            "--episodes",
+            "2",
+            "--steps",
+            "150",
+            "--seed",
+            "7",
+            "--no-progress",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     report = json.loads((out / "report.json").read_text())
     assert report["settings"]["seed"] == 7 and report["settings"]["episodes"] == 2
@@ -229,12 +274,28 @@ def test_cli_compare_writes_the_report(model_path, tmp_path, capsys):
     assert (out / "trajectories.png").exists() and (out / "error_growth.png").exists()
     from servo_pendulum.workflow_config import CompareConfig, config_from_manifest
 
-    assert config_from_manifest(out) == CompareConfig(model=model_path, episodes=2, steps=150, seed=7, progress=False,
-                                                      out=out)
+    assert config_from_manifest(out) == CompareConfig(
+        model=model_path, episodes=2, steps=150, seed=7, progress=False, out=out
+    )
     text = capsys.readouterr().out
     assert "fit %" in text and "wrote" in text
-    assert main(["compare", "--model", str(model_path), "--episodes", "1", "--open-loop", "--no-plot",
-                 "--no-progress", "--out", str(tmp_path / "open")]) == 0
+    assert (
+        main(
+            [
+                "compare",
+                "--model",
+                str(model_path),
+                "--episodes",
+                "1",
+                "--open-loop",
+                "--no-plot",
+                "--no-progress",
+                "--out",
+                str(tmp_path / "open"),
+            ]
+        )
+        == 0
+    )
     assert json.loads((tmp_path / "open" / "report.json").read_text())["settings"]["steps"] == cmp.OPEN_LOOP_STEPS
     assert not (tmp_path / "open" / "trajectories.png").exists()
 
@@ -249,9 +310,14 @@ def test_cli_compare_rejects_bad_arguments(model_path, tmp_path, capsys):
     (tmp_path / "corrupt.npz").write_bytes(b"PK\x03\x04 not really")
     assert main([*base, "--model", str(tmp_path / "corrupt.npz")]) == 2
     assert "corrupt.npz: not a" in capsys.readouterr().err
-    for bad, message in [(["--episodes", "-2"], "must be positive"), (["--episodes", "x"], "expected a int"),
-                         (["--noise-std", "-1"], "non-negative"), (["--tolerance", "0"], "must be positive"),
-                         (["--seed", "-1"], "non-negative"), ([], "--model")]:
+    for bad, message in [
+        (["--episodes", "-2"], "must be positive"),
+        (["--episodes", "x"], "expected a int"),
+        (["--noise-std", "-1"], "non-negative"),
+        (["--tolerance", "0"], "must be positive"),
+        (["--seed", "-1"], "non-negative"),
+        ([], "--model"),
+    ]:
         model = [] if not bad else ["--model", str(model_path)]
         with pytest.raises(SystemExit) as e:
             main([*base, *model, *bad])
@@ -288,11 +354,18 @@ def test_demo_trains_with_train_defaults_then_compares(model_path, tmp_path, cap
     got["out"], got["progress"] = Path(got["out"]), not got["progress"]
     defaults["progress"] = not defaults["progress"]
     assert got["out"] == out / "train" and got["seed"] == 3 and got["preset"] == "paper"
-    assert {k: v for k, v in got.items() if k not in ("out", "seed", "progress")} == \
-        {k: v for k, v in defaults.items() if k not in ("out", "seed", "progress")}
+    assert {k: v for k, v in got.items() if k not in ("out", "seed", "progress")} == {
+        k: v for k, v in defaults.items() if k not in ("out", "seed", "progress")
+    }
     report = (out / "report.md").read_text()
-    for link in ("(train/model.npz)", "(train/table.md)", "(train/regression.png)", "(compare/report.md)",
-                 "(compare/trajectories.png)", "(compare/error_growth.png)"):
+    for link in (
+        "(train/model.npz)",
+        "(train/table.md)",
+        "(train/regression.png)",
+        "(compare/report.md)",
+        "(compare/trajectories.png)",
+        "(compare/error_growth.png)",
+    ):
         assert link in report, link
     assert "Wall time" in report and "**arx**" in report and "| theta [rad] |" in report
     compared = json.loads((out / "compare" / "report.json").read_text())

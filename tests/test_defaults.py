@@ -105,7 +105,13 @@ def test_python_sees_the_rust_defaults():
     env, lm = _native.EnvConfig(), _native.TrainlmOptions()
     assert (env.theta_limit, env.x_limit, env.max_voltage, env.dt, env.substeps) == (0.21, 0.5, 24.0, 0.01, 2)
     assert (lm.mu, lm.mu_dec, lm.mu_inc, lm.mu_max, lm.epochs, lm.max_fail, lm.min_grad) == (
-        1e-3, 0.1, 10.0, 1e10, 1000, 6, 1e-7,
+        1e-3,
+        0.1,
+        10.0,
+        1e10,
+        1000,
+        6,
+        1e-7,
     )
     assert _native.RefineOptions().train.epochs == 100 and _native.FitOptions().train == lm
     assert _native.CollectConfig().env == env
@@ -117,7 +123,9 @@ def test_python_sees_the_rust_defaults():
         _native.EnvConfig(theta_limit=0.3, gain=[1.0, 2.0, 3.0, 4.0], reward="quadratic"),
         _native.CollectConfig(env=_native.EnvConfig(x_limit=float("inf")), noise_hold_s=0.05, quantization=[1e-3] * 4),
         _native.TrainlmOptions(mu=0.5, solver="qr", time=3.0),
-        _native.FitOptions(output_lags=[1, 1, 2, 2], structure="linear+tansig", train=_native.TrainlmOptions(goal=1e-9)),
+        _native.FitOptions(
+            output_lags=[1, 1, 2, 2], structure="linear+tansig", train=_native.TrainlmOptions(goal=1e-9)
+        ),
         _native.RefineOptions(horizon=7, normalization="none", train=_native.TrainlmOptions(epochs=3)),
     ],
     ids=lambda c: type(c).__name__,

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from conftest import reference_derivative
 
 from servo_pendulum import _native
 from servo_pendulum.envs import (
@@ -14,7 +15,6 @@ from servo_pendulum.envs import (
     lsvf_gain,
     resolve_params,
 )
-from conftest import reference_derivative
 
 
 def test_presets_and_parameter_table():

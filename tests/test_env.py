@@ -53,7 +53,9 @@ def test_gymnasium_check_env_passes_with_only_the_action_box_warning():
 
 
 def test_stable_baselines3_check_env():
-    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker", reason="stable-baselines3 is in the test extra")
+    sb3_checker = pytest.importorskip(
+        "stable_baselines3.common.env_checker", reason="stable-baselines3 is in the test extra"
+    )
     env = ServoPendulumEnv()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -113,7 +115,7 @@ def test_lsvf_controller_adds_excitation_to_minus_k_s():
 def test_uncontrolled_pendulum_terminates_at_the_angle_limit():
     env = make()
     env.reset(options={"state": [0.0, 0.0, 0.05, 0.0]})
-    for n in range(1, 200):
+    for n in range(1, 200):  # noqa: B007 (n is the step count read after the loop)
         obs, _, terminated, truncated, _ = env.step(np.zeros(1, np.float32))
         if terminated:
             break
@@ -251,12 +253,14 @@ def test_rgb_array_render_is_headless_and_moves():
     right = env.render()
     assert left.shape == (400, 600, 3) and left.dtype == np.uint8
     assert not np.array_equal(left, right)
+
     # The cart (dark pixels near the track) sits left of centre in the first frame, right in the second.
     def cart_column(frame):
         dark = np.all(frame[270:290] < 60, axis=2)
         return np.flatnonzero(dark.any(axis=0)).mean()
 
     assert cart_column(left) < 300 < cart_column(right)
+
     # The green bar under the track shows the applied voltage: none at reset, full after +24 V.
     def bar_pixels(frame):
         return int(np.all(frame[370:380] == [60, 140, 60], axis=2).sum())

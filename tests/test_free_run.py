@@ -8,9 +8,9 @@ import warnings
 
 import numpy as np
 import pytest
+from arx_reference import ArxModel
 
 from servo_pendulum.identify import FallWarning, ModelFormatError, NarxModel, collect, stability
-from arx_reference import ArxModel
 from servo_pendulum.identify.narx import RedundantRegressorWarning
 from servo_pendulum.identify.study import excitation
 
@@ -43,18 +43,44 @@ def test_linear_term_alone_reproduces_least_squares_arx(data, heldout):
     y_lin, _ = lin.simulate_closed_loop(w, heldout.y, heldout.u, k, max_voltage=24.0)
     y_arx, _ = arx.simulate_closed_loop(w, heldout.y, heldout.u, k, max_voltage=24.0)
     assert np.all(np.abs(y_lin - y_arx) <= 1e-8 * scale)
-    np.testing.assert_allclose(lin.k_step(heldout.u, heldout.y, 25), arx.k_step(heldout.u, heldout.y, 25),
-                               rtol=0, atol=1e-8 * scale.max())
+    np.testing.assert_allclose(
+        lin.k_step(heldout.u, heldout.y, 25), arx.k_step(heldout.u, heldout.y, 25), rtol=0, atol=1e-8 * scale.max()
+    )
     np.testing.assert_allclose(lin.regressor_jacobian(), arx.regressor_jacobian(), rtol=1e-8, atol=1e-10)
 
 
 def test_linear_tansig_starts_at_arx_and_only_improves(data):
-    start = _fit(data, input_lags=1, output_lags=1, hidden=5, structure="linear+tansig", normalization="standard",
-                 division="none", max_epochs=0)
-    arx = _fit(data, input_lags=1, output_lags=1, hidden=0, structure="linear+tansig", normalization="standard",
-               division="none", max_epochs=0)
-    trained = _fit(data, input_lags=1, output_lags=1, hidden=5, structure="linear+tansig", normalization="standard",
-                   division="none", max_epochs=20, min_grad=0.0)
+    start = _fit(
+        data,
+        input_lags=1,
+        output_lags=1,
+        hidden=5,
+        structure="linear+tansig",
+        normalization="standard",
+        division="none",
+        max_epochs=0,
+    )
+    arx = _fit(
+        data,
+        input_lags=1,
+        output_lags=1,
+        hidden=0,
+        structure="linear+tansig",
+        normalization="standard",
+        division="none",
+        max_epochs=0,
+    )
+    trained = _fit(
+        data,
+        input_lags=1,
+        output_lags=1,
+        hidden=5,
+        structure="linear+tansig",
+        normalization="standard",
+        division="none",
+        max_epochs=20,
+        min_grad=0.0,
+    )
     p_arx = arx.history["perf"][0]
     assert start.history["perf"][0] == pytest.approx(p_arx, rel=1e-9)
     assert trained.history["perf"][trained.best_epoch] < p_arx
@@ -83,7 +109,9 @@ def test_plant_and_model_spectral_radius(data):
 
     core = _native.EnvCore(
         design.resolve_params("paper"),
-        _native.EnvConfig(dt=0.01, substeps=8, max_voltage=float("inf"), x_limit=float("inf"), theta_limit=float("inf")),
+        _native.EnvConfig(
+            dt=0.01, substeps=8, max_voltage=float("inf"), x_limit=float("inf"), theta_limit=float("inf")
+        ),
     )
 
     def step(state, volts):
@@ -128,8 +156,9 @@ def test_closed_loop_refinement_stabilises_the_papers_network(data, heldout):
     k = np.asarray(data.metadata["gain"])
     paper = _fit(data, input_lags=2, output_lags=2, hidden=6, max_epochs=100, seed=1)
     rho0 = stability.model_spectral_radius(paper, k)
-    refined = paper.refine(data.u, data.y, horizon=20, w=excitation(data), gain=k, max_voltage=24.0, max_epochs=40,
-                           min_grad=0.0)
+    refined = paper.refine(
+        data.u, data.y, horizon=20, w=excitation(data), gain=k, max_voltage=24.0, max_epochs=40, min_grad=0.0
+    )
     rho1 = stability.model_spectral_radius(refined, k)
     assert rho0 > 1.0, f"the paper's network should be unstable here (rho {rho0})"
     assert rho1 < 1.0, f"refined rho {rho1}"
@@ -137,7 +166,7 @@ def test_closed_loop_refinement_stabilises_the_papers_network(data, heldout):
 
     def fit_theta(m):
         y_hat, _ = m.simulate_closed_loop(w, heldout.y, heldout.u, k, max_voltage=24.0)
-        y = heldout.y[m.max_lag:, 2]
+        y = heldout.y[m.max_lag :, 2]
         if not np.all(np.isfinite(y_hat)):
             return -np.inf
         return 100 * (1 - np.linalg.norm(y - y_hat[:, 2]) / np.linalg.norm(y - y.mean()))
@@ -175,8 +204,9 @@ def test_refine_rejects_bad_arguments(data):
     with pytest.raises(ValueError, match="NaN"):
         m.refine(data.u, np.where(np.arange(len(data))[:, None] == 5, np.nan, data.y))
     with pytest.raises(ValueError, match="closed-loop refinement needs a dataset"):
-        m.refine_dataset(type("Bare", (), {"u": data.u, "y": data.y, "episode": data.episode, "metadata": {}})(),
-                         closed_loop=True)
+        m.refine_dataset(
+            type("Bare", (), {"u": data.u, "y": data.y, "episode": data.episode, "metadata": {}})(), closed_loop=True
+        )
     with pytest.raises(TypeError, match="unknown trainlm option"):
         m.refine(data.u, data.y, mu_start=1.0)
 
@@ -191,8 +221,16 @@ def test_structure_and_increment_arguments_are_checked(data):
 
 
 def test_improved_model_saves_reloads_and_free_runs_identically(tmp_path, data, heldout):
-    m = _fit(data, input_lags=1, output_lags=1, hidden=4, structure="linear+tansig", increment=True,
-             normalization="standard", max_epochs=5)
+    m = _fit(
+        data,
+        input_lags=1,
+        output_lags=1,
+        hidden=4,
+        structure="linear+tansig",
+        increment=True,
+        normalization="standard",
+        max_epochs=5,
+    )
     m = m.refine_dataset(data, horizon=10, max_epochs=3)
     path = tmp_path / "m.npz"
     m.save(path)
@@ -273,10 +311,19 @@ def test_refinement_progress_can_stop_it_and_keeps_the_best(data):
 
 def test_seeded_fits_and_refinements_repeat_bit_for_bit(data):
     def run():
-        m = _fit(data, input_lags=1, output_lags=1, hidden=4, structure="linear+tansig", normalization="standard",
-                 max_epochs=5, seed=7)
-        return m.refine(data.u, data.y, horizon=10, w=excitation(data), gain=data.metadata["gain"], max_epochs=3,
-                        seed=7, threads=2)
+        m = _fit(
+            data,
+            input_lags=1,
+            output_lags=1,
+            hidden=4,
+            structure="linear+tansig",
+            normalization="standard",
+            max_epochs=5,
+            seed=7,
+        )
+        return m.refine(
+            data.u, data.y, horizon=10, w=excitation(data), gain=data.metadata["gain"], max_epochs=3, seed=7, threads=2
+        )
 
     a, b = run(), run()
     assert np.array_equal(a._net.state()["weights"], b._net.state()["weights"])

@@ -204,12 +204,12 @@ class Problem:
             return -self.model(self.x, b)[1]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def problem(name) -> Problem:
     return Problem(name)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def run(name, start, solver) -> LeastSquaresResult:
     p = problem(name)
     return least_squares(p.fun, p.start(start), p.jac, max_iter=5000, min_grad=0.0, solver=solver)
@@ -335,7 +335,7 @@ def test_ill_conditioned_problems_reach_8_digits_with_both_solvers(name, start):
 # --- 3. against scipy's MINPACK LM -------------------------------------------------------------
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def scipy_run(name, start):
     optimize = pytest.importorskip("scipy.optimize", reason="scipy (test extra) gives the MINPACK reference")
     p = problem(name)

@@ -29,8 +29,17 @@ def model_path(tmp_path_factory):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FallWarning)
         data = collect_wide(60.0, seed=3)
-    model = NarxModel.fit_dataset(data, input_lags=1, output_lags=1, hidden=5, structure="linear+tansig",
-                                  normalization="standard", max_epochs=30, min_grad=0.0, seed=0)
+    model = NarxModel.fit_dataset(
+        data,
+        input_lags=1,
+        output_lags=1,
+        hidden=5,
+        structure="linear+tansig",
+        normalization="standard",
+        max_epochs=30,
+        min_grad=0.0,
+        seed=0,
+    )
     path = tmp_path_factory.mktemp("surrogate") / "model.npz"
     model.save(path)
     return path
@@ -109,7 +118,9 @@ def test_eval_episode_i_is_a_single_env_reset_with_seed_plus_i(runs, model_path)
     stats = VecNormalize.load(str(policy.vecnormalize), rl.make_sb3_env("surrogate", 1, model=model_path))
     for i in (0, 2):
         env = gym.wrappers.RescaleAction(
-            gym.make("ServoPendulumSurrogate-v0", model=str(model_path), reward=rl.DEFAULT_REWARD), np.float32(-1), np.float32(1)
+            gym.make("ServoPendulumSurrogate-v0", model=str(model_path), reward=rl.DEFAULT_REWARD),
+            np.float32(-1),
+            np.float32(1),
         )
         obs, _ = env.reset(seed=11 + i)
         total, steps, done, x_max, volts = 0.0, 0, False, abs(float(obs[0])), []
@@ -145,7 +156,7 @@ def test_lsvf_reference_keeps_about_96_percent_of_starts_up():
     env = gym.make("ServoPendulum-v0")
     i = int(np.flatnonzero(fallen)[0])
     obs, _ = env.reset(seed=i)
-    for steps in range(1, 1001):
+    for steps in range(1, 1001):  # noqa: B007 (steps is the length read after the loop)
         obs, r, terminated, truncated, _ = env.step(np.array([-K @ obs], np.float32))
         if terminated or truncated:
             break
@@ -163,7 +174,10 @@ def test_lsvf_on_the_surrogate_reports_out_of_domain_cuts(model_path, capsys, tm
 
 
 def test_make_sb3_env_seeds_sub_env_i_with_seed_plus_i(model_path):
-    for kind, model, single in [("true", None, "ServoPendulum-v0"), ("surrogate", model_path, "ServoPendulumSurrogate-v0")]:
+    for kind, model, single in [
+        ("true", None, "ServoPendulum-v0"),
+        ("surrogate", model_path, "ServoPendulumSurrogate-v0"),
+    ]:
         venv = rl.make_sb3_env(kind, 3, model=model, seed=4)
         assert venv.action_space == gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
         obs = venv.reset()
@@ -176,8 +190,16 @@ def test_make_sb3_env_seeds_sub_env_i_with_seed_plus_i(model_path):
 
 
 def test_sac_trains_and_evaluates_through_the_library(tmp_path):
-    run = rl.train("true", algo="sac", steps=120, out=tmp_path, hyperparams={"learning_starts": 40, "batch_size": 32},
-                   progress=False, plot=False, log_every=40)
+    run = rl.train(
+        "true",
+        algo="sac",
+        steps=120,
+        out=tmp_path,
+        hyperparams={"learning_starts": 40, "batch_size": 32},
+        progress=False,
+        plot=False,
+        log_every=40,
+    )
     assert run.run["algo"] == "sac" and run.run["n_envs"] == 1 and run.algorithm.num_timesteps == 120
     assert rl.read_progress(run.progress_path)["timesteps"].tolist() == [40.0, 80.0, 120.0]
     assert not (tmp_path / "returns.png").exists()
@@ -234,8 +256,21 @@ def test_help_explains_itself(capsys):
             main(argv)
         assert e.value.code == 0
     out = capsys.readouterr().out
-    for text in ("--env", "--model", "--algo", "--steps", "--policy", "--episodes", "lsvf", "progress.csv",
-                 "run.json", "returns.png", "seed + i", "out of domain", "24 V"):
+    for text in (
+        "--env",
+        "--model",
+        "--algo",
+        "--steps",
+        "--policy",
+        "--episodes",
+        "lsvf",
+        "progress.csv",
+        "run.json",
+        "returns.png",
+        "seed + i",
+        "out of domain",
+        "24 V",
+    ):
         assert text in out, text
     assert "(default: None)" not in out
     with pytest.raises(SystemExit):

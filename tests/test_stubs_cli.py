@@ -34,7 +34,9 @@ def test_native_stubs_match_the_compiled_module(tmp_path):
 
 def test_collect_writes_dataset_and_plot(tmp_path, capsys):
     pytest.importorskip("matplotlib", reason="matplotlib is in the test extra")
-    rc = main(["collect", "--duration", "5", "--episodes", "2", "--seed", "3", "--param", "Bm=0.06", "--out", str(tmp_path)])
+    rc = main(
+        ["collect", "--duration", "5", "--episodes", "2", "--seed", "3", "--param", "Bm=0.06", "--out", str(tmp_path)]
+    )
     assert rc == 0
     data = Dataset.load(tmp_path / "dataset.npz")
     assert len(data) == 1000 and data.n_episodes == 2
@@ -71,7 +73,18 @@ def test_collect_wide_and_sensor_flags(tmp_path, capsys):
     assert main([*argv, "--out", str(tmp_path / "none")]) == 0
     assert Dataset.load(tmp_path / "none" / "dataset.npz").metadata["quantization"] == [0.0] * 4
 
-    wide = ["collect", "--wide", "--duration", "20", "--episodes", "4", "--measurement-noise", "1e-4", "--param", "M=1.2"]
+    wide = [
+        "collect",
+        "--wide",
+        "--duration",
+        "20",
+        "--episodes",
+        "4",
+        "--measurement-noise",
+        "1e-4",
+        "--param",
+        "M=1.2",
+    ]
     assert main([*wide, "--no-plot", "--out", str(tmp_path / "w2")]) == 0
     meta = Dataset.load(tmp_path / "w2" / "dataset.npz").metadata
     assert meta["params"]["M"] == 1.2 and meta["measurement_noise"] == [1e-4] * 4 and meta["episodes"] == 4
@@ -140,7 +153,6 @@ def test_console_script_is_installed():
     out = subprocess.run([exe, "--help"], capture_output=True, text=True, check=True)
     assert "collect" in out.stdout
     np.testing.assert_equal(out.returncode, 0)
-
 
 
 def test_installs_no_top_level_envs_or_identify_package(tmp_path):

@@ -4,11 +4,10 @@ import json
 
 import numpy as np
 import pytest
+from arx_reference import ArxModel
 
 from servo_pendulum.cli import main
 from servo_pendulum.identify import NarxModel, collect, study
-from arx_reference import ArxModel
-
 from servo_pendulum.identify.arx import regressor_matrix
 
 
@@ -35,9 +34,28 @@ def test_arx_holds_the_linear_closed_loop_and_matches_the_narx_interface():
 
 def test_train_command_compares_candidates_and_keeps_the_best(tmp_path, capsys):
     pytest.importorskip("matplotlib", reason="matplotlib is in the test extra")
-    rc = main(["train", "--duration", "20", "--validation-duration", "10", "--heldout-duration", "5", "--hidden", "3",
-               "--epochs", "20", "--refine-steps", "10", "--refine-epochs", "3", "--no-progress",
-               "--out", str(tmp_path)])
+    rc = main(
+        [
+            "train",
+            "--duration",
+            "20",
+            "--validation-duration",
+            "10",
+            "--heldout-duration",
+            "5",
+            "--hidden",
+            "3",
+            "--epochs",
+            "20",
+            "--refine-steps",
+            "10",
+            "--refine-epochs",
+            "3",
+            "--no-progress",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert rc == 0
     table = json.loads((tmp_path / "table.json").read_text())
     cands = table["candidates"]
@@ -47,7 +65,9 @@ def test_train_command_compares_candidates_and_keeps_the_best(tmp_path, capsys):
     assert 0.97 < table["plant_spectral_radius"] < 0.99
     for name, c in cands.items():
         assert len(c["closed_loop_fit_test"]) == 4 and c["spectral_radius"] > 0
-        assert set(c["k_step_rmse_wide"]) == {"1", "10", "50"} and all(len(v) == 4 for v in c["k_step_rmse_wide"].values())
+        assert set(c["k_step_rmse_wide"]) == {"1", "10", "50"} and all(
+            len(v) == 4 for v in c["k_step_rmse_wide"].values()
+        )
         assert NarxModel.load(tmp_path / "models" / f"{name}.npz").n_params == c["n_params"]
     assert cands["arx"]["n_params"] == 4 * 6 and cands["paper"]["n_params"] == 3 * 11 + 4 * 4
     assert cands["linear+tansig"]["n_params"] == 3 * 6 + 4 * (3 + 1 + 5)
@@ -62,17 +82,62 @@ def test_train_command_compares_candidates_and_keeps_the_best(tmp_path, capsys):
 
 
 def test_train_command_with_a_named_structure(tmp_path):
-    rc = main(["train", "--structure", "paper", "--recipe", "paper", "--duration", "10", "--validation-duration", "5",
-               "--heldout-duration", "5", "--hidden", "2", "--epochs", "5", "--refine-steps", "10", "--refine-epochs", "2",
-               "--no-progress", "--no-plot", "--out", str(tmp_path)])
+    rc = main(
+        [
+            "train",
+            "--structure",
+            "paper",
+            "--recipe",
+            "paper",
+            "--duration",
+            "10",
+            "--validation-duration",
+            "5",
+            "--heldout-duration",
+            "5",
+            "--hidden",
+            "2",
+            "--epochs",
+            "5",
+            "--refine-steps",
+            "10",
+            "--refine-epochs",
+            "2",
+            "--no-progress",
+            "--no-plot",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert rc == 0
     table = json.loads((tmp_path / "table.json").read_text())
     assert list(table["candidates"]) == ["arx", "paper", "paper+refined"] and table["chosen"].startswith("paper")
     stages = NarxModel.load(tmp_path / "models" / "paper+refined.npz").provenance["refinement"]["stages"]
     assert [s["horizon"] for s in stages] == [1, 4, 10] and all(s["closed_loop"] for s in stages)
-    assert main(["train", "--structure", "arx", "--recipe", "paper", "--duration", "5", "--validation-duration", "5",
-                 "--heldout-duration", "5", "--refine-steps", "0", "--no-progress", "--no-plot",
-                 "--out", str(tmp_path / "a")]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--structure",
+                "arx",
+                "--recipe",
+                "paper",
+                "--duration",
+                "5",
+                "--validation-duration",
+                "5",
+                "--heldout-duration",
+                "5",
+                "--refine-steps",
+                "0",
+                "--no-progress",
+                "--no-plot",
+                "--out",
+                str(tmp_path / "a"),
+            ]
+        )
+        == 0
+    )
     assert json.loads((tmp_path / "a" / "table.json").read_text())["chosen"] == "arx"
     assert table["data"]["source"] == "servo_pendulum.identify.collect"
     assert not (tmp_path / "validation.png").exists()
@@ -82,8 +147,24 @@ def test_sweep_command_compares_sizes(tmp_path):
     pytest.importorskip("matplotlib", reason="matplotlib is in the test extra")
     data = collect(8.0, seed=3)
     data.save(tmp_path / "d.npz")
-    rc = main(["sweep", "--data", str(tmp_path / "d.npz"), "--heldout-duration", "4", "--hidden", "2,3",
-               "--epochs", "10", "--division", "block", "--no-progress", "--out", str(tmp_path / "s")])
+    rc = main(
+        [
+            "sweep",
+            "--data",
+            str(tmp_path / "d.npz"),
+            "--heldout-duration",
+            "4",
+            "--hidden",
+            "2,3",
+            "--epochs",
+            "10",
+            "--division",
+            "block",
+            "--no-progress",
+            "--out",
+            str(tmp_path / "s"),
+        ]
+    )
     assert rc == 0
     table = json.loads((tmp_path / "s" / "table.json").read_text())
     assert table["format"] == "servo-pendulum-sweep-table" and table["format_version"] == 1
@@ -117,14 +198,48 @@ def test_train_on_logged_data_needs_its_own_validation_and_test_data(tmp_path, c
     assert main(["train", "--data", str(tmp_path / "rig.npz"), "--no-progress", "--out", str(tmp_path / "o")]) == 2
     assert "--validation is needed" in capsys.readouterr().err
     d.save(tmp_path / "val.npz")
-    assert main(["train", "--data", str(tmp_path / "rig.npz"), "--validation", str(tmp_path / "val.npz"),
-                 "--no-progress", "--out", str(tmp_path / "o")]) == 2
+    assert (
+        main(
+            [
+                "train",
+                "--data",
+                str(tmp_path / "rig.npz"),
+                "--validation",
+                str(tmp_path / "val.npz"),
+                "--no-progress",
+                "--out",
+                str(tmp_path / "o"),
+            ]
+        )
+        == 2
+    )
     assert "--heldout is needed" in capsys.readouterr().err
     collect(4.0, seed=5).save(tmp_path / "test.npz")
-    rc = main(["train", "--data", str(tmp_path / "rig.npz"), "--validation", str(tmp_path / "val.npz"),
-               "--heldout", str(tmp_path / "test.npz"), "--structure", "linear+tansig", "--hidden", "2",
-               "--epochs", "3", "--refine-steps", "5", "--refine-epochs", "1", "--no-progress", "--no-plot",
-               "--out", str(tmp_path / "o")])
+    rc = main(
+        [
+            "train",
+            "--data",
+            str(tmp_path / "rig.npz"),
+            "--validation",
+            str(tmp_path / "val.npz"),
+            "--heldout",
+            str(tmp_path / "test.npz"),
+            "--structure",
+            "linear+tansig",
+            "--hidden",
+            "2",
+            "--epochs",
+            "3",
+            "--refine-steps",
+            "5",
+            "--refine-epochs",
+            "1",
+            "--no-progress",
+            "--no-plot",
+            "--out",
+            str(tmp_path / "o"),
+        ]
+    )
     assert rc == 0
     table = json.loads((tmp_path / "o" / "table.json").read_text())
     assert list(table["candidates"]) == ["arx", "linear+tansig", "linear+tansig+refined"]

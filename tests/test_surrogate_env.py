@@ -67,10 +67,15 @@ def test_gymnasium_and_sb3_env_checkers_pass(model):
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             check_env(env, skip_render_check=False)
-        unexpected = [str(w.message) for w in caught if "[-1, 1]" not in str(w.message)
-                      and "symmetric and normalized" not in str(w.message)]
+        unexpected = [
+            str(w.message)
+            for w in caught
+            if "[-1, 1]" not in str(w.message) and "symmetric and normalized" not in str(w.message)
+        ]
         assert unexpected == [], unexpected
-    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker", reason="stable-baselines3 is in the test extra")
+    sb3_checker = pytest.importorskip(
+        "stable_baselines3.common.env_checker", reason="stable-baselines3 is in the test extra"
+    )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         sb3_checker.check_env(ServoPendulumSurrogateEnv(model=model), warn=True)
@@ -150,9 +155,17 @@ def test_leaving_the_domain_truncates_with_the_reason_and_keeps_the_last_state(m
 def test_a_prediction_that_overflows_ends_the_episode_without_garbage(model):
     state = model._net.state()
     blown = _native.NarxNet.from_parts(
-        state["input_lags"], state["output_lags"], state["n_inputs"], state["hidden"],
-        np.full(len(state["weights"]), 1e308), state["input_min"], state["input_max"], state["output_min"],
-        state["output_max"], state["linear"], state["increment"],
+        state["input_lags"],
+        state["output_lags"],
+        state["n_inputs"],
+        state["hidden"],
+        np.full(len(state["weights"]), 1e308),
+        state["input_min"],
+        state["input_max"],
+        state["output_min"],
+        state["output_max"],
+        state["linear"],
+        state["increment"],
     )
     env = make(NarxModel(blown, {}, model.provenance), domain_margin=np.inf)
     obs, _ = env.reset(seed=1)
@@ -201,7 +214,7 @@ def test_reset_options_are_checked_and_bad_ones_change_nothing(model, lag2_model
         lag2.reset(options={"history": {"y": np.zeros((1, 4)), "u": []}})
     with pytest.raises(ValueError, match="must hold 1 voltage"):
         lag2.reset(options={"history": {"y": np.zeros((2, 4)), "u": [1.0, 2.0]}})
-    with pytest.raises(ValueError, match='must be a dict'):
+    with pytest.raises(ValueError, match="must be a dict"):
         lag2.reset(options={"history": np.zeros((2, 4))})
 
 
@@ -290,7 +303,9 @@ def test_a_script_for_the_true_env_runs_with_only_the_id_changed(model):
         return total, env.render().shape
 
     (true_return, true_frame), (surrogate_return, surrogate_frame) = (
-        script("ServoPendulum-v0"), script("ServoPendulumSurrogate-v0", model=model))
+        script("ServoPendulum-v0"),
+        script("ServoPendulumSurrogate-v0", model=model),
+    )
     assert true_frame == surrogate_frame
     assert true_return == surrogate_return == 1000.0  # both kept up for the whole episode
     assert isinstance(gym.make("ServoPendulum-v0").unwrapped, ServoPendulumEnv)

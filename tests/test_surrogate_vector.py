@@ -14,16 +14,19 @@ from servo_pendulum.envs import ServoPendulumSurrogateVectorEnv
 
 
 def make_vec(model, n, **kwargs):
-    return gym.make_vec("ServoPendulumSurrogate-v0", num_envs=n, vectorization_mode="vector_entry_point",
-                        model=model, **kwargs)
+    return gym.make_vec(
+        "ServoPendulumSurrogate-v0", num_envs=n, vectorization_mode="vector_entry_point", model=model, **kwargs
+    )
 
 
 def singles(model, n, autoreset_mode=AutoresetMode.NEXT_STEP, **kwargs):
     """SyncVectorEnv of n single surrogate envs (TimeLimit included): the reference. With the
     portable tanh, the vector env's SIMD lanes' arithmetic, which makes each its sub-env's twin."""
     kwargs.setdefault("portable_trig", True)
-    return SyncVectorEnv([lambda: gym.make("ServoPendulumSurrogate-v0", model=model, **kwargs) for _ in range(n)],
-                         autoreset_mode=autoreset_mode)
+    return SyncVectorEnv(
+        [lambda: gym.make("ServoPendulumSurrogate-v0", model=model, **kwargs) for _ in range(n)],
+        autoreset_mode=autoreset_mode,
+    )
 
 
 def side_by_side(a, b, steps, seed, high=40.0):
@@ -63,8 +66,18 @@ def test_trajectories_equal_n_single_surrogate_envs_domain_exits_included(surrog
 
 def test_closed_loop_runs_equal_single_envs_and_are_truncated_at_the_limit(surrogate_model):
     ours = make_vec(surrogate_model, 19, controller="lsvf", max_episode_steps=60)  # 16 lanes and 3
-    ref = SyncVectorEnv([lambda: gym.make("ServoPendulumSurrogate-v0", model=surrogate_model, controller="lsvf",
-                                          max_episode_steps=60, portable_trig=True) for _ in range(19)])
+    ref = SyncVectorEnv(
+        [
+            lambda: gym.make(
+                "ServoPendulumSurrogate-v0",
+                model=surrogate_model,
+                controller="lsvf",
+                max_episode_steps=60,
+                portable_trig=True,
+            )
+            for _ in range(19)
+        ]
+    )
     ends, exits = side_by_side(ours, ref, 200, seed=9, high=3.0)
     assert ends >= 8  # 4 sub-envs x 200 steps / 60-step limit, whatever else ended them
 
@@ -137,14 +150,19 @@ def test_sb3_adapter_over_the_surrogate_batch(surrogate_model):
     obs, reward, dones, infos = venv.step_wait()
     assert dones.all() and all("applied voltage" in i["out_of_domain"] for i in infos)
     assert all(i["TimeLimit.truncated"] and "terminal_observation" in i for i in infos)
-    PPO("MlpPolicy", ServoPendulumSB3VecEnv(4, model=surrogate_model), n_steps=64, batch_size=64,
-        n_epochs=1).learn(256)
+    PPO("MlpPolicy", ServoPendulumSB3VecEnv(4, model=surrogate_model), n_steps=64, batch_size=64, n_epochs=1).learn(256)
 
 
 def test_worker_processes_rebuild_the_surrogate_from_the_pickle(surrogate_model):
     """AsyncVectorEnv ships each env's factory, model included, to its own process."""
-    asynchronous = gym.make_vec("ServoPendulumSurrogate-v0", num_envs=2, vectorization_mode="async",
-                                model=surrogate_model, portable_trig=True, controller="lsvf")
+    asynchronous = gym.make_vec(
+        "ServoPendulumSurrogate-v0",
+        num_envs=2,
+        vectorization_mode="async",
+        model=surrogate_model,
+        portable_trig=True,
+        controller="lsvf",
+    )
     try:
         side_by_side(asynchronous, make_vec(surrogate_model, 2, controller="lsvf"), 60, seed=6, high=5.0)
     finally:
@@ -153,8 +171,14 @@ def test_worker_processes_rebuild_the_surrogate_from_the_pickle(surrogate_model)
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    env = make_vec_env("ServoPendulumSurrogate-v0", n_envs=2, vec_env_cls=SubprocVecEnv, seed=0,
-                       env_kwargs={"model": surrogate_model}, vec_env_kwargs={"start_method": "spawn"})
+    env = make_vec_env(
+        "ServoPendulumSurrogate-v0",
+        n_envs=2,
+        vec_env_cls=SubprocVecEnv,
+        seed=0,
+        env_kwargs={"model": surrogate_model},
+        vec_env_kwargs={"start_method": "spawn"},
+    )
     try:
         env.reset()
         obs, *_ = env.step(np.zeros((2, 1), np.float32))

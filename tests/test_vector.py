@@ -29,7 +29,9 @@ def singles(n, autoreset_mode=AutoresetMode.NEXT_STEP, per_env=None, **kwargs):
 
     def factory(i):
         # portable_trig: the vector env's sine and cosine, which makes the single env its exact twin.
-        return lambda: gym.make("ServoPendulum-v0", portable_trig=True, **kwargs, **{k: v[i] for k, v in per_env.items()})
+        return lambda: gym.make(
+            "ServoPendulum-v0", portable_trig=True, **kwargs, **{k: v[i] for k, v in per_env.items()}
+        )
 
     return SyncVectorEnv([factory(i) for i in range(n)], autoreset_mode=autoreset_mode)
 
@@ -123,8 +125,15 @@ def test_trajectories_equal_n_single_envs_next_step(kwargs):
     ref = singles(n, **single_kwargs)
     if "max_episode_steps" in kwargs:
         ref = SyncVectorEnv(
-            [lambda: gym.make("ServoPendulum-v0", max_episode_steps=kwargs["max_episode_steps"], portable_trig=True,
-                              **single_kwargs)] * n
+            [
+                lambda: gym.make(
+                    "ServoPendulum-v0",
+                    max_episode_steps=kwargs["max_episode_steps"],
+                    portable_trig=True,
+                    **single_kwargs,
+                )
+            ]
+            * n
         )
     ends, truncations = run_side_by_side(make_vec(n, **kwargs), ref, 400, seed=11, low=-6.0, high=6.0)
     assert ends + truncations > 10, "the run should include autoresets"
@@ -137,7 +146,7 @@ def test_trajectories_equal_n_single_envs_same_step_with_final_observations():
     ours = make_vec(n, autoreset_mode="same_step", max_episode_steps=45)
     ref = SyncVectorEnv(
         [lambda: gym.make("ServoPendulum-v0", max_episode_steps=45, portable_trig=True)] * n,
-        autoreset_mode=AutoresetMode.SAME_STEP
+        autoreset_mode=AutoresetMode.SAME_STEP,
     )
     ends, truncations = run_side_by_side(ours, ref, 300, seed=3, low=-24.0, high=24.0)
     assert truncations > 0 and ends > 0
@@ -208,7 +217,13 @@ def test_next_step_autoreset_returns_the_new_start_with_zero_reward():
     rng.uniform(-0.05, 0.05, size=4)
     second = rng.uniform(-0.05, 0.05, size=4)
     np.testing.assert_array_equal(envs.states[i], second)
-    assert (reward[i], terminated[i], truncated[i], info["voltage"][i], info["time"][i]) == (0.0, False, False, 0.0, 0.0)
+    assert (reward[i], terminated[i], truncated[i], info["voltage"][i], info["time"][i]) == (
+        0.0,
+        False,
+        False,
+        0.0,
+        0.0,
+    )
 
 
 def test_same_step_autoreset_reports_final_obs_and_info():
@@ -309,8 +324,13 @@ def test_randomised_sub_env_equals_a_single_env_with_its_drawn_parameters():
     envs.reset(seed=30)
     p = envs.params
     for i in range(3):
-        single = gym.make("ServoPendulum-v0", controller="lsvf", lsvf_gain=[-100, -250, -400, -75],
-                          Beq=float(p["Beq"][i]), Ra=float(p["Ra"][i]))
+        single = gym.make(
+            "ServoPendulum-v0",
+            controller="lsvf",
+            lsvf_gain=[-100, -250, -400, -75],
+            Beq=float(p["Beq"][i]),
+            Ra=float(p["Ra"][i]),
+        )
         single.reset(seed=30 + i)
         np.testing.assert_array_equal(single.unwrapped.state, envs.states[i])
     mine = envs.states
@@ -601,8 +621,15 @@ def test_ppo_and_sac_learn_through_the_adapter_and_vec_normalize(sb3, tmp_path):
     action, _ = PPO.load(tmp_path / "ppo", device="cpu").predict(obs, deterministic=True)
     assert action.shape == (8, 1)
 
-    sac = SAC("MlpPolicy", VecMonitor(ServoPendulumSB3VecEnv(2)), learning_starts=20, batch_size=32,
-              buffer_size=1000, seed=0, device="cpu")
+    sac = SAC(
+        "MlpPolicy",
+        VecMonitor(ServoPendulumSB3VecEnv(2)),
+        learning_starts=20,
+        batch_size=32,
+        buffer_size=1000,
+        seed=0,
+        device="cpu",
+    )
     sac.learn(total_timesteps=100)
     assert sac.num_timesteps >= 100
     assert len(sac.ep_info_buffer) > 0  # episodes ended and were logged through terminal_observation
@@ -612,8 +639,9 @@ def test_sb3_subproc_vec_env_of_single_envs_works(sb3):
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    env = make_vec_env("ServoPendulum-v0", n_envs=2, vec_env_cls=SubprocVecEnv, seed=0,
-                       vec_env_kwargs={"start_method": "fork"})
+    env = make_vec_env(
+        "ServoPendulum-v0", n_envs=2, vec_env_cls=SubprocVecEnv, seed=0, vec_env_kwargs={"start_method": "fork"}
+    )
     try:
         obs = env.reset()
         for _ in range(5):

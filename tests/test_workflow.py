@@ -27,21 +27,29 @@ from servo_pendulum.workflow_config import (
 
 
 def _modules_after(code: str) -> set[str]:
-    out = subprocess.run([sys.executable, "-c", f"{code}\nimport sys; print(' '.join(sys.modules))"],
-                         capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", f"{code}\nimport sys; print(' '.join(sys.modules))"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return set(out.stdout.split())
 
 
 def test_identification_imports_no_gymnasium():
-    loaded = _modules_after("import servo_pendulum.identify, servo_pendulum.identify.compare, servo_pendulum.plant, "
-                            "servo_pendulum.control, servo_pendulum.policy, servo_pendulum.workflow")
+    loaded = _modules_after(
+        "import servo_pendulum.identify, servo_pendulum.identify.compare, servo_pendulum.plant, "
+        "servo_pendulum.control, servo_pendulum.policy, servo_pendulum.workflow"
+    )
     assert "gymnasium" not in loaded and "servo_pendulum.envs" not in loaded
     assert "stable_baselines3" not in loaded and "torch" not in loaded
 
 
 def test_help_and_version_import_neither_rl_nor_gymnasium(capsys):
-    code = ("from servo_pendulum.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
-            "try:\n    main(['rl', 'train', '--help'])\nexcept SystemExit:\n    pass")
+    code = (
+        "from servo_pendulum.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+        "try:\n    main(['rl', 'train', '--help'])\nexcept SystemExit:\n    pass"
+    )
     loaded = _modules_after(code)
     assert "gymnasium" not in loaded and "servo_pendulum.rl" not in loaded and "servo_pendulum.envs" not in loaded
     with pytest.raises(SystemExit) as e:
@@ -72,20 +80,35 @@ def test_the_command_line_defaults_are_the_configs_defaults():
     assert cli.rl_eval_config(_parse("rl", "eval", "--policy", "lsvf", "--env", "true")) == RlEvalConfig()
     demo = DemoConfig(preset="quanser-ip02", seed=4, out=Path("d"))
     assert demo.train_config() == TrainConfig(preset="quanser-ip02", seed=4, out=Path("d/train"))
-    assert workflow.train_argv(demo.train_config()) == ["train", "--preset", "quanser-ip02", "--seed", "4",
-                                                       "--out", str(Path("d/train"))]
+    assert workflow.train_argv(demo.train_config()) == [
+        "train",
+        "--preset",
+        "quanser-ip02",
+        "--seed",
+        "4",
+        "--out",
+        str(Path("d/train")),
+    ]
 
 
-@pytest.mark.parametrize("config", [
-    CollectConfig(wide=True, measurement_noise=(0.001, 0.0, 0.002, 0.0), quantization=(1e-5, 0.0, 1e-3, 0.0),
-                  params=(("Bm", 0.06),), out=Path("c")),
-    TrainConfig(structure="arx", data=Path("d.npz"), measurement_noise=0.01, out=Path("t")),
-    SweepConfig(hidden=(5, 7), heldout=Path("h.npz")),
-    CompareConfig(model=Path("m.npz"), steps=50, open_loop=True),
-    DemoConfig(preset="quanser-ip02", episodes=3),
-    RlTrainConfig(env="surrogate", model=Path("m.npz"), hyperparams=(("learning_rate", 1e-4),)),
-    RlEvalConfig(policy="runs/rl/a", env="surrogate", reward="quadratic", out=Path("e")),
-])
+@pytest.mark.parametrize(
+    "config",
+    [
+        CollectConfig(
+            wide=True,
+            measurement_noise=(0.001, 0.0, 0.002, 0.0),
+            quantization=(1e-5, 0.0, 1e-3, 0.0),
+            params=(("Bm", 0.06),),
+            out=Path("c"),
+        ),
+        TrainConfig(structure="arx", data=Path("d.npz"), measurement_noise=0.01, out=Path("t")),
+        SweepConfig(hidden=(5, 7), heldout=Path("h.npz")),
+        CompareConfig(model=Path("m.npz"), steps=50, open_loop=True),
+        DemoConfig(preset="quanser-ip02", episodes=3),
+        RlTrainConfig(env="surrogate", model=Path("m.npz"), hyperparams=(("learning_rate", 1e-4),)),
+        RlEvalConfig(policy="runs/rl/a", env="surrogate", reward="quadratic", out=Path("e")),
+    ],
+)
 def test_configs_round_trip_through_the_manifest(tmp_path, config):
     path = write_manifest(tmp_path, config, [tmp_path / "a.npz", tmp_path / "sub" / "b.png"], {"wall_seconds": 1.5})
     data = read_manifest(tmp_path)
@@ -115,14 +138,23 @@ def test_collect_writes_its_manifest(tmp_path, capsys):
 
 
 def test_train_writes_versioned_table_and_manifest(tmp_path):
-    config = TrainConfig(structure="arx", duration=10.0, validation_duration=5.0, heldout_duration=5.0,
-                         progress=False, plot=False, out=tmp_path / "t")
+    config = TrainConfig(
+        structure="arx",
+        duration=10.0,
+        validation_duration=5.0,
+        heldout_duration=5.0,
+        progress=False,
+        plot=False,
+        out=tmp_path / "t",
+    )
     run = workflow.train_surrogate(config)
     assert run.chosen == "arx" and run.model_path.is_file()
     table = json.loads((tmp_path / "t" / "table.json").read_text())
     assert table["format"] == workflow.TABLE_FORMAT and table["format_version"] == 1 and table["chosen"] == "arx"
     manifest = read_manifest(tmp_path / "t")
-    assert manifest["kind"] == "train" and "model.npz" in manifest["outputs"] and "models/arx.npz" in manifest["outputs"]
+    assert (
+        manifest["kind"] == "train" and "model.npz" in manifest["outputs"] and "models/arx.npz" in manifest["outputs"]
+    )
     assert config_from_manifest(manifest) == config
 
 
@@ -146,8 +178,9 @@ def model_path(tmp_path_factory):
     from servo_pendulum.identify import NarxModel, collect_wide
 
     data = collect_wide(60.0, seed=0)
-    model = NarxModel.fit_dataset(data, input_lags=1, output_lags=1, hidden=0, structure="linear+tansig",
-                                  division="none", max_epochs=0)
+    model = NarxModel.fit_dataset(
+        data, input_lags=1, output_lags=1, hidden=0, structure="linear+tansig", division="none", max_epochs=0
+    )
     path = tmp_path_factory.mktemp("model") / "model.npz"
     model.save(path)
     return path
@@ -168,14 +201,23 @@ def test_the_lsvf_through_compare_and_rl_eval_gives_the_same_numbers_as_a_plain_
 
     k = np.asarray(lsvf_gain("paper"))
     by_name = compare(model_path, policy="lsvf", episodes=3, steps=200, seed=2)
-    by_callable = compare(model_path, policy=lambda obs: -(np.asarray(obs, np.float64) @ k), episodes=3, steps=200,
-                          seed=2)
+    by_callable = compare(
+        model_path, policy=lambda obs: -(np.asarray(obs, np.float64) @ k), episodes=3, steps=200, seed=2
+    )
     assert _numbers(by_name) == _numbers(by_callable)
     reference = rl.evaluate("lsvf", "true", 6, seed=5, reward="quadratic")
     # The normalised action rl.evaluate sent before there was one Policy: clip(-K obs / 24 V, -1, 1).
-    callable_ = rl.evaluate(FunctionPolicy(lambda obs: 24.0 * np.clip(-(obs.astype(np.float64) @ k) / 24.0, -1, 1),
-                                           "LSVF (pole placement)"), "true", 6, seed=5, reward="quadratic")
+    callable_ = rl.evaluate(
+        FunctionPolicy(
+            lambda obs: 24.0 * np.clip(-(obs.astype(np.float64) @ k) / 24.0, -1, 1), "LSVF (pole placement)"
+        ),
+        "true",
+        6,
+        seed=5,
+        reward="quadratic",
+    )
     assert reference.to_json() == callable_.to_json()
     # Measured before the refactor (rl.evaluate's own LSVF, 12 episodes from seed 5).
-    assert rl.evaluate(rl.lsvf_policy(), "true", 12, seed=5, reward="quadratic").summary()["return_mean"] == \
-        pytest.approx(995.6402535935243, rel=1e-9)
+    assert rl.evaluate(rl.lsvf_policy(), "true", 12, seed=5, reward="quadratic").summary()[
+        "return_mean"
+    ] == pytest.approx(995.6402535935243, rel=1e-9)

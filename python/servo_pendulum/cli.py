@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
 from .cli_parser import _parser
 from .workflow_config import (
@@ -38,57 +38,136 @@ def _tuple(value):
 
 
 def collect_config(args: argparse.Namespace) -> CollectConfig:
-    return CollectConfig(wide=args.wide, duration=args.duration, episodes=args.episodes, preset=args.preset,
-                         noise_std=args.noise_std, noise_hold=args.noise_hold,
-                         measurement_noise=_tuple(args.measurement_noise), quantization=_tuple(args.quantization),
-                         dt=args.dt, max_voltage=args.max_voltage, seed=args.seed, params=tuple(args.param),
-                         out=args.out, plot=not args.no_plot)
+    return CollectConfig(
+        wide=args.wide,
+        duration=args.duration,
+        episodes=args.episodes,
+        preset=args.preset,
+        noise_std=args.noise_std,
+        noise_hold=args.noise_hold,
+        measurement_noise=_tuple(args.measurement_noise),
+        quantization=_tuple(args.quantization),
+        dt=args.dt,
+        max_voltage=args.max_voltage,
+        seed=args.seed,
+        params=tuple(args.param),
+        out=args.out,
+        plot=not args.no_plot,
+    )
 
 
 def _network(args: argparse.Namespace) -> dict:
-    return dict(input_lags=args.input_lags, output_lags=args.output_lags, division=args.division,
-                normalization=args.normalization, epochs=args.epochs, model_seed=args.model_seed, solver=args.solver,
-                progress=not args.no_progress, out=args.out)
+    return dict(
+        input_lags=args.input_lags,
+        output_lags=args.output_lags,
+        division=args.division,
+        normalization=args.normalization,
+        epochs=args.epochs,
+        model_seed=args.model_seed,
+        solver=args.solver,
+        progress=not args.no_progress,
+        out=args.out,
+    )
 
 
 def train_config(args: argparse.Namespace) -> TrainConfig:
-    return TrainConfig(structure=args.structure, hidden=args.hidden, refine_steps=args.refine_steps,
-                       refine_epochs=args.refine_epochs, refine_closed_loop=args.refine_closed_loop,
-                       recipe=args.recipe, preset=args.preset, measurement_noise=_tuple(args.measurement_noise),
-                       quantization=_tuple(args.quantization), data=args.data, duration=args.duration,
-                       noise_std=args.noise_std, seed=args.seed, validation=args.validation,
-                       validation_duration=args.validation_duration, heldout=args.heldout,
-                       heldout_duration=args.heldout_duration, plot=not args.no_plot, **_network(args))
+    return TrainConfig(
+        structure=args.structure,
+        hidden=args.hidden,
+        refine_steps=args.refine_steps,
+        refine_epochs=args.refine_epochs,
+        refine_closed_loop=args.refine_closed_loop,
+        recipe=args.recipe,
+        preset=args.preset,
+        measurement_noise=_tuple(args.measurement_noise),
+        quantization=_tuple(args.quantization),
+        data=args.data,
+        duration=args.duration,
+        noise_std=args.noise_std,
+        seed=args.seed,
+        validation=args.validation,
+        validation_duration=args.validation_duration,
+        heldout=args.heldout,
+        heldout_duration=args.heldout_duration,
+        plot=not args.no_plot,
+        **_network(args),
+    )
 
 
 def sweep_config(args: argparse.Namespace) -> SweepConfig:
-    return SweepConfig(hidden=tuple(args.hidden), data=args.data, duration=args.duration, noise_std=args.noise_std,
-                       seed=args.seed, heldout=args.heldout, heldout_duration=args.heldout_duration,
-                       **_network(args))
+    return SweepConfig(
+        hidden=tuple(args.hidden),
+        data=args.data,
+        duration=args.duration,
+        noise_std=args.noise_std,
+        seed=args.seed,
+        heldout=args.heldout,
+        heldout_duration=args.heldout_duration,
+        **_network(args),
+    )
 
 
 def compare_config(args: argparse.Namespace) -> CompareConfig:
-    return CompareConfig(model=args.model, policy=args.policy, episodes=args.episodes, steps=args.steps,
-                         noise_std=args.noise_std, seed=args.seed, tolerance=args.tolerance,
-                         open_loop=args.open_loop, progress=not args.no_progress, plot=not args.no_plot, out=args.out)
+    return CompareConfig(
+        model=args.model,
+        policy=args.policy,
+        episodes=args.episodes,
+        steps=args.steps,
+        noise_std=args.noise_std,
+        seed=args.seed,
+        tolerance=args.tolerance,
+        open_loop=args.open_loop,
+        progress=not args.no_progress,
+        plot=not args.no_plot,
+        out=args.out,
+    )
 
 
 def demo_config(args: argparse.Namespace) -> DemoConfig:
-    return DemoConfig(preset=args.preset, policy=args.policy, episodes=args.episodes, steps=args.steps,
-                      noise_std=args.noise_std, seed=args.seed, tolerance=args.tolerance,
-                      progress=not args.no_progress, plot=not args.no_plot, out=args.out)
+    return DemoConfig(
+        preset=args.preset,
+        policy=args.policy,
+        episodes=args.episodes,
+        steps=args.steps,
+        noise_std=args.noise_std,
+        seed=args.seed,
+        tolerance=args.tolerance,
+        progress=not args.no_progress,
+        plot=not args.no_plot,
+        out=args.out,
+    )
 
 
 def rl_train_config(args: argparse.Namespace) -> RlTrainConfig:
-    return RlTrainConfig(env=args.env, model=args.model, algo=args.algo, steps=args.steps, n_envs=args.n_envs,
-                         reward=args.reward, seed=args.seed, hyperparams=tuple(args.hp),
-                         normalize_obs=not args.no_normalize_obs, eval_episodes=args.eval_episodes,
-                         eval_seed=args.eval_seed, progress=not args.no_progress, plot=not args.no_plot, out=args.out)
+    return RlTrainConfig(
+        env=args.env,
+        model=args.model,
+        algo=args.algo,
+        steps=args.steps,
+        n_envs=args.n_envs,
+        reward=args.reward,
+        seed=args.seed,
+        hyperparams=tuple(args.hp),
+        normalize_obs=not args.no_normalize_obs,
+        eval_episodes=args.eval_episodes,
+        eval_seed=args.eval_seed,
+        progress=not args.no_progress,
+        plot=not args.no_plot,
+        out=args.out,
+    )
 
 
 def rl_eval_config(args: argparse.Namespace) -> RlEvalConfig:
-    return RlEvalConfig(policy=args.policy, env=args.env, model=args.model, episodes=args.episodes, seed=args.seed,
-                        reward=args.reward, plot=not args.no_plot, out=args.out)
+    return RlEvalConfig(
+        policy=args.policy,
+        env=args.env,
+        model=args.model,
+        episodes=args.episodes,
+        seed=args.seed,
+        reward=args.reward,
+        plot=not args.no_plot,
+        out=args.out,
+    )
 
 
 def _collect(args: argparse.Namespace) -> int:
@@ -138,8 +217,10 @@ def _demo(args: argparse.Namespace) -> int:
     print()
     print(run.train.table)
     print(run.comparison.text())
-    print(f"demo wall time {walls['total']:.1f} s (train {walls['train']:.1f} s, compare {walls['compare']:.1f} s); "
-          f"wrote {run.out / 'report.md'}")
+    print(
+        f"demo wall time {walls['total']:.1f} s (train {walls['train']:.1f} s, compare {walls['compare']:.1f} s); "
+        f"wrote {run.out / 'report.md'}"
+    )
     return 0
 
 

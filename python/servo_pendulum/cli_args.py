@@ -132,8 +132,18 @@ def _paper_network_arguments(t: argparse.ArgumentParser, whose: str) -> None:
     """The paper network's training options, shared by ``train`` and ``sweep``."""
     t.add_argument("--input-lags", type=int, default=_NET.input_lags, help=f"{whose}delays on the voltage")
     t.add_argument("--output-lags", type=int, default=_NET.output_lags, help=f"{whose}feedback delays on each state")
-    t.add_argument("--division", choices=["random", "block", "none"], default=_NET.division, help="train/validation/test split of the one-step fits")
-    t.add_argument("--normalization", choices=["none", "standard"], default=_NET.normalization, help=f"{whose}error units: target or mapminmax")
+    t.add_argument(
+        "--division",
+        choices=["random", "block", "none"],
+        default=_NET.division,
+        help="train/validation/test split of the one-step fits",
+    )
+    t.add_argument(
+        "--normalization",
+        choices=["none", "standard"],
+        default=_NET.normalization,
+        help=f"{whose}error units: target or mapminmax",
+    )
     t.add_argument("--epochs", type=int, default=_NET.epochs, help="maximum trainlm epochs of the one-step fits")
     t.add_argument("--model-seed", type=int, default=_NET.model_seed, help="Nguyen-Widrow, division and window seed")
     t.add_argument("--solver", choices=["cholesky", "qr"], default=_NET.solver, help="damped-step solve")
@@ -143,9 +153,13 @@ def _paper_network_arguments(t: argparse.ArgumentParser, whose: str) -> None:
 def _compare_arguments(t: argparse.ArgumentParser, *, model: bool, episodes: int = _CMP.episodes) -> None:
     """The options of ``compare``, shared by ``demo`` (which trains the model instead of taking one)."""
     if model:
-        t.add_argument("--model", type=Path, required=True,
-                       help="surrogate model (.npz from 'train'); its training data's preset, parameter overrides "
-                       "and limits set up the true env")
+        t.add_argument(
+            "--model",
+            type=Path,
+            required=True,
+            help="surrogate model (.npz from 'train'); its training data's preset, parameter overrides "
+            "and limits set up the true env",
+        )
     t.add_argument(
         "--policy",
         default=_CMP.policy,
@@ -155,21 +169,40 @@ def _compare_arguments(t: argparse.ArgumentParser, *, model: bool, episodes: int
         "SAC, TD3, A2C or DDPG; deterministic; a [-1, 1] action box is scaled to volts) + w",
     )
     t.add_argument("--episodes", type=_positive(int), default=episodes, help="episodes")
-    t.add_argument("--steps", type=_positive(int), default=None,
-                   help="steps per episode at most (default: 1000, the env's time limit; 50 with --open-loop)")
-    t.add_argument("--noise-std", type=_non_negative(float), default=None,
-                   help="std [V] of the Gaussian excitation w added to the policy's action, one value per sample "
-                   "(default: 5 V on the paper rig, 1 V on quanser-ip02, as train's test data)")
-    t.add_argument("--seed", type=_non_negative(int), default=_CMP.seed,
-                   help="episode i starts from the true env's reset with seed K + i; the excitation is seeded from K and i"
-                   + ("" if model else "; K is also train's --seed"))
-    t.add_argument("--tolerance", type=_positive(float), default=_CMP.tolerance,
-                   help="|theta error| [rad] beyond which the two trajectories have parted")
+    t.add_argument(
+        "--steps",
+        type=_positive(int),
+        default=None,
+        help="steps per episode at most (default: 1000, the env's time limit; 50 with --open-loop)",
+    )
+    t.add_argument(
+        "--noise-std",
+        type=_non_negative(float),
+        default=None,
+        help="std [V] of the Gaussian excitation w added to the policy's action, one value per sample "
+        "(default: 5 V on the paper rig, 1 V on quanser-ip02, as train's test data)",
+    )
+    t.add_argument(
+        "--seed",
+        type=_non_negative(int),
+        default=_CMP.seed,
+        help="episode i starts from the true env's reset with seed K + i; the excitation is seeded from K and i"
+        + ("" if model else "; K is also train's --seed"),
+    )
+    t.add_argument(
+        "--tolerance",
+        type=_positive(float),
+        default=_CMP.tolerance,
+        help="|theta error| [rad] beyond which the two trajectories have parted",
+    )
     if model:
-        t.add_argument("--open-loop", action="store_true",
-                       help="replay the true env's applied voltages (info['voltage']) into the surrogate instead of "
-                       "running the policy on it: the model alone, with no controller to hold it. The plant is "
-                       "unstable, so any model drifts away within a second or two: hence the 50-step default horizon")
+        t.add_argument(
+            "--open-loop",
+            action="store_true",
+            help="replay the true env's applied voltages (info['voltage']) into the surrogate instead of "
+            "running the policy on it: the model alone, with no controller to hold it. The plant is "
+            "unstable, so any model drifts away within a second or two: hence the 50-step default horizon",
+        )
     t.add_argument("--no-plot", action="store_true", help="skip the PNGs (no matplotlib needed)")
     t.add_argument("--no-progress", action="store_true", help="no progress bars")
 

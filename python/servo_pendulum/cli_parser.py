@@ -142,7 +142,9 @@ def _parser() -> argparse.ArgumentParser:
         metavar="H",
         help="free-run window of the multi-step refinement [samples]; 0: no refined candidate",
     )
-    t.add_argument("--refine-epochs", type=int, default=_T.refine_epochs, help="maximum trainlm epochs of the refinement")
+    t.add_argument(
+        "--refine-epochs", type=int, default=_T.refine_epochs, help="maximum trainlm epochs of the refinement"
+    )
     t.add_argument(
         "--refine-closed-loop",
         action="store_true",
@@ -157,15 +159,45 @@ def _parser() -> argparse.ArgumentParser:
         "excitation, uncontrolled falls) or paper (one LSVF episode at --noise-std)",
     )
     t.add_argument("--preset", default=_T.preset, help="rig to collect from: paper (Table 1) or quanser-ip02")
-    _sensor_arguments(t, " (training and validation data only: the test data stays the true state, to judge the surrogate against the plant)")
+    _sensor_arguments(
+        t,
+        " (training and validation data only: the test data stays the true state, to judge the surrogate against the plant)",
+    )
     t.add_argument("--data", type=Path, default=None, help="training dataset (.npz from 'collect')")
-    t.add_argument("--duration", type=_positive(float), default=None, help="seconds of training data to collect (default: 120 wide, 60 paper)")
+    t.add_argument(
+        "--duration",
+        type=_positive(float),
+        default=None,
+        help="seconds of training data to collect (default: 120 wide, 60 paper)",
+    )
     t.add_argument("--noise-std", type=float, default=_T.noise_std, help="excitation std [V] of the paper recipe")
-    t.add_argument("--seed", type=int, default=_T.seed, help="seed of the collected training data (validation: +500, test: +1000)")
-    t.add_argument("--validation", type=Path, default=None, help="validation dataset for the selection (default: collected with the training recipe)")
-    t.add_argument("--validation-duration", type=_positive(float), default=_T.validation_duration, help="seconds of validation data to collect")
-    t.add_argument("--heldout", type=Path, default=None, help="test dataset for the closed-loop fit (default: the paper recipe at 5 V)")
-    t.add_argument("--heldout-duration", type=_positive(float), default=_T.heldout_duration, help="seconds of closed-loop test data to collect")
+    t.add_argument(
+        "--seed", type=int, default=_T.seed, help="seed of the collected training data (validation: +500, test: +1000)"
+    )
+    t.add_argument(
+        "--validation",
+        type=Path,
+        default=None,
+        help="validation dataset for the selection (default: collected with the training recipe)",
+    )
+    t.add_argument(
+        "--validation-duration",
+        type=_positive(float),
+        default=_T.validation_duration,
+        help="seconds of validation data to collect",
+    )
+    t.add_argument(
+        "--heldout",
+        type=Path,
+        default=None,
+        help="test dataset for the closed-loop fit (default: the paper recipe at 5 V)",
+    )
+    t.add_argument(
+        "--heldout-duration",
+        type=_positive(float),
+        default=_T.heldout_duration,
+        help="seconds of closed-loop test data to collect",
+    )
     _paper_network_arguments(t, "the paper network's ")
     t.add_argument("--no-plot", action="store_true", help="skip the PNGs (no matplotlib needed)")
     t.add_argument("--out", type=Path, default=_T.out, help="output folder")
@@ -183,12 +215,29 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=_DefaultsHelp,
     )
     t.add_argument("--hidden", type=_int_list, default=list(_S.hidden), help="comma-separated hidden sizes")
-    t.add_argument("--data", type=Path, default=None, help="training dataset (.npz from 'collect'); when omitted, --duration seconds are collected")
-    t.add_argument("--duration", type=_positive(float), default=_S.duration, help="seconds to collect when --data is not given")
+    t.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        help="training dataset (.npz from 'collect'); when omitted, --duration seconds are collected",
+    )
+    t.add_argument(
+        "--duration", type=_positive(float), default=_S.duration, help="seconds to collect when --data is not given"
+    )
     t.add_argument("--noise-std", type=float, default=_S.noise_std, help="excitation std [V] when collecting")
     t.add_argument("--seed", type=int, default=_S.seed, help="seed of the collected training data")
-    t.add_argument("--heldout", type=Path, default=None, help="held-out dataset; when omitted, collected like the training data with seed + 1000")
-    t.add_argument("--heldout-duration", type=_positive(float), default=_S.heldout_duration, help="seconds of held-out data to collect")
+    t.add_argument(
+        "--heldout",
+        type=Path,
+        default=None,
+        help="held-out dataset; when omitted, collected like the training data with seed + 1000",
+    )
+    t.add_argument(
+        "--heldout-duration",
+        type=_positive(float),
+        default=_S.heldout_duration,
+        help="seconds of held-out data to collect",
+    )
     _paper_network_arguments(t, "")
     t.add_argument("--out", type=Path, default=_S.out, help="output folder")
 
@@ -271,19 +320,42 @@ def _add_rl_parser(sub) -> None:
         formatter_class=_DefaultsHelp,
     )
     t.add_argument("--env", choices=rl.KINDS, required=True, help="train on the true plant or on a surrogate")
-    t.add_argument("--model", type=Path, default=None, help="surrogate model (.npz from 'servo-pendulum train'); required with --env surrogate")
+    t.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help="surrogate model (.npz from 'servo-pendulum train'); required with --env surrogate",
+    )
     t.add_argument("--algo", choices=rl.ALGOS, default=_R.algo, help="stable-baselines3 algorithm")
-    t.add_argument("--steps", type=_positive(int), default=_R.steps, help="env steps to train for (all sub-envs together)")
-    t.add_argument("--n-envs", type=_positive(int), default=None, help="parallel sub-envs (default: 8 for PPO, 1 for SAC)")
-    t.add_argument("--reward", choices=["quadratic", "alive"], default=_R.reward,
-                   help="quadratic: 1 - weighted squares of x, theta and V per step, in [0, 1]; alive: 1 per step")
+    t.add_argument(
+        "--steps", type=_positive(int), default=_R.steps, help="env steps to train for (all sub-envs together)"
+    )
+    t.add_argument(
+        "--n-envs", type=_positive(int), default=None, help="parallel sub-envs (default: 8 for PPO, 1 for SAC)"
+    )
+    t.add_argument(
+        "--reward",
+        choices=["quadratic", "alive"],
+        default=_R.reward,
+        help="quadratic: 1 - weighted squares of x, theta and V per step, in [0, 1]; alive: 1 per step",
+    )
     t.add_argument("--seed", type=int, default=_R.seed, help="seed of SB3 (torch, numpy) and of the sub-envs' starts")
-    t.add_argument("--hp", type=_hyperparam, action="append", default=[], metavar="NAME=VALUE",
-                   help="override a hyperparameter of the algorithm, e.g. --hp learning_rate=1e-4 (repeatable; "
-                   "defaults in servo_pendulum.rl.DEFAULT_HYPERPARAMS)")
+    t.add_argument(
+        "--hp",
+        type=_hyperparam,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a hyperparameter of the algorithm, e.g. --hp learning_rate=1e-4 (repeatable; "
+        "defaults in servo_pendulum.rl.DEFAULT_HYPERPARAMS)",
+    )
     t.add_argument("--no-normalize-obs", action="store_true", help="feed the raw observations to the policy")
-    t.add_argument("--eval-episodes", type=int, default=_R.eval_episodes, help="seeded evaluation episodes after training; 0: none")
-    t.add_argument("--eval-seed", type=int, default=_R.eval_seed, help="seed of the first evaluation episode (episode i: seed + i)")
+    t.add_argument(
+        "--eval-episodes", type=int, default=_R.eval_episodes, help="seeded evaluation episodes after training; 0: none"
+    )
+    t.add_argument(
+        "--eval-seed", type=int, default=_R.eval_seed, help="seed of the first evaluation episode (episode i: seed + i)"
+    )
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.add_argument("--no-plot", action="store_true", help="skip the PNGs (no matplotlib needed)")
     t.add_argument("--out", type=Path, default=_R.out, help="output folder")
@@ -301,14 +373,25 @@ def _add_rl_parser(sub) -> None:
         ),
         formatter_class=_DefaultsHelp,
     )
-    e.add_argument("--policy", required=True, metavar="P", help="a folder written by 'rl train', its policy.zip, or 'lsvf'")
+    e.add_argument(
+        "--policy", required=True, metavar="P", help="a folder written by 'rl train', its policy.zip, or 'lsvf'"
+    )
     e.add_argument("--env", choices=rl.KINDS, required=True, help="evaluate on the true plant or on a surrogate")
-    e.add_argument("--model", type=Path, default=None,
-                   help="surrogate model (.npz) for --env surrogate (default: the one the policy was trained on, if any)")
+    e.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help="surrogate model (.npz) for --env surrogate (default: the one the policy was trained on, if any)",
+    )
     e.add_argument("--episodes", type=_positive(int), default=_E.episodes, help="number of seeded episodes")
     e.add_argument("--seed", type=int, default=_E.seed, help="seed of the first episode (episode i: seed + i)")
-    e.add_argument("--reward", choices=["quadratic", "alive"], default=None,
-                   help=f"reward to report (default: the policy's training reward; {rl.DEFAULT_REWARD} for the LSVF)")
+    e.add_argument(
+        "--reward",
+        choices=["quadratic", "alive"],
+        default=None,
+        help=f"reward to report (default: the policy's training reward; {rl.DEFAULT_REWARD} for the LSVF)",
+    )
     e.add_argument("--no-plot", action="store_true", help="skip the PNG (no matplotlib needed)")
-    e.add_argument("--out", type=Path, default=None,
-                   help="output folder (default: the policy's folder; runs/rl/lsvf for the LSVF)")
+    e.add_argument(
+        "--out", type=Path, default=None, help="output folder (default: the policy's folder; runs/rl/lsvf for the LSVF)"
+    )

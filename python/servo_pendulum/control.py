@@ -7,7 +7,7 @@ Every function takes ``preset`` plus parameter overrides by short name, as
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -36,9 +36,7 @@ def linearize(preset: str = "paper", **overrides: float) -> tuple[np.ndarray, np
     return _native.linearize(resolve_params(preset, **overrides))
 
 
-def lsvf_gain(
-    preset: str = "paper", poles: Sequence[complex] = DEFAULT_POLES, **overrides: float
-) -> np.ndarray:
+def lsvf_gain(preset: str = "paper", poles: Sequence[complex] = DEFAULT_POLES, **overrides: float) -> np.ndarray:
     """LSVF gain ``K`` (4,) [V/m, V s/m, V/rad, V s/rad] placing the poles of ``A - B K``.
 
     The controller is ``V = -K s``. ``poles`` [1/s]: four values, complex ones in conjugate pairs.

@@ -8,9 +8,9 @@ and :mod:`servo_pendulum.envs` both build on this module.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Mapping
 
 from servo_pendulum import _native
 from servo_pendulum.errors import ParameterError

@@ -44,12 +44,20 @@ def plot_dataset(dataset, path: str | os.PathLike, max_seconds: float | None = 2
     axes[-1].set_xlabel("time [s] (episodes one after another)")
     meta = dataset.metadata
     # collect_wide mixes excitation levels, so it has no single noise_std to name.
-    recipe = ("wide-range recipe" if str(meta.get("source", "")).endswith("collect_wide")
-              else f"noise {meta.get('noise_std', '?')} V")
+    recipe = (
+        "wide-range recipe"
+        if str(meta.get("source", "")).endswith("collect_wide")
+        else f"noise {meta.get('noise_std', '?')} V"
+    )
     episodes = f"{dataset.n_episodes} episode" + ("s" if dataset.n_episodes != 1 else "")
     fig.suptitle(
         f"closed-loop data: preset {meta.get('preset', '?')}, {recipe}, {episodes}, "
-        f"{len(dataset)} samples" + (f" (first {max_seconds:g} s shown)" if max_seconds is not None and len(dataset) * dataset.dt > max_seconds else "")
+        f"{len(dataset)} samples"
+        + (
+            f" (first {max_seconds:g} s shown)"
+            if max_seconds is not None and len(dataset) * dataset.dt > max_seconds
+            else ""
+        )
     )
     fig.savefig(path, dpi=110)
     plt.close(fig)

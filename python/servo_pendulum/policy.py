@@ -20,9 +20,10 @@ import json
 import os
 import pickle
 import zipfile
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Protocol, Sequence, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -73,8 +74,7 @@ class LinearStateFeedback(_Single):
         object.__setattr__(self, "gain", k)
         if not self.description:
             text = ", ".join(f"{v:.2f}" for v in k)
-            object.__setattr__(self, "description",
-                               f"LSVF V = -K obs, K = [{text}] [V/m, V s/m, V/rad, V s/rad]")
+            object.__setattr__(self, "description", f"LSVF V = -K obs, K = [{text}] [V/m, V s/m, V/rad, V s/rad]")
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         volts = -(np.asarray(_batch(obs), np.float64) @ self.gain)
@@ -152,7 +152,7 @@ class SB3Policy(_Single):
         a = np.asarray(self.actions(obs))
         return self.volts_per_action * a.reshape(len(a), -1)[:, 0].astype(np.float64)
 
-    def scaled_to(self, max_voltage: float) -> "SB3Policy":
+    def scaled_to(self, max_voltage: float) -> SB3Policy:
         """The same policy with ``[-1, 1]`` actions meaning ``+-max_voltage`` [V] (an env's amplifier)."""
         if not self.normalized_actions:
             return self
@@ -184,8 +184,13 @@ def _named_algo(path: Path) -> str | None:
     return None
 
 
-def load_sb3(path: str | os.PathLike, max_voltage: float = _native.EnvConfig().max_voltage, *, name: str | None = None,
-             algos: Sequence[str] = SB3_ALGOS) -> SB3Policy:
+def load_sb3(
+    path: str | os.PathLike,
+    max_voltage: float = _native.EnvConfig().max_voltage,
+    *,
+    name: str | None = None,
+    algos: Sequence[str] = SB3_ALGOS,
+) -> SB3Policy:
     """A saved stable-baselines3 model as an :class:`SB3Policy`.
 
     ``path``: a folder written by ``servo-pendulum rl train``, its ``policy.zip``, or any SB3 zip
@@ -217,7 +222,9 @@ def load_sb3(path: str | os.PathLike, max_voltage: float = _native.EnvConfig().m
     obs_shape = getattr(agent.observation_space, "shape", None)
     act_shape = getattr(agent.action_space, "shape", None)
     if obs_shape != (4,) or act_shape != (1,):
-        raise ValueError(f"{file}: the policy maps observations {obs_shape} to actions {act_shape}; this env needs (4,) -> (1,)")
+        raise ValueError(
+            f"{file}: the policy maps observations {obs_shape} to actions {act_shape}; this env needs (4,) -> (1,)"
+        )
     low, high = np.asarray(agent.action_space.low, np.float64), np.asarray(agent.action_space.high, np.float64)
     normalized = bool(np.allclose(low, -1.0) and np.allclose(high, 1.0))
     # `servo-pendulum rl train` saves the observation statistics it trained with beside the policy
@@ -233,9 +240,18 @@ def load_sb3(path: str | os.PathLike, max_voltage: float = _native.EnvConfig().m
     label = type(agent).__name__
     if name is None:
         name = f"{label} ({run['env']} env)" if run is not None else f"{label} ({file})"
-    return SB3Policy(agent, name, f"stable-baselines3 {label} from {path} (deterministic, {units}{normalised})",
-                     label.lower(), file, float(max_voltage) if normalized else 1.0, normalized, stats,
-                     stats_file if stats is not None else None, run)
+    return SB3Policy(
+        agent,
+        name,
+        f"stable-baselines3 {label} from {path} (deterministic, {units}{normalised})",
+        label.lower(),
+        file,
+        float(max_voltage) if normalized else 1.0,
+        normalized,
+        stats,
+        stats_file if stats is not None else None,
+        run,
+    )
 
 
 __all__ = [

@@ -118,12 +118,12 @@ def make_sb3_env(
 
         venv = ServoPendulumSB3VecEnv(n_envs, normalize_actions=True, reward=reward, **env_kwargs)
     else:
+        from servo_pendulum.envs import ServoPendulumSB3VecEnv
         from servo_pendulum.envs.surrogate import _load_model
 
-        from servo_pendulum.envs import ServoPendulumSB3VecEnv
-
         # The surrogate's native batch: every sub-env in one Rust call, as for the plant.
-        venv = ServoPendulumSB3VecEnv(n_envs, model=_load_model(model), normalize_actions=True, reward=reward,
-                                      **env_kwargs)
+        venv = ServoPendulumSB3VecEnv(
+            n_envs, model=_load_model(model), normalize_actions=True, reward=reward, **env_kwargs
+        )
     venv.seed(seed)
     return VecMonitor(venv)

@@ -4,8 +4,9 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -77,9 +78,14 @@ class Evaluation:
         }
 
     def to_json(self) -> dict[str, Any]:
-        return {**self.summary(), "returns": self.returns.tolist(), "lengths": self.lengths.tolist(),
-                "out_of_domain_episodes": np.flatnonzero(self.out_of_domain).tolist(),
-                "rms_voltage": self.rms_voltage.tolist(), "max_abs_x": self.max_abs_x.tolist()}
+        return {
+            **self.summary(),
+            "returns": self.returns.tolist(),
+            "lengths": self.lengths.tolist(),
+            "out_of_domain_episodes": np.flatnonzero(self.out_of_domain).tolist(),
+            "rms_voltage": self.rms_voltage.tolist(),
+            "max_abs_x": self.max_abs_x.tolist(),
+        }
 
 
 def evaluate(
@@ -120,7 +126,8 @@ def evaluate(
     if isinstance(pol, SB3Policy):
         pol = pol.scaled_to(volts)
     act: Callable[[np.ndarray], np.ndarray] = lambda obs: (  # noqa: E731
-        np.clip(pol(obs) / volts, -1.0, 1.0)[:, None].astype(np.float32))
+        np.clip(pol(obs) / volts, -1.0, 1.0)[:, None].astype(np.float32)
+    )
     spec = gym.spec("ServoPendulum-v0" if kind == "true" else "ServoPendulumSurrogate-v0")
     max_steps = int(spec.max_episode_steps or 0)
 
@@ -145,8 +152,18 @@ def evaluate(
             x[i] = abs(float(infos[i]["terminal_observation"][0]))  # obs[i] is already the next start
         max_abs_x[live] = np.maximum(max_abs_x[live], x[live])
     venv.close()
-    return Evaluation(label or pol.name, kind, int(seed), reward, returns, lengths, out_of_domain, max_steps,
-                      np.sqrt(volts_squared / lengths), max_abs_x)
+    return Evaluation(
+        label or pol.name,
+        kind,
+        int(seed),
+        reward,
+        returns,
+        lengths,
+        out_of_domain,
+        max_steps,
+        np.sqrt(volts_squared / lengths),
+        max_abs_x,
+    )
 
 
 def markdown_table(evaluations: list[Evaluation]) -> str:

@@ -10,7 +10,6 @@ from .rl_evaluation import Evaluation
 from .rl_training import read_progress
 
 
-
 def plot_returns(progress_csv: str | os.PathLike, path: str | os.PathLike, title: str = "") -> None:
     """Mean episode return and length against training steps, from ``progress.csv``."""
     from servo_pendulum.plots import _pyplot
@@ -24,8 +23,10 @@ def plot_returns(progress_csv: str | os.PathLike, path: str | os.PathLike, title
     counts = np.diff(data["episodes"], prepend=0.0)[keep]
     window = max(1, len(steps) // 50)
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, constrained_layout=True)
-    for ax, column, color, ylabel in ((top, "ep_return_mean", "tab:blue", "episode return (mean)"),
-                                      (bottom, "ep_length_mean", "tab:green", "episode length [steps]")):
+    for ax, column, color, ylabel in (
+        (top, "ep_return_mean", "tab:blue", "episode return (mean)"),
+        (bottom, "ep_length_mean", "tab:green", "episode length [steps]"),
+    ):
         values = data[column][keep]
         if window > 1:  # the raw rows faint behind their smoothed curve
             ax.plot(steps, values, lw=0.6, color=color, alpha=0.35)

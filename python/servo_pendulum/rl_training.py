@@ -8,9 +8,10 @@ import json
 import math
 import os
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -24,7 +25,6 @@ from .rl_envs import (
     _check_kind,
     make_sb3_env,
 )
-
 
 
 def _progress_callback(path: Path, total: int, log_every: int, progress: bool):
@@ -55,8 +55,13 @@ def _progress_callback(path: Path, total: int, log_every: int, progress: bool):
             else:
                 ret = length = float("nan")
             self._writer.writerow(
-                [self.num_timesteps, self._episodes, f"{ret:.6g}", f"{length:.6g}",
-                 f"{time.perf_counter() - self._start:.3f}"]
+                [
+                    self.num_timesteps,
+                    self._episodes,
+                    f"{ret:.6g}",
+                    f"{length:.6g}",
+                    f"{time.perf_counter() - self._start:.3f}",
+                ]
             )
             self._file.flush()
             self._returns.clear()
@@ -203,14 +208,19 @@ def train(
         "torch_threads": int(torch_threads),
         "wall_s": wall,
         "steps_per_s": agent.num_timesteps / wall if wall > 0 else float("nan"),
-        "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
-                     "gymnasium": gym.__version__},
+        "versions": {
+            "stable_baselines3": stable_baselines3.__version__,
+            "torch": torch.__version__,
+            "gymnasium": gym.__version__,
+        },
     }
     (out / "run.json").write_text(json.dumps(run, indent=2, default=str) + "\n")
     if plot:
         from .rl_plots import plot_returns
 
-        plot_returns(out / "progress.csv", out / "returns.png", title=f"{algo.upper()} on the {kind} env, {reward} reward")
+        plot_returns(
+            out / "progress.csv", out / "returns.png", title=f"{algo.upper()} on the {kind} env, {reward} reward"
+        )
     return TrainResult(out, out / "policy.zip", out / "progress.csv", run, agent)
 
 

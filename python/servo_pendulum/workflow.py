@@ -28,8 +28,6 @@ from .workflow_config import (
     CollectConfig,
     CompareConfig,
     DemoConfig,
-    RlEvalConfig,
-    RlTrainConfig,
     SweepConfig,
     TrainConfig,
     write_manifest,
@@ -62,18 +60,26 @@ class CollectRun:
     def summary(self) -> str:
         """The terminal summary of ``servo-pendulum collect``."""
         data, meta = self.data, self.data.metadata
-        lines = [f"collected {len(data)} samples ({len(data) * data.dt:.1f} s simulated) in {self.seconds * 1e3:.1f} ms"]
+        lines = [
+            f"collected {len(data)} samples ({len(data) * data.dt:.1f} s simulated) in {self.seconds * 1e3:.1f} ms"
+        ]
         if self.config.wide:
             cov = meta["coverage"]
             per_part = ", ".join(f"{p} {n}" for p, n in cov["samples_per_part"].items())
-            lines.append(f"nominal gain K = {np.array2string(np.asarray(meta['nominal_gain']), precision=2)} (V = -K y)")
+            lines.append(
+                f"nominal gain K = {np.array2string(np.asarray(meta['nominal_gain']), precision=2)} (V = -K y)"
+            )
             lines.append(f"{data.n_episodes} episodes; samples per part: {per_part}; {len(meta['falls'])} falls")
-            lines.append(f"coverage: max |theta| = {cov['max_abs_theta_over_limit']:.3f} x theta_limit, "
-                         f"{100 * cov['saturated_fraction']:.1f} % of samples at +-{meta['max_voltage']:g} V")
+            lines.append(
+                f"coverage: max |theta| = {cov['max_abs_theta_over_limit']:.3f} x theta_limit, "
+                f"{100 * cov['saturated_fraction']:.1f} % of samples at +-{meta['max_voltage']:g} V"
+            )
         else:
             lines.append(f"gain K = {np.array2string(np.asarray(meta['gain']), precision=2)} (V = -K y)")
         if any(meta["measurement_noise"]) or any(meta["quantization"]):
-            lines.append(f"sensor: noise std {meta['measurement_noise']}, quantisation {meta['quantization']} ({STATE_UNITS})")
+            lines.append(
+                f"sensor: noise std {meta['measurement_noise']}, quantisation {meta['quantization']} ({STATE_UNITS})"
+            )
         lines.append(f"{'signal':>10} {'unit':>6} {'std':>10} {'max |.|':>10}")
         for i, (name, unit) in enumerate(zip(meta["output_names"], meta["output_units"])):
             lines.append(f"{name:>10} {unit:>6} {data.y[:, i].std():10.4g} {np.abs(data.y[:, i]).max():10.4g}")
@@ -85,8 +91,10 @@ class CollectRun:
 def _sensor(config) -> dict[str, Any]:
     q = config.quantization
     noise = config.measurement_noise
-    return dict(measurement_noise=list(noise) if isinstance(noise, tuple) else noise,
-                quantization=None if q is None else list(q))
+    return dict(
+        measurement_noise=list(noise) if isinstance(noise, tuple) else noise,
+        quantization=None if q is None else list(q),
+    )
 
 
 def collect_data(config: CollectConfig) -> CollectRun:
@@ -102,14 +110,29 @@ def collect_data(config: CollectConfig) -> CollectRun:
             for flag, value in (("--noise-std", c.noise_std), ("--noise-hold", c.noise_hold)):
                 if value is not None:
                     raise ValueError(f"{flag} does not apply to --wide: its recipe sets the excitation")
-            data = collect_wide(120.0 if c.duration is None else c.duration, preset=c.preset, dt=c.dt,
-                                max_voltage=c.max_voltage, episodes=12 if c.episodes is None else c.episodes,
-                                seed=c.seed, **_sensor(c), **overrides)
+            data = collect_wide(
+                120.0 if c.duration is None else c.duration,
+                preset=c.preset,
+                dt=c.dt,
+                max_voltage=c.max_voltage,
+                episodes=12 if c.episodes is None else c.episodes,
+                seed=c.seed,
+                **_sensor(c),
+                **overrides,
+            )
         else:
-            data = collect(60.0 if c.duration is None else c.duration, preset=c.preset, dt=c.dt,
-                           noise_std=5.0 if c.noise_std is None else c.noise_std,
-                           noise_hold=0.01 if c.noise_hold is None else c.noise_hold, max_voltage=c.max_voltage,
-                           episodes=1 if c.episodes is None else c.episodes, seed=c.seed, **_sensor(c), **overrides)
+            data = collect(
+                60.0 if c.duration is None else c.duration,
+                preset=c.preset,
+                dt=c.dt,
+                noise_std=5.0 if c.noise_std is None else c.noise_std,
+                noise_hold=0.01 if c.noise_hold is None else c.noise_hold,
+                max_voltage=c.max_voltage,
+                episodes=1 if c.episodes is None else c.episodes,
+                seed=c.seed,
+                **_sensor(c),
+                **overrides,
+            )
     elapsed = time.perf_counter() - start
     c.out.mkdir(parents=True, exist_ok=True)
     outputs = [c.out / "dataset.npz"]
@@ -221,14 +244,26 @@ def train_surrogate(config: TrainConfig) -> TrainRun:
         names = [n for n in names if not n.endswith("+refined")]
     start = time.perf_counter()
     candidates = surrogate.train_candidates(
-        data, names=names, hidden=c.hidden, epochs=c.epochs, refine_steps=c.refine_steps or 1,
-        refine_epochs=c.refine_epochs, refine_closed_loop=c.refine_closed_loop, seed=c.model_seed,
+        data,
+        names=names,
+        hidden=c.hidden,
+        epochs=c.epochs,
+        refine_steps=c.refine_steps or 1,
+        refine_epochs=c.refine_epochs,
+        refine_closed_loop=c.refine_closed_loop,
+        seed=c.model_seed,
         progress=c.progress,
-        paper_options={"input_lags": c.input_lags, "output_lags": c.output_lags, "division": c.division,
-                       "normalization": c.normalization, "solver": c.solver},
+        paper_options={
+            "input_lags": c.input_lags,
+            "output_lags": c.output_lags,
+            "division": c.division,
+            "normalization": c.normalization,
+            "solver": c.solver,
+        },
     )
-    plant_rho = surrogate.evaluate(candidates, validation=validation, test_closed_loop=test, test_wide=wide,
-                                   preset=preset, overrides=overrides)
+    plant_rho = surrogate.evaluate(
+        candidates, validation=validation, test_closed_loop=test, test_wide=wide, preset=preset, overrides=overrides
+    )
     wall = time.perf_counter() - start
     if c.structure == "auto":
         chosen = surrogate.select(candidates)
@@ -241,10 +276,14 @@ def train_surrogate(config: TrainConfig) -> TrainRun:
         m.model.save(out / "models" / f"{m.name}.npz")
         outputs.append(out / "models" / f"{m.name}.npz")
     chosen.model.save(out / "model.npz")
-    seconds = {"validation": len(validation) * validation.dt, "test": len(test) * test.dt,
-               "wide": 0.0 if wide is None else len(wide) * wide.dt}
-    table = surrogate.table_markdown(candidates, chosen.name, plant_rho, seconds,
-                                     float(test.metadata.get("noise_std", float("nan"))))
+    seconds = {
+        "validation": len(validation) * validation.dt,
+        "test": len(test) * test.dt,
+        "wide": 0.0 if wide is None else len(wide) * wide.dt,
+    }
+    table = surrogate.table_markdown(
+        candidates, chosen.name, plant_rho, seconds, float(test.metadata.get("noise_std", float("nan")))
+    )
     (out / "table.md").write_text(table)
     payload = {
         "format": TABLE_FORMAT,
@@ -262,8 +301,9 @@ def train_surrogate(config: TrainConfig) -> TrainRun:
     if c.plot:
         arx = next((m.model for m in candidates if m.name == "arx"), None)
         plot_regression(chosen.model, data, out / "regression.png")
-        plot_validation(chosen.model, arx if chosen.name != "arx" else None, test, out / "validation.png",
-                        label=chosen.name)
+        plot_validation(
+            chosen.model, arx if chosen.name != "arx" else None, test, out / "validation.png", label=chosen.name
+        )
         outputs += [out / "regression.png", out / "validation.png"]
         if wide is not None:
             surrogate.plot_k_step(candidates, wide, out / "kstep.png")
@@ -288,11 +328,20 @@ def _sweep_data(c: SweepConfig):
     else:
         meta = data.metadata
         if "gain" not in meta or "preset" not in meta:
-            raise ValueError("--heldout is needed: the training data carries no preset/gain to collect held-out data with")
-        heldout = collect(c.heldout_duration, preset=meta["preset"], noise_std=meta.get("noise_std", 5.0),
-                          noise_hold=meta.get("noise_hold", 0.01), gain=meta["gain"], dt=data.dt,
-                          max_voltage=meta.get("max_voltage"), seed=int(meta.get("seed", 0)) + 1000,
-                          **meta.get("overrides", {}))
+            raise ValueError(
+                "--heldout is needed: the training data carries no preset/gain to collect held-out data with"
+            )
+        heldout = collect(
+            c.heldout_duration,
+            preset=meta["preset"],
+            noise_std=meta.get("noise_std", 5.0),
+            noise_hold=meta.get("noise_hold", 0.01),
+            gain=meta["gain"],
+            dt=data.dt,
+            max_voltage=meta.get("max_voltage"),
+            seed=int(meta.get("seed", 0)) + 1000,
+            **meta.get("overrides", {}),
+        )
     if "gain" not in heldout.metadata:
         raise ValueError("the held-out dataset needs metadata['gain'] (the LSVF) for the closed-loop free run")
     return data, heldout
@@ -319,18 +368,32 @@ def sweep(config: SweepConfig) -> SweepRun:
     data, heldout = _sweep_data(c)
     start = time.perf_counter()
     rows, models, arx = study.run(
-        data, heldout, list(c.hidden), input_lags=c.input_lags, output_lags=c.output_lags, seed=c.model_seed,
-        progress=c.progress, division=c.division, normalization=c.normalization, max_epochs=c.epochs,
+        data,
+        heldout,
+        list(c.hidden),
+        input_lags=c.input_lags,
+        output_lags=c.output_lags,
+        seed=c.model_seed,
+        progress=c.progress,
+        division=c.division,
+        normalization=c.normalization,
+        max_epochs=c.epochs,
         solver=c.solver,
     )
     wall = time.perf_counter() - start
     heldout_s = len(heldout) * heldout.dt
     out = c.out
     meta = heldout.metadata
-    plant_rho = stability.plant_spectral_radius(meta.get("preset", "paper"), heldout.episode_gains()[0], heldout.dt,
-                                                **meta.get("overrides", {}))
-    extra = {"wall_seconds": wall, "data": data.metadata, "heldout_seconds": heldout_s, "n_samples": len(data),
-             "plant_spectral_radius": plant_rho}
+    plant_rho = stability.plant_spectral_radius(
+        meta.get("preset", "paper"), heldout.episode_gains()[0], heldout.dt, **meta.get("overrides", {})
+    )
+    extra = {
+        "wall_seconds": wall,
+        "data": data.metadata,
+        "heldout_seconds": heldout_s,
+        "n_samples": len(data),
+        "plant_spectral_radius": plant_rho,
+    }
     study.write(rows, out, heldout_s, extra, plant_rho)
     narx_rows = [r for r in rows if r.hidden is not None]
     best = min(narx_rows, key=lambda r: r.mse_validation if np.isfinite(r.mse_validation) else r.mse_train)
@@ -360,8 +423,17 @@ def compare_surrogate(config: CompareConfig, *, model: Path | None = None):
     path = model if model is not None else c.model
     if path is None:
         raise ValueError("compare needs a model (the .npz from 'servo-pendulum train')")
-    result = compare(path, policy=c.policy, episodes=c.episodes, steps=c.steps, noise_std=c.noise_std,
-                     seed=c.seed, open_loop=c.open_loop, tolerance=c.tolerance, progress=c.progress)
+    result = compare(
+        path,
+        policy=c.policy,
+        episodes=c.episodes,
+        steps=c.steps,
+        noise_std=c.noise_std,
+        seed=c.seed,
+        open_loop=c.open_loop,
+        tolerance=c.tolerance,
+        progress=c.progress,
+    )
     outputs = result.write(c.out, plots=c.plot)
     write_manifest(c.out, c.replace(model=Path(path)), outputs, {"wall_seconds": result.wall_seconds})
     return result
@@ -398,21 +470,44 @@ def demo(config: DemoConfig) -> DemoRun:
     run = train_surrogate(train_config)
     train_wall = time.perf_counter() - start
     _log(f"[2/2] compare {run.chosen} with the true env: {c.episodes} episodes, policy {c.policy}")
-    compare_config = CompareConfig(model=run.model_path, policy=c.policy, episodes=c.episodes, steps=c.steps,
-                                   noise_std=c.noise_std, seed=c.seed, tolerance=c.tolerance, progress=c.progress,
-                                   plot=c.plot, out=c.out / "compare")
+    compare_config = CompareConfig(
+        model=run.model_path,
+        policy=c.policy,
+        episodes=c.episodes,
+        steps=c.steps,
+        noise_std=c.noise_std,
+        seed=c.seed,
+        tolerance=c.tolerance,
+        progress=c.progress,
+        plot=c.plot,
+        out=c.out / "compare",
+    )
     result = compare_surrogate(compare_config)
     wall = time.perf_counter() - start
     walls = {"total": wall, "train": train_wall, "compare": wall - train_wall}
     (c.out / "report.md").write_text(_demo_report(argv, run, result, walls, plots=c.plot))
-    payload = {"format": DEMO_FORMAT, "format_version": DEMO_VERSION, "wall_seconds": walls,
-               "train": {"chosen": run.chosen, "n_params": run.n_params, "table": "train/table.json",
-                         "model": "train/model.npz"},
-               "compare": {"report": "compare/report.json", **{k: v for k, v in result.to_dict().items()
-                                                               if k not in ("episodes", "format", "format_version")}}}
+    payload = {
+        "format": DEMO_FORMAT,
+        "format_version": DEMO_VERSION,
+        "wall_seconds": walls,
+        "train": {
+            "chosen": run.chosen,
+            "n_params": run.n_params,
+            "table": "train/table.json",
+            "model": "train/model.npz",
+        },
+        "compare": {
+            "report": "compare/report.json",
+            **{k: v for k, v in result.to_dict().items() if k not in ("episodes", "format", "format_version")},
+        },
+    }
     (c.out / "report.json").write_text(json.dumps(payload, indent=2))
-    write_manifest(c.out, c, [c.out / "report.md", c.out / "report.json", c.out / "train", c.out / "compare"],
-                   {"wall_seconds": walls})
+    write_manifest(
+        c.out,
+        c,
+        [c.out / "report.md", c.out / "report.json", c.out / "train", c.out / "compare"],
+        {"wall_seconds": walls},
+    )
     return DemoRun(run, result, walls, c.out)
 
 
@@ -425,23 +520,40 @@ def train_argv(config: TrainConfig) -> list[str]:
 def _demo_report(train_argv: list[str], run: TrainRun, result, walls: dict[str, float], *, plots: bool) -> str:
     """DIR/report.md of ``demo``: both stages, linking each stage's own report and plots."""
     lines = [
-        "# servo-pendulum demo: a surrogate trained, then checked against the plant", "",
-        f"Wall time {walls['total']:.1f} s: training {walls['train']:.1f} s, comparison {walls['compare']:.1f} s.", "",
-        "## 1. Training", "",
+        "# servo-pendulum demo: a surrogate trained, then checked against the plant",
+        "",
+        f"Wall time {walls['total']:.1f} s: training {walls['train']:.1f} s, comparison {walls['compare']:.1f} s.",
+        "",
+        "## 1. Training",
+        "",
         f"`servo-pendulum {' '.join(train_argv)}` (train's defaults): candidates trained side by side, the one "
         f"best in closed-loop free run on validation data kept. Chosen: **{run.chosen}** ({run.n_params} parameters), "
-        "saved as [train/model.npz](train/model.npz); the full table is [train/table.md](train/table.md).", "",
-        run.table.rstrip(), "",
+        "saved as [train/model.npz](train/model.npz); the full table is [train/table.md](train/table.md).",
+        "",
+        run.table.rstrip(),
+        "",
     ]
     if plots:
-        lines += ["Plots: [one-step regression](train/regression.png), [closed-loop free run on test data]"
-                  "(train/validation.png), [k-step error growth](train/kstep.png).", ""]
-    lines += ["## 2. Surrogate env against true env", "",
-              "The full report, with every episode, is [compare/report.md](compare/report.md).", "",
-              result.summary_markdown().rstrip(), ""]
+        lines += [
+            "Plots: [one-step regression](train/regression.png), [closed-loop free run on test data]"
+            "(train/validation.png), [k-step error growth](train/kstep.png).",
+            "",
+        ]
+    lines += [
+        "## 2. Surrogate env against true env",
+        "",
+        "The full report, with every episode, is [compare/report.md](compare/report.md).",
+        "",
+        result.summary_markdown().rstrip(),
+        "",
+    ]
     if plots:
-        lines += ["![true against surrogate](compare/trajectories.png)", "",
-                  "![error growth with horizon](compare/error_growth.png)", ""]
+        lines += [
+            "![true against surrogate](compare/trajectories.png)",
+            "",
+            "![error growth with horizon](compare/error_growth.png)",
+            "",
+        ]
     return "\n".join(lines)
 
 

@@ -17,9 +17,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar, Mapping, Sequence
+from typing import Any, ClassVar
 
 from servo_pendulum import _native
 
@@ -217,8 +218,9 @@ class DemoConfig(_Config):
 
     def train_config(self) -> TrainConfig:
         """The training stage: ``train``'s defaults, this preset and seed, into ``out/train``."""
-        return TrainConfig(preset=self.preset, seed=self.seed, out=self.out / "train", plot=self.plot,
-                           progress=self.progress)
+        return TrainConfig(
+            preset=self.preset, seed=self.seed, out=self.out / "train", plot=self.plot, progress=self.progress
+        )
 
 
 @dataclass(frozen=True)
@@ -262,20 +264,32 @@ class RlEvalConfig(_Config):
     out: Path | None = None
 
 
-CONFIGS: dict[str, type] = {c.KIND: c for c in (CollectConfig, TrainConfig, SweepConfig, CompareConfig, DemoConfig,
-                                                RlTrainConfig, RlEvalConfig)}
+CONFIGS: dict[str, type] = {
+    c.KIND: c for c in (CollectConfig, TrainConfig, SweepConfig, CompareConfig, DemoConfig, RlTrainConfig, RlEvalConfig)
+}
 
 
-def write_manifest(out: str | os.PathLike, config: _Config, outputs: Sequence[str | os.PathLike],
-                   extra: Mapping[str, Any] | None = None) -> Path:
+def write_manifest(
+    out: str | os.PathLike,
+    config: _Config,
+    outputs: Sequence[str | os.PathLike],
+    extra: Mapping[str, Any] | None = None,
+) -> Path:
     """Write ``out/manifest.json`` for a run of ``config`` that wrote ``outputs`` (paths relative to
     ``out``, or absolute ones inside it); returns its path."""
     from servo_pendulum import __version__
 
     out = Path(out)
     names = [Path(os.path.relpath(p, out)).as_posix() for p in outputs]
-    payload = {"format": MANIFEST_FORMAT, "format_version": MANIFEST_VERSION, "kind": config.KIND,
-               "package_version": __version__, "config": config.to_dict(), "outputs": names, **(extra or {})}
+    payload = {
+        "format": MANIFEST_FORMAT,
+        "format_version": MANIFEST_VERSION,
+        "kind": config.KIND,
+        "package_version": __version__,
+        "config": config.to_dict(),
+        "outputs": names,
+        **(extra or {}),
+    }
     path = out / MANIFEST_NAME
     out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(payload, indent=2, default=str) + "\n")
@@ -291,8 +305,10 @@ def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
     if data.get("format") != MANIFEST_FORMAT:
         raise ValueError(f"{path}: not a servo-pendulum run manifest (format {data.get('format')!r})")
     if int(data.get("format_version", 0)) > MANIFEST_VERSION:
-        raise ValueError(f"{path}: manifest version {data['format_version']} is newer than this package reads "
-                         f"({MANIFEST_VERSION}); upgrade servo-pendulum")
+        raise ValueError(
+            f"{path}: manifest version {data['format_version']} is newer than this package reads "
+            f"({MANIFEST_VERSION}); upgrade servo-pendulum"
+        )
     return data
 
 

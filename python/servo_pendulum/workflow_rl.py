@@ -46,7 +46,9 @@ def rl_train(config: RlTrainConfig) -> RlTrainRun:
 
     c = config
     if c.env == "surrogate" and c.model is None:
-        raise ValueError("--env surrogate needs --model (the surrogate's .npz, e.g. runs/train/model.npz from 'servo-pendulum train')")
+        raise ValueError(
+            "--env surrogate needs --model (the surrogate's .npz, e.g. runs/train/model.npz from 'servo-pendulum train')"
+        )
     if c.env == "true" and c.model is not None:
         raise ValueError("--model applies to --env surrogate only")
     if c.model is not None and not Path(c.model).exists():
@@ -55,8 +57,18 @@ def rl_train(config: RlTrainConfig) -> RlTrainRun:
         raise ValueError(f"--eval-episodes must be non-negative, got {c.eval_episodes}")
     print(f"training {c.algo.upper()} for {c.steps} steps on the {c.env} env ({c.reward} reward)", file=sys.stderr)
     result = rl.train(
-        c.env, out=c.out, algo=c.algo, steps=c.steps, model=c.model, seed=c.seed, reward=c.reward, n_envs=c.n_envs,
-        hyperparams=dict(c.hyperparams), normalize_obs=c.normalize_obs, progress=c.progress, plot=c.plot,
+        c.env,
+        out=c.out,
+        algo=c.algo,
+        steps=c.steps,
+        model=c.model,
+        seed=c.seed,
+        reward=c.reward,
+        n_envs=c.n_envs,
+        hyperparams=dict(c.hyperparams),
+        normalize_obs=c.normalize_obs,
+        progress=c.progress,
+        plot=c.plot,
     )
     run = result.run
     print(f"trained in {run['wall_s']:.1f} s ({run['steps_per_s']:.0f} steps/s); wrote {c.out}/")
