@@ -6,6 +6,7 @@ use crate::Dynamics;
 use servo_env::EnvConfig;
 use servo_narx::{BatchModel, Simd, LANES};
 use servo_plant::{ParamError, Params, State};
+use servo_simd::{dispatch, Kernel, Lanes};
 use servo_surrogate::{DomainExit, Surrogate, SurrogateError, STATE_NAMES, STATE_UNITS};
 use std::sync::Arc;
 
@@ -54,8 +55,8 @@ impl LearnedModel {
 
     /// The steps of consecutive sub-envs, a block of [`LANES`] at a time: gather each sub-env's
     /// regressors into the block's lanes, predict them all, then per sub-env check the domain and
-    /// shift its lines (or refuse). Inlined into the `target_feature` wrappers below, so that
-    /// the block's loops use their vectors.
+    /// shift its lines (or refuse). Inlined into `servo_simd::dispatch`'s `target_feature`
+    /// wrappers ([`AdvanceBlocks`]), so that the block's loops use their vectors.
     #[inline(always)]
     fn advance_blocks(&self, states: &mut [f64], voltages: &[f64], refused: &mut [Refusal]) {
         let s = &*self.surrogate;
@@ -90,20 +91,25 @@ impl LearnedModel {
         }
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn advance_avx512(&self, states: &mut [f64], voltages: &[f64], refused: &mut [Refusal]) {
-        self.advance_blocks(states, voltages, refused)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn advance_avx2(&self, states: &mut [f64], voltages: &[f64], refused: &mut [Refusal]) {
-        self.advance_blocks(states, voltages, refused)
-    }
-
     pub fn surrogate(&self) -> &Surrogate {
         &self.surrogate
+    }
+}
+
+/// [`LearnedModel::advance_blocks`] as a `servo-simd` kernel (its block width is [`LANES`],
+/// whatever the instruction set).
+struct AdvanceBlocks<'a> {
+    model: &'a LearnedModel,
+    states: &'a mut [f64],
+    voltages: &'a [f64],
+    refused: &'a mut [Refusal],
+}
+
+impl Kernel for AdvanceBlocks<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<L: Lanes>(self) {
+        self.model.advance_blocks(self.states, self.voltages, self.refused)
     }
 }
 
@@ -142,14 +148,7 @@ impl Dynamics for LearnedModel {
         voltages: &[f64],
         refused: &mut [Refusal],
     ) {
-        match self.simd {
-            // SAFETY: `Simd::detect` found the instruction set on this CPU.
-            #[cfg(target_arch = "x86_64")]
-            Simd::Avx512 => unsafe { self.advance_avx512(states, voltages, refused) },
-            #[cfg(target_arch = "x86_64")]
-            Simd::Avx2 => unsafe { self.advance_avx2(states, voltages, refused) },
-            _ => self.advance_blocks(states, voltages, refused),
-        }
+        dispatch(self.simd, AdvanceBlocks { model: self, states, voltages, refused });
     }
 
     /// The single surrogate env's words for the same exit, to the letter.
