@@ -18,14 +18,12 @@ pub const START_HALF_WIDTH: f64 = 0.05;
 
 /// Smallest batch stepped on more than one thread; smaller ones run on the caller's thread.
 ///
-/// Measured with `cargo bench -p servo-vector --bench batch -- crossover` on the development VM
-/// (2-core Xeon with AVX-512, quiet, paper preset, zero voltage, next-step autoreset), medians of
-/// 200 samples in two runs, one thread vs two: n = 1,024: 29-32 us vs 104-133 us; 4,096: 138-163
-/// vs 176-253; 8,192: 252-319 vs 304-397; 16,384: 654-710 vs 598-677 (even); 32,768: 1.26-1.34 ms
-/// vs 0.90-1.18 ms; 65,536: 2.81-2.86 ms vs 1.95-2.23 ms. A scoped thread costs 50-100 us to
-/// spawn and join there (66 us alone), a third of a millisecond of SIMD stepping, so a second
-/// thread only pays from 16,384 sub-envs. On a machine with cheap thread creation (bare metal) the
-/// crossover is lower; `Batch::set_parallel_min` moves it.
+/// A scoped thread costs tens of microseconds to spawn and join on a virtual machine, as much as
+/// the SIMD steps of thousands of sub-envs, so a second thread pays only for large batches: this
+/// is where it did on the 2-core development VM, by
+/// `cargo bench -p servo-vector --bench batch -- crossover` (one thread against two). Where
+/// threads are cheap to create (bare metal) the crossover is lower; `Batch::set_parallel_min`
+/// moves it.
 pub const PARALLEL_MIN_ENVS: usize = 16384;
 
 /// What happens to a sub-env whose episode ended (Gymnasium's `AutoresetMode`).
