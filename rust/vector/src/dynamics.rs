@@ -120,7 +120,7 @@ impl Dynamics for TruePlant {
         *s = plant.with_portable_trig(true).step(s, voltage, config.dt, config.substeps);
     }
 
-    /// Four or eight sub-envs per instruction ([`servo_plant::step_many`], AVX / AVX-512 when the
+    /// Four or eight sub-envs per instruction ([`servo_plant::step_many`], AVX2 / AVX-512 when the
     /// CPU has them), bit for bit `advance` on each.
     #[inline]
     fn advance_many(&self, plants: &[Plant], configs: &[EnvConfig], states: &mut [f64], voltages: &[f64]) {
