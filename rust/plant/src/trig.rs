@@ -120,12 +120,9 @@ fn reduced<L: Lanes>(x: L) -> (L, L) {
     let s = r + r * z * poly(z, &SIN);
     let c = unreduced_cos(z);
     // The quadrant k mod 4, exactly (k is an integer below 2^17 here): 0 (s, c), 1 (c, -s),
-    // 2 (-s, -c), 3 (-c, s), by selections and sign flips (exact).
+    // 2 (-s, -c), 3 (-c, s), by choice and sign flips (exact).
     let q = k - L::splat(4.0) * (k * L::splat(0.25)).floor();
-    let (q1, q3) = (q.eq(1.0), q.eq(3.0));
-    let odd = q1 | q3;
-    let (s, c) = (L::select(odd, c, s), L::select(odd, s, c));
-    (L::select(q.ge(2.0), -s, s), L::select(q1 | q.eq(2.0), -c, c))
+    (q.choose([s, c, -s, -c]), q.choose([c, -s, -c, s]))
 }
 
 #[cfg(test)]

@@ -1,6 +1,6 @@
 //! The [`Lanes`] trait and its one-lane case, `f64`.
 
-use std::ops::{Add, BitOr, Div, Mul, Neg, Sub};
+use std::ops::{Add, Div, Mul, Neg, Sub};
 
 /// `LANES` f64s operated on lane by lane: `a + b` is `a[i] + b[i]` in every lane `i`, one
 /// correctly rounded IEEE-754 operation each (comparisons, selections, `floor`, `abs` and
@@ -13,7 +13,7 @@ pub trait Lanes:
     /// How many f64s.
     const LANES: usize;
     /// A comparison's result per lane.
-    type Mask: Copy + BitOr<Output = Self::Mask>;
+    type Mask: Copy;
     /// `v` in every lane.
     fn splat(v: f64) -> Self;
     /// Lane `i` = `f(i)`.
@@ -24,10 +24,11 @@ pub trait Lanes:
     fn abs(self) -> Self;
     /// Lane by lane `self == v`.
     fn eq(self, v: f64) -> Self::Mask;
-    /// Lane by lane `self >= v`.
-    fn ge(self, v: f64) -> Self::Mask;
     /// Lane by lane `if mask { a } else { b }`.
     fn select(mask: Self::Mask, a: Self, b: Self) -> Self;
+    /// Lane by lane `options[self]`, for `self` in {0, 1, 2, 3} (exact; other values pick an
+    /// unspecified option).
+    fn choose(self, options: [Self; 4]) -> Self;
     /// Whether every lane is below `limit` (false for NaN).
     fn all_lt(self, limit: f64) -> bool;
     /// Whether every lane is at most `limit` (false for NaN).
@@ -62,15 +63,25 @@ impl Lanes for f64 {
         self == v
     }
     #[inline(always)]
-    fn ge(self, v: f64) -> bool {
-        self >= v
-    }
-    #[inline(always)]
     fn select(mask: bool, a: Self, b: Self) -> Self {
         if mask {
             a
         } else {
             b
+        }
+    }
+    #[inline(always)]
+    fn choose(self, options: [Self; 4]) -> Self {
+        // Branches: in a scalar register a predictable branch costs less than the comparisons.
+        let [a, b, c, d] = options;
+        if self == 0.0 {
+            a
+        } else if self == 1.0 {
+            b
+        } else if self == 2.0 {
+            c
+        } else {
+            d
         }
     }
     #[inline(always)]

@@ -15,9 +15,10 @@
 //! rounded (or exact) IEEE-754 operation per lane, and nothing fuses a multiply and an add.
 //!
 //! Why explicit vectors and not arrays the compiler vectorises (as `servo-narx`'s batch does):
-//! a computation that keeps its state in registers across many steps (RK4 of a plant) came out
-//! 1.5 times slower as `[f64; 8]` arrays, which the compiler splits into scalars and then only
-//! partly puts back into vectors; loops over arrays in memory vectorise well.
+//! a computation that keeps its state in registers across many steps (RK4 of a plant) ran
+//! markedly slower as `[f64; 8]` arrays (`cargo bench -p servo-plant`): the compiler splits them
+//! into scalars and only partly puts them back into vectors. Loops over arrays in memory
+//! vectorise well.
 //!
 //! ```
 //! use servo_simd::{dispatch, Kernel, Lanes, Simd};
@@ -75,7 +76,6 @@ impl Simd {
             (wanted, _) => wanted,
         }
     }
-
 }
 
 /// A computation [`dispatch`] compiles once per instruction set.
@@ -125,6 +125,66 @@ mod tests {
         #[inline(always)]
         fn run<L: Lanes>(self) -> usize {
             L::LANES
+        }
+    }
+
+    /// Every operation of the instruction set's lanes, against the same on `f64` lane by lane.
+    struct EveryOperation<'a>(&'a [f64], &'a [f64]);
+    impl Kernel for EveryOperation<'_> {
+        type Output = Vec<f64>;
+        #[inline(always)]
+        fn run<L: Lanes>(self) -> Vec<f64> {
+            let mut out = vec![0.0; 10 * L::LANES];
+            let ops = |a: L, b: L| {
+                let q = (a.abs() * L::splat(4.0)).floor();
+                let q = q - L::splat(4.0) * (q * L::splat(0.25)).floor();
+                [
+                    a + b,
+                    a - b,
+                    a * b,
+                    a / b,
+                    -a,
+                    a.floor(),
+                    a.abs(),
+                    L::select(a.eq(0.5), a, b),
+                    q.choose([a, b, -a, -b]),
+                    q,
+                ]
+            };
+            for (a, b) in self.0.chunks_exact(L::LANES).zip(self.1.chunks_exact(L::LANES)) {
+                let (va, vb) = (L::from_fn(|i| a[i]), L::from_fn(|i| b[i]));
+                for (k, v) in ops(va, vb).into_iter().enumerate() {
+                    v.write(&mut out[k * L::LANES..]);
+                }
+                let want: Vec<[f64; 10]> = (0..L::LANES).map(|i| ops_f64(a[i], b[i])).collect();
+                for (k, row) in out.chunks_exact(L::LANES).enumerate() {
+                    for (i, v) in row.iter().enumerate() {
+                        assert_eq!(v.to_bits(), want[i][k].to_bits(), "operation {k}, lane {i}: {} {}", a[i], b[i]);
+                    }
+                }
+                assert_eq!(va.all_lt(0.9), a.iter().all(|v| *v < 0.9));
+                assert_eq!(va.all_le(0.9), a.iter().all(|v| *v <= 0.9));
+            }
+            out
+        }
+    }
+
+    fn ops_f64(a: f64, b: f64) -> [f64; 10] {
+        let q = (a.abs() * 4.0).floor();
+        let q = q - 4.0 * (q * 0.25).floor();
+        let c = [a, b, -a, -b][q as usize];
+        [a + b, a - b, a * b, a / b, -a, a.floor(), a.abs(), if a == 0.5 { a } else { b }, c, q]
+    }
+
+    #[test]
+    fn every_lane_computes_the_scalar_bits() {
+        let a: Vec<f64> = (0..64).map(|i| if i % 5 == 0 { 0.5 } else { (i as f64 * 0.37).sin() * 1.2 }).collect();
+        let b: Vec<f64> = (0..64).map(|i| 0.1 + (i as f64 * 0.91).cos()).collect();
+        let (mut a_small, b2) = (a.clone(), b.clone());
+        a_small.iter_mut().for_each(|v| *v *= 0.5);
+        for simd in [Simd::Baseline, Simd::Avx2, Simd::Avx512] {
+            dispatch(simd, EveryOperation(&a, &b));
+            dispatch(simd, EveryOperation(&a_small, &b2));
         }
     }
 

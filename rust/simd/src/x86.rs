@@ -5,7 +5,7 @@
 
 use crate::{Kernel, Lanes};
 use std::arch::x86_64::*;
-use std::ops::{Add, BitOr, Div, Mul, Neg, Sub};
+use std::ops::{Add, Div, Mul, Neg, Sub};
 
 #[target_feature(enable = "avx512f")]
 pub(crate) unsafe fn avx512<K: Kernel>(kernel: K) -> K::Output {
@@ -68,7 +68,9 @@ impl Neg for Avx512 {
     #[inline(always)]
     fn neg(self) -> Self {
         // SAFETY: as in `binary!`.
-        unsafe { Avx512(_mm512_castsi512_pd(_mm512_xor_epi64(_mm512_castpd_si512(self.0), _mm512_set1_epi64(i64::MIN)))) }
+        unsafe {
+            Avx512(_mm512_castsi512_pd(_mm512_xor_epi64(_mm512_castpd_si512(self.0), _mm512_set1_epi64(i64::MIN))))
+        }
     }
 }
 
@@ -103,12 +105,13 @@ impl Lanes for Avx {
         unsafe { AvxMask(_mm256_cmp_pd::<_CMP_EQ_OQ>(self.0, _mm256_set1_pd(v))) }
     }
     #[inline(always)]
-    fn ge(self, v: f64) -> AvxMask {
-        unsafe { AvxMask(_mm256_cmp_pd::<_CMP_GE_OQ>(self.0, _mm256_set1_pd(v))) }
-    }
-    #[inline(always)]
     fn select(mask: AvxMask, a: Self, b: Self) -> Self {
         unsafe { Avx(_mm256_blendv_pd(b.0, a.0, mask.0)) }
+    }
+    #[inline(always)]
+    fn choose(self, options: [Self; 4]) -> Self {
+        let [a, b, c, d] = options;
+        Self::select(self.eq(3.0), d, Self::select(self.eq(2.0), c, Self::select(self.eq(1.0), b, a)))
     }
     #[inline(always)]
     fn all_lt(self, limit: f64) -> bool {
@@ -151,12 +154,13 @@ impl Lanes for Avx512 {
         unsafe { Avx512Mask(_mm512_cmp_pd_mask::<_CMP_EQ_OQ>(self.0, _mm512_set1_pd(v))) }
     }
     #[inline(always)]
-    fn ge(self, v: f64) -> Avx512Mask {
-        unsafe { Avx512Mask(_mm512_cmp_pd_mask::<_CMP_GE_OQ>(self.0, _mm512_set1_pd(v))) }
-    }
-    #[inline(always)]
     fn select(mask: Avx512Mask, a: Self, b: Self) -> Self {
         unsafe { Avx512(_mm512_mask_blend_pd(mask.0, b.0, a.0)) }
+    }
+    #[inline(always)]
+    fn choose(self, options: [Self; 4]) -> Self {
+        let [a, b, c, d] = options;
+        Self::select(self.eq(3.0), d, Self::select(self.eq(2.0), c, Self::select(self.eq(1.0), b, a)))
     }
     #[inline(always)]
     fn all_lt(self, limit: f64) -> bool {
@@ -172,34 +176,9 @@ impl Lanes for Avx512 {
 #[derive(Clone, Copy)]
 pub(crate) struct AvxMask(__m256d);
 
-impl BitOr for AvxMask {
-    type Output = Self;
-    #[inline(always)]
-    fn bitor(self, o: Self) -> Self {
-        // SAFETY: as in `binary!`.
-        unsafe { AvxMask(_mm256_or_pd(self.0, o.0)) }
-    }
-}
-
 /// An AVX-512 comparison: one bit per lane.
 #[derive(Clone, Copy)]
 pub(crate) struct Avx512Mask(__mmask8);
-
-impl BitOr for Avx512Mask {
-    type Output = Self;
-    #[inline(always)]
-    fn bitor(self, o: Self) -> Self {
-        Avx512Mask(self.0 | o.0)
-    }
-}
-
-impl<M: Copy + BitOr<Output = M>> BitOr for Pair<M> {
-    type Output = Self;
-    #[inline(always)]
-    fn bitor(self, o: Self) -> Self {
-        Pair(self.0 | o.0, self.1 | o.1)
-    }
-}
 
 impl<L: Lanes> Add for Pair<L> {
     type Output = Self;
@@ -271,12 +250,12 @@ impl<L: Lanes> Lanes for Pair<L> {
         Pair(self.0.eq(v), self.1.eq(v))
     }
     #[inline(always)]
-    fn ge(self, v: f64) -> Self::Mask {
-        Pair(self.0.ge(v), self.1.ge(v))
-    }
-    #[inline(always)]
     fn select(mask: Self::Mask, a: Self, b: Self) -> Self {
         Pair(L::select(mask.0, a.0, b.0), L::select(mask.1, a.1, b.1))
+    }
+    #[inline(always)]
+    fn choose(self, o: [Self; 4]) -> Self {
+        Pair(self.0.choose([o[0].0, o[1].0, o[2].0, o[3].0]), self.1.choose([o[0].1, o[1].1, o[2].1, o[3].1]))
     }
     #[inline(always)]
     fn all_lt(self, limit: f64) -> bool {
