@@ -214,7 +214,7 @@ def table(kind: str, *, exclude: Iterable[str] = ()) -> str:
     return "\n".join(f"    | {('`' + k.name + '`').ljust(width)} | {k.display()} | {k.doc} |" for k in rows)
 
 
-def document(cls: type, kind: str, *, exclude: Iterable[str] = ()) -> None:
+def document(cls: type[Any], kind: str, *, exclude: Iterable[str] = ()) -> None:
     """Put env ``kind``'s rows in place of the line ``<keywords>`` in ``cls``'s docstring, and its
     signature on ``cls.__init__``."""
     if cls.__doc__ and "    <keywords>" in cls.__doc__:
@@ -227,4 +227,4 @@ def document(cls: type, kind: str, *, exclude: Iterable[str] = ()) -> None:
     ]
     # The plant envs' other keywords are physical parameters; the surrogates take none.
     rest = "overrides" if kind in _PLANTS else "unexpected"
-    init.__signature__ = signature(kind, leading, rest)  # type: ignore[attr-defined]
+    init.__signature__ = signature(kind, leading, rest)

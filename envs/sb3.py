@@ -64,7 +64,7 @@ class ServoPendulumSB3VecEnv(VecEnv):
         self.normalize_actions = bool(normalize_actions)
         self._action_scale = self.venv.max_voltage if self.normalize_actions else 1.0
         if self.normalize_actions:
-            action_space: spaces.Box = spaces.Box(-1.0, 1.0, (1,), np.float32)
+            action_space: spaces.Space[Any] = spaces.Box(-1.0, 1.0, (1,), np.float32)
         else:
             action_space = self.venv.single_action_space
         self._actions: np.ndarray | None = None

@@ -32,6 +32,10 @@ class PendulumEnvBase(gym.Env):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
 
+    _core: _native.EnvCore | _native.SurrogateCore
+    _pole_length: float
+    _figure: Any  # render_mode="human"'s matplotlib Figure; None until it opens
+
     def _configure(self, render_mode: str | None, kw: Any, overrides: dict[str, float]) -> list[float] | None:
         """Check the shared arguments (``kw``: the keywords :func:`keywords.take` returned), set
         the limits and spaces; returns the LSVF gain (or None)."""
@@ -47,15 +51,15 @@ class PendulumEnvBase(gym.Env):
         self.x_limit = float(defaults.x_limit if x_limit is None else x_limit)
         self.theta_limit = float(kw.theta_limit)
 
-        gain = None
+        gain: list[float] | None = None
         if controller == "lsvf":
             if lsvf_gain is None:
-                gain = design.lsvf_gain(preset, poles=lsvf_poles or design.DEFAULT_POLES, **overrides)
+                k = design.lsvf_gain(preset, poles=lsvf_poles or design.DEFAULT_POLES, **overrides)
             else:
-                gain = np.asarray(lsvf_gain, dtype=np.float64)
-                if gain.shape != (4,) or not np.all(np.isfinite(gain)):
+                k = np.asarray(lsvf_gain, dtype=np.float64)
+                if k.shape != (4,) or not np.all(np.isfinite(k)):
                     raise ValueError(f"lsvf_gain must be 4 finite numbers, got {lsvf_gain!r}")
-            gain = [float(k) for k in gain]
+            gain = [float(v) for v in k]
         self.controller = controller
         self.lsvf_gain = None if gain is None else np.array(gain)
 
@@ -227,6 +231,7 @@ class ServoPendulumEnv(PendulumEnvBase):
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
+    _core: _native.EnvCore
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         kw, overrides = keywords.take(keywords.PLANT, kwargs, "ServoPendulum-v0")

@@ -131,6 +131,8 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
     * v0: initial release.
     """
 
+    _core: _native.SurrogateCore
+
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         kw, unexpected = keywords.take(keywords.SURROGATE, kwargs, "ServoPendulumSurrogate-v0")
         self.model, kw.preset, overrides, dt = resolve(kw.model, kw.preset, kw.dt, unexpected)

@@ -341,7 +341,9 @@ class ServoPendulumVectorEnv(VectorEnv):
             gym.logger.warn('render() called without a render_mode; pass render_mode="rgb_array".')
             return None
         states, volts = self._core.states, self._core.last_voltages
-        lengths = self._core.params[:, _NAMES.index("l")]
+        table = self._core.params
+        assert table is not None  # a plant batch (the surrogate's overrides this method)
+        lengths = table[:, _NAMES.index("l")]
         return tuple(
             rendering.draw(states[i], self.x_limit, float(lengths[i]), float(volts[i]), self.max_voltage)
             for i in self.render_envs
@@ -363,12 +365,14 @@ class ServoPendulumVectorEnv(VectorEnv):
     def params(self) -> dict[str, np.ndarray]:
         """Each parameter's value per sub-env (num_envs,), randomised ones as last drawn (copies)."""
         table = self._core.params
+        assert table is not None  # a plant batch (the surrogate's overrides this property)
         return {name: table[:, j].copy() for j, name in enumerate(_NAMES)}
 
     @property
     def nominal_params(self) -> dict[str, np.ndarray]:
         """Each parameter per sub-env as constructed: what randomisation draws around."""
         table = self._core.nominal_params
+        assert table is not None  # a plant batch (the surrogate's overrides this property)
         return {name: table[:, j].copy() for j, name in enumerate(_NAMES)}
 
     @property

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -50,7 +51,7 @@ def collect(
     dt: float = _ENV.dt,
     noise_std: float = _DEFAULTS.noise_std,
     noise_hold: float = _DEFAULTS.noise_hold_s,
-    gain: Sequence[float] | None = None,
+    gain: Sequence[float] | np.ndarray | None = None,
     max_voltage: float | None = None,
     episodes: int = _DEFAULTS.episodes,
     seed: int = _DEFAULTS.seed,
@@ -107,7 +108,7 @@ def collect(
     params = design.resolve_params(preset, **overrides)
     defaults = design.PRESETS[preset]
     if gain is None:
-        gain = design.lsvf_gain(preset, **overrides)
+        gain = design.lsvf_gain(preset, design.DEFAULT_POLES, **overrides)
     gain_arr = np.asarray(gain, dtype=np.float64)
     if gain_arr.shape != (4,) or not np.all(np.isfinite(gain_arr)):
         raise ValueError(f"gain must be 4 finite numbers [V/m, V s/m, V/rad, V s/rad], got {gain!r}")
@@ -229,7 +230,7 @@ def collect_wide(
     seed: int = _DEFAULTS.seed,
     dt: float = _ENV.dt,
     substeps: int = _ENV.substeps,
-    gain: Sequence[float] | None = None,
+    gain: Sequence[float] | np.ndarray | None = None,
     noise_scale: float | None = None,
     max_voltage: float | None = None,
     x_limit: float | None = None,
@@ -296,12 +297,15 @@ def collect_wide(
     fall_budget = int(round((duration_s - episode_s * episodes) / dt))  # samples
 
     design.resolve_params(preset, **overrides)  # an unknown preset or bad parameter fails here, naming it
-    nominal = np.asarray(design.lsvf_gain(preset, **overrides) if gain is None else gain, dtype=np.float64)
+    nominal = np.asarray(
+        design.lsvf_gain(preset, design.DEFAULT_POLES, **overrides) if gain is None else gain, dtype=np.float64
+    )
     if nominal.shape != (4,) or not np.all(np.isfinite(nominal)):
         raise ValueError(f"gain must be 4 finite numbers [V/m, V s/m, V/rad, V s/rad], got {gain!r}")
     a, b = design.linearize(preset, **overrides)
     vmax = float(design.PRESETS[preset].max_voltage if max_voltage is None else max_voltage)
-    common = dict(
+    # Heterogeneous keywords for collect (its own settings and the parameter overrides).
+    common: dict[str, Any] = dict(
         preset=preset,
         dt=dt,
         substeps=substeps,

@@ -88,7 +88,7 @@ def _zero(obs: np.ndarray) -> np.ndarray:
     return np.zeros(len(obs))
 
 
-def lsvf_policy(gain: Sequence[float]) -> LinearStateFeedback:
+def lsvf_policy(gain: Sequence[float] | np.ndarray) -> LinearStateFeedback:
     """``V = -K obs``, ``K`` (4,) [V/m, V s/m, V/rad, V s/rad]."""
     return LinearStateFeedback(gain)
 
@@ -115,7 +115,10 @@ def check_policy(spec: str | Policy) -> None:
 
 
 def make_policy(
-    spec: str | Policy, *, gain: Sequence[float] | None = None, max_voltage: float = _native.EnvConfig().max_voltage
+    spec: str | Policy,
+    *,
+    gain: Sequence[float] | np.ndarray | None = None,
+    max_voltage: float = _native.EnvConfig().max_voltage,
 ) -> Policy:
     """A :class:`~servo_pendulum.policy.Policy` from its name: ``"lsvf"`` (needs ``gain``),
     ``"zero"``, ``"random"``, or the path of a saved stable-baselines3 model; a policy or a plain
@@ -229,7 +232,7 @@ def compare(
     true, sur = true_env(), surrogate_env()
     try:
         max_voltage = float(np.asarray(true.action_space.high).reshape(-1)[0])
-        gain = design.lsvf_gain(preset, **overrides) if policy == "lsvf" else None
+        gain = design.lsvf_gain(preset, design.DEFAULT_POLES, **overrides) if policy == "lsvf" else None
         pol = make_policy(policy, gain=gain, max_voltage=max_voltage)
         dt = float(getattr(true.unwrapped, "dt", 0.01))
         plant = true.unwrapped

@@ -100,9 +100,11 @@ class Dataset:
 
     @property
     def n_episodes(self) -> int:
+        assert self.episode is not None  # __post_init__ fills it
         return int(len(np.unique(self.episode)))
 
     def _slices(self) -> list[slice]:
+        assert self.episode is not None  # __post_init__ fills it
         cuts = np.flatnonzero(np.diff(self.episode)) + 1
         edges = [0, *cuts.tolist(), len(self.episode)]
         return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
@@ -113,11 +115,12 @@ class Dataset:
         Where the gain varies by episode (``metadata["episode_gains"]``), each episode's metadata
         carries its own row as ``"gain"`` and as a one-row ``"episode_gains"``.
         """
+        assert self.t is not None and self.episode is not None  # __post_init__ fills them
         gains = self.episode_gains()
         per_episode = "episode_gains" in self.metadata and gains is not None
         for i, s in enumerate(self._slices()):
             metadata = self.metadata
-            if per_episode:
+            if gains is not None and per_episode:
                 metadata = {**self.metadata, "gain": gains[i].tolist(), "episode_gains": [gains[i].tolist()]}
             w = None if self.w is None else self.w[s]
             yield Dataset(self.u[s], self.y[s], self.dt, self.t[s], self.episode[s], metadata, w)
@@ -170,19 +173,23 @@ class Dataset:
                     "parts",
                 )
         episodes, offset = [], 0
+        ts = []
         for d in parts:
+            assert d.t is not None and d.episode is not None  # __post_init__ fills them
+            ts.append(d.t)
             _, rank = np.unique(d.episode, return_inverse=True)  # 0..n-1 in storage order
             episodes.append(rank.astype(np.int64) + offset)
             offset += d.n_episodes
-        gains = [d.episode_gains() for d in parts]
-        episode_gains = None if any(g is None for g in gains) else np.vstack(gains).tolist()
-        w = None if any(d.w is None for d in parts) else np.vstack([d.w for d in parts])
+        gains = [g for g in (d.episode_gains() for d in parts) if g is not None]
+        episode_gains = np.vstack(gains).tolist() if len(gains) == len(parts) else None
+        ws = [d.w for d in parts if d.w is not None]
+        w = np.vstack(ws) if len(ws) == len(parts) else None
         metadata = {"source": "concatenate", "parts": [d.metadata for d in parts], "episode_gains": episode_gains}
         return cls(
             np.vstack([d.u for d in parts]),
             np.vstack([d.y for d in parts]),
             first.dt,
-            np.concatenate([d.t for d in parts]),
+            np.concatenate(ts),
             np.concatenate(episodes),
             metadata,
             w,
@@ -198,6 +205,7 @@ class Dataset:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the dataset as ``.npz`` (see the module docstring for the format)."""
+        assert self.t is not None and self.episode is not None  # __post_init__ fills them
         optional = {} if self.w is None else {"w": self.w}
         with open(path, "wb") as f:
             np.savez(
@@ -210,7 +218,7 @@ class Dataset:
                 episode=self.episode,
                 dt=np.array(self.dt),
                 metadata=np.array(json.dumps(self.metadata)),
-                **optional,
+                **optional,  # type: ignore[arg-type]  # the stub fears it fills allow_pickle (which older numpy lacks)
             )
 
     @classmethod

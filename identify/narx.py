@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import numpy as np
@@ -144,7 +144,12 @@ class NarxModel:
         if len(u) != len(y):
             raise ValueError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}")
         n_out = y.shape[1]
-        lags = [int(output_lags)] * n_out if np.isscalar(output_lags) else [int(v) for v in output_lags]
+        # One count for all outputs or one per output (isinstance rather than np.isscalar, whose
+        # TypeGuard retypes an int as numpy's scalar union).
+        if isinstance(output_lags, Iterable) and not isinstance(output_lags, (str, bytes)):
+            lags = [int(v) for v in output_lags]
+        else:
+            lags = [int(output_lags)] * n_out
         if len(lags) != n_out:
             raise ValueError(f"output_lags must be one count or {n_out} counts (one per output), got {output_lags!r}")
         for name, v in [("input_lags", input_lags), *[(f"output_lags[{i}]", v) for i, v in enumerate(lags)]]:
@@ -265,7 +270,7 @@ class NarxModel:
         The returned model's ``history`` is the last stage's; ``provenance["refinement"]``
         records the options and each stage's outcome beside the series-parallel training's.
         """
-        stages = [horizon] if np.isscalar(horizon) else list(horizon)
+        stages = list(horizon) if isinstance(horizon, Iterable) and not isinstance(horizon, (str, bytes)) else [horizon]
         if not stages or any(int(h) != h or h < 1 for h in stages) or stages != sorted(stages):
             raise ValueError(f"horizon must be a positive integer or an increasing sequence of them, got {horizon!r}")
         if len(stages) > 1:

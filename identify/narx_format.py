@@ -51,7 +51,7 @@ def save(
             output_max=np.asarray(state["output_max"]),
             provenance=np.array(json.dumps(provenance)),
             training=np.array(json.dumps(training)),
-            **arrays,
+            **arrays,  # type: ignore[arg-type]  # the stub fears it fills allow_pickle (which older numpy lacks)
         )
 
 

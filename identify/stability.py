@@ -88,5 +88,7 @@ def plant_discrete(preset: str = "paper", dt: float = 0.01, **overrides: float) 
 def plant_spectral_radius(preset: str = "paper", gain=None, dt: float = 0.01, **overrides: float) -> float:
     """Spectral radius of the sampled plant closed with the LSVF ``gain`` (default: the preset's)."""
     ad, bd = plant_discrete(preset, dt, **overrides)
-    k = np.asarray(design.lsvf_gain(preset, **overrides) if gain is None else gain, dtype=np.float64).reshape(1, -1)
+    k = np.asarray(
+        design.lsvf_gain(preset, design.DEFAULT_POLES, **overrides) if gain is None else gain, dtype=np.float64
+    ).reshape(1, -1)
     return spectral_radius(ad - bd @ k)

@@ -304,6 +304,7 @@ def plot_validation(model, arx, heldout: Dataset, path: Path, label: str | None 
     until it leaves the plant's envelope (its range widened by half its span) and marked there."""
     plt = _pyplot()
     ep = next(heldout.episodes())
+    assert ep.t is not None  # Dataset.__post_init__ fills it
     # Per run: name, colour, line style, time [s], measured (T, 5) and simulated (T, 5) states and voltage.
     runs = []
     styles = [(label or f"NARX {model.hidden}", model, "tab:red", "--"), ("ARX", arx, "tab:blue", ":")]

@@ -20,9 +20,9 @@ def lsvf_policy(preset: str = "paper", max_voltage: float | None = None, **overr
     """The reference controller: ``V = -K s`` with the pole-placement gain of :func:`servo_pendulum.control.lsvf_gain`
     (poles -2+-2j, -6, -8 1/s), acting on the observed state; saturated at ``max_voltage`` [V]
     (default: the preset's amplifier limit) like any action."""
-    from servo_pendulum.control import PRESETS, lsvf_gain
+    from servo_pendulum.control import DEFAULT_POLES, PRESETS, lsvf_gain
 
-    gain = np.asarray(lsvf_gain(preset, **overrides), dtype=np.float64)
+    gain = np.asarray(lsvf_gain(preset, DEFAULT_POLES, **overrides), dtype=np.float64)
     volts = float(PRESETS[preset].max_voltage if max_voltage is None else max_voltage)
     return LinearStateFeedback(gain, "LSVF (pole placement)", max_voltage=volts)
 

@@ -102,7 +102,8 @@ def collect_data(config: CollectConfig) -> CollectRun:
     from servo_pendulum.identify import FallWarning, collect, collect_wide
 
     c = config
-    overrides = dict(c.params)
+    # Physical parameter names (validated by the plant): they fill only collect's **overrides.
+    overrides: dict[str, Any] = dict(c.params)
     start = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", FallWarning)
@@ -397,6 +398,7 @@ def sweep(config: SweepConfig) -> SweepRun:
     study.write(rows, out, heldout_s, extra, plant_rho)
     narx_rows = [r for r in rows if r.hidden is not None]
     best = min(narx_rows, key=lambda r: r.mse_validation if np.isfinite(r.mse_validation) else r.mse_train)
+    assert best.hidden is not None  # a NARX row
     best_model = models[best.hidden]
     (out / "models").mkdir(exist_ok=True)
     outputs = [out / "table.md", out / "table.json"]

@@ -264,7 +264,7 @@ class RlEvalConfig(_Config):
     out: Path | None = None
 
 
-CONFIGS: dict[str, type] = {
+CONFIGS: dict[str, type[_Config]] = {
     c.KIND: c for c in (CollectConfig, TrainConfig, SweepConfig, CompareConfig, DemoConfig, RlTrainConfig, RlEvalConfig)
 }
 
