@@ -46,6 +46,7 @@ from .narx_options import (  # noqa: F401 (RANK_TOLERANCE, check_regressor_rank:
     _signal,
     _split_episodes,
     check_regressor_rank,
+    closed_loop_controls,
     recorded,
     trainlm,
     with_defaults,
@@ -311,33 +312,7 @@ class NarxModel:
         if len(u) != len(y):
             raise ValueError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}")
         pieces = _split_episodes(u, y, episode)
-        controls: list[Any] = [None] * len(pieces)
-        if w is not None:
-            w = _signal("w", w, self.n_inputs)
-            if len(w) != len(u):
-                raise ValueError(f"w must have one row per sample ({len(u)}), got {len(w)}")
-            if gain is None:
-                raise ValueError("closed-loop refinement (w given) needs the controller gain")
-            k = np.asarray(gain, dtype=np.float64)
-            if k.ndim == 1:
-                k = k[None, :]
-            if k.shape == (self.n_inputs, self.n_outputs):
-                gains = [k] * len(pieces)
-            elif k.shape == (len(pieces), self.n_outputs) and self.n_inputs == 1:
-                gains = [row[None, :] for row in k]
-            else:
-                raise ValueError(
-                    f"gain must have shape ({self.n_outputs},), ({self.n_inputs}, {self.n_outputs}) or "
-                    f"({len(pieces)}, {self.n_outputs}) (one per episode), got {np.shape(gain)}"
-                )
-            if not np.all(np.isfinite(k)):
-                raise ValueError("gain contains NaN or infinite values")
-            if not float(max_voltage) > 0:
-                raise ValueError(f"max_voltage must be a positive number of volts, got {max_voltage}")
-            w_pieces = [pw for pw, _ in _split_episodes(w, y, episode)]
-            controls = [(np.ascontiguousarray(g), float(max_voltage), pw) for g, pw in zip(gains, w_pieces)]
-        elif gain is not None:
-            raise ValueError("gain was given without w: closed-loop refinement needs the excitation w too")
+        controls = closed_loop_controls(w, gain, max_voltage, u, y, episode, len(pieces), self.n_inputs, self.n_outputs)
         options = _native.RefineOptions(
             horizon=int(horizon),
             stride=int(stride),

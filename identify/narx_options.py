@@ -182,3 +182,39 @@ def check_regressor_rank(episodes, input_lags: int, output_lags: list[int], *, s
             stacklevel=stacklevel,
         )
     return small
+
+
+def closed_loop_controls(
+    w, gain, max_voltage, u, y, episode, n_episodes: int, n_inputs: int, n_outputs: int
+) -> list[Any]:
+    """Per episode, what a closed-loop refinement window runs with: ``(K (n_u, n_y), max_voltage
+    [V], w piece)`` when the excitation ``w`` is given (``gain`` (n_y,), (n_u, n_y), or one row per
+    episode), else None (open loop); every argument checked and named."""
+    controls: list[Any] = [None] * n_episodes
+    if w is not None:
+        w = _signal("w", w, n_inputs)
+        if len(w) != len(u):
+            raise ValueError(f"w must have one row per sample ({len(u)}), got {len(w)}")
+        if gain is None:
+            raise ValueError("closed-loop refinement (w given) needs the controller gain")
+        k = np.asarray(gain, dtype=np.float64)
+        if k.ndim == 1:
+            k = k[None, :]
+        if k.shape == (n_inputs, n_outputs):
+            gains = [k] * n_episodes
+        elif k.shape == (n_episodes, n_outputs) and n_inputs == 1:
+            gains = [row[None, :] for row in k]
+        else:
+            raise ValueError(
+                f"gain must have shape ({n_outputs},), ({n_inputs}, {n_outputs}) or "
+                f"({n_episodes}, {n_outputs}) (one per episode), got {np.shape(gain)}"
+            )
+        if not np.all(np.isfinite(k)):
+            raise ValueError("gain contains NaN or infinite values")
+        if not float(max_voltage) > 0:
+            raise ValueError(f"max_voltage must be a positive number of volts, got {max_voltage}")
+        w_pieces = [pw for pw, _ in _split_episodes(w, y, episode)]
+        controls = [(np.ascontiguousarray(g), float(max_voltage), pw) for g, pw in zip(gains, w_pieces)]
+    elif gain is not None:
+        raise ValueError("gain was given without w: closed-loop refinement needs the excitation w too")
+    return controls
