@@ -22,6 +22,7 @@ from typing import Any
 from gymnasium.vector import AutoresetMode
 
 from servo_pendulum import _native
+from servo_pendulum.errors import ConfigError
 
 #: The Rust defaults of the episode rules (sample period, substeps, limits, reward).
 ENV_DEFAULTS = _native.EnvConfig()
@@ -165,7 +166,7 @@ KEYWORDS: tuple[Keyword, ...] = (
 def keywords(kind: str) -> tuple[Keyword, ...]:
     """The keywords env ``kind`` takes, in table order."""
     if kind not in KINDS:
-        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+        raise ConfigError(f"kind must be one of {KINDS}, got {kind!r}", "kind")
     return tuple(k for k in KEYWORDS if kind in k.kinds)
 
 

@@ -23,6 +23,8 @@ except ImportError as e:  # pragma: no cover - exercised only without the extra
         'the stable-baselines3 adapter needs stable-baselines3: pip install "servo-pendulum[rl]"'
     ) from e
 
+from servo_pendulum.errors import ConfigError
+
 from .vector import ServoPendulumSurrogateVectorEnv, ServoPendulumVectorEnv
 
 
@@ -56,7 +58,10 @@ class ServoPendulumSB3VecEnv(VecEnv):
 
     def __init__(self, num_envs: int = 1, *, normalize_actions: bool = True, **env_kwargs: Any) -> None:
         if "autoreset_mode" in env_kwargs:
-            raise ValueError("the SB3 adapter always resets in the same step (SB3's convention): drop autoreset_mode")
+            raise ConfigError(
+                "the SB3 adapter always resets in the same step (SB3's convention): drop autoreset_mode",
+                "autoreset_mode",
+            )
         # With a model: the surrogate's batch (ServoPendulumSurrogate-v0 sub-envs), else the plant's.
         kind = ServoPendulumSurrogateVectorEnv if "model" in env_kwargs else ServoPendulumVectorEnv
         self.venv = kind(num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
@@ -137,7 +142,9 @@ class ServoPendulumSB3VecEnv(VecEnv):
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         if sorted(self._get_indices(indices)) != list(range(self.num_envs)):
-            raise ValueError("the sub-envs are one native batch: set attributes on all of them (indices=None)")
+            raise ConfigError(
+                "the sub-envs are one native batch: set attributes on all of them (indices=None)", "indices"
+            )
         setattr(self.venv, attr_name, value)
 
     def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:

@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium import spaces
 
 from servo_pendulum import _native
-from servo_pendulum.errors import DataError
+from servo_pendulum.errors import ConfigError, DataError
 
 from . import design, keywords, rendering
 
@@ -42,7 +42,10 @@ class PendulumEnvBase(gym.Env):
         preset, max_voltage, x_limit, controller = kw.preset, kw.max_voltage, kw.x_limit, kw.controller
         lsvf_gain, lsvf_poles = kw.lsvf_gain, kw.lsvf_poles
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+            raise ConfigError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}",
+                "render_mode",
+            )
         design.check_controller(controller, lsvf_gain, lsvf_poles)
         design.resolve_params(preset, **overrides)  # names a bad preset or parameter
         defaults = design.PRESETS[preset]
@@ -58,7 +61,7 @@ class PendulumEnvBase(gym.Env):
             else:
                 k = np.asarray(lsvf_gain, dtype=np.float64)
                 if k.shape != (4,) or not np.all(np.isfinite(k)):
-                    raise ValueError(f"lsvf_gain must be 4 finite numbers, got {lsvf_gain!r}")
+                    raise ConfigError(f"lsvf_gain must be 4 finite numbers, got {lsvf_gain!r}", "lsvf_gain")
             gain = [float(v) for v in k]
         self.controller = controller
         self.lsvf_gain = None if gain is None else np.array(gain)

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from servo_pendulum import _native
-from servo_pendulum.errors import DataError
+from servo_pendulum.errors import ConfigError, DataError
 
 from . import design, keywords
 from .servo_pendulum import PendulumEnvBase
@@ -49,9 +49,10 @@ def resolve(model, preset: str | None, dt: float | None, unexpected: dict[str, A
     if dt is None:
         dt = keywords.ENV_DEFAULTS.dt if model_dt is None else float(model_dt)
     elif model_dt is not None and not np.isclose(float(dt), float(model_dt), rtol=1e-12, atol=0.0):
-        raise ValueError(
+        raise ConfigError(
             f"dt = {dt} s, but the model was trained on data sampled every {model_dt} s: a NARX model steps at "
-            "its training sample period"
+            "its training sample period",
+            "dt",
         )
     return model, preset, overrides, float(dt)
 

@@ -14,7 +14,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from servo_pendulum import _native
-from servo_pendulum.errors import DataError
+from servo_pendulum.errors import ConfigError, DataError
 
 from . import design, keywords, rendering
 from .design import ParameterError
@@ -36,7 +36,9 @@ def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
     try:
         return AutoresetMode(aliases.get(str(mode).lower(), mode))
     except ValueError:
-        raise ValueError(f"autoreset_mode must be an AutoresetMode or one of {sorted(aliases)}, got {mode!r}") from None
+        raise ConfigError(
+            f"autoreset_mode must be an AutoresetMode or one of {sorted(aliases)}, got {mode!r}", "autoreset_mode"
+        ) from None
 
 
 def _per_env(name: str, value: Any, n: int) -> np.ndarray:
@@ -205,18 +207,23 @@ class ServoPendulumVectorEnv(VectorEnv):
         max_episode_steps, render_envs = kw.max_episode_steps, kw.render_envs
         n = operator.index(num_envs)
         if n < 1:
-            raise ValueError(f"num_envs must be at least 1, got {num_envs!r}")
+            raise ConfigError(f"num_envs must be at least 1, got {num_envs!r}", "num_envs")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+            raise ConfigError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}",
+                "render_mode",
+            )
         if max_episode_steps is not None:
             max_episode_steps = operator.index(max_episode_steps)
             if max_episode_steps < 1:
-                raise ValueError(f"max_episode_steps must be at least 1 or None, got {max_episode_steps}")
+                raise ConfigError(
+                    f"max_episode_steps must be at least 1 or None, got {max_episode_steps}", "max_episode_steps"
+                )
         design.check_controller(kw.controller, kw.lsvf_gain, kw.lsvf_poles)
         mode = _autoreset_mode(kw.autoreset_mode)
         indices = (render_envs,) if isinstance(render_envs, (int, np.integer)) else tuple(render_envs)
         if not all(0 <= operator.index(i) < n for i in indices):
-            raise ValueError(f"render_envs must be sub-env indices in [0, {n}), got {render_envs!r}")
+            raise ConfigError(f"render_envs must be sub-env indices in [0, {n}), got {render_envs!r}", "render_envs")
         return n, max_episode_steps, mode, indices
 
     def _limits(self, defaults: design.Preset, kw) -> None:
@@ -250,7 +257,9 @@ class ServoPendulumVectorEnv(VectorEnv):
             if g.shape == (4,):
                 g = np.broadcast_to(g, (n, 4))
             if g.shape != (n, 4) or not np.all(np.isfinite(g)):
-                raise ValueError(f"lsvf_gain must be 4 finite numbers or an array ({n}, 4), got {lsvf_gain!r}")
+                raise ConfigError(
+                    f"lsvf_gain must be 4 finite numbers or an array ({n}, 4), got {lsvf_gain!r}", "lsvf_gain"
+                )
             return np.ascontiguousarray(g)
         poles = [complex(p) for p in (lsvf_poles or design.DEFAULT_POLES)]
         unique, inverse = np.unique(table, axis=0, return_inverse=True)
@@ -301,14 +310,16 @@ class ServoPendulumVectorEnv(VectorEnv):
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             seed = int(seed)
             if seed < 0 or seed + n - 1 >= _U64:
-                raise ValueError(f"seed must be an integer in [0, 2**64 - num_envs], got {seed}")
+                raise ConfigError(f"seed must be an integer in [0, 2**64 - num_envs], got {seed}", "seed")
             return [seed + i for i in range(n)]
         seeds = list(seed)
         if len(seeds) != n:
-            raise ValueError(f"seed must be an int, None, or a list of num_envs={n} ints or Nones, got {len(seeds)}")
+            raise ConfigError(
+                f"seed must be an int, None, or a list of num_envs={n} ints or Nones, got {len(seeds)}", "seed"
+            )
         for s in seeds:
             if s is not None and not (isinstance(s, (int, np.integer)) and 0 <= int(s) < _U64):
-                raise ValueError(f"each seed must be an integer in [0, 2**64) or None, got {s!r}")
+                raise ConfigError(f"each seed must be an integer in [0, 2**64) or None, got {s!r}", "seed")
         return [None if s is None else int(s) for s in seeds]
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:

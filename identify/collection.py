@@ -11,6 +11,7 @@ import numpy as np
 
 from servo_pendulum import _native
 from servo_pendulum import control as design
+from servo_pendulum.errors import ConfigError, ControlDesignError
 
 from .dataset import Dataset, FallWarning
 
@@ -37,10 +38,10 @@ def _per_state(name: str, value: float | Sequence[float] | None, *, scalar_ok: b
         arr = np.full(4, float(arr))
     if arr.shape != (4,):
         what = "a number or 4 numbers" if scalar_ok else "4 numbers"
-        raise ValueError(f"{name} must be {what}, one per state {', '.join(_STATE_UNITS)}; got {value!r}")
+        raise ConfigError(f"{name} must be {what}, one per state {', '.join(_STATE_UNITS)}; got {value!r}", name)
     for v, unit in zip(arr, _STATE_UNITS):
         if not (np.isfinite(v) and v >= 0):
-            raise ValueError(f"{name} of {unit} must be finite and non-negative, got {v}")
+            raise ConfigError(f"{name} of {unit} must be finite and non-negative, got {v}", name)
     return [float(v) for v in arr]
 
 
@@ -88,20 +89,22 @@ def collect(
     """
     duration_s = float(duration_s)
     if not (np.isfinite(duration_s) and duration_s > 0):
-        raise ValueError(f"duration_s must be a positive number of seconds, got {duration_s}")
+        raise ConfigError(f"duration_s must be a positive number of seconds, got {duration_s}", "duration_s")
     if int(episodes) != episodes or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes}")
+        raise ConfigError(f"episodes must be a positive integer, got {episodes}", "episodes")
     if int(seed) != seed or not (0 <= seed < 2**64):
-        raise ValueError(f"seed must be an integer in [0, 2**64), got {seed}")
+        raise ConfigError(f"seed must be an integer in [0, 2**64), got {seed}", "seed")
     if int(substeps) != substeps or substeps < 1:
-        raise ValueError(f"substeps must be a positive integer, got {substeps}")
+        raise ConfigError(f"substeps must be a positive integer, got {substeps}", "substeps")
     noise_std, noise_hold, dt = float(noise_std), float(noise_hold), float(dt)
     if not (np.isfinite(noise_std) and noise_std >= 0):
-        raise ValueError(f"noise_std must be a non-negative number of volts, got {noise_std}")
+        raise ConfigError(f"noise_std must be a non-negative number of volts, got {noise_std}", "noise_std")
     if not (np.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be a positive number of seconds, got {dt}")
+        raise ConfigError(f"dt must be a positive number of seconds, got {dt}", "dt")
     if duration_s < dt:
-        raise ValueError(f"duration_s ({duration_s} s) must cover at least one sample period dt ({dt} s)")
+        raise ConfigError(
+            f"duration_s ({duration_s} s) must cover at least one sample period dt ({dt} s)", "duration_s"
+        )
     noise_per_state = _per_state("measurement_noise", measurement_noise, scalar_ok=True)
     quantization_steps = _per_state("quantization", quantization, scalar_ok=False)
 
@@ -111,12 +114,12 @@ def collect(
         gain = design.lsvf_gain(preset, design.DEFAULT_POLES, **overrides)
     gain_arr = np.asarray(gain, dtype=np.float64)
     if gain_arr.shape != (4,) or not np.all(np.isfinite(gain_arr)):
-        raise ValueError(f"gain must be 4 finite numbers [V/m, V s/m, V/rad, V s/rad], got {gain!r}")
+        raise ConfigError(f"gain must be 4 finite numbers [V/m, V s/m, V/rad, V s/rad], got {gain!r}", "gain")
     max_voltage = float(defaults.max_voltage if max_voltage is None else max_voltage)
     x_limit = float(defaults.x_limit if x_limit is None else x_limit)
     state0 = np.zeros(4) if initial_state is None else np.asarray(initial_state, dtype=np.float64)
     if state0.shape != (4,) or not np.all(np.isfinite(state0)):
-        raise ValueError(f"initial_state must be 4 finite numbers, got {initial_state!r}")
+        raise ConfigError(f"initial_state must be 4 finite numbers, got {initial_state!r}", "initial_state")
 
     env = _native.EnvConfig(
         dt=dt, substeps=int(substeps), max_voltage=max_voltage, x_limit=x_limit, theta_limit=float(theta_limit)
@@ -216,9 +219,10 @@ def _random_stable_gain(rng: np.random.Generator, nominal: np.ndarray, a: np.nda
         gain = nominal * np.exp(rng.uniform(lo, hi, 4))
         if np.linalg.eigvals(a - b @ gain[None, :]).real.max() < -WIDE_STABILITY_MARGIN:
             return gain
-    raise ValueError(
+    raise ControlDesignError(
         f"no closed-loop-stable gain within factors {WIDE_GAIN_FACTORS} of the nominal gain {nominal.tolist()} "
-        "in 1000 draws; pass gain= for a nominal gain that stabilises this plant"
+        "in 1000 draws; pass gain= for a nominal gain that stabilises this plant",
+        "gain",
     )
 
 
@@ -277,22 +281,25 @@ def collect_wide(
     """
     duration_s = float(duration_s)
     if not (np.isfinite(duration_s) and duration_s > 0):
-        raise ValueError(f"duration_s must be a positive number of seconds, got {duration_s}")
+        raise ConfigError(f"duration_s must be a positive number of seconds, got {duration_s}", "duration_s")
     if int(episodes) != episodes or episodes < 2:
-        raise ValueError(f"episodes must be an integer >= 2 (nominal and random-gain LSVF episodes), got {episodes}")
+        raise ConfigError(
+            f"episodes must be an integer >= 2 (nominal and random-gain LSVF episodes), got {episodes}", "episodes"
+        )
     if int(seed) != seed or not (0 <= seed < 2**64):
-        raise ValueError(f"seed must be an integer in [0, 2**64), got {seed}")
+        raise ConfigError(f"seed must be an integer in [0, 2**64), got {seed}", "seed")
     noise_scale = float(WIDE_NOISE_SCALE.get(preset, 1.0) if noise_scale is None else noise_scale)
     if not (np.isfinite(noise_scale) and noise_scale >= 0):
-        raise ValueError(f"noise_scale must be a finite non-negative factor, got {noise_scale}")
+        raise ConfigError(f"noise_scale must be a finite non-negative factor, got {noise_scale}", "noise_scale")
     dt = float(dt)
     if not (np.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be a positive number of seconds, got {dt}")
+        raise ConfigError(f"dt must be a positive number of seconds, got {dt}", "dt")
     episodes = int(episodes)
     episode_s = duration_s * WIDE_CLOSED_LOOP_SHARE / episodes
     if episode_s < dt:
-        raise ValueError(
-            f"duration_s ({duration_s} s) over {episodes} episodes leaves less than one sample period ({dt} s) each"
+        raise ConfigError(
+            f"duration_s ({duration_s} s) over {episodes} episodes leaves less than one sample period ({dt} s) each",
+            "duration_s",
         )
     fall_budget = int(round((duration_s - episode_s * episodes) / dt))  # samples
 
@@ -301,7 +308,7 @@ def collect_wide(
         design.lsvf_gain(preset, design.DEFAULT_POLES, **overrides) if gain is None else gain, dtype=np.float64
     )
     if nominal.shape != (4,) or not np.all(np.isfinite(nominal)):
-        raise ValueError(f"gain must be 4 finite numbers [V/m, V s/m, V/rad, V s/rad], got {gain!r}")
+        raise ConfigError(f"gain must be 4 finite numbers [V/m, V s/m, V/rad, V s/rad], got {gain!r}", "gain")
     a, b = design.linearize(preset, **overrides)
     vmax = float(design.PRESETS[preset].max_voltage if max_voltage is None else max_voltage)
     # Heterogeneous keywords for collect (its own settings and the parameter overrides).

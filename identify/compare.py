@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from servo_pendulum import _native
+from servo_pendulum.errors import ConfigError
 from servo_pendulum.policy import FunctionPolicy, LinearStateFeedback, Policy, as_policy, load_sb3
 
 from .comparison import (
@@ -108,9 +109,10 @@ def check_policy(spec: str | Policy) -> None:
         return
     if Path(str(spec)).is_file() or Path(f"{spec}.zip").is_file():  # SB3 adds .zip when it is left off
         return
-    raise ValueError(
+    raise ConfigError(
         f"unknown policy {str(spec)!r}: expected {', '.join(POLICIES)} or the path of a saved stable-baselines3 "
-        "model (no such file)"
+        "model (no such file)",
+        "policy",
     )
 
 
@@ -128,7 +130,7 @@ def make_policy(
         return as_policy(spec)
     if spec == "lsvf":
         if gain is None:
-            raise ValueError('policy "lsvf" needs the gain')
+            raise ConfigError('policy "lsvf" needs the gain', "gain")
         return lsvf_policy(gain)
     if spec == "zero":
         return FunctionPolicy(_zero, "zero", "zero (V = excitation only)")
@@ -189,14 +191,14 @@ def compare(
     episodes on stderr.
     """
     if int(episodes) != episodes or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes}")
+        raise ConfigError(f"episodes must be a positive integer, got {episodes}", "episodes")
     steps = (OPEN_LOOP_STEPS if open_loop else CLOSED_LOOP_STEPS) if steps is None else steps
     if int(steps) != steps or steps < 1:
-        raise ValueError(f"steps must be a positive integer, got {steps}")
+        raise ConfigError(f"steps must be a positive integer, got {steps}", "steps")
     if int(seed) != seed or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed}")
+        raise ConfigError(f"seed must be a non-negative integer, got {seed}", "seed")
     if not (np.isfinite(tolerance) and tolerance > 0):
-        raise ValueError(f"tolerance must be a positive number of radians, got {tolerance}")
+        raise ConfigError(f"tolerance must be a positive number of radians, got {tolerance}", "tolerance")
     check_policy(policy)
     net, model_name = _load(model)
     meta = net.provenance.get("dataset", {})
@@ -204,7 +206,7 @@ def compare(
     overrides = {str(k): float(v) for k, v in dict(meta.get("overrides", {})).items()}
     noise_std = default_noise_std(preset) if noise_std is None else float(noise_std)
     if not (np.isfinite(noise_std) and noise_std >= 0):
-        raise ValueError(f"noise_std must be a finite non-negative number of volts, got {noise_std}")
+        raise ConfigError(f"noise_std must be a finite non-negative number of volts, got {noise_std}", "noise_std")
     limits = {k: float(meta[k]) for k in ("max_voltage", "x_limit", "theta_limit") if k in meta}
     # The plant as it was sampled for the training data (the surrogate takes dt from the model).
     sampling = {k: kind(meta[k]) for k, kind in (("dt", float), ("substeps", int)) if k in meta}
@@ -221,9 +223,10 @@ def compare(
 
     if surrogate_env is None:
         if SURROGATE_ID not in gym.registry:
-            raise ValueError(
+            raise ConfigError(
                 f"{SURROGATE_ID} is not registered (importing servo_pendulum.envs registers it); "
-                "from Python, pass surrogate_env=, a factory of the surrogate env"
+                "from Python, pass surrogate_env=, a factory of the surrogate env",
+                "surrogate_env",
             )
 
         def surrogate_env():

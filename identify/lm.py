@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from servo_pendulum import _native
+from servo_pendulum.errors import ConfigError, DataError
 
 #: trainlm's defaults (the toolbox's), from Rust: ``servo_lm::Options::default()``.
 _DEFAULTS = _native.TrainlmOptions()
@@ -61,9 +62,9 @@ def least_squares(
     """
     x0 = np.asarray(x0, dtype=np.float64)
     if x0.ndim != 1 or len(x0) == 0:
-        raise ValueError(f"x0 must be a non-empty 1-D array, got shape {x0.shape}")
+        raise DataError(f"x0 must be a non-empty 1-D array, got shape {x0.shape}", "x0")
     if int(max_iter) != max_iter or max_iter < 0:
-        raise ValueError(f"max_iter must be a non-negative integer, got {max_iter}")
+        raise ConfigError(f"max_iter must be a non-negative integer, got {max_iter}", "max_iter")
     options = _native.TrainlmOptions(
         epochs=int(max_iter),
         goal=float(goal),

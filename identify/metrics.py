@@ -17,14 +17,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from servo_pendulum.errors import DataError
+
 
 def _pair(y, y_hat) -> tuple[np.ndarray, np.ndarray, bool]:
     y = np.asarray(y, dtype=np.float64)
     y_hat = np.asarray(y_hat, dtype=np.float64)
     if y.shape != y_hat.shape:
-        raise ValueError(f"y and y_hat must have the same shape, got {y.shape} and {y_hat.shape}")
+        raise DataError(f"y and y_hat must have the same shape, got {y.shape} and {y_hat.shape}", "y_hat")
     if y.ndim not in (1, 2) or len(y) == 0:
-        raise ValueError(f"y must have shape (T,) or (T, n) with T >= 1, got {y.shape}")
+        raise DataError(f"y must have shape (T,) or (T, n) with T >= 1, got {y.shape}", "y")
     vector = y.ndim == 1
     if vector:
         y, y_hat = y[:, None], y_hat[:, None]

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from servo_pendulum import _native
+from servo_pendulum.errors import ConfigError, DataError
 
 from . import narx_format
 
@@ -143,7 +144,7 @@ class NarxModel:
         u = _signal("u", u)
         y = _signal("y", y)
         if len(u) != len(y):
-            raise ValueError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}")
+            raise DataError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}", "y")
         n_out = y.shape[1]
         # One count for all outputs or one per output (isinstance rather than np.isscalar, whose
         # TypeGuard retypes an int as numpy's scalar union).
@@ -152,27 +153,32 @@ class NarxModel:
         else:
             lags = [int(output_lags)] * n_out
         if len(lags) != n_out:
-            raise ValueError(f"output_lags must be one count or {n_out} counts (one per output), got {output_lags!r}")
+            raise ConfigError(
+                f"output_lags must be one count or {n_out} counts (one per output), got {output_lags!r}", "output_lags"
+            )
         for name, v in [("input_lags", input_lags), *[(f"output_lags[{i}]", v) for i, v in enumerate(lags)]]:
             if int(v) != v or v < 0:
-                raise ValueError(f"{name} must be a non-negative integer, got {v}")
+                raise ConfigError(f"{name} must be a non-negative integer, got {v}", name.partition("[")[0])
         if structure not in STRUCTURES:
-            raise ValueError(f"structure must be one of {STRUCTURES}, got {structure!r}")
+            raise ConfigError(f"structure must be one of {STRUCTURES}, got {structure!r}", "structure")
         least_hidden = 0 if structure == "linear+tansig" else 1
         if int(hidden) != hidden or hidden < least_hidden:
             what = "a non-negative" if least_hidden == 0 else "a positive"
-            raise ValueError(f"hidden must be {what} integer for structure {structure!r}, got {hidden}")
+            raise ConfigError(f"hidden must be {what} integer for structure {structure!r}, got {hidden}", "hidden")
         if increment and min(lags, default=0) < 1:
-            raise ValueError(f"increment=True needs every output fed back (all output_lags >= 1), got {lags}")
+            raise ConfigError(
+                f"increment=True needs every output fed back (all output_lags >= 1), got {lags}", "increment"
+            )
         if int(max_epochs) != max_epochs or max_epochs < 0:
-            raise ValueError(f"max_epochs must be a non-negative integer, got {max_epochs}")
+            raise ConfigError(f"max_epochs must be a non-negative integer, got {max_epochs}", "max_epochs")
         if int(seed) != seed or not (0 <= seed < 2**64):
-            raise ValueError(f"seed must be an integer in [0, 2**64), got {seed}")
+            raise ConfigError(f"seed must be an integer in [0, 2**64), got {seed}", "seed")
         episodes = _split_episodes(u, y, episode)
         max_lag = max([int(input_lags), *lags])
         if all(len(eu) <= max_lag for eu, _ in episodes):
-            raise ValueError(
-                f"the largest lag ({max_lag}) is not shorter than the data (longest episode {max(len(eu) for eu, _ in episodes)} samples)"
+            raise DataError(
+                f"the largest lag ({max_lag}) is not shorter than the data (longest episode {max(len(eu) for eu, _ in episodes)} samples)",
+                "u",
             )
         check_regressor_rank(episodes, int(input_lags), lags)
 
@@ -273,7 +279,9 @@ class NarxModel:
         """
         stages = list(horizon) if isinstance(horizon, Iterable) and not isinstance(horizon, (str, bytes)) else [horizon]
         if not stages or any(int(h) != h or h < 1 for h in stages) or stages != sorted(stages):
-            raise ValueError(f"horizon must be a positive integer or an increasing sequence of them, got {horizon!r}")
+            raise ConfigError(
+                f"horizon must be a positive integer or an increasing sequence of them, got {horizon!r}", "horizon"
+            )
         if len(stages) > 1:
             model = self
             done = []
@@ -304,13 +312,15 @@ class NarxModel:
         opts = with_defaults(trainlm_options)
         for name, v, least in (("horizon", horizon, 1), ("stride", stride, 0), ("max_epochs", max_epochs, 0)):
             if int(v) != v or v < least:
-                raise ValueError(f"{name} must be an integer >= {least}, got {v}")
+                raise ConfigError(f"{name} must be an integer >= {least}, got {v}", name)
         if not (0.0 <= float(validation_fraction) < 1.0):
-            raise ValueError(f"validation_fraction must be in [0, 1), got {validation_fraction}")
+            raise ConfigError(
+                f"validation_fraction must be in [0, 1), got {validation_fraction}", "validation_fraction"
+            )
         u = _signal("u", u, self.n_inputs)
         y = _signal("y", y, self.n_outputs)
         if len(u) != len(y):
-            raise ValueError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}")
+            raise DataError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}", "y")
         pieces = _split_episodes(u, y, episode)
         controls = closed_loop_controls(w, gain, max_voltage, u, y, episode, len(pieces), self.n_inputs, self.n_outputs)
         options = _native.RefineOptions(
@@ -356,7 +366,10 @@ class NarxModel:
             w = getattr(dataset, "w", None)
             gains = dataset.episode_gains() if hasattr(dataset, "episode_gains") else None
             if w is None or gains is None:
-                raise ValueError("closed-loop refinement needs a dataset with its excitation w and LSVF gains recorded")
+                raise DataError(
+                    "closed-loop refinement needs a dataset with its excitation w and LSVF gains recorded",
+                    "w" if w is None else "gain",
+                )
             kwargs.setdefault("max_voltage", float(dataset.metadata.get("max_voltage", np.inf)))
             return self.refine(dataset.u, dataset.y, episode=dataset.episode, w=w, gain=gains, **kwargs)
         return self.refine(dataset.u, dataset.y, episode=dataset.episode, **kwargs)
@@ -375,7 +388,7 @@ class NarxModel:
         u = _signal("u", u, self.n_inputs)
         y = _signal("y", y, self.n_outputs)
         if len(u) != len(y):
-            raise ValueError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}")
+            raise DataError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}", "y")
         return self._net.predict(u, y)
 
     def simulate(self, u, y_init) -> np.ndarray:
@@ -383,13 +396,13 @@ class NarxModel:
         u = _signal("u", u, self.n_inputs)
         y_init = _signal("y_init", y_init, self.n_outputs)
         if len(y_init) < self.max_lag:
-            raise ValueError(f"y_init needs at least {self.max_lag} rows (the largest lag), got {len(y_init)}")
+            raise DataError(f"y_init needs at least {self.max_lag} rows (the largest lag), got {len(y_init)}", "y_init")
         return self._net.simulate(u, y_init)
 
     def k_step(self, u, y, k: int) -> np.ndarray:
         """k-step-ahead predictions of ``y[L + k - 1:]``, restarted from measured data at every start."""
         if int(k) != k or k < 1:
-            raise ValueError(f"k must be a positive integer, got {k}")
+            raise ConfigError(f"k must be a positive integer, got {k}", "k")
         u = _signal("u", u, self.n_inputs)
         y = _signal("y", y, self.n_outputs)
         return self._net.k_step(u, y, int(k))
@@ -408,7 +421,7 @@ class NarxModel:
         u_init = _signal("u_init", u_init, self.n_inputs)
         for name, arr in (("y_init", y_init), ("u_init", u_init)):
             if len(arr) < self.max_lag:
-                raise ValueError(f"{name} needs at least {self.max_lag} rows (the largest lag), got {len(arr)}")
+                raise DataError(f"{name} needs at least {self.max_lag} rows (the largest lag), got {len(arr)}", name)
         k = np.atleast_2d(np.asarray(gain, dtype=np.float64))
         t = None if teacher is None else _signal("teacher", teacher, self.n_outputs)
         return self._net.simulate_closed_loop(w, y_init, u_init, np.ascontiguousarray(k), float(max_voltage), t)
@@ -443,13 +456,14 @@ class NarxModel:
         u_init = _batch("u_init", u_init, self.n_inputs, rollouts=len(w), min_rows=self.max_lag)
         k = np.atleast_2d(np.asarray(gain, dtype=np.float64))
         if k.shape != (self.n_inputs, self.n_outputs):
-            raise ValueError(
-                f"gain must have shape ({self.n_outputs},) or ({self.n_inputs}, {self.n_outputs}), got {np.shape(gain)}"
+            raise DataError(
+                f"gain must have shape ({self.n_outputs},) or ({self.n_inputs}, {self.n_outputs}), got {np.shape(gain)}",
+                "gain",
             )
         if not np.all(np.isfinite(k)):
-            raise ValueError("gain contains NaN or infinite values")
+            raise DataError("gain contains NaN or infinite values", "gain")
         if np.isnan(max_voltage) or max_voltage < 0:
-            raise ValueError(f"max_voltage must be >= 0 (may be inf), got {max_voltage}")
+            raise ConfigError(f"max_voltage must be >= 0 (may be inf), got {max_voltage}", "max_voltage")
         return self._net.simulate_closed_loop_many(w, y_init, u_init, np.ascontiguousarray(k), float(max_voltage), tanh)
 
     # Properties -------------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from servo_pendulum import _native
+from servo_pendulum.errors import ConfigError, DataError
 
 #: trainlm's defaults (the toolbox's), from Rust: ``servo_lm::Options::default()``.
 TRAINLM_DEFAULTS = _native.TrainlmOptions()
@@ -55,11 +56,11 @@ def _signal(name: str, a, cols: int | None = None) -> np.ndarray:
     if arr.ndim == 1:
         arr = arr[:, None]
     if arr.ndim != 2:
-        raise ValueError(f"{name} must have shape (T,) or (T, n), got {arr.shape}")
+        raise DataError(f"{name} must have shape (T,) or (T, n), got {arr.shape}", name)
     if cols is not None and arr.shape[1] != cols:
-        raise ValueError(f"{name} must have {cols} column(s), got shape {arr.shape}")
+        raise DataError(f"{name} must have {cols} column(s), got shape {arr.shape}", name)
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} contains NaN or infinite values")
+        raise DataError(f"{name} contains NaN or infinite values", name)
     return np.ascontiguousarray(arr)
 
 
@@ -71,19 +72,22 @@ def _batch(name: str, a, cols: int, *, rollouts: int | None = None, min_rows: in
         arr = arr[:, :, None]
     if arr.ndim != 3:
         shapes = "(B, T, n)" + (" or (B, T)" if cols == 1 else "")
-        raise ValueError(f"{name} must have shape {shapes} (rollouts, samples, channels), got {arr.shape}")
+        raise DataError(f"{name} must have shape {shapes} (rollouts, samples, channels), got {arr.shape}", name)
     if arr.shape[2] != cols:
-        raise ValueError(f"{name} must have {cols} channel(s) (last axis), got shape {arr.shape}")
+        raise DataError(f"{name} must have {cols} channel(s) (last axis), got shape {arr.shape}", name)
     if rollouts is not None and arr.shape[0] != rollouts:
-        raise ValueError(
-            f"{name} has {arr.shape[0]} rollouts (first axis) but the inputs have {rollouts}, got shape {arr.shape}"
+        raise DataError(
+            f"{name} has {arr.shape[0]} rollouts (first axis) but the inputs have {rollouts}, got shape {arr.shape}",
+            name,
         )
     if arr.shape[1] < min_rows:
-        raise ValueError(f"{name} needs at least {min_rows} rows per rollout (the largest lag), got shape {arr.shape}")
+        raise DataError(
+            f"{name} needs at least {min_rows} rows per rollout (the largest lag), got shape {arr.shape}", name
+        )
     bad = ~np.isfinite(arr)
     if bad.any():
         b, t, _ = np.argwhere(bad)[0]
-        raise ValueError(f"{name} contains NaN or infinite values (first at rollout {b}, sample {t})")
+        raise DataError(f"{name} contains NaN or infinite values (first at rollout {b}, sample {t})", name)
     return np.ascontiguousarray(arr)
 
 
@@ -92,7 +96,7 @@ def _split_episodes(u: np.ndarray, y: np.ndarray, episode) -> list[tuple[np.ndar
         return [(u, y)]
     episode = np.asarray(episode)
     if episode.shape != (len(u),):
-        raise ValueError(f"episode must have shape ({len(u)},), got {episode.shape}")
+        raise DataError(f"episode must have shape ({len(u)},), got {episode.shape}", "episode")
     cuts = np.flatnonzero(np.diff(episode)) + 1
     edges = [0, *cuts.tolist(), len(u)]
     return [(u[a:b], y[a:b]) for a, b in zip(edges[:-1], edges[1:])]
@@ -194,9 +198,9 @@ def closed_loop_controls(
     if w is not None:
         w = _signal("w", w, n_inputs)
         if len(w) != len(u):
-            raise ValueError(f"w must have one row per sample ({len(u)}), got {len(w)}")
+            raise DataError(f"w must have one row per sample ({len(u)}), got {len(w)}", "w")
         if gain is None:
-            raise ValueError("closed-loop refinement (w given) needs the controller gain")
+            raise ConfigError("closed-loop refinement (w given) needs the controller gain", "gain")
         k = np.asarray(gain, dtype=np.float64)
         if k.ndim == 1:
             k = k[None, :]
@@ -205,16 +209,17 @@ def closed_loop_controls(
         elif k.shape == (n_episodes, n_outputs) and n_inputs == 1:
             gains = [row[None, :] for row in k]
         else:
-            raise ValueError(
+            raise DataError(
                 f"gain must have shape ({n_outputs},), ({n_inputs}, {n_outputs}) or "
-                f"({n_episodes}, {n_outputs}) (one per episode), got {np.shape(gain)}"
+                f"({n_episodes}, {n_outputs}) (one per episode), got {np.shape(gain)}",
+                "gain",
             )
         if not np.all(np.isfinite(k)):
-            raise ValueError("gain contains NaN or infinite values")
+            raise DataError("gain contains NaN or infinite values", "gain")
         if not float(max_voltage) > 0:
-            raise ValueError(f"max_voltage must be a positive number of volts, got {max_voltage}")
+            raise ConfigError(f"max_voltage must be a positive number of volts, got {max_voltage}", "max_voltage")
         w_pieces = [pw for pw, _ in _split_episodes(w, y, episode)]
         controls = [(np.ascontiguousarray(g), float(max_voltage), pw) for g, pw in zip(gains, w_pieces)]
     elif gain is not None:
-        raise ValueError("gain was given without w: closed-loop refinement needs the excitation w too")
+        raise ConfigError("gain was given without w: closed-loop refinement needs the excitation w too", "w")
     return controls

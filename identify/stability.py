@@ -19,6 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from servo_pendulum import control as design
+from servo_pendulum.errors import DataError
 
 
 def closed_loop_matrix(model, gain: Sequence[float] | np.ndarray, x=None) -> np.ndarray:
@@ -30,7 +31,7 @@ def closed_loop_matrix(model, gain: Sequence[float] | np.ndarray, x=None) -> np.
     ly, lu = max(model.output_lags, default=0), model.input_lags
     k = np.atleast_2d(np.asarray(gain, dtype=np.float64))
     if k.shape != (n_u, n_y):
-        raise ValueError(f"gain must have shape ({n_y},) or ({n_u}, {n_y}), got {np.shape(gain)}")
+        raise DataError(f"gain must have shape ({n_y},) or ({n_u}, {n_y}), got {np.shape(gain)}", "gain")
     # y(k) = sum_d F_d y(k-d) + sum_d G_d u(k-d): one row block of the state's coordinates.
     n = n_y * ly + n_u * lu
     row = np.zeros((n_y, n))

@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from servo_pendulum.errors import DataError
+
 from . import metrics, stability
 from .dataset import Dataset
 from .narx import NarxModel
@@ -64,7 +66,7 @@ def episode_controls(data: Dataset) -> list[tuple[np.ndarray, np.ndarray]]:
     the dataset has it, else ``u + K y`` (exact wherever the amplifier did not saturate)."""
     gains = data.episode_gains()
     if gains is None:
-        raise ValueError("closed-loop evaluation needs the LSVF gain of every episode (dataset metadata 'gain')")
+        raise DataError("closed-loop evaluation needs the LSVF gain of every episode (dataset metadata 'gain')", "gain")
     out = []
     for k, ep in zip(gains, data.episodes()):
         w = ep.w if ep.w is not None else ep.u + (ep.y @ k)[:, None]

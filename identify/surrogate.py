@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from servo_pendulum import _native
+from servo_pendulum.errors import ConfigError
 
 from . import stability
 from .dataset import Dataset
@@ -114,7 +115,7 @@ def train_candidates(
     names = list(names)
     unknown = set(names) - set(CANDIDATES)
     if unknown:
-        raise ValueError(f"unknown candidate(s) {sorted(unknown)}; known: {list(CANDIDATES)}")
+        raise ConfigError(f"unknown candidate(s) {sorted(unknown)}; known: {list(CANDIDATES)}", "names")
     out: list[Candidate] = []
     if "arx" in names:
         start = time.perf_counter()

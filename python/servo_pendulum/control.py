@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from servo_pendulum import _native
-from servo_pendulum.errors import ControlDesignError
+from servo_pendulum.errors import ConfigError, ControlDesignError
 
 # PRESETS and resolve_params are re-exported: collection code reads a rig and designs its gain from one name.
 from .plant import PRESETS, resolve_params
@@ -24,11 +24,11 @@ DEFAULT_POLES: tuple[complex, ...] = (-2 + 2j, -2 - 2j, -6.0, -8.0)
 def check_controller(controller: str | None, lsvf_gain, lsvf_poles) -> None:
     """The env constructors' ``controller`` / ``lsvf_gain`` / ``lsvf_poles`` rules, named when broken."""
     if controller not in (None, "lsvf"):
-        raise ValueError(f'controller must be None or "lsvf", got {controller!r}')
+        raise ConfigError(f'controller must be None or "lsvf", got {controller!r}', "controller")
     if controller is None and (lsvf_gain is not None or lsvf_poles is not None):
-        raise ValueError('lsvf_gain / lsvf_poles need controller="lsvf"')
+        raise ConfigError('lsvf_gain / lsvf_poles need controller="lsvf"', "controller")
     if lsvf_gain is not None and lsvf_poles is not None:
-        raise ValueError("give lsvf_gain or lsvf_poles, not both")
+        raise ConfigError("give lsvf_gain or lsvf_poles, not both", "lsvf_poles")
 
 
 def linearize(preset: str = "paper", **overrides: float) -> tuple[np.ndarray, np.ndarray]:

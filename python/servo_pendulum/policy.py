@@ -28,6 +28,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from servo_pendulum import _native
+from servo_pendulum.errors import ConfigError
 
 #: The stable-baselines3 algorithms :func:`load_sb3` tries, in this order, when a zip does not name its own.
 SB3_ALGOS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
@@ -70,7 +71,7 @@ class LinearStateFeedback(_Single):
     def __post_init__(self) -> None:
         k = np.asarray(self.gain, dtype=np.float64)
         if k.shape != (4,) or not np.all(np.isfinite(k)):
-            raise ValueError(f"the LSVF gain must be 4 finite numbers, got {self.gain!r}")
+            raise ConfigError(f"the LSVF gain must be 4 finite numbers, got {self.gain!r}", "gain")
         object.__setattr__(self, "gain", k)
         if not self.description:
             text = ", ".join(f"{v:.2f}" for v in k)
@@ -204,7 +205,9 @@ def load_sb3(
     try:
         import stable_baselines3 as sb3
     except ImportError as e:
-        raise ValueError(f'policy {str(path)!r} needs stable-baselines3: pip install "servo-pendulum[rl]"') from e
+        raise ConfigError(
+            f'policy {str(path)!r} needs stable-baselines3: pip install "servo-pendulum[rl]"', "policy"
+        ) from e
     file = policy_file(path)
     run_file = file.parent / "run.json"
     run = json.loads(run_file.read_text()) if run_file.is_file() else None
@@ -218,12 +221,15 @@ def load_sb3(
         except Exception as e:  # the wrong algorithm fails somewhere while rebuilding its policy
             failures.append(f"{algo}: {type(e).__name__}: {e}")
     else:
-        raise ValueError(f"{file}: not a stable-baselines3 model that {', '.join(order)} loads ({failures[0]})")
+        raise ConfigError(
+            f"{file}: not a stable-baselines3 model that {', '.join(order)} loads ({failures[0]})", "policy"
+        )
     obs_shape = getattr(agent.observation_space, "shape", None)
     act_shape = getattr(agent.action_space, "shape", None)
     if obs_shape != (4,) or act_shape != (1,):
-        raise ValueError(
-            f"{file}: the policy maps observations {obs_shape} to actions {act_shape}; this env needs (4,) -> (1,)"
+        raise ConfigError(
+            f"{file}: the policy maps observations {obs_shape} to actions {act_shape}; this env needs (4,) -> (1,)",
+            "policy",
         )
     low, high = np.asarray(agent.action_space.low, np.float64), np.asarray(agent.action_space.high, np.float64)
     normalized = bool(np.allclose(low, -1.0) and np.allclose(high, 1.0))

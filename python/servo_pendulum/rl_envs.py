@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from servo_pendulum.errors import ConfigError
+
 #: The environments a policy trains and runs on: the plant, or a NARX surrogate of it.
 KINDS = ("true", "surrogate")
 #: The algorithms ``train`` offers.
@@ -71,20 +73,21 @@ def _sb3():
 def _algo_class(algo: str):
     sb3 = _sb3()
     if algo not in ALGOS:
-        raise ValueError(f"unknown algorithm {algo!r}: expected one of {', '.join(ALGOS)}")
+        raise ConfigError(f"unknown algorithm {algo!r}: expected one of {', '.join(ALGOS)}", "algo")
     return {"ppo": sb3.PPO, "sac": sb3.SAC}[algo]
 
 
 def _check_kind(kind: str, model) -> None:
     if kind not in KINDS:
-        raise ValueError(f"unknown env {kind!r}: expected 'true' (the plant) or 'surrogate' (a NARX model)")
+        raise ConfigError(f"unknown env {kind!r}: expected 'true' (the plant) or 'surrogate' (a NARX model)", "kind")
     if kind == "surrogate" and model is None:
-        raise ValueError(
+        raise ConfigError(
             "the surrogate env needs a model: a NarxModel or the .npz written by 'servo-pendulum train' "
-            "(e.g. runs/train/model.npz)"
+            "(e.g. runs/train/model.npz)",
+            "model",
         )
     if kind == "true" and model is not None:
-        raise ValueError("a model only applies to the surrogate env; the true env simulates the plant")
+        raise ConfigError("a model only applies to the surrogate env; the true env simulates the plant", "model")
 
 
 def make_sb3_env(
@@ -112,7 +115,7 @@ def make_sb3_env(
 
     _check_kind(kind, model)
     if n_envs < 1:
-        raise ValueError(f"n_envs must be positive, got {n_envs}")
+        raise ConfigError(f"n_envs must be positive, got {n_envs}", "n_envs")
     if kind == "true":
         from servo_pendulum.envs import ServoPendulumSB3VecEnv
 

@@ -11,6 +11,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from servo_pendulum.errors import ConfigError
 from servo_pendulum.policy import LinearStateFeedback, Policy, SB3Policy, as_policy, load_sb3, policy_file
 
 from .rl_envs import ALGOS, DEFAULT_REWARD, _sb3, make_sb3_env
@@ -116,7 +117,7 @@ def evaluate(
     else:
         pol = as_policy(policy)
     if episodes < 1:
-        raise ValueError(f"episodes must be positive, got {episodes}")
+        raise ConfigError(f"episodes must be positive, got {episodes}", "episodes")
     reward = reward or getattr(pol, "reward", None) or DEFAULT_REWARD
     venv = make_sb3_env(kind, episodes, model=model, seed=seed, reward=reward, **env_kwargs)
     # The envs take actions in [-1, 1] times their amplifier limit; the policy speaks volts. An SB3

@@ -16,6 +16,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from servo_pendulum.errors import ConfigError
+
 from .rl_envs import (
     DEFAULT_HYPERPARAMS,
     DEFAULT_N_ENVS,
@@ -155,14 +157,14 @@ def train(
 
     _check_kind(kind, model)
     if steps < 1:
-        raise ValueError(f"steps must be positive, got {steps}")
+        raise ConfigError(f"steps must be positive, got {steps}", "steps")
     n_envs = DEFAULT_N_ENVS[algo] if n_envs is None else int(n_envs)
     params = dict(DEFAULT_HYPERPARAMS[algo])
     unknown = set(hyperparams or {}) - set(_accepted_hyperparams(cls))
     if unknown:
-        raise ValueError(f"unknown {algo.upper()} hyperparameter(s): {', '.join(sorted(unknown))}")
+        raise ConfigError(f"unknown {algo.upper()} hyperparameter(s): {', '.join(sorted(unknown))}", sorted(unknown)[0])
     params.update(hyperparams or {})
-    sb3_params = {k: _schedule(v) if k in ("learning_rate", "clip_range") else v for k, v in params.items()}
+    sb3_params = {k: _schedule(v, k) if k in ("learning_rate", "clip_range") else v for k, v in params.items()}
     model_path = None if model is None or not isinstance(model, (str, os.PathLike)) else str(Path(model).resolve())
 
     out = Path(out)
@@ -224,9 +226,10 @@ def train(
     return TrainResult(out, out / "policy.zip", out / "progress.csv", run, agent)
 
 
-def _schedule(value):
-    """``"linear:3e-4"``: from 3e-4 at the start down to 0 at the end (SB3 passes the fraction of the
-    run remaining); a number stays constant. Strings keep ``run.json`` readable."""
+def _schedule(value, name: str):
+    """Hyperparameter ``name`` as ``"linear:3e-4"``: from 3e-4 at the start down to 0 at the end (SB3
+    passes the fraction of the run remaining); a number stays constant. Strings keep ``run.json``
+    readable."""
     if isinstance(value, str):
         head, _, number = value.partition(":")
         try:
@@ -234,7 +237,7 @@ def _schedule(value):
         except ValueError:
             start = float("nan")
         if head != "linear" or not math.isfinite(start):
-            raise ValueError(f"a schedule is a number or 'linear:START', got {value!r}")
+            raise ConfigError(f"a schedule is a number or 'linear:START', got {value!r}", name)
         return lambda remaining: remaining * start
     return value
 

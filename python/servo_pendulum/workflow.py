@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from servo_pendulum.errors import ConfigError, DataError
+
 from .workflow_config import (
     CollectConfig,
     SweepConfig,
@@ -108,7 +110,10 @@ def collect_data(config: CollectConfig) -> CollectRun:
         if c.wide:
             for flag, value in (("--noise-std", c.noise_std), ("--noise-hold", c.noise_hold)):
                 if value is not None:
-                    raise ValueError(f"{flag} does not apply to --wide: its recipe sets the excitation")
+                    raise ConfigError(
+                        f"{flag} does not apply to --wide: its recipe sets the excitation",
+                        flag.lstrip("-").replace("-", "_"),
+                    )
             data = collect_wide(
                 120.0 if c.duration is None else c.duration,
                 preset=c.preset,
@@ -181,7 +186,9 @@ def _train_data(c: TrainConfig):
     elif can_collect:
         validation = gather(recipe or "wide", c.validation_duration, c.seed + 500, preset, overrides)
     else:
-        raise ValueError("--validation is needed: the training data carries no preset to collect validation data with")
+        raise ConfigError(
+            "--validation is needed: the training data carries no preset to collect validation data with", "validation"
+        )
     if c.heldout is not None:
         test = Dataset.load(c.heldout)
     elif can_collect:
@@ -193,9 +200,11 @@ def _train_data(c: TrainConfig):
             warnings.simplefilter("ignore", FallWarning)
             test = collect(c.heldout_duration, preset=preset, noise_std=volts, seed=c.seed + 1000, **overrides)
     else:
-        raise ValueError("--heldout is needed: the training data carries no preset to collect test data with")
+        raise ConfigError(
+            "--heldout is needed: the training data carries no preset to collect test data with", "heldout"
+        )
     if "gain" not in test.metadata:
-        raise ValueError("the test dataset needs metadata['gain'] (the LSVF) for the closed-loop free run")
+        raise DataError("the test dataset needs metadata['gain'] (the LSVF) for the closed-loop free run", "gain")
     wide = gather("wide", c.validation_duration, c.seed + 1000, preset, overrides, False) if can_collect else None
     return data, validation, test, wide, preset, overrides
 
@@ -234,9 +243,11 @@ def train_surrogate(config: TrainConfig) -> TrainRun:
     c = config
     for flag in ("epochs", "refine_steps", "refine_epochs"):
         if getattr(c, flag) < 0:
-            raise ValueError(f"--{flag.replace('_', '-')} must be non-negative, got {getattr(c, flag)}")
+            raise ConfigError(f"--{flag.replace('_', '-')} must be non-negative, got {getattr(c, flag)}", flag)
     if c.structure not in TrainConfig.STRUCTURES:
-        raise ValueError(f"unknown structure {c.structure!r}: expected one of {', '.join(TrainConfig.STRUCTURES)}")
+        raise ConfigError(
+            f"unknown structure {c.structure!r}: expected one of {', '.join(TrainConfig.STRUCTURES)}", "structure"
+        )
     data, validation, test, wide, preset, overrides = _train_data(c)
     names = list(surrogate.AUTO_CANDIDATES) if c.structure == "auto" else STRUCTURE_CANDIDATES[c.structure]
     if c.refine_steps == 0:
@@ -327,8 +338,8 @@ def _sweep_data(c: SweepConfig):
     else:
         meta = data.metadata
         if "gain" not in meta or "preset" not in meta:
-            raise ValueError(
-                "--heldout is needed: the training data carries no preset/gain to collect held-out data with"
+            raise ConfigError(
+                "--heldout is needed: the training data carries no preset/gain to collect held-out data with", "heldout"
             )
         heldout = collect(
             c.heldout_duration,
@@ -342,7 +353,7 @@ def _sweep_data(c: SweepConfig):
             **meta.get("overrides", {}),
         )
     if "gain" not in heldout.metadata:
-        raise ValueError("the held-out dataset needs metadata['gain'] (the LSVF) for the closed-loop free run")
+        raise DataError("the held-out dataset needs metadata['gain'] (the LSVF) for the closed-loop free run", "gain")
     return data, heldout
 
 
@@ -363,7 +374,7 @@ def sweep(config: SweepConfig) -> SweepRun:
 
     c = config
     if c.epochs < 0:
-        raise ValueError(f"--epochs must be non-negative, got {c.epochs}")
+        raise ConfigError(f"--epochs must be non-negative, got {c.epochs}", "epochs")
     data, heldout = _sweep_data(c)
     start = time.perf_counter()
     rows, models, arx = study.run(

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from servo_pendulum import _native
+from servo_pendulum.errors import ConfigError
 
 from .rl_envs import DEFAULT_REWARD
 
@@ -60,7 +61,7 @@ class _Config:
         names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
         unknown = set(data) - names
         if unknown:
-            raise ValueError(f"{cls.__name__}: unknown setting(s) {', '.join(sorted(unknown))}")
+            raise ConfigError(f"{cls.__name__}: unknown setting(s) {', '.join(sorted(unknown))}", sorted(unknown)[0])
         kwargs = {}
         for k, v in data.items():
             if k in cls.PATHS and v is not None:
@@ -303,11 +304,12 @@ def read_manifest(path: str | os.PathLike) -> dict[str, Any]:
         path = path / MANIFEST_NAME
     data = json.loads(path.read_text())
     if data.get("format") != MANIFEST_FORMAT:
-        raise ValueError(f"{path}: not a servo-pendulum run manifest (format {data.get('format')!r})")
+        raise ConfigError(f"{path}: not a servo-pendulum run manifest (format {data.get('format')!r})", "format")
     if int(data.get("format_version", 0)) > MANIFEST_VERSION:
-        raise ValueError(
+        raise ConfigError(
             f"{path}: manifest version {data['format_version']} is newer than this package reads "
-            f"({MANIFEST_VERSION}); upgrade servo-pendulum"
+            f"({MANIFEST_VERSION}); upgrade servo-pendulum",
+            "format_version",
         )
     return data
 
@@ -317,7 +319,7 @@ def config_from_manifest(manifest: str | os.PathLike | Mapping[str, Any]):
     data = manifest if isinstance(manifest, Mapping) else read_manifest(manifest)
     kind = data["kind"]
     if kind not in CONFIGS:
-        raise ValueError(f"unknown run kind {kind!r}: expected one of {', '.join(CONFIGS)}")
+        raise ConfigError(f"unknown run kind {kind!r}: expected one of {', '.join(CONFIGS)}", "kind")
     return CONFIGS[kind].from_dict(data["config"])
 
 

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from servo_pendulum.errors import ConfigError
+
 from . import workflow
 from .workflow import DEMO_FORMAT, DEMO_VERSION, TrainRun, _log
 from .workflow_config import CompareConfig, DemoConfig, TrainConfig, write_manifest
@@ -26,7 +28,7 @@ def compare_surrogate(config: CompareConfig, *, model: Path | None = None):
     c = config
     path = model if model is not None else c.model
     if path is None:
-        raise ValueError("compare needs a model (the .npz from 'servo-pendulum train')")
+        raise ConfigError("compare needs a model (the .npz from 'servo-pendulum train')", "model")
     result = compare(
         path,
         policy=c.policy,

@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from servo_pendulum.errors import ConfigError
+
 from .workflow_config import RlEvalConfig, RlTrainConfig, write_manifest
 
 EVAL_FORMAT = "servo-pendulum-rl-eval"
@@ -46,15 +48,16 @@ def rl_train(config: RlTrainConfig) -> RlTrainRun:
 
     c = config
     if c.env == "surrogate" and c.model is None:
-        raise ValueError(
-            "--env surrogate needs --model (the surrogate's .npz, e.g. runs/train/model.npz from 'servo-pendulum train')"
+        raise ConfigError(
+            "--env surrogate needs --model (the surrogate's .npz, e.g. runs/train/model.npz from 'servo-pendulum train')",
+            "model",
         )
     if c.env == "true" and c.model is not None:
-        raise ValueError("--model applies to --env surrogate only")
+        raise ConfigError("--model applies to --env surrogate only", "model")
     if c.model is not None and not Path(c.model).exists():
         raise FileNotFoundError(f"no surrogate model at {c.model} (write one with 'servo-pendulum train --out DIR')")
     if c.eval_episodes < 0:
-        raise ValueError(f"--eval-episodes must be non-negative, got {c.eval_episodes}")
+        raise ConfigError(f"--eval-episodes must be non-negative, got {c.eval_episodes}", "eval_episodes")
     print(f"training {c.algo.upper()} for {c.steps} steps on the {c.env} env ({c.reward} reward)", file=sys.stderr)
     result = rl.train(
         c.env,
@@ -94,13 +97,15 @@ def rl_eval(config: RlEvalConfig):
 
     c = config
     if c.env == "true" and c.model is not None:
-        raise ValueError("--model applies to --env surrogate only")
+        raise ConfigError("--model applies to --env surrogate only", "model")
     policy = rl.lsvf_policy() if c.policy == "lsvf" else rl.load_policy(c.policy)
     model = c.model
     if c.env == "surrogate" and model is None:
         trained_on = getattr(policy, "model", None)
         if trained_on is None:
-            raise ValueError("--env surrogate needs --model (the surrogate's .npz): the policy was not trained on one")
+            raise ConfigError(
+                "--env surrogate needs --model (the surrogate's .npz): the policy was not trained on one", "model"
+            )
         model = Path(trained_on)
         print(f"on the surrogate the policy was trained on: {model}", file=sys.stderr)
     if model is not None and not Path(model).exists():
