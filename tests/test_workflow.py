@@ -221,3 +221,43 @@ def test_the_lsvf_through_compare_and_rl_eval_gives_the_same_numbers_as_a_plain_
     assert rl.evaluate(rl.lsvf_policy(), "true", 12, seed=5, reward="quadratic").summary()[
         "return_mean"
     ] == pytest.approx(995.6402535935243, rel=1e-9)
+
+
+def _subparser(parser, *path):
+    import argparse
+
+    for name in path:
+        parser = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[name]
+    return parser
+
+
+COMMANDS = [
+    (("collect",), CollectConfig, cli.collect_config),
+    (("train",), TrainConfig, cli.train_config),
+    (("sweep",), SweepConfig, cli.sweep_config),
+    (("compare",), CompareConfig, cli.compare_config),
+    (("demo",), DemoConfig, cli.demo_config),
+    (("rl", "train"), RlTrainConfig, cli.rl_train_config),
+    (("rl", "eval"), RlEvalConfig, cli.rl_eval_config),
+]
+
+
+@pytest.mark.parametrize("path, cls, to_config", COMMANDS, ids=lambda v: " ".join(v) if isinstance(v, tuple) else "")
+def test_every_config_field_has_its_option(path, cls, to_config):
+    import dataclasses
+
+    dests = {a.dest for a in _subparser(cli._parser(), *path)._actions}
+    for f in dataclasses.fields(cls):
+        name = cli._RENAMED.get(f.name, f.name)
+        assert name in dests or f"no_{name}" in dests, f"{' '.join(path)}: config field {f.name!r} has no option"
+
+
+def test_options_reach_the_config_by_name():
+    args = cli._parser().parse_args(
+        ["collect", "--wide", "--param", "Bm=0.06", "--quantization", "ip02", "--no-plot", "--seed", "7"]
+    )
+    c = cli.collect_config(args)
+    assert c.wide and c.params == (("Bm", 0.06),) and isinstance(c.quantization, tuple) and not c.plot and c.seed == 7
+    args = cli._parser().parse_args(["rl", "train", "--env", "true", "--hp", "gamma=0.9", "--no-normalize-obs"])
+    r = cli.rl_train_config(args)
+    assert r.hyperparams == (("gamma", 0.9),) and not r.normalize_obs and r.progress

@@ -17,6 +17,7 @@ only maps the arguments (parsed by :mod:`.cli_parser`) onto the configs of
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from collections.abc import Sequence
@@ -32,142 +33,51 @@ from .workflow_config import (
     TrainConfig,
 )
 
+#: Config fields whose option has another name (``--param``, ``--hp``, repeatable).
+_RENAMED = {"params": "param", "hyperparams": "hp"}
 
-def _tuple(value):
-    return tuple(value) if isinstance(value, list) else value
+
+def _config(cls, args: argparse.Namespace):
+    """``cls`` from the parsed options of its fields' names: ``--no-X`` gives ``X = False``,
+    repeated or comma-separated options (lists) become tuples; fields without an option keep
+    their default. Adding an option is then one field in the config and one line in the parser."""
+    values = {}
+    for f in dataclasses.fields(cls):
+        name = _RENAMED.get(f.name, f.name)
+        if hasattr(args, f"no_{name}"):
+            values[f.name] = not getattr(args, f"no_{name}")
+        elif hasattr(args, name):
+            value = getattr(args, name)
+            values[f.name] = tuple(value) if isinstance(value, list) else value
+    return cls(**values)
 
 
 def collect_config(args: argparse.Namespace) -> CollectConfig:
-    return CollectConfig(
-        wide=args.wide,
-        duration=args.duration,
-        episodes=args.episodes,
-        preset=args.preset,
-        noise_std=args.noise_std,
-        noise_hold=args.noise_hold,
-        measurement_noise=_tuple(args.measurement_noise),
-        quantization=_tuple(args.quantization),
-        dt=args.dt,
-        max_voltage=args.max_voltage,
-        seed=args.seed,
-        params=tuple(args.param),
-        out=args.out,
-        plot=not args.no_plot,
-    )
-
-
-def _network(args: argparse.Namespace) -> dict:
-    return dict(
-        input_lags=args.input_lags,
-        output_lags=args.output_lags,
-        division=args.division,
-        normalization=args.normalization,
-        epochs=args.epochs,
-        model_seed=args.model_seed,
-        solver=args.solver,
-        progress=not args.no_progress,
-        out=args.out,
-    )
+    return _config(CollectConfig, args)
 
 
 def train_config(args: argparse.Namespace) -> TrainConfig:
-    return TrainConfig(
-        structure=args.structure,
-        hidden=args.hidden,
-        refine_steps=args.refine_steps,
-        refine_epochs=args.refine_epochs,
-        refine_closed_loop=args.refine_closed_loop,
-        recipe=args.recipe,
-        preset=args.preset,
-        measurement_noise=_tuple(args.measurement_noise),
-        quantization=_tuple(args.quantization),
-        data=args.data,
-        duration=args.duration,
-        noise_std=args.noise_std,
-        seed=args.seed,
-        validation=args.validation,
-        validation_duration=args.validation_duration,
-        heldout=args.heldout,
-        heldout_duration=args.heldout_duration,
-        plot=not args.no_plot,
-        **_network(args),
-    )
+    return _config(TrainConfig, args)
 
 
 def sweep_config(args: argparse.Namespace) -> SweepConfig:
-    return SweepConfig(
-        hidden=tuple(args.hidden),
-        data=args.data,
-        duration=args.duration,
-        noise_std=args.noise_std,
-        seed=args.seed,
-        heldout=args.heldout,
-        heldout_duration=args.heldout_duration,
-        **_network(args),
-    )
+    return _config(SweepConfig, args)
 
 
 def compare_config(args: argparse.Namespace) -> CompareConfig:
-    return CompareConfig(
-        model=args.model,
-        policy=args.policy,
-        episodes=args.episodes,
-        steps=args.steps,
-        noise_std=args.noise_std,
-        seed=args.seed,
-        tolerance=args.tolerance,
-        open_loop=args.open_loop,
-        progress=not args.no_progress,
-        plot=not args.no_plot,
-        out=args.out,
-    )
+    return _config(CompareConfig, args)
 
 
 def demo_config(args: argparse.Namespace) -> DemoConfig:
-    return DemoConfig(
-        preset=args.preset,
-        policy=args.policy,
-        episodes=args.episodes,
-        steps=args.steps,
-        noise_std=args.noise_std,
-        seed=args.seed,
-        tolerance=args.tolerance,
-        progress=not args.no_progress,
-        plot=not args.no_plot,
-        out=args.out,
-    )
+    return _config(DemoConfig, args)
 
 
 def rl_train_config(args: argparse.Namespace) -> RlTrainConfig:
-    return RlTrainConfig(
-        env=args.env,
-        model=args.model,
-        algo=args.algo,
-        steps=args.steps,
-        n_envs=args.n_envs,
-        reward=args.reward,
-        seed=args.seed,
-        hyperparams=tuple(args.hp),
-        normalize_obs=not args.no_normalize_obs,
-        eval_episodes=args.eval_episodes,
-        eval_seed=args.eval_seed,
-        progress=not args.no_progress,
-        plot=not args.no_plot,
-        out=args.out,
-    )
+    return _config(RlTrainConfig, args)
 
 
 def rl_eval_config(args: argparse.Namespace) -> RlEvalConfig:
-    return RlEvalConfig(
-        policy=args.policy,
-        env=args.env,
-        model=args.model,
-        episodes=args.episodes,
-        seed=args.seed,
-        reward=args.reward,
-        plot=not args.no_plot,
-        out=args.out,
-    )
+    return _config(RlEvalConfig, args)
 
 
 def _collect(args: argparse.Namespace) -> int:
