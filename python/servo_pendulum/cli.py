@@ -21,6 +21,7 @@ import dataclasses
 import json
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from .cli_parser import _parser
 from .workflow_config import (
@@ -41,7 +42,7 @@ def _config(cls, args: argparse.Namespace):
     """``cls`` from the parsed options of its fields' names: ``--no-X`` gives ``X = False``,
     repeated or comma-separated options (lists) become tuples; fields without an option keep
     their default. Adding an option is then one field in the config and one line in the parser."""
-    values = {}
+    values: dict[str, Any] = {}
     for f in dataclasses.fields(cls):
         name = _RENAMED.get(f.name, f.name)
         if hasattr(args, f"no_{name}"):
