@@ -4,6 +4,7 @@
   white noise on the voltage, optionally a noisy, quantising sensor) in Rust; ``collect_wide``
   mixes it with random gains, larger excitation and uncontrolled falls to cover where an RL
   agent goes; :class:`Dataset` holds the result, or any logged rig data, and saves it as ``.npz``.
+- :class:`ArxModel` fits least-squares ARX, held as a :class:`NarxModel` without hidden neurons.
 - :class:`NarxModel` is the paper's NARX network trained by trainlm-faithful
   Levenberg-Marquardt, plus the linear+tansig structure and :meth:`NarxModel.refine` (LM on
   windowed free-run errors) for surrogates that survive free run; :func:`least_squares` is that
@@ -22,12 +23,14 @@ Presets and control design come from :mod:`servo_pendulum.plant` and :mod:`servo
 """
 
 from . import metrics, stability
+from .arx import ArxModel
 from .collection import IP02_ENCODER_QUANTIZATION, collect, collect_wide
 from .dataset import FORMAT_VERSION, Dataset, DatasetFormatError, FallWarning
 from .lm import LeastSquaresResult, least_squares
 from .narx import ModelFormatError, NarxModel, RedundantRegressorWarning
 
 __all__ = [
+    "ArxModel",
     "FORMAT_VERSION",
     "Dataset",
     "DatasetFormatError",

@@ -49,6 +49,7 @@ from .narx_options import (  # noqa: F401 (RANK_TOLERANCE, check_regressor_rank:
     check_regressor_rank,
     closed_loop_controls,
     recorded,
+    sample_period,
     trainlm,
     with_defaults,
 )
@@ -111,6 +112,7 @@ class NarxModel:
         metadata: dict[str, Any] | None = None,
         structure: str = _FIT.structure,
         increment: bool = _FIT.increment,
+        dt: float | None = None,
         **trainlm_options: Any,
     ) -> NarxModel:
         """Train by series-parallel Levenberg-Marquardt (trainlm), in Rust with the GIL released.
@@ -128,7 +130,8 @@ class NarxModel:
 
         ``structure``: ``"paper"`` (narxnet's) or ``"linear+tansig"`` (a linear term in parallel,
         started at the least-squares ARX fit; ``hidden=0`` is then exactly ARX). ``increment``:
-        predict ``y(k) - y(k-1)`` (every output must be fed back).
+        predict ``y(k) - y(k-1)`` (every output must be fed back). ``dt``: the sample period [s],
+        recorded as ``provenance["dataset"]["dt"]`` (a surrogate env steps at it).
 
         A :class:`RedundantRegressorWarning` is raised when the regressor matrix is numerically
         rank-deficient (with noise-free full-state outputs, lags of 2 make ``y(k-1)`` a function
@@ -141,6 +144,7 @@ class NarxModel:
         ``stop_reason == "interrupted"``.
         """
         opts = with_defaults(trainlm_options)
+        dataset = sample_period(dt, metadata)
         u = _signal("u", u)
         y = _signal("y", y)
         if len(u) != len(y):
@@ -203,7 +207,7 @@ class NarxModel:
                 bar.close()
         _mark_interrupted(training)
         provenance = {
-            "dataset": dict(metadata or {}),
+            "dataset": dataset,
             "n_samples": int(len(u)),
             "n_episodes": len(episodes),
             "training": {
@@ -232,8 +236,9 @@ class NarxModel:
     def fit_dataset(cls, dataset, **kwargs) -> NarxModel:
         """:meth:`fit` on a :class:`~servo_pendulum.identify.Dataset`, episodes and metadata included."""
         # The sample period travels with the model: a surrogate env must step at it.
-        metadata = {**dataset.metadata, "dt": float(dataset.dt)}
-        return cls.fit(dataset.u, dataset.y, episode=dataset.episode, metadata=metadata, **kwargs)
+        return cls.fit(
+            dataset.u, dataset.y, episode=dataset.episode, metadata=dataset.metadata, dt=dataset.dt, **kwargs
+        )
 
     def refine(
         self,

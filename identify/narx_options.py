@@ -51,6 +51,24 @@ def recorded(opts: dict[str, Any]) -> dict[str, Any]:
     return {k: (v if isinstance(v, str) else float(v)) for k, v in opts.items()}
 
 
+def sample_period(dt, metadata: dict[str, Any] | None) -> dict[str, Any]:
+    """The provenance's ``"dataset"`` record: ``metadata`` with the sample period ``dt`` [s] when
+    given (a positive finite number, else :class:`ConfigError` naming ``dt``)."""
+    record = dict(metadata or {})
+    if dt is None:
+        return record
+    try:
+        value = float(dt)
+    except (TypeError, ValueError):
+        raise ConfigError(f"dt must be a positive sample period in seconds, got {dt!r}", "dt") from None
+    if not (np.isfinite(value) and value > 0):
+        raise ConfigError(f"dt must be a positive, finite sample period in seconds, got {dt!r}", "dt")
+    if "dt" in record and float(record["dt"]) != value:
+        raise ConfigError(f"dt={value} disagrees with the metadata's dt={record['dt']}", "dt")
+    record["dt"] = value
+    return record
+
+
 def _signal(name: str, a, cols: int | None = None) -> np.ndarray:
     arr = np.asarray(a, dtype=np.float64)
     if arr.ndim == 1:

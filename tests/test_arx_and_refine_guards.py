@@ -1,0 +1,93 @@
+"""Logged-data friction of issue 11: the sample time in the provenance and the exported ArxModel."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from arx_reference import ArxModel as ReferenceArx
+
+from servo_pendulum.errors import ConfigError
+from servo_pendulum.identify import (
+    ArxModel,
+    NarxModel,
+    collect,
+)
+from servo_pendulum.identify.surrogate import train_candidates
+
+
+def _tanks_path() -> Path:
+    roots = [os.environ.get("SERVO_PENDULUM_SHARED"), Path(__file__).resolve().parents[2] / "shared", "/work/shared"]
+    paths = [Path(r) / "data" / "cascaded_tanks.csv" for r in roots if r]
+    return next((p for p in paths if p.exists()), paths[0])
+
+
+def tanks(n: int = 1024, noise: float = 0.003, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Two cascaded tanks (Torricelli outflows, 4 Euler sub-steps per sample), a multisine pump
+    voltage, one level measured with Gaussian noise: a stand-in for the Cascaded Tanks benchmark."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n)
+    f = np.arange(1, 60) / n * 2
+    u = 4.0 + 0.15 * np.sum(np.sin(2 * np.pi * f[:, None] * t + rng.uniform(0, 2 * np.pi, (len(f), 1))), axis=0)
+    x = np.array([4.0, 4.0])
+    y = np.empty(n)
+    for k in range(n):
+        y[k] = x[1]
+        for _ in range(4):
+            q1, q2 = 0.1 * np.sqrt(max(x[0], 0.0)), 0.1 * np.sqrt(max(x[1], 0.0))
+            x = x + np.array([0.05 * u[k] - q1, q1 - q2])
+    return u, y + rng.normal(0.0, noise, n)
+
+
+@pytest.fixture(scope="module")
+def logged():
+    return tanks()
+
+
+@pytest.fixture(scope="module")
+def data():
+    return collect(10.0, noise_std=5.0, seed=11)
+
+
+# 1. The sample time -----------------------------------------------------------------------------
+
+
+def test_fit_records_the_sample_time_when_given(logged, data):
+    u, y = logged
+    m = NarxModel.fit(u, y, input_lags=1, output_lags=1, hidden=1, max_epochs=1, dt=4.0, metadata={"rig": "a"})
+    assert m.provenance["dataset"] == {"rig": "a", "dt": 4.0}
+    assert "dt" not in NarxModel.fit(u, y, input_lags=1, output_lags=1, hidden=1, max_epochs=1).provenance["dataset"]
+    ds = NarxModel.fit_dataset(data, input_lags=1, output_lags=1, hidden=1, max_epochs=1)
+    assert ds.provenance["dataset"]["dt"] == data.dt == 0.01
+    for bad in (0.0, -4.0, np.nan, np.inf, "fast"):
+        with pytest.raises(ConfigError, match="dt") as e:
+            NarxModel.fit(u, y, input_lags=1, output_lags=1, hidden=1, max_epochs=1, dt=bad)
+        assert e.value.field == "dt"
+    with pytest.raises(ConfigError, match="disagrees") as e:
+        NarxModel.fit(u, y, input_lags=1, output_lags=1, hidden=1, max_epochs=1, dt=4.0, metadata={"dt": 1.0})
+    assert e.value.field == "dt"
+
+
+# 2. One ARX -------------------------------------------------------------------------------------
+
+
+def test_arx_model_is_the_least_squares_narx_model_train_uses(logged, data, tmp_path):
+    u, y = logged
+    m = ArxModel.fit(u, y, input_lags=3, output_lags=3, dt=4.0)
+    assert isinstance(m, NarxModel) and m.hidden == 0 and m.structure == "linear+tansig" and m.n_params == 7
+    assert m.provenance["dataset"]["dt"] == 4.0 and m.max_lag == 3
+    ref = ReferenceArx.fit([(u[:, None], y[:, None])], input_lags=3, output_lags=3)
+    assert np.allclose(m.predict(u, y), ref.predict(u[:, None], y[:, None]), rtol=0, atol=1e-9 * np.abs(y).max())
+    free = m.simulate(u, y[:3])
+    assert free.shape == (len(y) - 3, 1) and np.sqrt(np.mean((free[:, 0] - y[3:]) ** 2)) < 0.1 * y.std()
+    assert m.k_step(u, y, 5).shape == (len(y) - 3 - 4, 1)
+    m.save(tmp_path / "arx.npz")
+    back = NarxModel.load(tmp_path / "arx.npz")
+    assert np.array_equal(back.simulate(u, y[:3]), free) and back.provenance == m.provenance
+    # Exactly `servo-pendulum train`'s arx candidate.
+    (cand,) = train_candidates(data, names=["arx"])
+    same = ArxModel.fit(data.u, data.y, input_lags=1, output_lags=1, episode=data.episode, dt=data.dt)
+    assert np.array_equal(same._net.state()["weights"], cand.model._net.state()["weights"])
+    assert same.provenance["dataset"]["dt"] == cand.model.provenance["dataset"]["dt"]
