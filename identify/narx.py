@@ -136,7 +136,8 @@ class NarxModel:
         A :class:`RedundantRegressorWarning` is raised when the regressor matrix is numerically
         rank-deficient (with noise-free full-state outputs, lags of 2 make ``y(k-1)`` a function
         of ``y(k-2)`` and ``u(k-2)``): nothing then constrains the network in those directions,
-        and its free run tends to diverge. Use ``output_lags=1`` or noisy measurements.
+        and its free run tends to diverge. Its advice fits the case: ``output_lags=1`` or noisy
+        measurements for a full state, else fewer lags or richer excitation.
 
         ``progress=True`` shows a bar (epoch, perf, vperf, mu); a callable is called as
         ``progress(epoch, perf, vperf, mu, gradient, val_fail)`` and may return False to stop.

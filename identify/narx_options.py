@@ -169,15 +169,23 @@ class RedundantRegressorWarning(UserWarning):
 
 
 #: Singular values of the range-scaled regressor matrix (with a bias column) below this fraction
-#: of the largest count as zero. Measured on this plant's noise-free closed-loop data: lags 2
-#: give ratios of 1e-13..1e-5 (three to four of them), lags 1 give 0.03..0.08.
-RANK_TOLERANCE = 1e-4
+#: of the largest count as zero. Measured: this plant's noise-free closed-loop data with lags 2
+#: give ratios of 1e-13..1e-6 (three or four of them), lags 1 0.03..0.08, and 1e-3 relative
+#: noise on the states 2e-4; the Cascaded Tanks estimation record (one noisy output, 1019 rows)
+#: gives 1.2e-5 at lags 5/5 and a floor of 3e-6..5e-6 at lags 8-15, where ARX's free run on a
+#: hold-out of that record still improves with the lags (0.80 V at lags 4, 0.74 V at 8). A
+#: ratio of 1e-6 is a direction resolved to about 20 bits of the range: an (almost) exact
+#: dependence, not a measurement's noise.
+RANK_TOLERANCE = 1e-6
 
 
 def check_regressor_rank(episodes, input_lags: int, output_lags: list[int], *, stacklevel: int = 3) -> int:
     """Warn (:class:`RedundantRegressorWarning`) when the pooled regressor matrix is rank-deficient.
 
-    Returns the number of near-zero singular values (0 when the regressors are independent).
+    Returns the number of near-zero singular values (0 when the regressors are independent). The
+    advice depends on the case: several outputs fed back with lags above 1 look like a noise-free
+    full state (``y(k-1)`` a function of ``y(k-2)``, ``u(k-2)``); otherwise the lags exceed what
+    the data resolve, in the delayed inputs or outputs, whichever the near-null directions lie on.
     """
     from .arx import regressor_matrix
 
@@ -191,18 +199,29 @@ def check_regressor_rank(episodes, input_lags: int, output_lags: list[int], *, s
     lo, hi = x.min(axis=0), x.max(axis=0)
     span = np.where(hi > lo, hi - lo, 1.0)
     scaled = np.hstack([2.0 * (x - lo) / span - 1.0, np.ones((len(x), 1))])
-    sv = np.linalg.svd(scaled, compute_uv=False)
-    small = int(np.sum(sv < RANK_TOLERANCE * sv[0]))
+    _, sv, vt = np.linalg.svd(scaled, full_matrices=False)
+    null = sv < RANK_TOLERANCE * sv[0]
+    small = int(np.sum(null))
     if small:
-        warnings.warn(
-            f"the regressor matrix (input_lags={input_lags}, output_lags={output_lags}) has {small} "
-            f"singular value(s) below {RANK_TOLERANCE:g} of the largest (smallest ratio {sv[-1] / sv[0]:.1e}): "
-            "some delayed values are (nearly) functions of the others, which leaves the network "
-            "unconstrained in those directions and its free run prone to diverge. With full-state "
-            "outputs use output_lags=1, or train on noisy measurements.",
-            RedundantRegressorWarning,
-            stacklevel=stacklevel,
+        n_u = input_lags * (episodes[0][0].shape[1] if np.ndim(episodes[0][0]) == 2 else 1)
+        weight = vt[null] ** 2
+        on_inputs = float(weight[:, :n_u].sum() / weight[:, :-1].sum()) if weight[:, :-1].sum() > 0 else 0.0
+        found = (
+            f"the regressor matrix (input_lags={input_lags}, output_lags={output_lags}, {len(x)} rows) has "
+            f"{small} singular value(s) below {RANK_TOLERANCE:g} of the largest (smallest ratio "
+            f"{sv[-1] / sv[0]:.1e}): some delayed values are (nearly) exact functions of the others, which "
+            "leaves the network unconstrained in those directions and its free run prone to diverge. "
         )
+        if len(output_lags) > 1 and max(output_lags) > 1 and on_inputs < 0.5:
+            advice = "With full-state, noise-free outputs use output_lags=1, or train on noisy measurements."
+        else:
+            where = "delayed inputs" if on_inputs >= 0.5 else "delayed outputs"
+            advice = (
+                f"Those directions lie mostly on the {where} ({on_inputs:.0%} on the inputs): the lags exceed "
+                "what the data resolve. Use fewer lags, or longer and richer excitation (more samples, a "
+                "wider band)."
+            )
+        warnings.warn(found + advice, RedundantRegressorWarning, stacklevel=stacklevel)
     return small
 
 

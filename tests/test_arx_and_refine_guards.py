@@ -1,8 +1,10 @@
-"""Logged-data friction of issue 11: the sample time in the provenance and the exported ArxModel."""
+"""Logged-data friction of issue 11: the sample time in the provenance, the exported ArxModel, the
+redundant-regressor advice that fits its case."""
 
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +15,7 @@ from servo_pendulum.errors import ConfigError
 from servo_pendulum.identify import (
     ArxModel,
     NarxModel,
+    RedundantRegressorWarning,
     collect,
 )
 from servo_pendulum.identify.surrogate import train_candidates
@@ -49,6 +52,15 @@ def logged():
 @pytest.fixture(scope="module")
 def data():
     return collect(10.0, noise_std=5.0, seed=11)
+
+
+def _smallest_ratio(u, y, lags):
+    from servo_pendulum.identify.arx import regressor_matrix
+
+    x = regressor_matrix(u, y, lags, [lags])[0]
+    lo, hi = x.min(axis=0), x.max(axis=0)
+    sv = np.linalg.svd(np.hstack([2 * (x - lo) / (hi - lo) - 1, np.ones((len(x), 1))]), compute_uv=False)
+    return sv[-1] / sv[0]
 
 
 # 1. The sample time -----------------------------------------------------------------------------
@@ -91,3 +103,45 @@ def test_arx_model_is_the_least_squares_narx_model_train_uses(logged, data, tmp_
     same = ArxModel.fit(data.u, data.y, input_lags=1, output_lags=1, episode=data.episode, dt=data.dt)
     assert np.array_equal(same._net.state()["weights"], cand.model._net.state()["weights"])
     assert same.provenance["dataset"]["dt"] == cand.model.provenance["dataset"]["dt"]
+
+
+# 3. The redundant-regressor advice --------------------------------------------------------------
+
+
+def test_one_noisy_output_with_many_lags_is_not_called_redundant(logged):
+    u, y = logged
+    # The old threshold (1e-4) fired here; the ratio is a noisy measurement's, not a dependence.
+    assert 1e-6 < _smallest_ratio(u, y, 8) < 1e-4
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RedundantRegressorWarning)
+        ArxModel.fit(u, y, input_lags=8, output_lags=8)
+
+
+def test_cascaded_tanks_lags_5_do_not_warn():
+    path = _tanks_path()
+    if not path.exists():
+        pytest.skip(f"the cascaded-tanks benchmark data is not at {path}")
+    raw = np.genfromtxt(path, delimiter=",", names=True)
+    assert 1e-6 < _smallest_ratio(raw["uEst"], raw["yEst"], 5) < 1e-4
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RedundantRegressorWarning)
+        ArxModel.fit(raw["uEst"], raw["yEst"], input_lags=5, output_lags=5, dt=4.0)
+
+
+def test_the_advice_fits_the_case(data):
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=500)
+    y = np.zeros(500)
+    for k in range(499):
+        y[k + 1] = 0.9 * y[k] + 0.1 * u[k]  # first order, noise-free: lags 2 are one too many
+    with pytest.warns(RedundantRegressorWarning, match="fewer lags") as rec:
+        ArxModel.fit(u, y, input_lags=2, output_lags=2)
+    assert "full-state" not in str(rec[0].message) and "delayed outputs" in str(rec[0].message)
+    # One sine as the input: u(k-3) = 2 cos(w) u(k-2) - u(k-1), whatever the noise on y.
+    sine = np.sin(0.3 * np.arange(500))
+    with pytest.warns(RedundantRegressorWarning, match="delayed inputs") as rec:
+        ArxModel.fit(sine, y + rng.normal(0, 0.1, 500), input_lags=3, output_lags=1)
+    assert "full-state" not in str(rec[0].message)
+    # Noise-free full state with lags 2: the advice about full-state outputs.
+    with pytest.warns(RedundantRegressorWarning, match="full-state.*output_lags=1"):
+        ArxModel.fit(data.u, data.y, input_lags=2, output_lags=2)
