@@ -27,7 +27,7 @@ from .arx import ArxModel
 from .collection import IP02_ENCODER_QUANTIZATION, collect, collect_wide
 from .dataset import FORMAT_VERSION, Dataset, DatasetFormatError, FallWarning
 from .lm import LeastSquaresResult, least_squares
-from .narx import ModelFormatError, NarxModel, RedundantRegressorWarning
+from .narx import ModelFormatError, NarxModel, NoValidationWarning, RedundantRegressorWarning
 
 __all__ = [
     "ArxModel",
@@ -39,6 +39,7 @@ __all__ = [
     "LeastSquaresResult",
     "ModelFormatError",
     "NarxModel",
+    "NoValidationWarning",
     "RedundantRegressorWarning",
     "collect",
     "collect_wide",

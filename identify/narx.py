@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from servo_pendulum import _native
-from servo_pendulum.errors import ConfigError, DataError
+from servo_pendulum.errors import ConfigError, DataError, TrainingError
 
 from . import narx_format
 
@@ -40,6 +40,7 @@ from . import narx_format
 from .narx_format import FORMAT_NAME, FORMAT_VERSION, READS_VERSIONS, ModelFormatError  # noqa: F401
 from .narx_options import (  # noqa: F401 (RANK_TOLERANCE, check_regressor_rank: importable from here as before)
     RANK_TOLERANCE,
+    NoValidationWarning,
     RedundantRegressorWarning,
     _batch,
     _mark_interrupted,
@@ -48,9 +49,12 @@ from .narx_options import (  # noqa: F401 (RANK_TOLERANCE, check_regressor_rank:
     _split_episodes,
     check_regressor_rank,
     closed_loop_controls,
+    curriculum,
+    diverging_start,
     recorded,
     sample_period,
     trainlm,
+    validation_record,
     with_defaults,
 )
 
@@ -255,7 +259,7 @@ class NarxModel:
         validation_fraction: float = _REFINE.validation_fraction,
         seed: int = _REFINE.seed,
         normalization: str = _REFINE.normalization,
-        max_epochs: int = _REFINE.train.epochs,
+        max_epochs: int | Sequence[int] = _REFINE.train.epochs,
         progress: bool | Callable[..., Any] = False,
         threads: int = 0,
         **trainlm_options: Any,
@@ -274,47 +278,58 @@ class NarxModel:
         state counts alike). ``trainlm_options`` as in :meth:`fit`; ``progress`` and Ctrl-C too.
 
         ``horizon`` may be an increasing sequence, e.g. ``(5, 20, 50)``: a curriculum, each stage
-        (up to ``max_epochs`` epochs) starting from the last. A model whose closed loop is far from
+        (up to ``max_epochs`` epochs, one count or one per stage: ``max_epochs=(20, 20, 300)``)
+        starting from the last. A model whose closed loop is far from
         stable has free-run errors and gradients that explode over long windows; short windows
         first bring it to where the long ones can be trained (measured: the paper's network at
         spectral radius 4.6 stays diverged after ``horizon=50`` and reaches 0.978, the plant's
         value, after ``(5, 20, 50)``: ``experiments/curriculum.py``).
 
         The returned model's ``history`` is the last stage's; ``provenance["refinement"]``
-        records the options and each stage's outcome beside the series-parallel training's.
+        records the options and each stage's outcome beside the series-parallel training's, with
+        ``"validation"`` the number of validation windows or ``"off"``. Validation asked for
+        (``validation_fraction > 0``) but left with no window (one window of the full record)
+        raises a :class:`NoValidationWarning`. A start whose free run overflows over the windows
+        is a :class:`~servo_pendulum.errors.TrainingError` (field ``"horizon"``) that says what to do.
         """
-        stages = list(horizon) if isinstance(horizon, Iterable) and not isinstance(horizon, (str, bytes)) else [horizon]
-        if not stages or any(int(h) != h or h < 1 for h in stages) or stages != sorted(stages):
-            raise ConfigError(
-                f"horizon must be a positive integer or an increasing sequence of them, got {horizon!r}", "horizon"
-            )
+        stages = curriculum(horizon, max_epochs)
         if len(stages) > 1:
             model = self
-            done = []
-            for h in stages:
-                model = model.refine(
-                    u,
-                    y,
-                    horizon=int(h),
-                    episode=episode,
-                    w=w,
-                    gain=gain,
-                    max_voltage=max_voltage,
-                    stride=stride,
-                    validation_fraction=validation_fraction,
-                    seed=seed,
-                    normalization=normalization,
-                    max_epochs=max_epochs,
-                    progress=progress,
-                    threads=threads,
-                    **trainlm_options,
-                )
+            done: list[dict[str, Any]] = []
+            for h, epochs in stages:
+                try:
+                    model = model.refine(
+                        u,
+                        y,
+                        horizon=h,
+                        episode=episode,
+                        w=w,
+                        gain=gain,
+                        max_voltage=max_voltage,
+                        stride=stride,
+                        validation_fraction=validation_fraction,
+                        seed=seed,
+                        normalization=normalization,
+                        max_epochs=epochs,
+                        progress=progress,
+                        threads=threads,
+                        **trainlm_options,
+                    )
+                except TrainingError as e:
+                    if e.field != "horizon" or not done or e.__cause__ is None:
+                        raise
+                    raise diverging_start(e.__cause__, h, [s["horizon"] for s in done]) from e.__cause__
                 done.append(model.provenance["refinement"])
                 if model.stop_reason == "interrupted":
                     break
-            model.provenance["refinement"] = {**done[-1], "horizon": [int(h) for h in stages], "stages": done}
+            model.provenance["refinement"] = {
+                **done[-1],
+                "horizon": [h for h, _ in stages],
+                "max_epochs": [e for _, e in stages],
+                "stages": done,
+            }
             return model
-        horizon = int(stages[0])
+        horizon, max_epochs = stages[0]
         opts = with_defaults(trainlm_options)
         for name, v, least in (("horizon", horizon, 1), ("stride", stride, 0), ("max_epochs", max_epochs, 0)):
             if int(v) != v or v < least:
@@ -341,6 +356,10 @@ class NarxModel:
         bar, callback = _progress(progress, int(max_epochs), f"refine H={horizon}")
         try:
             net, training = self._net.refine([(pu, py, c) for (pu, py), c in zip(pieces, controls)], options, callback)
+        except TrainingError as e:
+            if e.field != "x0":  # x0: the errors at the starting weights are not finite
+                raise
+            raise diverging_start(e, horizon) from e
         finally:
             if bar is not None:
                 bar.close()
@@ -356,6 +375,7 @@ class NarxModel:
             "normalization": normalization,
             "max_epochs": int(max_epochs),
             "windows": list(training["windows"]),
+            "validation": validation_record(training["windows"], float(validation_fraction), horizon),
             "stop_reason": training["stop_reason"],
             "best_epoch": int(training["best_epoch"]),
             "best_perf": float(training["best_perf"]),

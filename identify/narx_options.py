@@ -6,12 +6,13 @@ from __future__ import annotations
 
 import sys
 import warnings
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
 
 from servo_pendulum import _native
-from servo_pendulum.errors import ConfigError, DataError
+from servo_pendulum.errors import ConfigError, DataError, TrainingError
 
 #: trainlm's defaults (the toolbox's), from Rust: ``servo_lm::Options::default()``.
 TRAINLM_DEFAULTS = _native.TrainlmOptions()
@@ -162,6 +163,75 @@ def _progress(progress, total: int, desc: str):
         bar = _ProgressBar(total, desc)
         return bar, bar
     return None, (progress if callable(progress) else None)
+
+
+class NoValidationWarning(RuntimeWarning):
+    """A refinement asked for validation windows (``validation_fraction > 0``) but got none, so
+    trainlm's validation stop was off: it ran to its epoch limit or another stop."""
+
+
+def curriculum(horizon, max_epochs) -> list[tuple[int, int]]:
+    """``(horizon, max_epochs)`` per stage of :meth:`NarxModel.refine`: ``horizon`` one count or
+    an increasing sequence, ``max_epochs`` one count for every stage or one per stage."""
+    seq = isinstance(horizon, Iterable) and not isinstance(horizon, (str, bytes))
+    stages = list(horizon) if seq else [horizon]
+    if not stages or any(int(h) != h or h < 1 for h in stages) or stages != sorted(stages):
+        raise ConfigError(
+            f"horizon must be a positive integer or an increasing sequence of them, got {horizon!r}", "horizon"
+        )
+    if isinstance(max_epochs, Iterable) and not isinstance(max_epochs, (str, bytes)):
+        epochs = list(max_epochs)
+        if len(epochs) != len(stages):
+            raise ConfigError(
+                f"max_epochs must be one count or one per horizon stage ({len(stages)}), got {max_epochs!r}",
+                "max_epochs",
+            )
+    else:
+        epochs = [max_epochs] * len(stages)
+    for e in epochs:
+        if int(e) != e or e < 0:
+            raise ConfigError(f"max_epochs must be non-negative integers, got {max_epochs!r}", "max_epochs")
+    return [(int(h), int(e)) for h, e in zip(stages, epochs)]
+
+
+def validation_record(windows: list[int], validation_fraction: float, horizon: int, *, stacklevel: int = 3):
+    """What ``provenance["refinement"]["validation"]`` records: the number of validation windows,
+    or ``"off"``; warns (:class:`NoValidationWarning`) when validation was asked for and none was left."""
+    if windows[1] > 0:
+        return int(windows[1])
+    if validation_fraction > 0:
+        warnings.warn(
+            f"refine(horizon={horizon}) has windows {list(windows)} (training, validation): "
+            f"validation_fraction={validation_fraction:g} of {windows[0]} window(s) rounds to none, so the "
+            "validation stop is off and the last epochs may overfit. Use a shorter horizon or more data "
+            "(more windows), or pass validation_fraction=0 to train without validation on purpose.",
+            NoValidationWarning,
+            stacklevel=stacklevel,
+        )
+    return "off"
+
+
+def diverging_start(error: BaseException, horizon: int, earlier: Sequence[int] = ()) -> TrainingError:
+    """The :class:`TrainingError` (field ``horizon``) of a refinement whose starting model's free
+    run is not finite over the windows, saying what to do; ``earlier``: the curriculum's stages
+    already run."""
+    short = [h for h in (10, 50) if h < horizon] or ([max(1, horizon // 4)] if horizon > 1 else [])
+    if earlier:
+        first = (
+            f"The curriculum's earlier stages (horizons {list(earlier)}) did not bring it there: give them "
+            "more epochs (max_epochs one per stage, e.g. 20 for each short stage) or add intermediate "
+            "horizons, or start"
+        )
+    elif short:
+        first = f"Refine with a curriculum of shorter horizons first, e.g. horizon={(*short, horizon)!r}, or start"
+    else:
+        first = "Start"
+    return TrainingError(
+        f"{error}: the starting model's free run over windows of {horizon} steps overflows. {first} "
+        "from ARX (NarxModel.fit(..., structure='linear+tansig'), which begins at least squares; "
+        "ArxModel.fit for ARX alone).",
+        "horizon",
+    )
 
 
 class RedundantRegressorWarning(UserWarning):

@@ -1,5 +1,6 @@
 """Logged-data friction of issue 11: the sample time in the provenance, the exported ArxModel, the
-redundant-regressor advice that fits its case."""
+redundant-regressor advice that fits its case, refine's validation never silently off, per-stage
+epochs of a curriculum, and the named error of a start whose free run overflows."""
 
 from __future__ import annotations
 
@@ -11,10 +12,12 @@ import numpy as np
 import pytest
 from arx_reference import ArxModel as ReferenceArx
 
-from servo_pendulum.errors import ConfigError
+from servo_pendulum import _native
+from servo_pendulum.errors import ConfigError, TrainingError
 from servo_pendulum.identify import (
     ArxModel,
     NarxModel,
+    NoValidationWarning,
     RedundantRegressorWarning,
     collect,
 )
@@ -145,3 +148,75 @@ def test_the_advice_fits_the_case(data):
     # Noise-free full state with lags 2: the advice about full-state outputs.
     with pytest.warns(RedundantRegressorWarning, match="full-state.*output_lags=1"):
         ArxModel.fit(data.u, data.y, input_lags=2, output_lags=2)
+
+
+# 4. Validation never silently off; per-stage epochs ---------------------------------------------
+
+
+def test_refine_without_validation_windows_says_so(logged):
+    u, y = logged
+    m = ArxModel.fit(u, y, input_lags=2, output_lags=2)
+    full = len(y) - m.max_lag
+    with pytest.warns(NoValidationWarning, match=rf"horizon={full}\).*\[1, 0\].*validation_fraction=0"):
+        r = m.refine(u, y, horizon=full, max_epochs=1)
+    rec = r.provenance["refinement"]
+    assert rec["windows"] == [1, 0] and rec["validation"] == "off"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", NoValidationWarning)
+        quiet = m.refine(u, y, horizon=full, max_epochs=1, validation_fraction=0.0)
+        assert quiet.provenance["refinement"]["validation"] == "off"
+        held = m.refine(u, y, horizon=50, max_epochs=1)
+    assert held.provenance["refinement"]["validation"] == held.provenance["refinement"]["windows"][1] > 0
+
+
+def test_max_epochs_per_curriculum_stage(logged):
+    u, y = logged
+    m = ArxModel.fit(u, y, input_lags=1, output_lags=1)
+    r = m.refine(u, y, horizon=(5, 20), max_epochs=(1, 3), min_grad=0.0)
+    rec = r.provenance["refinement"]
+    assert rec["max_epochs"] == [1, 3] and [s["max_epochs"] for s in rec["stages"]] == [1, 3]
+    assert len(r.history["epoch"]) <= 4 and r.history["epoch"][-1] <= 3
+    for bad in ((1, 2, 3), (1,), (1, -1), (1, 2.5)):
+        with pytest.raises(ConfigError, match="max_epochs") as e:
+            m.refine(u, y, horizon=(5, 20), max_epochs=bad)
+        assert e.value.field == "max_epochs"
+    assert m.refine(u, y, horizon=5, max_epochs=(2,)).provenance["refinement"]["max_epochs"] == 2
+
+
+# 5. A start whose free run overflows ------------------------------------------------------------
+
+
+def _unstable(m: NarxModel, factor: float) -> NarxModel:
+    """``m`` with every weight multiplied by ``factor``: an ARX whose free run grows like factor**k."""
+    s = m._net.state()
+    net = _native.NarxNet.from_parts(
+        s["input_lags"],
+        s["output_lags"],
+        s["n_inputs"],
+        s["hidden"],
+        np.asarray(s["weights"]) * factor,
+        s["input_min"],
+        s["input_max"],
+        s["output_min"],
+        s["output_max"],
+        s["linear"],
+        s["increment"],
+    )
+    return NarxModel(net, {}, m.provenance)
+
+
+def test_a_diverging_start_names_the_way_out(logged):
+    u, y = logged
+    bad = _unstable(ArxModel.fit(u, y, input_lags=1, output_lags=1), 3.0)
+    with np.errstate(all="ignore"):
+        assert not np.all(np.isfinite(bad.simulate(u, y)))
+    full = len(y) - 1
+    with pytest.raises(TrainingError, match=rf"not finite.*curriculum.*horizon=\(10, 50, {full}\).*ARX") as e:
+        bad.refine(u, y, horizon=full, max_epochs=2, validation_fraction=0.0)
+    assert e.value.field == "horizon"
+    with pytest.raises(TrainingError, match=r"earlier stages \(horizons \[10, 50\]\).*more epochs") as e:
+        bad.refine(u, y, horizon=(10, 50, full), max_epochs=(1, 1, 1), validation_fraction=0.0)
+    assert e.value.field == "horizon"
+    # What the message says works: the curriculum with epochs on its short stages.
+    fixed = bad.refine(u, y, horizon=(10, 50, full), max_epochs=(20, 20, 2), validation_fraction=0.0)
+    assert np.all(np.isfinite(fixed.simulate(u, y)))
