@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from servo_pendulum import _native
-from servo_pendulum.errors import ConfigError, DataError
+from servo_pendulum.errors import ConfigError, DataError, TrainingError
 
 from . import narx_format
 
@@ -40,6 +40,7 @@ from . import narx_format
 from .narx_format import FORMAT_NAME, FORMAT_VERSION, READS_VERSIONS, ModelFormatError  # noqa: F401
 from .narx_options import (  # noqa: F401 (RANK_TOLERANCE, check_regressor_rank: importable from here as before)
     RANK_TOLERANCE,
+    NoValidationWarning,
     RedundantRegressorWarning,
     _batch,
     _mark_interrupted,
@@ -48,8 +49,12 @@ from .narx_options import (  # noqa: F401 (RANK_TOLERANCE, check_regressor_rank:
     _split_episodes,
     check_regressor_rank,
     closed_loop_controls,
+    curriculum,
+    diverging_start,
     recorded,
+    sample_period,
     trainlm,
+    validation_record,
     with_defaults,
 )
 
@@ -111,6 +116,7 @@ class NarxModel:
         metadata: dict[str, Any] | None = None,
         structure: str = _FIT.structure,
         increment: bool = _FIT.increment,
+        dt: float | None = None,
         **trainlm_options: Any,
     ) -> NarxModel:
         """Train by series-parallel Levenberg-Marquardt (trainlm), in Rust with the GIL released.
@@ -128,12 +134,14 @@ class NarxModel:
 
         ``structure``: ``"paper"`` (narxnet's) or ``"linear+tansig"`` (a linear term in parallel,
         started at the least-squares ARX fit; ``hidden=0`` is then exactly ARX). ``increment``:
-        predict ``y(k) - y(k-1)`` (every output must be fed back).
+        predict ``y(k) - y(k-1)`` (every output must be fed back). ``dt``: the sample period [s],
+        recorded as ``provenance["dataset"]["dt"]`` (a surrogate env steps at it).
 
         A :class:`RedundantRegressorWarning` is raised when the regressor matrix is numerically
         rank-deficient (with noise-free full-state outputs, lags of 2 make ``y(k-1)`` a function
         of ``y(k-2)`` and ``u(k-2)``): nothing then constrains the network in those directions,
-        and its free run tends to diverge. Use ``output_lags=1`` or noisy measurements.
+        and its free run tends to diverge. Its advice fits the case: ``output_lags=1`` or noisy
+        measurements for a full state, else fewer lags or richer excitation.
 
         ``progress=True`` shows a bar (epoch, perf, vperf, mu); a callable is called as
         ``progress(epoch, perf, vperf, mu, gradient, val_fail)`` and may return False to stop.
@@ -141,6 +149,7 @@ class NarxModel:
         ``stop_reason == "interrupted"``.
         """
         opts = with_defaults(trainlm_options)
+        dataset = sample_period(dt, metadata)
         u = _signal("u", u)
         y = _signal("y", y)
         if len(u) != len(y):
@@ -203,7 +212,7 @@ class NarxModel:
                 bar.close()
         _mark_interrupted(training)
         provenance = {
-            "dataset": dict(metadata or {}),
+            "dataset": dataset,
             "n_samples": int(len(u)),
             "n_episodes": len(episodes),
             "training": {
@@ -232,8 +241,9 @@ class NarxModel:
     def fit_dataset(cls, dataset, **kwargs) -> NarxModel:
         """:meth:`fit` on a :class:`~servo_pendulum.identify.Dataset`, episodes and metadata included."""
         # The sample period travels with the model: a surrogate env must step at it.
-        metadata = {**dataset.metadata, "dt": float(dataset.dt)}
-        return cls.fit(dataset.u, dataset.y, episode=dataset.episode, metadata=metadata, **kwargs)
+        return cls.fit(
+            dataset.u, dataset.y, episode=dataset.episode, metadata=dataset.metadata, dt=dataset.dt, **kwargs
+        )
 
     def refine(
         self,
@@ -249,7 +259,7 @@ class NarxModel:
         validation_fraction: float = _REFINE.validation_fraction,
         seed: int = _REFINE.seed,
         normalization: str = _REFINE.normalization,
-        max_epochs: int = _REFINE.train.epochs,
+        max_epochs: int | Sequence[int] = _REFINE.train.epochs,
         progress: bool | Callable[..., Any] = False,
         threads: int = 0,
         **trainlm_options: Any,
@@ -268,47 +278,58 @@ class NarxModel:
         state counts alike). ``trainlm_options`` as in :meth:`fit`; ``progress`` and Ctrl-C too.
 
         ``horizon`` may be an increasing sequence, e.g. ``(5, 20, 50)``: a curriculum, each stage
-        (up to ``max_epochs`` epochs) starting from the last. A model whose closed loop is far from
+        (up to ``max_epochs`` epochs, one count or one per stage: ``max_epochs=(20, 20, 300)``)
+        starting from the last. A model whose closed loop is far from
         stable has free-run errors and gradients that explode over long windows; short windows
         first bring it to where the long ones can be trained (measured: the paper's network at
         spectral radius 4.6 stays diverged after ``horizon=50`` and reaches 0.978, the plant's
         value, after ``(5, 20, 50)``: ``experiments/curriculum.py``).
 
         The returned model's ``history`` is the last stage's; ``provenance["refinement"]``
-        records the options and each stage's outcome beside the series-parallel training's.
+        records the options and each stage's outcome beside the series-parallel training's, with
+        ``"validation"`` the number of validation windows or ``"off"``. Validation asked for
+        (``validation_fraction > 0``) but left with no window (one window of the full record)
+        raises a :class:`NoValidationWarning`. A start whose free run overflows over the windows
+        is a :class:`~servo_pendulum.errors.TrainingError` (field ``"horizon"``) that says what to do.
         """
-        stages = list(horizon) if isinstance(horizon, Iterable) and not isinstance(horizon, (str, bytes)) else [horizon]
-        if not stages or any(int(h) != h or h < 1 for h in stages) or stages != sorted(stages):
-            raise ConfigError(
-                f"horizon must be a positive integer or an increasing sequence of them, got {horizon!r}", "horizon"
-            )
+        stages = curriculum(horizon, max_epochs)
         if len(stages) > 1:
             model = self
-            done = []
-            for h in stages:
-                model = model.refine(
-                    u,
-                    y,
-                    horizon=int(h),
-                    episode=episode,
-                    w=w,
-                    gain=gain,
-                    max_voltage=max_voltage,
-                    stride=stride,
-                    validation_fraction=validation_fraction,
-                    seed=seed,
-                    normalization=normalization,
-                    max_epochs=max_epochs,
-                    progress=progress,
-                    threads=threads,
-                    **trainlm_options,
-                )
+            done: list[dict[str, Any]] = []
+            for h, epochs in stages:
+                try:
+                    model = model.refine(
+                        u,
+                        y,
+                        horizon=h,
+                        episode=episode,
+                        w=w,
+                        gain=gain,
+                        max_voltage=max_voltage,
+                        stride=stride,
+                        validation_fraction=validation_fraction,
+                        seed=seed,
+                        normalization=normalization,
+                        max_epochs=epochs,
+                        progress=progress,
+                        threads=threads,
+                        **trainlm_options,
+                    )
+                except TrainingError as e:
+                    if e.field != "horizon" or not done or e.__cause__ is None:
+                        raise
+                    raise diverging_start(e.__cause__, h, [s["horizon"] for s in done]) from e.__cause__
                 done.append(model.provenance["refinement"])
                 if model.stop_reason == "interrupted":
                     break
-            model.provenance["refinement"] = {**done[-1], "horizon": [int(h) for h in stages], "stages": done}
+            model.provenance["refinement"] = {
+                **done[-1],
+                "horizon": [h for h, _ in stages],
+                "max_epochs": [e for _, e in stages],
+                "stages": done,
+            }
             return model
-        horizon = int(stages[0])
+        horizon, max_epochs = stages[0]
         opts = with_defaults(trainlm_options)
         for name, v, least in (("horizon", horizon, 1), ("stride", stride, 0), ("max_epochs", max_epochs, 0)):
             if int(v) != v or v < least:
@@ -335,6 +356,10 @@ class NarxModel:
         bar, callback = _progress(progress, int(max_epochs), f"refine H={horizon}")
         try:
             net, training = self._net.refine([(pu, py, c) for (pu, py), c in zip(pieces, controls)], options, callback)
+        except TrainingError as e:
+            if e.field != "x0":  # x0: the errors at the starting weights are not finite
+                raise
+            raise diverging_start(e, horizon) from e
         finally:
             if bar is not None:
                 bar.close()
@@ -350,6 +375,7 @@ class NarxModel:
             "normalization": normalization,
             "max_epochs": int(max_epochs),
             "windows": list(training["windows"]),
+            "validation": validation_record(training["windows"], float(validation_fraction), horizon),
             "stop_reason": training["stop_reason"],
             "best_epoch": int(training["best_epoch"]),
             "best_perf": float(training["best_perf"]),

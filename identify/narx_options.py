@@ -6,12 +6,13 @@ from __future__ import annotations
 
 import sys
 import warnings
+from collections.abc import Iterable, Sequence
 from typing import Any
 
 import numpy as np
 
 from servo_pendulum import _native
-from servo_pendulum.errors import ConfigError, DataError
+from servo_pendulum.errors import ConfigError, DataError, TrainingError
 
 #: trainlm's defaults (the toolbox's), from Rust: ``servo_lm::Options::default()``.
 TRAINLM_DEFAULTS = _native.TrainlmOptions()
@@ -49,6 +50,24 @@ def trainlm(opts: dict[str, Any], epochs: int) -> _native.TrainlmOptions:
 def recorded(opts: dict[str, Any]) -> dict[str, Any]:
     """The trainlm options as the provenance records them (numbers as floats)."""
     return {k: (v if isinstance(v, str) else float(v)) for k, v in opts.items()}
+
+
+def sample_period(dt, metadata: dict[str, Any] | None) -> dict[str, Any]:
+    """The provenance's ``"dataset"`` record: ``metadata`` with the sample period ``dt`` [s] when
+    given (a positive finite number, else :class:`ConfigError` naming ``dt``)."""
+    record = dict(metadata or {})
+    if dt is None:
+        return record
+    try:
+        value = float(dt)
+    except (TypeError, ValueError):
+        raise ConfigError(f"dt must be a positive sample period in seconds, got {dt!r}", "dt") from None
+    if not (np.isfinite(value) and value > 0):
+        raise ConfigError(f"dt must be a positive, finite sample period in seconds, got {dt!r}", "dt")
+    if "dt" in record and float(record["dt"]) != value:
+        raise ConfigError(f"dt={value} disagrees with the metadata's dt={record['dt']}", "dt")
+    record["dt"] = value
+    return record
 
 
 def _signal(name: str, a, cols: int | None = None) -> np.ndarray:
@@ -146,20 +165,97 @@ def _progress(progress, total: int, desc: str):
     return None, (progress if callable(progress) else None)
 
 
+class NoValidationWarning(RuntimeWarning):
+    """A refinement asked for validation windows (``validation_fraction > 0``) but got none, so
+    trainlm's validation stop was off: it ran to its epoch limit or another stop."""
+
+
+def curriculum(horizon, max_epochs) -> list[tuple[int, int]]:
+    """``(horizon, max_epochs)`` per stage of :meth:`NarxModel.refine`: ``horizon`` one count or
+    an increasing sequence, ``max_epochs`` one count for every stage or one per stage."""
+    seq = isinstance(horizon, Iterable) and not isinstance(horizon, (str, bytes))
+    stages = list(horizon) if seq else [horizon]
+    if not stages or any(int(h) != h or h < 1 for h in stages) or stages != sorted(stages):
+        raise ConfigError(
+            f"horizon must be a positive integer or an increasing sequence of them, got {horizon!r}", "horizon"
+        )
+    if isinstance(max_epochs, Iterable) and not isinstance(max_epochs, (str, bytes)):
+        epochs = list(max_epochs)
+        if len(epochs) != len(stages):
+            raise ConfigError(
+                f"max_epochs must be one count or one per horizon stage ({len(stages)}), got {max_epochs!r}",
+                "max_epochs",
+            )
+    else:
+        epochs = [max_epochs] * len(stages)
+    for e in epochs:
+        if int(e) != e or e < 0:
+            raise ConfigError(f"max_epochs must be non-negative integers, got {max_epochs!r}", "max_epochs")
+    return [(int(h), int(e)) for h, e in zip(stages, epochs)]
+
+
+def validation_record(windows: list[int], validation_fraction: float, horizon: int, *, stacklevel: int = 3):
+    """What ``provenance["refinement"]["validation"]`` records: the number of validation windows,
+    or ``"off"``; warns (:class:`NoValidationWarning`) when validation was asked for and none was left."""
+    if windows[1] > 0:
+        return int(windows[1])
+    if validation_fraction > 0:
+        warnings.warn(
+            f"refine(horizon={horizon}) has windows {list(windows)} (training, validation): "
+            f"validation_fraction={validation_fraction:g} of {windows[0]} window(s) rounds to none, so the "
+            "validation stop is off and the last epochs may overfit. Use a shorter horizon or more data "
+            "(more windows), or pass validation_fraction=0 to train without validation on purpose.",
+            NoValidationWarning,
+            stacklevel=stacklevel,
+        )
+    return "off"
+
+
+def diverging_start(error: BaseException, horizon: int, earlier: Sequence[int] = ()) -> TrainingError:
+    """The :class:`TrainingError` (field ``horizon``) of a refinement whose starting model's free
+    run is not finite over the windows, saying what to do; ``earlier``: the curriculum's stages
+    already run."""
+    short = [h for h in (10, 50) if h < horizon] or ([max(1, horizon // 4)] if horizon > 1 else [])
+    if earlier:
+        first = (
+            f"The curriculum's earlier stages (horizons {list(earlier)}) did not bring it there: give them "
+            "more epochs (max_epochs one per stage, e.g. 20 for each short stage) or add intermediate "
+            "horizons, or start"
+        )
+    elif short:
+        first = f"Refine with a curriculum of shorter horizons first, e.g. horizon={(*short, horizon)!r}, or start"
+    else:
+        first = "Start"
+    return TrainingError(
+        f"{error}: the starting model's free run over windows of {horizon} steps overflows. {first} "
+        "from ARX (NarxModel.fit(..., structure='linear+tansig'), which begins at least squares; "
+        "ArxModel.fit for ARX alone).",
+        "horizon",
+    )
+
+
 class RedundantRegressorWarning(UserWarning):
     """The regressor matrix is numerically rank-deficient: some lags add no information."""
 
 
 #: Singular values of the range-scaled regressor matrix (with a bias column) below this fraction
-#: of the largest count as zero. Measured on this plant's noise-free closed-loop data: lags 2
-#: give ratios of 1e-13..1e-5 (three to four of them), lags 1 give 0.03..0.08.
-RANK_TOLERANCE = 1e-4
+#: of the largest count as zero. Measured: this plant's noise-free closed-loop data with lags 2
+#: give ratios of 1e-13..1e-6 (three or four of them), lags 1 0.03..0.08, and 1e-3 relative
+#: noise on the states 2e-4; the Cascaded Tanks estimation record (one noisy output, 1019 rows)
+#: gives 1.2e-5 at lags 5/5 and a floor of 3e-6..5e-6 at lags 8-15, where ARX's free run on a
+#: hold-out of that record still improves with the lags (0.80 V at lags 4, 0.74 V at 8). A
+#: ratio of 1e-6 is a direction resolved to about 20 bits of the range: an (almost) exact
+#: dependence, not a measurement's noise.
+RANK_TOLERANCE = 1e-6
 
 
 def check_regressor_rank(episodes, input_lags: int, output_lags: list[int], *, stacklevel: int = 3) -> int:
     """Warn (:class:`RedundantRegressorWarning`) when the pooled regressor matrix is rank-deficient.
 
-    Returns the number of near-zero singular values (0 when the regressors are independent).
+    Returns the number of near-zero singular values (0 when the regressors are independent). The
+    advice depends on the case: several outputs fed back with lags above 1 look like a noise-free
+    full state (``y(k-1)`` a function of ``y(k-2)``, ``u(k-2)``); otherwise the lags exceed what
+    the data resolve, in the delayed inputs or outputs, whichever the near-null directions lie on.
     """
     from .arx import regressor_matrix
 
@@ -173,18 +269,29 @@ def check_regressor_rank(episodes, input_lags: int, output_lags: list[int], *, s
     lo, hi = x.min(axis=0), x.max(axis=0)
     span = np.where(hi > lo, hi - lo, 1.0)
     scaled = np.hstack([2.0 * (x - lo) / span - 1.0, np.ones((len(x), 1))])
-    sv = np.linalg.svd(scaled, compute_uv=False)
-    small = int(np.sum(sv < RANK_TOLERANCE * sv[0]))
+    _, sv, vt = np.linalg.svd(scaled, full_matrices=False)
+    null = sv < RANK_TOLERANCE * sv[0]
+    small = int(np.sum(null))
     if small:
-        warnings.warn(
-            f"the regressor matrix (input_lags={input_lags}, output_lags={output_lags}) has {small} "
-            f"singular value(s) below {RANK_TOLERANCE:g} of the largest (smallest ratio {sv[-1] / sv[0]:.1e}): "
-            "some delayed values are (nearly) functions of the others, which leaves the network "
-            "unconstrained in those directions and its free run prone to diverge. With full-state "
-            "outputs use output_lags=1, or train on noisy measurements.",
-            RedundantRegressorWarning,
-            stacklevel=stacklevel,
+        n_u = input_lags * (episodes[0][0].shape[1] if np.ndim(episodes[0][0]) == 2 else 1)
+        weight = vt[null] ** 2
+        on_inputs = float(weight[:, :n_u].sum() / weight[:, :-1].sum()) if weight[:, :-1].sum() > 0 else 0.0
+        found = (
+            f"the regressor matrix (input_lags={input_lags}, output_lags={output_lags}, {len(x)} rows) has "
+            f"{small} singular value(s) below {RANK_TOLERANCE:g} of the largest (smallest ratio "
+            f"{sv[-1] / sv[0]:.1e}): some delayed values are (nearly) exact functions of the others, which "
+            "leaves the network unconstrained in those directions and its free run prone to diverge. "
         )
+        if len(output_lags) > 1 and max(output_lags) > 1 and on_inputs < 0.5:
+            advice = "With full-state, noise-free outputs use output_lags=1, or train on noisy measurements."
+        else:
+            where = "delayed inputs" if on_inputs >= 0.5 else "delayed outputs"
+            advice = (
+                f"Those directions lie mostly on the {where} ({on_inputs:.0%} on the inputs): the lags exceed "
+                "what the data resolve. Use fewer lags, or longer and richer excitation (more samples, a "
+                "wider band)."
+            )
+        warnings.warn(found + advice, RedundantRegressorWarning, stacklevel=stacklevel)
     return small
 
 
