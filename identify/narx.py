@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -40,6 +40,7 @@ from . import narx_format
 from .narx_format import FORMAT_NAME, FORMAT_VERSION, READS_VERSIONS, ModelFormatError  # noqa: F401
 from .narx_options import (  # noqa: F401 (RANK_TOLERANCE, check_regressor_rank: importable from here as before)
     RANK_TOLERANCE,
+    STRUCTURES,
     NoValidationWarning,
     RedundantRegressorWarning,
     _batch,
@@ -47,18 +48,19 @@ from .narx_options import (  # noqa: F401 (RANK_TOLERANCE, check_regressor_rank:
     _progress,
     _signal,
     _split_episodes,
+    check_fit_options,
     check_regressor_rank,
     closed_loop_controls,
     curriculum,
     diverging_start,
     recorded,
     sample_period,
+    shared_gain,
     trainlm,
     validation_record,
     with_defaults,
 )
 
-STRUCTURES = ("paper", "linear+tansig")
 #: The Rust defaults of training and refinement (``servo_narx::FitOptions``, ``RefineOptions``).
 _FIT = _native.FitOptions()
 _REFINE = _native.RefineOptions()
@@ -155,33 +157,7 @@ class NarxModel:
         if len(u) != len(y):
             raise DataError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}", "y")
         n_out = y.shape[1]
-        # One count for all outputs or one per output (isinstance rather than np.isscalar, whose
-        # TypeGuard retypes an int as numpy's scalar union).
-        if isinstance(output_lags, Iterable) and not isinstance(output_lags, (str, bytes)):
-            lags = [int(v) for v in output_lags]
-        else:
-            lags = [int(output_lags)] * n_out
-        if len(lags) != n_out:
-            raise ConfigError(
-                f"output_lags must be one count or {n_out} counts (one per output), got {output_lags!r}", "output_lags"
-            )
-        for name, v in [("input_lags", input_lags), *[(f"output_lags[{i}]", v) for i, v in enumerate(lags)]]:
-            if int(v) != v or v < 0:
-                raise ConfigError(f"{name} must be a non-negative integer, got {v}", name.partition("[")[0])
-        if structure not in STRUCTURES:
-            raise ConfigError(f"structure must be one of {STRUCTURES}, got {structure!r}", "structure")
-        least_hidden = 0 if structure == "linear+tansig" else 1
-        if int(hidden) != hidden or hidden < least_hidden:
-            what = "a non-negative" if least_hidden == 0 else "a positive"
-            raise ConfigError(f"hidden must be {what} integer for structure {structure!r}, got {hidden}", "hidden")
-        if increment and min(lags, default=0) < 1:
-            raise ConfigError(
-                f"increment=True needs every output fed back (all output_lags >= 1), got {lags}", "increment"
-            )
-        if int(max_epochs) != max_epochs or max_epochs < 0:
-            raise ConfigError(f"max_epochs must be a non-negative integer, got {max_epochs}", "max_epochs")
-        if int(seed) != seed or not (0 <= seed < 2**64):
-            raise ConfigError(f"seed must be an integer in [0, 2**64), got {seed}", "seed")
+        lags = check_fit_options(n_out, input_lags, output_lags, hidden, structure, increment, max_epochs, seed)
         episodes = _split_episodes(u, y, episode)
         max_lag = max([int(input_lags), *lags])
         if all(len(eu) <= max_lag for eu, _ in episodes):
@@ -448,9 +424,9 @@ class NarxModel:
         for name, arr in (("y_init", y_init), ("u_init", u_init)):
             if len(arr) < self.max_lag:
                 raise DataError(f"{name} needs at least {self.max_lag} rows (the largest lag), got {len(arr)}", name)
-        k = np.atleast_2d(np.asarray(gain, dtype=np.float64))
+        k = shared_gain(gain, max_voltage, self.n_inputs, self.n_outputs)
         t = None if teacher is None else _signal("teacher", teacher, self.n_outputs)
-        return self._net.simulate_closed_loop(w, y_init, u_init, np.ascontiguousarray(k), float(max_voltage), t)
+        return self._net.simulate_closed_loop(w, y_init, u_init, k, float(max_voltage), t)
 
     def simulate_many(self, u, y_init, *, tanh: str = "portable") -> np.ndarray:
         """Free runs of B rollouts at once, in Rust (the GIL released), each :meth:`simulate` of its own inputs.
@@ -480,17 +456,8 @@ class NarxModel:
         w = _batch("w", w, self.n_inputs)
         y_init = _batch("y_init", y_init, self.n_outputs, rollouts=len(w), min_rows=self.max_lag)
         u_init = _batch("u_init", u_init, self.n_inputs, rollouts=len(w), min_rows=self.max_lag)
-        k = np.atleast_2d(np.asarray(gain, dtype=np.float64))
-        if k.shape != (self.n_inputs, self.n_outputs):
-            raise DataError(
-                f"gain must have shape ({self.n_outputs},) or ({self.n_inputs}, {self.n_outputs}), got {np.shape(gain)}",
-                "gain",
-            )
-        if not np.all(np.isfinite(k)):
-            raise DataError("gain contains NaN or infinite values", "gain")
-        if np.isnan(max_voltage) or max_voltage < 0:
-            raise ConfigError(f"max_voltage must be >= 0 (may be inf), got {max_voltage}", "max_voltage")
-        return self._net.simulate_closed_loop_many(w, y_init, u_init, np.ascontiguousarray(k), float(max_voltage), tanh)
+        k = shared_gain(gain, max_voltage, self.n_inputs, self.n_outputs)
+        return self._net.simulate_closed_loop_many(w, y_init, u_init, k, float(max_voltage), tanh)
 
     # Properties -------------------------------------------------------------------------------
 

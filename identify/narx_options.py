@@ -21,6 +21,10 @@ TRAINLM_DEFAULTS = _native.TrainlmOptions()
 TRAINLM_OPTIONS = ("goal", "max_fail", "min_grad", "mu", "mu_dec", "mu_inc", "mu_max", "time", "solver")
 
 
+#: The network structures ``NarxModel.fit`` offers.
+STRUCTURES = ("paper", "linear+tansig")
+
+
 def with_defaults(given: dict[str, Any]) -> dict[str, Any]:
     """The trainlm keywords given, checked by name, over the defaults."""
     unknown = set(given) - set(TRAINLM_OPTIONS)
@@ -330,3 +334,51 @@ def closed_loop_controls(
     elif gain is not None:
         raise ConfigError("gain was given without w: closed-loop refinement needs the excitation w too", "w")
     return controls
+
+
+def check_fit_options(
+    n_out: int, input_lags, output_lags, hidden, structure: str, increment, max_epochs, seed
+) -> list[int]:
+    """``NarxModel.fit``'s structural options checked, each a ConfigError naming it; returns the
+    output lags as one count per output."""
+    # One count for all outputs or one per output (isinstance rather than np.isscalar, whose
+    # TypeGuard retypes an int as numpy's scalar union).
+    if isinstance(output_lags, Iterable) and not isinstance(output_lags, (str, bytes)):
+        lags = [int(v) for v in output_lags]
+    else:
+        lags = [int(output_lags)] * n_out
+    if len(lags) != n_out:
+        raise ConfigError(
+            f"output_lags must be one count or {n_out} counts (one per output), got {output_lags!r}", "output_lags"
+        )
+    for name, v in [("input_lags", input_lags), *[(f"output_lags[{i}]", v) for i, v in enumerate(lags)]]:
+        if int(v) != v or v < 0:
+            raise ConfigError(f"{name} must be a non-negative integer, got {v}", name.partition("[")[0])
+    if structure not in STRUCTURES:
+        raise ConfigError(f"structure must be one of {STRUCTURES}, got {structure!r}", "structure")
+    least_hidden = 0 if structure == "linear+tansig" else 1
+    if int(hidden) != hidden or hidden < least_hidden:
+        what = "a non-negative" if least_hidden == 0 else "a positive"
+        raise ConfigError(f"hidden must be {what} integer for structure {structure!r}, got {hidden}", "hidden")
+    if increment and min(lags, default=0) < 1:
+        raise ConfigError(f"increment=True needs every output fed back (all output_lags >= 1), got {lags}", "increment")
+    if int(max_epochs) != max_epochs or max_epochs < 0:
+        raise ConfigError(f"max_epochs must be a non-negative integer, got {max_epochs}", "max_epochs")
+    if int(seed) != seed or not (0 <= seed < 2**64):
+        raise ConfigError(f"seed must be an integer in [0, 2**64), got {seed}", "seed")
+    return lags
+
+
+def shared_gain(gain, max_voltage, n_inputs: int, n_outputs: int) -> np.ndarray:
+    """The closed-loop free runs' gain K as a C-contiguous (n_u, n_y) array, checked with the
+    saturation ``max_voltage`` [V] (>= 0, may be inf): a DataError or ConfigError naming it."""
+    k = np.atleast_2d(np.asarray(gain, dtype=np.float64))
+    if k.shape != (n_inputs, n_outputs):
+        raise DataError(
+            f"gain must have shape ({n_outputs},) or ({n_inputs}, {n_outputs}), got {np.shape(gain)}", "gain"
+        )
+    if not np.all(np.isfinite(k)):
+        raise DataError("gain contains NaN or infinite values", "gain")
+    if np.isnan(max_voltage) or max_voltage < 0:
+        raise ConfigError(f"max_voltage must be >= 0 (may be inf), got {max_voltage}", "max_voltage")
+    return np.ascontiguousarray(k)

@@ -143,3 +143,16 @@ def test_no_bare_value_error_raised_in_the_package():
     )
     for f, fragment in ALLOWED:  # a stale allowance would mislead
         assert any(file == f and fragment in line for file, _, line in found), (f, fragment)
+
+
+def test_closed_loop_free_run_names_a_bad_gain_or_saturation():
+    # Both used to reach Rust unchecked: a negative saturation panicked, a NaN gain ran silently.
+    data = collect(2.0, seed=0)
+    m = NarxModel.fit(data.u, data.y, input_lags=1, output_lags=1, hidden=0, structure="linear+tansig", max_epochs=0)
+    w, y0, u0 = np.zeros(10), data.y[:1], data.u[:1]
+    with pytest.raises(errors.ConfigError, match="max_voltage") as e:
+        m.simulate_closed_loop(w, y0, u0, [1.0, 2.0, 3.0, 4.0], max_voltage=-1.0)
+    assert e.value.field == "max_voltage"
+    with pytest.raises(errors.DataError, match="NaN") as e:
+        m.simulate_closed_loop(w, y0, u0, [np.nan, 0.0, 0.0, 0.0])
+    assert e.value.field == "gain"
