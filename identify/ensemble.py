@@ -1,0 +1,226 @@
+"""An ensemble of NARX models with the :class:`~servo_pendulum.identify.NarxModel` interface.
+
+:class:`NarxEnsemble` holds seeded members (possibly of different lags) and an optional output
+bound ``(lo, hi)`` [output units]. Its free run is the step-wise median of the members' free
+runs, each started from the last ``member.max_lag`` of the first ``max_lag`` rows of ``y_init``
+(``max_lag`` the largest member's), so every run is aligned with ``y[max_lag:]``. With a bound,
+each member's free run is clipped to it at every step and fed back clipped.
+:func:`~servo_pendulum.identify.fit` builds one from logged data.
+
+File format (``.npz``): ``format`` = ``"servo-pendulum-narx-ensemble"``, ``format_version`` 1,
+``n_members``, ``member_<i>`` (uint8: the bytes of member i's NARX model file, as
+:meth:`NarxModel.save` writes it), ``bound`` ((2, n_y) ``[lo; hi]``, or shape (0,) for none) and
+``provenance`` (a JSON string).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from servo_pendulum.errors import ConfigError, DataError, ModelFormatError
+
+from ._files import read_npz
+from .narx import NarxModel
+from .narx_options import _signal
+
+FORMAT_NAME = "servo-pendulum-narx-ensemble"
+FORMAT_VERSION = 1
+
+
+class NarxEnsemble:
+    """Members (:class:`NarxModel`, same inputs and outputs) combined by the step-wise median.
+
+    ``bound``: ``(lo, hi)`` [output units], each a number or one per output, or None. When set,
+    every member's free run is clipped to it at every step (and fed back clipped), and one-step
+    and k-step predictions are clipped to it. ``provenance``: what made the ensemble (for
+    :func:`~servo_pendulum.identify.fit`, every choice of its recipe and why).
+    """
+
+    def __init__(
+        self,
+        members: Sequence[NarxModel],
+        bound: tuple[Any, Any] | None = None,
+        provenance: dict[str, Any] | None = None,
+    ) -> None:
+        members = list(members)
+        if not members or not all(isinstance(m, NarxModel) for m in members):
+            raise ConfigError("members must be a non-empty sequence of NarxModel", "members")
+        first = members[0]
+        for i, m in enumerate(members):
+            if (m.n_inputs, m.n_outputs) != (first.n_inputs, first.n_outputs):
+                raise ConfigError(
+                    f"member {i} has {m.n_inputs} inputs and {m.n_outputs} outputs, member 0 "
+                    f"{first.n_inputs} and {first.n_outputs}",
+                    "members",
+                )
+        self.members = members
+        self.bound: tuple[np.ndarray, np.ndarray] | None = None
+        if bound is not None:
+            lo, hi = (np.broadcast_to(np.asarray(b, dtype=np.float64), (first.n_outputs,)).copy() for b in bound)
+            if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo < hi)):
+                raise ConfigError(f"bound must be finite (lo, hi) with lo < hi, got {bound!r}", "bound")
+            self.bound = (lo, hi)
+        self.provenance: dict[str, Any] = dict(provenance or {})
+
+    # Properties -------------------------------------------------------------------------------
+
+    max_lag = property(lambda self: max(m.max_lag for m in self.members), doc="The largest member's lag L.")
+    input_lags = property(lambda self: max(m.input_lags for m in self.members), doc="The largest input lag.")
+    output_lags = property(
+        lambda self: [max(v) for v in zip(*(m.output_lags for m in self.members))],
+        doc="The largest feedback lag per output.",
+    )
+    n_inputs = property(lambda self: self.members[0].n_inputs)
+    n_outputs = property(lambda self: self.members[0].n_outputs)
+    n_members = property(lambda self: len(self.members))
+
+    def __repr__(self) -> str:
+        b = "" if self.bound is None else f", bound=({self.bound[0].tolist()}, {self.bound[1].tolist()})"
+        return (
+            f"NarxEnsemble({self.n_members} members, {self.n_inputs} in, {self.n_outputs} out, "
+            f"max_lag={self.max_lag}{b})"
+        )
+
+    # Prediction -------------------------------------------------------------------------------
+
+    def _signals(self, u, y, name: str, min_rows: int) -> tuple[np.ndarray, np.ndarray]:
+        u = _signal("u", u, self.n_inputs)
+        y = _signal(name, y, self.n_outputs)
+        if len(y) < min_rows:
+            raise DataError(f"{name} needs at least {min_rows} rows (the largest lag), got {len(y)}", name)
+        return u, y
+
+    def _clip(self, p: np.ndarray) -> np.ndarray:
+        return p if self.bound is None else np.clip(p, self.bound[0], self.bound[1])
+
+    def _member_run(self, m: NarxModel, u: np.ndarray, y_init: np.ndarray) -> np.ndarray:
+        """Member ``m``'s free run aligned with ``y[L:]`` (L the ensemble's), clipped to the bound."""
+        L, lag = self.max_lag, m.max_lag
+        uu, yi = u[L - lag :], y_init[L - lag : L]
+        p = m.simulate(uu, yi)
+        if self.bound is None:
+            return p
+        lo, hi = self.bound
+        if np.all(np.isfinite(p)) and np.all(p >= lo) and np.all(p <= hi):
+            return p
+        # Clipped at every step and fed back clipped: one-step predictions on a growing buffer.
+        T = len(uu)
+        yb = np.zeros((T, self.n_outputs))
+        yb[:lag] = yi
+        for k in range(lag, T):
+            v = m.predict(uu[k - lag : k + 1], yb[k - lag : k + 1])[-1]
+            v = np.where(np.isfinite(v), v, np.where(v > 0, hi, lo))
+            yb[k] = np.minimum(np.maximum(v, lo), hi)
+        return yb[lag:]
+
+    def simulate_members(self, u, y_init) -> np.ndarray:
+        """Each member's free run, ``(n_members, T - L, n_y)``, aligned with ``y[L:]`` (clipped to the bound)."""
+        u, y_init = self._signals(u, y_init, "y_init", self.max_lag)
+        return np.stack([self._member_run(m, u, y_init) for m in self.members])
+
+    def simulate(self, u, y_init) -> np.ndarray:
+        """Free run: the step-wise median of the members' free runs, predictions of ``y[L:len(u)]``
+        from the first L rows of ``y_init`` (L = :attr:`max_lag`)."""
+        return np.median(self.simulate_members(u, y_init), axis=0)
+
+    def spread(self, u, y_init, q: tuple[float, float] = (0.1, 0.9)) -> np.ndarray:
+        """The members' free-run quantile band, ``(len(q), T - L, n_y)`` (default the 10-90 % band)."""
+        qs = np.asarray(q, dtype=np.float64)
+        if qs.ndim != 1 or not np.all((qs >= 0) & (qs <= 1)):
+            raise ConfigError(f"q must be quantiles in [0, 1], got {q!r}", "q")
+        return np.quantile(self.simulate_members(u, y_init), qs, axis=0)
+
+    def predict(self, u, y) -> np.ndarray:
+        """One-step predictions of ``y[L:]``: the median of the members' (clipped to the bound)."""
+        u, y = self._signals(u, y, "y", 0)
+        if len(u) != len(y):
+            raise DataError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}", "y")
+        L = self.max_lag
+        runs = [m.predict(u[L - m.max_lag :], y[L - m.max_lag :]) for m in self.members]
+        return self._clip(np.median(np.stack(runs), axis=0))
+
+    def k_step(self, u, y, k: int) -> np.ndarray:
+        """k-step-ahead predictions of ``y[L + k - 1:]``: the median of the members'. The bound is
+        applied to the results, not inside the k steps."""
+        if int(k) != k or k < 1:
+            raise ConfigError(f"k must be a positive integer, got {k}", "k")
+        u, y = self._signals(u, y, "y", 0)
+        L = self.max_lag
+        runs = [m.k_step(u[L - m.max_lag :], y[L - m.max_lag :], int(k)) for m in self.members]
+        return self._clip(np.median(np.stack(runs), axis=0))
+
+    # Files ------------------------------------------------------------------------------------
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the ensemble as ``.npz`` (format in the module docstring)."""
+        arrays: dict[str, np.ndarray] = {}
+        with tempfile.TemporaryDirectory() as tmp:
+            for i, m in enumerate(self.members):
+                file = os.path.join(tmp, f"member_{i}.npz")
+                m.save(file)
+                with open(file, "rb") as f:
+                    arrays[f"member_{i}"] = np.frombuffer(f.read(), dtype=np.uint8)
+        bound = np.zeros(0) if self.bound is None else np.stack(self.bound)
+        with open(path, "wb") as f:
+            np.savez(
+                f,
+                format=np.array(FORMAT_NAME),
+                format_version=np.array(FORMAT_VERSION),
+                n_members=np.array(len(self.members)),
+                bound=bound,
+                provenance=np.array(json.dumps(self.provenance)),
+                **arrays,  # type: ignore[arg-type]
+            )
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> NarxEnsemble:
+        """Read an ensemble written by :meth:`save`; :class:`ModelFormatError` names the field at fault."""
+        what = "servo-pendulum NARX ensemble"
+        fields = read_npz(
+            path, format_name=FORMAT_NAME, version=FORMAT_VERSION, required=set(), what=what, error=ModelFormatError
+        )
+        for key in ("n_members", "bound", "provenance"):
+            if key not in fields:
+                raise ModelFormatError(f"{path}: {what} file is missing {key!r}", key)
+        try:
+            n = int(fields["n_members"])
+        except (TypeError, ValueError) as e:
+            raise ModelFormatError(f"{path}: n_members is not an integer: {e}", "n_members") from e
+        if n < 1:
+            raise ModelFormatError(f"{path}: n_members must be >= 1, got {n}", "n_members")
+        try:
+            provenance = json.loads(str(fields["provenance"]))
+        except ValueError as e:
+            raise ModelFormatError(f"{path}: provenance is not valid JSON: {e}", "provenance") from e
+        members = []
+        for i in range(n):
+            key = f"member_{i}"
+            if key not in fields:
+                raise ModelFormatError(f"{path}: {what} file is missing {key!r}", key)
+            data = fields[key]
+            if data.dtype != np.uint8 or data.ndim != 1:
+                raise ModelFormatError(f"{path}: {key} must be the bytes (uint8) of a NARX model file", key)
+            try:
+                members.append(NarxModel.load(io.BytesIO(data.tobytes())))  # type: ignore[arg-type]
+            except ModelFormatError as e:
+                raise ModelFormatError(f"{path}: {key}: {e}", key) from e
+        bound = fields["bound"]
+        if bound.size == 0:
+            pair = None
+        elif bound.shape == (2, members[0].n_outputs):
+            pair = (bound[0], bound[1])
+        else:
+            raise ModelFormatError(
+                f"{path}: bound must have shape (2, {members[0].n_outputs}) or (0,), got {bound.shape}", "bound"
+            )
+        try:
+            return cls(members, pair, provenance)
+        except ConfigError as e:
+            raise ModelFormatError(f"{path}: {e}", e.field) from e
