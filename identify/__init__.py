@@ -24,6 +24,7 @@ Presets and control design come from :mod:`servo_pendulum.plant` and :mod:`servo
 from . import metrics, stability
 from .collection import IP02_ENCODER_QUANTIZATION, collect, collect_wide
 from .dataset import FORMAT_VERSION, Dataset, DatasetFormatError, FallWarning
+from .fit import NarxEnsemble, fit
 from .lm import LeastSquaresResult, least_squares
 from .narx import ModelFormatError, NarxModel, RedundantRegressorWarning
 
@@ -35,10 +36,12 @@ __all__ = [
     "IP02_ENCODER_QUANTIZATION",
     "LeastSquaresResult",
     "ModelFormatError",
+    "NarxEnsemble",
     "NarxModel",
     "RedundantRegressorWarning",
     "collect",
     "collect_wide",
+    "fit",
     "least_squares",
     "metrics",
     "stability",

@@ -1,0 +1,289 @@
+"""``fit``: the one-call identifier for logged data (issue 11), recipe R3 of the Cascaded Tanks spike.
+
+The recipe (``experiments/spikes/cascaded_tanks/README.md``, measured there; every choice from the
+data given, nothing from a test record):
+
+1. An output bound per output: ``[min - 0.2 range, max]``, the max widened by 0.2 range too unless
+   at least 3 samples sit at the max (then the record saturates there).
+2. Members of four capacities, (input lags, output lags, hidden) = (5, 3, 3), (4, 4, 5), (5, 5, 5),
+   (6, 6, 5), five seeded members each (seeds ``1000 seed + i``): ``NarxModel.fit(...,
+   structure="linear+tansig", normalization="standard", max_epochs=0)`` (the least-squares ARX
+   plus Nguyen-Widrow hidden units with zero output weights), then ``refine`` on the free-run error
+   over the curriculum horizons 10, 50, 200 (20 epochs each) and the full window length (300
+   epochs), ``validation_fraction=0``; every horizon capped at the shortest episode less the
+   member's ``max_lag``. Lags are capped at a tenth of the shortest episode.
+3. The result, a :class:`~servo_pendulum.identify.NarxEnsemble`, runs free as the step-wise median
+   of its members' free runs, each clipped to the bound.
+
+Why pool capacities rather than choose one by a hold-out: on Cascaded Tanks every hold-out carved
+from the estimation record preferred the smaller models, which were worse on the test record; the
+mixed pool, median-combined, was better on both hold-outs than the single configurations.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+
+from servo_pendulum.errors import ConfigError, DataError
+
+from .ensemble import NarxEnsemble
+from .narx import NarxModel
+from .narx_options import RedundantRegressorWarning, recorded, with_defaults
+
+RECIPE = "R3"
+RECIPE_VERSION = 1
+#: (input lags, output lags, hidden) of the members.
+CONFIGS: tuple[tuple[int, int, int], ...] = ((5, 3, 3), (4, 4, 5), (5, 5, 5), (6, 6, 5))
+#: Seeded members per configuration.
+MEMBERS = 5
+#: (horizon, epochs) of refine's stages; None is the full window length.
+CURRICULUM: tuple[tuple[int | None, int], ...] = ((10, 20), (50, 20), (200, 20), (None, 300))
+#: The bound's margin (fraction of the range) and the samples at the max that mean saturation.
+MARGIN = 0.2
+SATURATION_COUNT = 3
+#: Lags at most this fraction of the shortest episode.
+LAG_FRACTION = 0.1
+#: Members trained at once (threads=1 each; the result does not depend on it). Measured on the
+#: shared 2-core machine: 11.3 s against 12.7 s with 1 (docs/identification-workflow.md).
+WORKERS = 2
+REASON = (
+    "capacities are pooled and median-combined rather than one chosen by a hold-out, because on "
+    "Cascaded Tanks every hold-out carved from the estimation record preferred the smaller models, "
+    "which were worse on the test record, while the mixed pool was better on both hold-outs than any "
+    "single configuration"
+)
+
+
+def _episodes(u, y) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(u, y)`` as a list of 2-D float episodes: lists of arrays ``u_i``, ``y_i``, or one list of
+    ``(u_i, y_i)`` pairs with ``y`` None, are several episodes."""
+    if isinstance(u, (list, tuple)) and y is None:
+        pairs = list(u)
+    elif isinstance(u, (list, tuple)) and u and all(isinstance(a, np.ndarray) for a in u):
+        if not isinstance(y, (list, tuple)) or len(y) != len(u):
+            raise DataError("with a list of u episodes, y must be a list of as many episodes", "y")
+        pairs = list(zip(u, y))
+    else:
+        pairs = [(u, y)]
+    out = []
+    for e, (eu, ey) in enumerate(pairs):
+        where = f" (episode {e})" if len(pairs) > 1 else ""
+        arrays = []
+        for name, a in (("u", eu), ("y", ey)):
+            arr = np.asarray(a, dtype=np.float64)
+            if arr.ndim == 1:
+                arr = arr[:, None]
+            if arr.ndim != 2:
+                raise DataError(f"{name} must have shape (T,) or (T, n){where}, got {arr.shape}", name)
+            bad = ~np.isfinite(arr)
+            if bad.any():
+                k, c = np.argwhere(bad)[0]
+                raise DataError(
+                    f"{name} contains NaN or infinite values{where}: first at sample {k}, column {c} ({arr[k, c]})",
+                    name,
+                )
+            arrays.append(np.ascontiguousarray(arr))
+        if len(arrays[0]) != len(arrays[1]):
+            raise DataError(
+                f"u and y must have the same number of samples{where}, got {len(arrays[0])} and {len(arrays[1])}", "y"
+            )
+        out.append((arrays[0], arrays[1]))
+    if not out:
+        raise DataError("no data: give u, y or a list of (u, y) episodes", "u")
+    shapes = {(a.shape[1], b.shape[1]) for a, b in out}
+    if len(shapes) != 1:
+        raise DataError(f"every episode must have the same columns, got (n_u, n_y) = {sorted(shapes)}", "u")
+    return out
+
+
+def output_bound(y: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Step 1 of the recipe: ``(lo, hi, why)`` per output from the data ``y`` (T, n_y)."""
+    lo_y, hi_y = y.min(axis=0), y.max(axis=0)
+    r = hi_y - lo_y
+    r = np.where(r > 0, r, np.maximum(np.abs(hi_y), 1.0))
+    lo, hi, why = lo_y - MARGIN * r, hi_y.copy(), []
+    for c in range(y.shape[1]):
+        at_max = int(np.sum(y[:, c] >= hi_y[c] - 1e-9 * max(1.0, abs(hi_y[c]))))
+        if at_max >= SATURATION_COUNT:
+            why.append(f"saturation detected at the max ({at_max} samples at {hi_y[c]:g}): hi = max")
+        else:
+            hi[c] = hi_y[c] + MARGIN * r[c]
+            why.append(f"{at_max} sample(s) at the max, no saturation: hi = max + {MARGIN} range")
+    return lo, hi, why
+
+
+def _train_member(u, y, episode, cfg, seed, curriculum, opts) -> tuple[NarxModel, float, list[int]]:
+    import warnings
+
+    t0 = time.perf_counter()
+    nu, ny, h = cfg
+    with warnings.catch_warnings():
+        # Lags 5 on one noisy output: the rank warning's advice (full-state outputs) does not apply.
+        warnings.simplefilter("ignore", RedundantRegressorWarning)
+        m = NarxModel.fit(
+            u,
+            y,
+            episode=episode,
+            input_lags=nu,
+            output_lags=ny,
+            hidden=h,
+            normalization="standard",
+            seed=seed,
+            structure="linear+tansig",
+            max_epochs=0,
+            threads=1,
+        )
+    lens = [len(u)] if episode is None else np.unique(episode, return_counts=True)[1].tolist()
+    longest = min(n for n in lens if n > m.max_lag) - m.max_lag
+    horizons = []
+    for hz, epochs in curriculum:
+        hz = longest if hz is None else min(int(hz), longest)
+        horizons.append(hz)
+        m = m.refine(u, y, episode=episode, horizon=hz, max_epochs=epochs, validation_fraction=0.0, threads=1, **opts)
+    return m, time.perf_counter() - t0, horizons
+
+
+def fit(
+    u,
+    y=None,
+    *,
+    dt: float | None = None,
+    seed: int = 0,
+    members: int | None = None,
+    configs: Sequence[tuple[int, int, int]] | None = None,
+    curriculum: Sequence[tuple[int | None, int]] | None = None,
+    workers: int = WORKERS,
+    progress: bool = False,
+    **options: Any,
+) -> NarxEnsemble:
+    """Identify a :class:`~servo_pendulum.identify.NarxEnsemble` from logged data (recipe R3, module docstring).
+
+    ``u`` (T,) or (T, n_u), ``y`` (T,) or (T, n_y), one row per sample; or lists of episodes
+    ``[u_0, u_1, ...]``, ``[y_0, ...]`` (or one list of ``(u_i, y_i)`` pairs and no ``y``). ``dt``
+    [s], the sample period, is required (recorded, not used by the recipe). ``seed``: member i
+    gets ``1000 seed + i``. ``members``: seeded members per configuration (default 5), ``configs``:
+    the (input lags, output lags, hidden) list (default :data:`CONFIGS`; given, it is not capped),
+    ``curriculum``: (horizon or None for full length, epochs) stages: these three shrink the recipe
+    (tests, quick looks) and are recorded. ``workers``: members trained at once (threads=1 each; the
+    result does not depend on it). ``progress=True``: a bar over the members. ``options``: trainlm
+    options for refine (``mu``, ``mu_dec``, ...), as :meth:`NarxModel.refine` takes them.
+
+    Raises :class:`~servo_pendulum.errors.ConfigError` (``dt`` missing, not positive or not finite,
+    bad options) and :class:`~servo_pendulum.errors.DataError` (NaN/inf, naming the array and the
+    first bad sample; data too short for the lags).
+    """
+    if dt is None:
+        raise ConfigError("dt (the sample period [s]) is required", "dt")
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"dt must be a number [s], got {dt!r}", "dt") from e
+    if not (np.isfinite(dt) and dt > 0):
+        raise ConfigError(f"dt must be positive and finite [s], got {dt}", "dt")
+    if int(seed) != seed or seed < 0:
+        raise ConfigError(f"seed must be a non-negative integer, got {seed}", "seed")
+    per = MEMBERS if members is None else members
+    if int(per) != per or per < 1:
+        raise ConfigError(f"members must be a positive integer, got {members}", "members")
+    if int(workers) != workers or workers < 1:
+        raise ConfigError(f"workers must be a positive integer, got {workers}", "workers")
+    stages = list(CURRICULUM if curriculum is None else curriculum)
+    if not stages or any((h is not None and (int(h) != h or h < 1)) or int(e) != e or e < 0 for h, e in stages):
+        raise ConfigError(
+            f"curriculum must be (horizon >= 1 or None, epochs >= 0) pairs, got {curriculum!r}", "curriculum"
+        )
+    opts = with_defaults(options)
+
+    episodes = _episodes(u, y)
+    shortest = min(len(eu) for eu, _ in episodes)
+    if configs is None:
+        cap = int(LAG_FRACTION * shortest)
+        if cap < 1:
+            raise DataError(
+                f"the data are too short for the lags: the shortest episode has {shortest} samples, the recipe "
+                f"needs at least {int(np.ceil(1 / LAG_FRACTION))} (lags up to a tenth of it)",
+                "u",
+            )
+        cfgs = [(min(a, cap), min(b, cap), h) for a, b, h in CONFIGS]
+        lag_note = f"lags capped at {cap} (a tenth of the shortest episode, {shortest} samples)" if cap < 6 else ""
+    else:
+        cfgs = [(int(a), int(b), int(h)) for a, b, h in configs]
+        if not cfgs:
+            raise ConfigError("configs must hold at least one (input lags, output lags, hidden)", "configs")
+        lag_note = "configs given"
+        biggest = max(max(a, b) for a, b, _ in cfgs)
+        if biggest >= shortest:
+            raise DataError(
+                f"the data are shorter than the lags: largest lag {biggest}, shortest episode {shortest} samples", "u"
+            )
+    u_all = np.concatenate([eu for eu, _ in episodes])
+    y_all = np.concatenate([ey for _, ey in episodes])
+    episode = (
+        None if len(episodes) == 1 else np.concatenate([np.full(len(eu), i) for i, (eu, _) in enumerate(episodes)])
+    )
+    lo, hi, why = output_bound(y_all)
+
+    jobs = [(cfg, 1000 * int(seed) + i) for cfg in cfgs for i in range(int(per))]
+    t0 = time.perf_counter()
+    bar = None
+    if progress:
+        try:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=len(jobs), desc="identify.fit members", unit="member")
+        except ImportError:
+            bar = None
+
+    def run(job):
+        cfg, s = job
+        out = _train_member(u_all, y_all, episode, cfg, s, stages, options)
+        if bar is not None:
+            bar.update(1)
+        return out
+
+    try:
+        if workers > 1 and len(jobs) > 1:
+            with ThreadPoolExecutor(max_workers=int(workers)) as pool:
+                results = list(pool.map(run, jobs))
+        else:
+            results = [run(j) for j in jobs]
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t0
+
+    from servo_pendulum import __version__
+
+    provenance = {
+        "kind": "identify.fit",
+        "recipe": RECIPE,
+        "recipe_version": RECIPE_VERSION,
+        "version": __version__,
+        "dt": dt,
+        "n_samples": int(len(u_all)),
+        "n_episodes": len(episodes),
+        "n_inputs": int(u_all.shape[1]),
+        "n_outputs": int(y_all.shape[1]),
+        "seed": int(seed),
+        "configs": [list(c) for c in cfgs],
+        "config_note": lag_note,
+        "members_per_config": int(per),
+        "member_seeds": [s for _, s in jobs],
+        "member_configs": [list(c) for c, _ in jobs],
+        "curriculum": [[h, e] for h, e in stages],
+        "member_horizons": [hz for _, _, hz in results],
+        "fit": {"structure": "linear+tansig", "normalization": "standard", "max_epochs": 0},
+        "refine": {"validation_fraction": 0.0, "stride": "horizon", **recorded(opts)},
+        "bound": {"lo": lo.tolist(), "hi": hi.tolist(), "why": why, "margin": MARGIN},
+        "combination": "step-wise median of the members' clipped free runs",
+        "why": REASON,
+        "workers": int(workers),
+        "wall_s": wall,
+        "member_wall_s": [t for _, t, _ in results],
+    }
+    return NarxEnsemble([m for m, _, _ in results], (lo, hi), provenance)
