@@ -49,7 +49,7 @@ SATURATION_COUNT = 3
 #: Lags at most this fraction of the shortest episode.
 LAG_FRACTION = 0.1
 #: Members trained at once (threads=1 each; the result does not depend on it). Measured on the
-#: shared 2-core machine: 11.3 s against 12.7 s with 1 (docs/identification-workflow.md).
+#: 2-core machine: 5.3-6.8 s per Cascaded Tanks fit against 9.0-10.5 s with 1 (docs/identification-workflow.md).
 WORKERS = 2
 REASON = (
     "capacities are pooled and median-combined rather than one chosen by a hold-out, because on "
