@@ -26,6 +26,7 @@ from . import metrics, stability
 from .arx import ArxModel
 from .collection import IP02_ENCODER_QUANTIZATION, collect, collect_wide
 from .dataset import FORMAT_VERSION, Dataset, DatasetFormatError, FallWarning
+from .fit import NarxEnsemble, fit
 from .lm import LeastSquaresResult, least_squares
 from .narx import ModelFormatError, NarxModel, NoValidationWarning, RedundantRegressorWarning
 
@@ -38,11 +39,13 @@ __all__ = [
     "IP02_ENCODER_QUANTIZATION",
     "LeastSquaresResult",
     "ModelFormatError",
+    "NarxEnsemble",
     "NarxModel",
     "NoValidationWarning",
     "RedundantRegressorWarning",
     "collect",
     "collect_wide",
+    "fit",
     "least_squares",
     "metrics",
     "stability",
