@@ -19,6 +19,9 @@ from servo_pendulum import _native
 from .narx import NarxModel
 
 _FIT = _native.FitOptions()
+#: What makes a NarxModel the least-squares ARX: no hidden neurons, the linear term at its
+#: least-squares start, no division and no training epochs.
+_LEAST_SQUARES: dict[str, Any] = {"hidden": 0, "structure": "linear+tansig", "division": "none", "max_epochs": 0}
 
 
 class ArxModel:
@@ -50,14 +53,17 @@ class ArxModel:
             y,
             input_lags=input_lags,
             output_lags=output_lags,
-            hidden=0,
-            structure="linear+tansig",
-            division="none",
-            max_epochs=0,
             episode=episode,
             dt=dt,
             metadata=metadata,
+            **_LEAST_SQUARES,
         )
+
+    @staticmethod
+    def fit_dataset(dataset, *, input_lags: int = _FIT.input_lags, output_lags: int | list[int] = _FIT.output_lags[0]):
+        """:meth:`fit` on a :class:`~servo_pendulum.identify.Dataset` (its episodes, ``dt`` and
+        metadata): the ARX of ``servo-pendulum train`` and of the sweep."""
+        return NarxModel.fit_dataset(dataset, input_lags=input_lags, output_lags=output_lags, **_LEAST_SQUARES)
 
 
 def regressor_matrix(u: np.ndarray, y: np.ndarray, input_lags: int, output_lags: list[int]):

@@ -20,6 +20,7 @@ import numpy as np
 from servo_pendulum.errors import DataError
 
 from . import metrics, stability
+from .arx import ArxModel
 from .dataset import Dataset
 from .narx import NarxModel
 
@@ -133,15 +134,7 @@ def fit_arx(data: Dataset, input_lags: int = 2, output_lags=2) -> NarxModel:
     with warnings.catch_warnings():
         # The networks on the same regressors say it already; least squares takes the minimum-norm fit.
         warnings.simplefilter("ignore", RedundantRegressorWarning)
-        return NarxModel.fit_dataset(
-            data,
-            input_lags=input_lags,
-            output_lags=output_lags,
-            hidden=0,
-            structure="linear+tansig",
-            division="none",
-            max_epochs=0,
-        )
+        return ArxModel.fit_dataset(data, input_lags=input_lags, output_lags=output_lags)
 
 
 def evaluate_arx(data: Dataset, heldout: Dataset, input_lags: int, output_lags) -> tuple[NarxModel, StudyRow]:

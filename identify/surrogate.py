@@ -37,6 +37,7 @@ from servo_pendulum import _native
 from servo_pendulum.errors import ConfigError
 
 from . import stability
+from .arx import ArxModel
 from .dataset import Dataset
 from .narx import NarxModel
 from .study import free_run, free_run_fit
@@ -119,9 +120,7 @@ def train_candidates(
     out: list[Candidate] = []
     if "arx" in names:
         start = time.perf_counter()
-        arx = NarxModel.fit_dataset(
-            data, input_lags=1, output_lags=1, hidden=0, structure="linear+tansig", division="none", max_epochs=0
-        )
+        arx = ArxModel.fit_dataset(data, input_lags=1, output_lags=1)
         out.append(Candidate("arx", arx, time.perf_counter() - start))
     if "paper" in names or "paper+refined" in names:
         start = time.perf_counter()
