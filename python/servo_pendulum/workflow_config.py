@@ -102,7 +102,8 @@ class CollectConfig(_Config):
 
 @dataclass(frozen=True)
 class NetworkOptions:
-    """The paper network's training options, shared by ``train`` and ``sweep`` (their defaults)."""
+    """The paper network's training options, shared by ``train`` and ``sweep`` (both inherit
+    these fields, so each is declared once)."""
 
     input_lags: int = _FIT.input_lags
     output_lags: int = _FIT.output_lags[0]
@@ -113,11 +114,8 @@ class NetworkOptions:
     solver: str = _FIT.train.solver
 
 
-_NET = NetworkOptions()
-
-
 @dataclass(frozen=True)
-class TrainConfig(_Config):
+class TrainConfig(NetworkOptions, _Config):
     """``servo-pendulum train``: data, candidates, selection (see :func:`servo_pendulum.workflow.train_surrogate`)."""
 
     KIND: ClassVar[str] = "train"
@@ -141,20 +139,13 @@ class TrainConfig(_Config):
     validation_duration: float = 60.0  # [s]
     heldout: Path | None = None
     heldout_duration: float = 20.0  # [s]
-    input_lags: int = _NET.input_lags
-    output_lags: int = _NET.output_lags
-    division: str = _NET.division
-    normalization: str = _NET.normalization
-    epochs: int = _NET.epochs
-    model_seed: int = _NET.model_seed
-    solver: str = _NET.solver
     progress: bool = True
     plot: bool = True
     out: Path = Path("runs/train")
 
 
 @dataclass(frozen=True)
-class SweepConfig(_Config):
+class SweepConfig(NetworkOptions, _Config):
     """``servo-pendulum sweep``: one paper network per hidden size (the paper's Table 2)."""
 
     KIND: ClassVar[str] = "sweep"
@@ -167,13 +158,6 @@ class SweepConfig(_Config):
     seed: int = 0
     heldout: Path | None = None
     heldout_duration: float = 20.0  # [s]
-    input_lags: int = _NET.input_lags
-    output_lags: int = _NET.output_lags
-    division: str = _NET.division
-    normalization: str = _NET.normalization
-    epochs: int = _NET.epochs
-    model_seed: int = _NET.model_seed
-    solver: str = _NET.solver
     progress: bool = True
     out: Path = Path("runs/sweep")
 
