@@ -229,3 +229,19 @@ def document(cls: type[Any], kind: str, *, exclude: Iterable[str] = ()) -> None:
     # The plant envs' other keywords are physical parameters; the surrogates take none.
     rest = "overrides" if kind in _PLANTS else "unexpected"
     init.__signature__ = signature(kind, leading, rest)
+
+
+def env_config(env: Any, dt: float, reward: str, *, gain=None, substeps: int | None = None) -> _native.EnvConfig:
+    """The episode rules an env was built with: its sample period ``dt`` [s], its resolved limits
+    (``env.max_voltage`` [V], ``env.x_limit`` [m], ``env.theta_limit`` [rad]), the LSVF ``gain``
+    (or None), ``reward`` and, for the plant, RK4 ``substeps`` (a surrogate steps once per period)."""
+    extra = {} if substeps is None else {"substeps": int(substeps)}
+    return _native.EnvConfig(
+        dt=float(dt),
+        max_voltage=env.max_voltage,
+        x_limit=env.x_limit,
+        theta_limit=env.theta_limit,
+        gain=None if gain is None else [float(k) for k in gain],
+        reward=reward,
+        **extra,
+    )

@@ -240,15 +240,7 @@ class ServoPendulumEnv(PendulumEnvBase):
         kw, overrides = keywords.take(keywords.PLANT, kwargs, "ServoPendulum-v0")
         gain = self._configure(render_mode, kw, overrides)
         params = design.resolve_params(kw.preset, **overrides)
-        config = _native.EnvConfig(
-            dt=float(kw.dt),
-            substeps=int(kw.substeps),
-            max_voltage=self.max_voltage,
-            x_limit=self.x_limit,
-            theta_limit=self.theta_limit,
-            gain=gain,
-            reward=kw.reward,
-        )
+        config = keywords.env_config(self, kw.dt, kw.reward, gain=gain, substeps=kw.substeps)
         self._core = _native.EnvCore(params, config, bool(kw.portable_trig))
         self._pole_length = float(params["l"])
 

@@ -140,14 +140,7 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
         gain = self._configure(render_mode, kw, overrides)
         self._pole_length = float(design.resolve_params(kw.preset, **overrides)["l"])
         self.domain_margin = float(kw.domain_margin)
-        config = _native.EnvConfig(
-            dt=float(dt),
-            max_voltage=self.max_voltage,
-            x_limit=self.x_limit,
-            theta_limit=self.theta_limit,
-            gain=gain,
-            reward=kw.reward,
-        )
+        config = keywords.env_config(self, dt, kw.reward, gain=gain)
         self._core = _native.SurrogateCore(self.model._net, config, self.domain_margin, bool(kw.portable_math))
         if self.max_voltage > self.domain["voltage_high"] or -self.max_voltage < self.domain["voltage_low"]:
             warnings.warn(

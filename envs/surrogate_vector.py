@@ -65,14 +65,7 @@ class ServoPendulumSurrogateVectorEnv(ServoPendulumVectorEnv):
         if kw.controller == "lsvf":
             gain = self._gains(np.array([[params[k] for k in _NAMES]]), kw.lsvf_gain, kw.lsvf_poles, 1)[0]
         self.domain_margin = float(kw.domain_margin)
-        config = _native.EnvConfig(
-            dt=dt,
-            max_voltage=self.max_voltage,
-            x_limit=self.x_limit,
-            theta_limit=self.theta_limit,
-            gain=None if gain is None else [float(k) for k in gain],
-            reward=kw.reward,
-        )
+        config = keywords.env_config(self, dt, kw.reward, gain=gain)
         self._core = _native.VectorCore.surrogate(
             self.model._net,
             n,

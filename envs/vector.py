@@ -180,14 +180,7 @@ class ServoPendulumVectorEnv(VectorEnv):
         gains = None
         if controller == "lsvf":
             gains = self._gains(table, kw.lsvf_gain, kw.lsvf_poles, n)
-        config = _native.EnvConfig(
-            dt=float(kw.dt),
-            substeps=int(kw.substeps),
-            max_voltage=self.max_voltage,
-            x_limit=self.x_limit,
-            theta_limit=self.theta_limit,
-            reward=kw.reward,
-        )
+        config = keywords.env_config(self, kw.dt, kw.reward, substeps=kw.substeps)
         self._core = _native.VectorCore(
             table,
             config,
