@@ -39,6 +39,7 @@ from . import narx_format
 # The file format's names, importable from here as before the format had a module of its own.
 from .narx_format import FORMAT_NAME, FORMAT_VERSION, READS_VERSIONS, ModelFormatError  # noqa: F401
 from .narx_options import (  # noqa: F401 (RANK_TOLERANCE, check_regressor_rank: importable from here as before)
+    FULL,
     RANK_TOLERANCE,
     STRUCTURES,
     NoValidationWarning,
@@ -226,13 +227,15 @@ class NarxModel:
         u,
         y,
         *,
-        horizon: int | Sequence[int] = _REFINE.horizon,
+        horizon: int | str | Sequence[int | str] = _REFINE.horizon,
         episode=None,
         w=None,
         gain=None,
         max_voltage: float = np.inf,
         stride: int = _REFINE.stride,
         validation_fraction: float = _REFINE.validation_fraction,
+        holdout: str = _REFINE.holdout,
+        regularization: float = _REFINE.regularization,
         seed: int = _REFINE.seed,
         normalization: str = _REFINE.normalization,
         max_epochs: int | Sequence[int] = _REFINE.train.epochs,
@@ -249,8 +252,15 @@ class NarxModel:
         ``u = sat(-K y_hat + w)`` with saturation ``max_voltage`` [V]: the LSVF acts on the
         predictions, as in :meth:`simulate_closed_loop`. ``gain`` is (n_y,) or (n_u, n_y) for all
         episodes, or (n_episodes, n_y) one per episode. Windows start every ``stride`` samples
-        (0: ``horizon``, no overlap); ``validation_fraction`` of them (seeded) drive trainlm's
-        validation stop. ``normalization`` as in :meth:`fit` (default ``"standard"``: every
+        (0: ``horizon``, no overlap); ``horizon="full"``: one window per episode over all of it.
+        ``validation_fraction`` drives trainlm's validation stop: with ``holdout="windows"`` that
+        fraction of the windows (seeded), or, when it rounds to none (one window of the whole
+        record, say), the last ``validation_fraction`` of every episode, a held-out stretch run
+        free from the measured history before it; ``holdout="tail"`` always the stretch. The
+        training windows then tile what is left (a ``"full"`` window stops where the tail starts).
+        ``regularization`` r in [0, 1): weight decay as MATLAB's ``performParam.regularization``,
+        trainlm minimises ``(1 - r) mse + r msw`` (``msw`` the mean squared weight, in the
+        normalised units the network works in); validation stays the plain MSE. ``normalization`` as in :meth:`fit` (default ``"standard"``: every
         state counts alike). ``trainlm_options`` as in :meth:`fit`; ``progress`` and Ctrl-C too.
 
         ``horizon`` may be an increasing sequence, e.g. ``(5, 20, 50)``: a curriculum, each stage
@@ -263,8 +273,9 @@ class NarxModel:
 
         The returned model's ``history`` is the last stage's; ``provenance["refinement"]``
         records the options and each stage's outcome beside the series-parallel training's, with
-        ``"validation"`` the number of validation windows or ``"off"``. Validation asked for
-        (``validation_fraction > 0``) but left with no window (one window of the full record)
+        ``"validation"`` the number of validation windows or ``"off"`` and ``"holdout"`` the
+        hold-out used (``"windows"``, ``"tail"`` or None). Validation asked for
+        (``validation_fraction > 0``) but left with no window (episodes too short for a tail)
         raises a :class:`NoValidationWarning`. A start whose free run overflows over the windows
         is a :class:`~servo_pendulum.errors.TrainingError` (field ``"horizon"``) that says what to do.
         """
@@ -284,6 +295,8 @@ class NarxModel:
                         max_voltage=max_voltage,
                         stride=stride,
                         validation_fraction=validation_fraction,
+                        holdout=holdout,
+                        regularization=regularization,
                         seed=seed,
                         normalization=normalization,
                         max_epochs=epochs,
@@ -307,7 +320,9 @@ class NarxModel:
             return model
         horizon, max_epochs = stages[0]
         opts = with_defaults(trainlm_options)
-        for name, v, least in (("horizon", horizon, 1), ("stride", stride, 0), ("max_epochs", max_epochs, 0)):
+        whole = horizon == FULL
+        checks = (("stride", stride, 0), ("max_epochs", max_epochs, 0))
+        for name, v, least in ((("horizon", horizon, 1),) if not whole else ()) + checks:
             if int(v) != v or v < least:
                 raise ConfigError(f"{name} must be an integer >= {least}, got {v}", name)
         if not (0.0 <= float(validation_fraction) < 1.0):
@@ -320,10 +335,17 @@ class NarxModel:
             raise DataError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}", "y")
         pieces = _split_episodes(u, y, episode)
         controls = closed_loop_controls(w, gain, max_voltage, u, y, episode, len(pieces), self.n_inputs, self.n_outputs)
+        if not (np.isfinite(float(regularization)) and 0.0 <= float(regularization) < 1.0):
+            raise ConfigError(f"regularization must be in [0, 1), got {regularization}", "regularization")
+        if holdout not in ("windows", "tail"):
+            raise ConfigError(f'holdout must be "windows" or "tail", got {holdout!r}', "holdout")
         options = _native.RefineOptions(
-            horizon=int(horizon),
+            horizon=_REFINE.horizon if whole else int(horizon),
+            whole_episodes=whole,
             stride=int(stride),
             validation_fraction=float(validation_fraction),
+            holdout=holdout,
+            regularization=float(regularization),
             seed=int(seed),
             normalization=normalization,
             train=trainlm(opts, max_epochs),
@@ -343,7 +365,7 @@ class NarxModel:
         provenance = json.loads(json.dumps(self.provenance))
         provenance.pop("refinement", None)
         provenance["refinement"] = {
-            "horizon": int(horizon),
+            "horizon": horizon if whole else int(horizon),
             "stride": int(stride),
             "closed_loop": w is not None,
             "validation_fraction": float(validation_fraction),
@@ -352,6 +374,8 @@ class NarxModel:
             "max_epochs": int(max_epochs),
             "windows": list(training["windows"]),
             "validation": validation_record(training["windows"], float(validation_fraction), horizon),
+            "holdout": training["holdout"],
+            "regularization": float(regularization),
             "stop_reason": training["stop_reason"],
             "best_epoch": int(training["best_epoch"]),
             "best_perf": float(training["best_perf"]),

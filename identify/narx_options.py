@@ -174,14 +174,22 @@ class NoValidationWarning(RuntimeWarning):
     trainlm's validation stop was off: it ran to its epoch limit or another stop."""
 
 
-def curriculum(horizon, max_epochs) -> list[tuple[int, int]]:
-    """``(horizon, max_epochs)`` per stage of :meth:`NarxModel.refine`: ``horizon`` one count or
-    an increasing sequence, ``max_epochs`` one count for every stage or one per stage."""
+#: ``horizon="full"``: one window per episode over all of it.
+FULL = "full"
+
+
+def curriculum(horizon, max_epochs) -> list[tuple[int | str, int]]:
+    """``(horizon, max_epochs)`` per stage of :meth:`NarxModel.refine`: ``horizon`` one count,
+    ``"full"``, or an increasing sequence of counts ending, optionally, with ``"full"``;
+    ``max_epochs`` one count for every stage or one per stage."""
     seq = isinstance(horizon, Iterable) and not isinstance(horizon, (str, bytes))
     stages = list(horizon) if seq else [horizon]
-    if not stages or any(int(h) != h or h < 1 for h in stages) or stages != sorted(stages):
+    counts = stages[:-1] if stages and stages[-1] == FULL else stages
+    if not stages or any(isinstance(h, str) or int(h) != h or h < 1 for h in counts) or counts != sorted(counts):
         raise ConfigError(
-            f"horizon must be a positive integer or an increasing sequence of them, got {horizon!r}", "horizon"
+            'horizon must be a positive integer, "full", or an increasing sequence of integers '
+            f'(optionally ending with "full"), got {horizon!r}',
+            "horizon",
         )
     if isinstance(max_epochs, Iterable) and not isinstance(max_epochs, (str, bytes)):
         epochs = list(max_epochs)
@@ -195,31 +203,35 @@ def curriculum(horizon, max_epochs) -> list[tuple[int, int]]:
     for e in epochs:
         if int(e) != e or e < 0:
             raise ConfigError(f"max_epochs must be non-negative integers, got {max_epochs!r}", "max_epochs")
-    return [(int(h), int(e)) for h, e in zip(stages, epochs)]
+    return [(h if h == FULL else int(h), int(e)) for h, e in zip(stages, epochs)]
 
 
-def validation_record(windows: list[int], validation_fraction: float, horizon: int, *, stacklevel: int = 3):
+def validation_record(windows: list[int], validation_fraction: float, horizon, *, stacklevel: int = 3):
     """What ``provenance["refinement"]["validation"]`` records: the number of validation windows,
-    or ``"off"``; warns (:class:`NoValidationWarning`) when validation was asked for and none was left."""
+    or ``"off"``; warns (:class:`NoValidationWarning`) when validation was asked for and none was
+    left (every episode too short to hold out its tail)."""
     if windows[1] > 0:
         return int(windows[1])
     if validation_fraction > 0:
         warnings.warn(
-            f"refine(horizon={horizon}) has windows {list(windows)} (training, validation): "
-            f"validation_fraction={validation_fraction:g} of {windows[0]} window(s) rounds to none, so the "
-            "validation stop is off and the last epochs may overfit. Use a shorter horizon or more data "
-            "(more windows), or pass validation_fraction=0 to train without validation on purpose.",
+            f"refine(horizon={horizon!r}) has windows {list(windows)} (training, validation): "
+            f"validation_fraction={validation_fraction:g} left no validation window (no episode has room for "
+            "a held-out tail), so the validation stop is off and the last epochs may overfit. Use longer "
+            "episodes, or pass validation_fraction=0 to train without validation on purpose.",
             NoValidationWarning,
             stacklevel=stacklevel,
         )
     return "off"
 
 
-def diverging_start(error: BaseException, horizon: int, earlier: Sequence[int] = ()) -> TrainingError:
+def diverging_start(error: BaseException, horizon, earlier: Sequence = ()) -> TrainingError:
     """The :class:`TrainingError` (field ``horizon``) of a refinement whose starting model's free
     run is not finite over the windows, saying what to do; ``earlier``: the curriculum's stages
     already run."""
-    short = [h for h in (10, 50) if h < horizon] or ([max(1, horizon // 4)] if horizon > 1 else [])
+    if horizon == FULL:
+        short = [10, 50]
+    else:
+        short = [h for h in (10, 50) if h < horizon] or ([max(1, horizon // 4)] if horizon > 1 else [])
     if earlier:
         first = (
             f"The curriculum's earlier stages (horizons {list(earlier)}) did not bring it there: give them "
@@ -230,8 +242,9 @@ def diverging_start(error: BaseException, horizon: int, earlier: Sequence[int] =
         first = f"Refine with a curriculum of shorter horizons first, e.g. horizon={(*short, horizon)!r}, or start"
     else:
         first = "Start"
+    over = "whole episodes" if horizon == FULL else f"windows of {horizon} steps"
     return TrainingError(
-        f"{error}: the starting model's free run over windows of {horizon} steps overflows. {first} "
+        f"{error}: the starting model's free run over {over} overflows. {first} "
         "from ARX (NarxModel.fit(..., structure='linear+tansig'), which begins at least squares; "
         "ArxModel.fit for ARX alone).",
         "horizon",

@@ -153,20 +153,59 @@ def test_the_advice_fits_the_case(data):
 # 4. Validation never silently off; per-stage epochs ---------------------------------------------
 
 
-def test_refine_without_validation_windows_says_so(logged):
+def test_refine_at_full_length_validates_on_the_held_out_tail(logged):
     u, y = logged
     m = ArxModel.fit(u, y, input_lags=2, output_lags=2)
     full = len(y) - m.max_lag
-    with pytest.warns(NoValidationWarning, match=rf"horizon={full}\).*\[1, 0\].*validation_fraction=0"):
-        r = m.refine(u, y, horizon=full, max_epochs=1)
+    # One window of the whole record: the windows' fraction rounds to none, so the tail validates.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", NoValidationWarning)
+        r = m.refine(u, y, horizon="full", max_epochs=3)
     rec = r.provenance["refinement"]
-    assert rec["windows"] == [1, 0] and rec["validation"] == "off"
+    tail = int(np.ceil(0.15 * full))
+    assert rec["windows"] == [1, 1] and rec["validation"] == 1 and rec["holdout"] == "tail"
+    assert np.isfinite(r.history["vperf"]).all()
+    # The validation MSE is the free run over the tail from the measured history before it.
+    scale = 2.0 / (y.max() - y.min())  # standard normalisation: mapminmax units of the fit's data
+    start = len(y) - tail
+    sim = m.simulate(u[start - m.max_lag :], y[start - m.max_lag : start])
+    v0 = np.mean((scale * (y[start:] - np.ravel(sim))) ** 2)
+    assert r.history["vperf"][0] == pytest.approx(v0, rel=1e-9)
+    # A fixed horizon as long as the record leaves no training window before the tail: a named error.
+    with pytest.raises(ConfigError, match='horizon="full"') as e:
+        m.refine(u, y, horizon=full, max_epochs=1)
+    assert e.value.field == "validation_fraction"
     with warnings.catch_warnings():
         warnings.simplefilter("error", NoValidationWarning)
         quiet = m.refine(u, y, horizon=full, max_epochs=1, validation_fraction=0.0)
         assert quiet.provenance["refinement"]["validation"] == "off"
+        assert quiet.provenance["refinement"]["holdout"] is None
         held = m.refine(u, y, horizon=50, max_epochs=1)
     assert held.provenance["refinement"]["validation"] == held.provenance["refinement"]["windows"][1] > 0
+    assert held.provenance["refinement"]["holdout"] == "windows"
+    tail_held = m.refine(u, y, horizon=50, max_epochs=1, holdout="tail")
+    assert tail_held.provenance["refinement"]["windows"][1] == 1
+    # Two episodes of one free step each: too few windows for the windows' fraction and no room
+    # for a tail: no validation, and it says so.
+    with pytest.warns(NoValidationWarning, match="no episode has room"):
+        m.refine(u[:6], y[:6], episode=[0, 0, 0, 1, 1, 1], horizon="full", max_epochs=1)
+
+
+def test_regularization_is_weight_decay(logged):
+    u, y = logged
+    m = NarxModel.fit(u, y, input_lags=2, output_lags=2, hidden=3, structure="linear+tansig", max_epochs=0, seed=1)
+    plain = m.refine(u, y, horizon=50, max_epochs=10, validation_fraction=0.0)
+    decayed = m.refine(u, y, horizon=50, max_epochs=10, validation_fraction=0.0, regularization=0.5)
+
+    def weights(model):
+        return np.asarray(model._net.state()["weights"])
+
+    assert np.sum(weights(decayed) ** 2) < 0.5 * np.sum(weights(plain) ** 2)
+    assert decayed.provenance["refinement"]["regularization"] == 0.5
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(ConfigError) as e:
+            m.refine(u, y, horizon=50, max_epochs=1, regularization=bad)
+        assert e.value.field == "regularization"
 
 
 def test_max_epochs_per_curriculum_stage(logged):

@@ -29,7 +29,7 @@ pub use mapminmax::MapMinMax;
 pub use model::{Division, Episode, FitOptions, Fitted, NarxError, NarxModel, Normalization, Structure};
 pub use network::Network;
 pub use problem::{NarxProblem, SampleSet};
-pub use refine::{FreeRunProblem, RefineEpisode, RefineOptions, Refined, Window};
+pub use refine::{FreeRunProblem, Holdout, RefineEpisode, RefineOptions, Refined, Window};
 pub use regressors::{Lags, Source};
 pub use simulate::ClosedLoop;
 pub use tanh::Tanh;

@@ -169,6 +169,7 @@ macro_rules! named {
 named!(Division, "division", "random" => Division::Random, "block" => Division::Block, "none" => Division::None);
 named!(Normalization, "normalization", "none" => Normalization::None, "standard" => Normalization::Standard);
 named!(Structure, "structure", "paper" => Structure::Paper, "linear+tansig" => Structure::LinearTansig);
+named!(crate::refine::Holdout, "holdout", "windows" => crate::refine::Holdout::Windows, "tail" => crate::refine::Holdout::Tail);
 named!(crate::tanh::Tanh, "tanh", "portable" => crate::tanh::Tanh::Portable, "libm" => crate::tanh::Tanh::Libm);
 
 fn err<T>(field: &'static str, why: impl Into<String>) -> Result<T, NarxError> {

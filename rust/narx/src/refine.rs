@@ -29,15 +29,35 @@ pub struct RefineEpisode {
     pub control: Option<(ClosedLoop, Signal)>,
 }
 
+/// Where the validation errors of [`NarxModel::refine`] come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Holdout {
+    /// A seeded random `validation_fraction` of the windows; when that rounds to no window (one
+    /// window of a whole record, say), the tail instead, so validation is never silently off.
+    Windows,
+    /// The last `validation_fraction` of every episode, one validation window each, free run
+    /// from the measured history before it; training windows tile the rest.
+    Tail,
+}
+
 /// Options of [`NarxModel::refine`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct RefineOptions {
     /// Free-run steps per window `H`.
     pub horizon: usize,
+    /// One window per episode over all of it (after its tail when the tail is held out), each
+    /// as long as its episode allows: `horizon` and `stride` are ignored.
+    pub whole_episodes: bool,
     /// Samples between window starts (`0`: `horizon`, non-overlapping windows).
     pub stride: usize,
-    /// Fraction of windows held out for trainlm's validation stop.
+    /// Fraction held out for trainlm's validation stop (of the windows, or of each episode's
+    /// samples with [`Holdout::Tail`]).
     pub validation_fraction: f64,
+    pub holdout: Holdout,
+    /// MATLAB's `performParam.regularization` ratio `r` in `[0, 1)`: trainlm minimises
+    /// `(1 - r) mse + r msw`, `msw` the mean squared weight (weight decay; validation stays
+    /// the plain MSE).
+    pub regularization: f64,
     /// Seed of the window division.
     pub seed: u64,
     pub normalization: Normalization,
@@ -49,8 +69,11 @@ impl Default for RefineOptions {
     fn default() -> Self {
         RefineOptions {
             horizon: 50,
+            whole_episodes: false,
             stride: 0,
             validation_fraction: 0.15,
+            holdout: Holdout::Windows,
+            regularization: 0.0,
             seed: 0,
             normalization: Normalization::Standard,
             train: Options { epochs: 100, ..Options::default() },
@@ -66,13 +89,16 @@ pub struct Refined {
     pub training: Training,
     /// Windows in the training and validation sets.
     pub windows: [usize; 2],
+    /// The hold-out used: `Some(Windows)`, `Some(Tail)` (asked for, or the fallback), `None` (off).
+    pub holdout: Option<Holdout>,
 }
 
-/// A window: free run over rows `start..start + H` of episode `episode`.
+/// A window: free run over rows `start..start + len` of episode `episode`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Window {
     pub episode: usize,
     pub start: usize,
+    pub len: usize,
 }
 
 #[derive(Debug, Clone)]
@@ -89,7 +115,10 @@ pub struct FreeRunProblem {
     episodes: Vec<Prepared>,
     pub train: Vec<Window>,
     pub validation: Vec<Window>,
-    horizon: usize,
+    /// The longest window (scratch size).
+    span: usize,
+    /// Weight decay `lambda`: the training objective is `SSE + lambda ||w||^2`.
+    pub decay: f64,
     /// Per-output error scale (target units or normalised units, as in series-parallel training).
     pub error_scale: Vec<f64>,
     sources: Vec<Source>,
@@ -119,32 +148,35 @@ struct Scratch {
 impl FreeRunProblem {
     /// Windows of `horizon` steps every `stride` samples of every episode long enough for one.
     pub fn new(model: &NarxModel, episodes: &[RefineEpisode], horizon: usize, stride: usize) -> Self {
-        let l = model.max_lag();
-        let stride = if stride == 0 { horizon } else { stride };
-        let mut windows = Vec::new();
+        let ends: Vec<usize> = episodes.iter().map(|ep| ep.y.rows()).collect();
+        let windows = tile(&ends, model.max_lag(), Some((horizon, stride)));
+        Self::with_windows(model, episodes, windows, Vec::new())
+    }
+
+    /// The problem over given training and validation windows.
+    pub fn with_windows(
+        model: &NarxModel,
+        episodes: &[RefineEpisode],
+        train: Vec<Window>,
+        validation: Vec<Window>,
+    ) -> Self {
+        let span = train.iter().chain(&validation).map(|w| w.len).max().unwrap_or(0);
         let prepared: Vec<Prepared> = episodes
             .iter()
-            .enumerate()
-            .map(|(e, ep)| {
-                let mut s = l;
-                while s + horizon <= ep.y.rows() {
-                    windows.push(Window { episode: e, start: s });
-                    s += stride;
-                }
-                Prepared {
-                    un: normalise(&ep.u, &model.input_map),
-                    yn: normalise(&ep.y, &model.output_map),
-                    control: ep.control.clone(),
-                }
+            .map(|ep| Prepared {
+                un: normalise(&ep.u, &model.input_map),
+                yn: normalise(&ep.y, &model.output_map),
+                control: ep.control.clone(),
             })
             .collect();
         let sources = model.lags.sources(model.n_inputs);
         FreeRunProblem {
             model: model.clone(),
             episodes: prepared,
-            train: windows,
-            validation: Vec::new(),
-            horizon,
+            train,
+            validation,
+            span,
+            decay: 0.0,
             error_scale: vec![1.0; model.n_outputs],
             sources,
             windows_per_block: 8,
@@ -155,7 +187,7 @@ impl FreeRunProblem {
     fn scratch(&self, jacobian: bool) -> Scratch {
         let net = &self.model.network;
         let (r, s, o, nu) = (net.n_in, net.hidden, net.n_out, self.model.n_inputs);
-        let span = self.model.max_lag() + self.horizon;
+        let span = self.model.max_lag() + self.span;
         let p = if jacobian { net.n_params() } else { 0 };
         Scratch {
             x: vec![0.0; r],
@@ -170,13 +202,13 @@ impl FreeRunProblem {
         }
     }
 
-    /// Free-run errors of one window into `e` (H x O); with `jac` (H O rows of P, row-major),
+    /// Free-run errors of one window into `e` (len x O); with `jac` (len O rows of P, row-major),
     /// their Jacobian.
     fn run_window(&self, w: &[f64], win: Window, sc: &mut Scratch, e: &mut [f64], mut jac: Option<&mut [f64]>) {
         let m = &self.model;
         let net = &m.network;
         let (r, s, o, nu) = (net.n_in, net.hidden, net.n_out, m.n_inputs);
-        let (l, h) = (m.max_lag(), self.horizon);
+        let (l, h) = (m.max_lag(), win.len);
         let p = net.n_params();
         let (off, width) = (net.output_offset(), net.row_width());
         let ep = &self.episodes[win.episode];
@@ -309,13 +341,14 @@ impl FreeRunProblem {
 
     /// SSE over `windows`, split across threads.
     fn windows_sse(&self, w: &DVector<f64>, windows: &[Window]) -> f64 {
-        let rows = self.horizon * self.model.n_outputs;
+        let o = self.model.n_outputs;
         let work = |part: &[Window]| {
             let mut sc = self.scratch(false);
-            let mut e = vec![0.0; rows];
+            let mut e = vec![0.0; self.span * o];
             let mut sse = 0.0;
             for &win in part {
-                self.run_window(w.as_slice(), win, &mut sc, &mut e, None);
+                let e = &mut e[..win.len * o];
+                self.run_window(w.as_slice(), win, &mut sc, e, None);
                 sse += e.iter().map(|v| v * v).sum::<f64>();
             }
             sse
@@ -336,23 +369,59 @@ impl FreeRunProblem {
         })
     }
 
-    /// Errors and Jacobian rows (row-major, `windows x H O` rows of P) of `windows`.
+    /// Errors and Jacobian rows (row-major, `sum(len) O` rows of P) of `windows`.
     fn fill_rows(&self, w: &DVector<f64>, windows: &[Window], sc: &mut Scratch, e: &mut Vec<f64>, j: &mut Vec<f64>) {
-        let rows = self.horizon * self.model.n_outputs;
+        let o = self.model.n_outputs;
         let p = self.model.network.n_params();
-        e.resize(rows * windows.len(), 0.0);
-        j.resize(rows * windows.len() * p, 0.0);
-        for (b, &win) in windows.iter().enumerate() {
-            let e_part = &mut e[b * rows..(b + 1) * rows];
-            let j_part = &mut j[b * rows * p..(b + 1) * rows * p];
+        let total = rows(windows) * o;
+        e.resize(total, 0.0);
+        j.resize(total * p, 0.0);
+        let mut at = 0;
+        for &win in windows {
+            let n = win.len * o;
+            let e_part = &mut e[at..at + n];
+            let j_part = &mut j[at * p..(at + n) * p];
             self.run_window(w.as_slice(), win, sc, e_part, Some(j_part));
+            at += n;
         }
     }
 
     fn mse(&self, w: &DVector<f64>, windows: &[Window]) -> Option<f64> {
-        (!windows.is_empty())
-            .then(|| self.windows_sse(w, windows) / (windows.len() * self.horizon * self.model.n_outputs) as f64)
+        (!windows.is_empty()).then(|| self.windows_sse(w, windows) / (rows(windows) * self.model.n_outputs) as f64)
     }
+
+    /// Rows of the weight-decay block: `sqrt(lambda) w` and `sqrt(lambda) I`.
+    fn decay_block(&self, w: &DVector<f64>, e: &mut DVector<f64>, j: &mut DMatrix<f64>) {
+        let s = self.decay.sqrt();
+        *e = w * s;
+        *j = DMatrix::identity(w.len(), w.len()) * s;
+    }
+}
+
+/// Free-run steps over `windows`.
+fn rows(windows: &[Window]) -> usize {
+    windows.iter().map(|w| w.len).sum()
+}
+
+/// Windows over rows `l..ends[e]` of every episode `e`: of `(horizon, stride)` (`stride` 0:
+/// `horizon`) wherever one fits, or with `None` one window over all of it.
+fn tile(ends: &[usize], l: usize, steps: Option<(usize, usize)>) -> Vec<Window> {
+    let mut windows = Vec::new();
+    for (episode, &end) in ends.iter().enumerate() {
+        match steps {
+            None if end > l => windows.push(Window { episode, start: l, len: end - l }),
+            None => {}
+            Some((horizon, stride)) => {
+                let stride = if stride == 0 { horizon } else { stride };
+                let mut start = l;
+                while start + horizon <= end {
+                    windows.push(Window { episode, start, len: horizon });
+                    start += stride;
+                }
+            }
+        }
+    }
+    windows
 }
 
 impl LeastSquaresProblem for FreeRunProblem {
@@ -363,11 +432,11 @@ impl LeastSquaresProblem for FreeRunProblem {
     }
 
     fn n_errors(&self) -> usize {
-        self.train.len() * self.horizon * self.model.n_outputs
+        rows(&self.train) * self.model.n_outputs
     }
 
     fn n_blocks(&self) -> usize {
-        self.train.len().div_ceil(self.windows_per_block.max(1))
+        self.train.len().div_ceil(self.windows_per_block.max(1)) + usize::from(self.decay > 0.0)
     }
 
     fn block(
@@ -378,6 +447,10 @@ impl LeastSquaresProblem for FreeRunProblem {
         j: &mut DMatrix<f64>,
     ) -> Result<(), Infallible> {
         let n = self.windows_per_block.max(1);
+        if b * n >= self.train.len() {
+            self.decay_block(w, e, j);
+            return Ok(());
+        }
         let part = &self.train[b * n..((b + 1) * n).min(self.train.len())];
         let (mut ev, mut jv) = (Vec::new(), Vec::new());
         self.fill_rows(w, part, &mut self.scratch(true), &mut ev, &mut jv);
@@ -388,7 +461,7 @@ impl LeastSquaresProblem for FreeRunProblem {
     }
 
     fn sse(&mut self, w: &DVector<f64>) -> Result<f64, Infallible> {
-        Ok(self.windows_sse(w, &self.train))
+        Ok(self.windows_sse(w, &self.train) + self.decay * w.norm_squared())
     }
 
     fn normal_equations(
@@ -427,6 +500,13 @@ impl LeastSquaresProblem for FreeRunProblem {
             sse += ps;
         }
         servo_lm::mirror_lower(jj);
+        if self.decay > 0.0 {
+            for q in 0..p {
+                jj[(q, q)] += self.decay;
+            }
+            je.axpy(self.decay, w, 1.0);
+            sse += self.decay * w.norm_squared();
+        }
         Ok(sse)
     }
 
@@ -501,42 +581,72 @@ impl NarxModel {
                 }
             }
         }
-        let mut problem = FreeRunProblem::new(self, episodes, options.horizon, options.stride);
-        if problem.train.is_empty() {
+        let r = options.regularization;
+        if !(r.is_finite() && (0.0..1.0).contains(&r)) {
+            return Err(NarxError::option("regularization", format!("regularization must be in [0, 1), got {r}")));
+        }
+        let l = self.max_lag();
+        let steps = (!options.whole_episodes).then_some((options.horizon, options.stride));
+        let ends: Vec<usize> = episodes.iter().map(|ep| ep.y.rows()).collect();
+        let mut train = tile(&ends, l, steps);
+        if train.is_empty() {
             return Err(NarxError::option(
                 "horizon",
                 format!(
                     "no episode is long enough for one window of {} steps after the largest lag ({})",
-                    options.horizon,
-                    self.max_lag()
+                    if options.whole_episodes { 1 } else { options.horizon },
+                    l
                 ),
             ));
         }
-        let mut order = std::mem::take(&mut problem.train);
-        let n_val = (f * order.len() as f64).round() as usize;
-        if n_val > 0 {
-            let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0x5EED_0FF4_EE20_0000);
-            order.shuffle(&mut rng);
+        let mut validation = Vec::new();
+        let mut holdout = None;
+        if f > 0.0 {
+            let n_val = (f * train.len() as f64).round() as usize;
+            if options.holdout == Holdout::Windows && n_val > 0 {
+                let mut rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0x5EED_0FF4_EE20_0000);
+                train.shuffle(&mut rng);
+                validation = train.split_off(train.len() - n_val);
+                holdout = Some(Holdout::Windows);
+            } else {
+                // The last fraction of every episode with room for a training sample before it.
+                let mut cut = ends.clone();
+                for (e, end) in cut.iter_mut().enumerate() {
+                    let free = ends[e].saturating_sub(l);
+                    if free >= 2 {
+                        let n_tail = ((f * free as f64).ceil() as usize).clamp(1, free - 1);
+                        *end -= n_tail;
+                        validation.push(Window { episode: e, start: *end, len: n_tail });
+                    }
+                }
+                train = tile(&cut, l, steps);
+                holdout = Some(Holdout::Tail);
+            }
+            if train.is_empty() {
+                return Err(NarxError::option(
+                    "validation_fraction",
+                    format!(
+                        "no training window of {} steps is left after holding out the last {f} of every episode \
+                         for validation: use whole-episode windows (horizon=\"full\"), which stop where the \
+                         held-out tail starts, a shorter horizon, or validation_fraction=0",
+                        options.horizon
+                    ),
+                ));
+            }
         }
-        let n_train = order.len() - n_val;
-        if n_train == 0 {
-            return Err(NarxError::option(
-                "validation_fraction",
-                format!("no training windows left after holding out {n_val} for validation"),
-            ));
-        }
-        let mut validation = order.split_off(n_train);
-        order.sort_unstable_by_key(|w| (w.episode, w.start));
+        train.sort_unstable_by_key(|w| (w.episode, w.start));
         validation.sort_unstable_by_key(|w| (w.episode, w.start));
-        problem.train = order;
-        problem.validation = validation;
+        let mut problem = FreeRunProblem::with_windows(self, episodes, train, validation);
         problem.error_scale = self.error_scale(options.normalization);
         problem.threads = options.threads;
+        // (1 - r) SSE/N + r |w|^2/P, scaled by N/(1 - r): SSE + lambda |w|^2.
+        let (n, p) = (problem.n_errors() as f64, self.network.n_params() as f64);
+        problem.decay = r / (1.0 - r) * n / p;
         let windows = [problem.train.len(), problem.validation.len()];
         let training = servo_lm::train(&mut problem, self.network.weights.clone(), &options.train, observer)?;
         let mut model = self.clone();
         model.network.weights = training.x.clone();
-        Ok(Refined { model, training, windows })
+        Ok(Refined { model, training, windows, holdout })
     }
 }
 
@@ -635,6 +745,87 @@ mod tests {
     #[test]
     fn jacobian_matches_finite_differences_linear_tansig() {
         check_jacobian(true, false, Lags { input: 3, output: vec![1, 1] });
+    }
+
+    #[test]
+    fn weight_decay_adds_lambda_to_the_normal_equations_and_its_block() {
+        let (model, episodes) = setup(true, false, Lags { input: 2, output: vec![1, 1] });
+        let mut problem = FreeRunProblem::new(&model, &episodes, 6, 0);
+        let w = model.network.weights.clone();
+        let p = w.len();
+        let (mut jj0, mut je0) = (DMatrix::zeros(p, p), DVector::zeros(p));
+        let sse0 = problem.normal_equations(&w, &mut jj0, &mut je0).unwrap();
+        problem.decay = 0.3;
+        let (mut jj, mut je) = (DMatrix::zeros(p, p), DVector::zeros(p));
+        let sse = problem.normal_equations(&w, &mut jj, &mut je).unwrap();
+        assert!((sse - sse0 - 0.3 * w.norm_squared()).abs() < 1e-12 * sse);
+        assert!((&jj - &jj0 - DMatrix::identity(p, p) * 0.3).amax() < 1e-12 * jj.amax());
+        assert!((&je - &je0 - &w * 0.3).amax() < 1e-12 * je.amax().max(1.0));
+        assert!((problem.sse(&w).unwrap() - sse).abs() < 1e-12 * sse);
+        // The QR solver's blocks: the last one is the decay's rows.
+        let last = problem.n_blocks() - 1;
+        let (mut e, mut j) = (DVector::zeros(0), DMatrix::zeros(0, 0));
+        problem.block(&w, last, &mut e, &mut j).unwrap();
+        assert!((&j.transpose() * &e - &w * 0.3).amax() < 1e-12);
+    }
+
+    #[test]
+    fn regularization_shrinks_the_weights_and_keeps_validation_plain() {
+        let (model, episodes) = setup(true, false, Lags { input: 2, output: vec![1, 1] });
+        let run = |r: f64| {
+            let opts = RefineOptions {
+                horizon: 8,
+                validation_fraction: 0.0,
+                regularization: r,
+                train: Options { epochs: 30, ..Options::default() },
+                threads: 1,
+                ..RefineOptions::default()
+            };
+            model.refine(&episodes[..1], &opts, &mut ()).unwrap().model.network.weights.norm()
+        };
+        assert!(run(0.5) < 0.9 * run(0.0));
+        let bad = RefineOptions { regularization: 1.0, ..RefineOptions::default() };
+        assert!(model.refine(&episodes[..1], &bad, &mut ()).is_err());
+    }
+
+    #[test]
+    fn whole_episodes_and_the_tail_holdout() {
+        let (model, episodes) = setup(true, false, Lags { input: 2, output: vec![1, 1] });
+        let opts = |whole, f, holdout| RefineOptions {
+            horizon: 8,
+            whole_episodes: whole,
+            validation_fraction: f,
+            holdout,
+            train: Options { epochs: 3, ..Options::default() },
+            threads: 1,
+            ..RefineOptions::default()
+        };
+        // Whole episodes of 40 rows, lag 2: one window of 38 steps each; 0.25 of them held out
+        // rounds to 1 of 2 windows.
+        let r = model.refine(&episodes, &opts(true, 0.25, Holdout::Windows), &mut ()).unwrap();
+        assert_eq!((r.windows, r.holdout), ([1, 1], Some(Holdout::Windows)));
+        // One episode, one window: the windows' fraction rounds to none, so the tail: 10 of 38
+        // steps (ceil 0.25 x 38) validate, the 28 before them train.
+        let r = model.refine(&episodes[..1], &opts(true, 0.25, Holdout::Windows), &mut ()).unwrap();
+        assert_eq!((r.windows, r.holdout), ([1, 1], Some(Holdout::Tail)));
+        assert!(r.training.history[0].vperf.is_finite());
+        let ends = [40 - 10];
+        let mut p = FreeRunProblem::with_windows(
+            &model,
+            &episodes[..1],
+            tile(&ends, 2, None),
+            vec![Window { episode: 0, start: 30, len: 10 }],
+        );
+        p.error_scale = model.error_scale(Normalization::Standard);
+        let w0 = model.network.weights.clone();
+        let v = p.validation_mse(&w0).unwrap().unwrap();
+        assert!((v - r.training.history[0].vperf).abs() < 1e-12 * v);
+        assert_eq!(p.train, vec![Window { episode: 0, start: 2, len: 28 }]);
+        // The tail with windows of 8: 3 training windows in the first 30 rows.
+        let r = model.refine(&episodes[..1], &opts(false, 0.25, Holdout::Tail), &mut ()).unwrap();
+        assert_eq!((r.windows, r.holdout), ([3, 1], Some(Holdout::Tail)));
+        let r = model.refine(&episodes[..1], &opts(false, 0.0, Holdout::Tail), &mut ()).unwrap();
+        assert_eq!((r.windows, r.holdout), ([4, 0], None));
     }
 
     #[test]

@@ -11,7 +11,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 use servo_env::{EnvConfig, Reward};
 use servo_lm::{Options, Solver};
-use servo_narx::{Division, FitOptions, Lags, Normalization, RefineOptions, Structure};
+use servo_narx::{Division, FitOptions, Holdout, Lags, Normalization, RefineOptions, Structure};
 
 /// `dict[key]` converted, or None when absent (for `__setstate__`).
 fn field<'py, T: for<'a> FromPyObject<'a, 'py>>(d: &Bound<'py, PyDict>, key: &str) -> PyResult<Option<T>> {
@@ -42,6 +42,17 @@ fn solver_name(s: Solver) -> &'static str {
     match s {
         Solver::Cholesky => "cholesky",
         Solver::Qr => "qr",
+    }
+}
+
+fn parse_holdout(name: &str) -> PyResult<Holdout> {
+    errors::parse(name, errors::narx)
+}
+
+pub(crate) fn holdout_name(h: Holdout) -> &'static str {
+    match h {
+        Holdout::Windows => "windows",
+        Holdout::Tail => "tail",
     }
 }
 
@@ -742,9 +753,11 @@ impl PyFitOptions {
 // --- RefineOptions -----------------------------------------------------------------------------
 
 /// Free-run refinement (`servo_narx::RefineOptions`): windows of `horizon` steps every `stride`
-/// samples (0: `horizon`), `validation_fraction` of them held out (drawn by `seed`),
-/// `normalization`, `train` (a `TrainlmOptions`; its default `epochs` is refinement's, not
-/// series-parallel training's) and `threads` (0: one per core).
+/// samples (0: `horizon`), or with `whole_episodes` one per episode; `validation_fraction` held
+/// out by `holdout` (`"windows"`: that fraction of the windows, drawn by `seed`, or the tail when
+/// it rounds to none; `"tail"`: the last fraction of every episode); `regularization` MATLAB's
+/// ratio r (minimise `(1 - r) mse + r msw`); `normalization`, `train` (a `TrainlmOptions`; its
+/// default `epochs` is refinement's, not series-parallel training's) and `threads` (0: one per core).
 #[pyclass(module = "servo_pendulum._native", name = "RefineOptions", eq)]
 #[derive(Clone, PartialEq)]
 pub struct PyRefineOptions {
@@ -754,7 +767,7 @@ pub struct PyRefineOptions {
 #[pymethods]
 impl PyRefineOptions {
     #[new]
-    #[pyo3(signature = (*, horizon=None, stride=None, validation_fraction=None, seed=None, normalization=None, train=None, threads=None))]
+    #[pyo3(signature = (*, horizon=None, stride=None, validation_fraction=None, seed=None, normalization=None, train=None, threads=None, whole_episodes=None, holdout=None, regularization=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         horizon: Option<usize>,
@@ -764,13 +777,19 @@ impl PyRefineOptions {
         normalization: Option<&str>,
         train: Option<PyRef<'_, PyTrainlmOptions>>,
         threads: Option<usize>,
+        whole_episodes: Option<bool>,
+        holdout: Option<&str>,
+        regularization: Option<f64>,
     ) -> PyResult<Self> {
         let d = RefineOptions::default();
         Ok(PyRefineOptions {
             inner: RefineOptions {
                 horizon: horizon.unwrap_or(d.horizon),
+                whole_episodes: whole_episodes.unwrap_or(d.whole_episodes),
                 stride: stride.unwrap_or(d.stride),
                 validation_fraction: validation_fraction.unwrap_or(d.validation_fraction),
+                holdout: holdout.map_or(Ok(d.holdout), parse_holdout)?,
+                regularization: regularization.unwrap_or(d.regularization),
                 seed: seed.unwrap_or(d.seed),
                 normalization: normalization.map_or(Ok(d.normalization), parse_normalization)?,
                 train: train_or(train, d.train),
@@ -788,6 +807,24 @@ impl PyRefineOptions {
     #[getter]
     fn stride(&self) -> usize {
         self.inner.stride
+    }
+
+    /// One window per episode (horizon and stride ignored).
+    #[getter]
+    fn whole_episodes(&self) -> bool {
+        self.inner.whole_episodes
+    }
+
+    /// `"windows"` or `"tail"`.
+    #[getter]
+    fn holdout(&self) -> &'static str {
+        holdout_name(self.inner.holdout)
+    }
+
+    /// MATLAB's regularization ratio r in [0, 1).
+    #[getter]
+    fn regularization(&self) -> f64 {
+        self.inner.regularization
     }
 
     #[getter]
@@ -824,11 +861,15 @@ impl PyRefineOptions {
         d.set_item("normalization", self.normalization())?;
         d.set_item("train", self.train())?;
         d.set_item("threads", self.threads())?;
+        d.set_item("whole_episodes", self.whole_episodes())?;
+        d.set_item("holdout", self.holdout())?;
+        d.set_item("regularization", self.regularization())?;
         Ok(d)
     }
 
     fn __setstate__(&mut self, state: &Bound<'_, PyDict>) -> PyResult<()> {
         let normalization: Option<String> = field(state, "normalization")?;
+        let holdout: Option<String> = field(state, "holdout")?;
         let train = match state.get_item("train")? {
             Some(t) => Some(t.cast::<PyTrainlmOptions>()?.borrow()),
             None => None,
@@ -841,6 +882,9 @@ impl PyRefineOptions {
             normalization.as_deref(),
             train,
             field(state, "threads")?,
+            field(state, "whole_episodes")?,
+            holdout.as_deref(),
+            field(state, "regularization")?,
         )?;
         Ok(())
     }
@@ -853,14 +897,17 @@ impl PyRefineOptions {
 
     fn __repr__(&self) -> String {
         format!(
-            "RefineOptions(horizon={}, stride={}, validation_fraction={:?}, seed={}, normalization={:?}, train={}, threads={})",
+            "RefineOptions(horizon={}, stride={}, validation_fraction={:?}, seed={}, normalization={:?}, train={}, threads={}, whole_episodes={}, holdout={:?}, regularization={:?})",
             self.horizon(),
             self.stride(),
             self.validation_fraction(),
             self.seed(),
             self.normalization(),
             self.train().__repr__(),
-            self.threads()
+            self.threads(),
+            if self.whole_episodes() { "True" } else { "False" },
+            self.holdout(),
+            self.regularization()
         )
     }
 }

@@ -154,6 +154,7 @@ impl NarxNet {
         let refined = result.map_err(errors::narx)?;
         let info = training_dict(py, &refined.training, interrupted)?;
         info.set_item("windows", refined.windows.to_vec())?;
+        info.set_item("holdout", refined.holdout.map(crate::config::holdout_name))?;
         Ok((NarxNet { model: refined.model }, info))
     }
 
