@@ -125,9 +125,16 @@ class NarxEnsemble:
         u, y_init = self._signals(u, y_init, "y_init", self.max_lag)
         return np.stack([self._member_run(m, u, y_init) for m in self.members])
 
-    def simulate(self, u, y_init) -> np.ndarray:
+    def simulate(self, u, y_init, *, warmup: int = 0) -> np.ndarray:
         """Free run: the step-wise median of the members' free runs, predictions of ``y[L:len(u)]``
-        from the first L rows of ``y_init`` (L = :attr:`max_lag`)."""
+        from the first L rows of ``y_init`` (L = :attr:`max_lag`). ``warmup=W`` > 0: those rows
+        are first re-estimated from the first ``L + W`` rows of ``y_init``, as
+        :meth:`NarxModel.simulate` does, for the ensemble's free run."""
+        if warmup:
+            from .initial import estimate_initial
+
+            u, y_full = self._signals(u, y_init, "y_init", self.max_lag)
+            y_init = estimate_initial(self, u, y_full, warmup=warmup)
         return np.median(self.simulate_members(u, y_init), axis=0)
 
     def spread(self, u, y_init, q: tuple[float, float] = (0.1, 0.9)) -> np.ndarray:

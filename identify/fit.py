@@ -46,6 +46,8 @@ CURRICULUM: tuple[tuple[int | None, int], ...] = ((10, 20), (50, 20), (200, 20),
 #: The bound's margin (fraction of the range) and the samples at the max that mean saturation.
 MARGIN = 0.2
 SATURATION_COUNT = 3
+#: refine's weight decay (MATLAB's regularization ratio r: minimise (1 - r) mse + r msw).
+REGULARIZATION = 0.0
 #: Lags at most this fraction of the shortest episode.
 LAG_FRACTION = 0.1
 #: Members trained at once (threads=1 each; the result does not depend on it). Measured on the
@@ -117,7 +119,7 @@ def output_bound(y: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
     return lo, hi, why
 
 
-def _train_member(u, y, episode, cfg, seed, curriculum, opts) -> tuple[NarxModel, float, list[int]]:
+def _train_member(u, y, episode, cfg, seed, curriculum, opts, regularization=0.0) -> tuple[NarxModel, float, list[int]]:
     import warnings
 
     t0 = time.perf_counter()
@@ -144,7 +146,17 @@ def _train_member(u, y, episode, cfg, seed, curriculum, opts) -> tuple[NarxModel
     for hz, epochs in curriculum:
         hz = longest if hz is None else min(int(hz), longest)
         horizons.append(hz)
-        m = m.refine(u, y, episode=episode, horizon=hz, max_epochs=epochs, validation_fraction=0.0, threads=1, **opts)
+        m = m.refine(
+            u,
+            y,
+            episode=episode,
+            horizon=hz,
+            max_epochs=epochs,
+            validation_fraction=0.0,
+            regularization=regularization,
+            threads=1,
+            **opts,
+        )
     return m, time.perf_counter() - t0, horizons
 
 
@@ -159,6 +171,7 @@ def fit(
     curriculum: Sequence[tuple[int | None, int]] | None = None,
     workers: int = WORKERS,
     progress: bool = False,
+    regularization: float | None = None,
     **options: Any,
 ) -> NarxEnsemble:
     """Identify a :class:`~servo_pendulum.identify.NarxEnsemble` from logged data (recipe R3, module docstring).
@@ -170,7 +183,8 @@ def fit(
     the (input lags, output lags, hidden) list (default :data:`CONFIGS`; given, it is not capped),
     ``curriculum``: (horizon or None for full length, epochs) stages: these three shrink the recipe
     (tests, quick looks) and are recorded. ``workers``: members trained at once (threads=1 each; the
-    result does not depend on it). ``progress=True``: a bar over the members. ``options``: trainlm
+    result does not depend on it). ``progress=True``: a bar over the members. ``regularization``:
+    refine's weight decay ratio (default :data:`REGULARIZATION`). ``options``: trainlm
     options for refine (``mu``, ``mu_dec``, ...), as :meth:`NarxModel.refine` takes them.
 
     Raises :class:`~servo_pendulum.errors.ConfigError` (``dt`` missing, not positive or not finite,
@@ -198,6 +212,9 @@ def fit(
             f"curriculum must be (horizon >= 1 or None, epochs >= 0) pairs, got {curriculum!r}", "curriculum"
         )
     opts = with_defaults(options)
+    reg = REGULARIZATION if regularization is None else float(regularization)
+    if not (np.isfinite(reg) and 0.0 <= reg < 1.0):
+        raise ConfigError(f"regularization must be in [0, 1), got {regularization}", "regularization")
 
     episodes = _episodes(u, y)
     shortest = min(len(eu) for eu, _ in episodes)
@@ -241,7 +258,7 @@ def fit(
 
     def run(job):
         cfg, s = job
-        out = _train_member(u_all, y_all, episode, cfg, s, stages, options)
+        out = _train_member(u_all, y_all, episode, cfg, s, stages, options, reg)
         if bar is not None:
             bar.update(1)
         return out
@@ -278,7 +295,7 @@ def fit(
         "curriculum": [[h, e] for h, e in stages],
         "member_horizons": [hz for _, _, hz in results],
         "fit": {"structure": "linear+tansig", "normalization": "standard", "max_epochs": 0},
-        "refine": {"validation_fraction": 0.0, "stride": "horizon", **recorded(opts)},
+        "refine": {"validation_fraction": 0.0, "stride": "horizon", "regularization": reg, **recorded(opts)},
         "bound": {"lo": lo.tolist(), "hi": hi.tolist(), "why": why, "margin": MARGIN},
         "combination": "step-wise median of the members' clipped free runs",
         "why": REASON,

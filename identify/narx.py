@@ -417,12 +417,20 @@ class NarxModel:
             raise DataError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}", "y")
         return self._net.predict(u, y)
 
-    def simulate(self, u, y_init) -> np.ndarray:
-        """Free run: predictions of ``y[L:len(u)]`` fed back, driven by ``u``, from the first L rows of ``y_init``."""
+    def simulate(self, u, y_init, *, warmup: int = 0) -> np.ndarray:
+        """Free run: predictions of ``y[L:len(u)]`` fed back, driven by ``u``, from the first L rows of ``y_init``.
+
+        ``warmup=W`` > 0: the L starting rows are first re-estimated from the first ``L + W`` rows
+        of ``y_init`` (:func:`~servo_pendulum.identify.initial.estimate_initial`: less of the
+        sensor's noise in the start), so ``y_init`` must hold at least ``L + W`` measured rows."""
         u = _signal("u", u, self.n_inputs)
         y_init = _signal("y_init", y_init, self.n_outputs)
         if len(y_init) < self.max_lag:
             raise DataError(f"y_init needs at least {self.max_lag} rows (the largest lag), got {len(y_init)}", "y_init")
+        if warmup:
+            from .initial import estimate_initial
+
+            y_init = np.ascontiguousarray(estimate_initial(self, u, y_init, warmup=warmup))
         return self._net.simulate(u, y_init)
 
     def k_step(self, u, y, k: int) -> np.ndarray:
