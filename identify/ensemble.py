@@ -28,7 +28,7 @@ from servo_pendulum.errors import ConfigError, DataError, ModelFormatError
 
 from ._files import read_npz
 from .narx import NarxModel
-from .narx_options import _signal
+from .narx_options import _signal, output_bound_arrays
 
 FORMAT_NAME = "servo-pendulum-narx-ensemble"
 FORMAT_VERSION = 1
@@ -61,12 +61,9 @@ class NarxEnsemble:
                     "members",
                 )
         self.members = members
-        self.bound: tuple[np.ndarray, np.ndarray] | None = None
-        if bound is not None:
-            lo, hi = (np.broadcast_to(np.asarray(b, dtype=np.float64), (first.n_outputs,)).copy() for b in bound)
-            if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo < hi)):
-                raise ConfigError(f"bound must be finite (lo, hi) with lo < hi, got {bound!r}", "bound")
-            self.bound = (lo, hi)
+        self.bound: tuple[np.ndarray, np.ndarray] | None = (
+            None if bound is None else output_bound_arrays(bound, first.n_outputs)
+        )
         self.provenance: dict[str, Any] = dict(provenance or {})
 
     # Properties -------------------------------------------------------------------------------
@@ -104,21 +101,7 @@ class NarxEnsemble:
         """Member ``m``'s free run aligned with ``y[L:]`` (L the ensemble's), clipped to the bound."""
         L, lag = self.max_lag, m.max_lag
         uu, yi = u[L - lag :], y_init[L - lag : L]
-        p = m.simulate(uu, yi)
-        if self.bound is None:
-            return p
-        lo, hi = self.bound
-        if np.all(np.isfinite(p)) and np.all(p >= lo) and np.all(p <= hi):
-            return p
-        # Clipped at every step and fed back clipped: one-step predictions on a growing buffer.
-        T = len(uu)
-        yb = np.zeros((T, self.n_outputs))
-        yb[:lag] = yi
-        for k in range(lag, T):
-            v = m.predict(uu[k - lag : k + 1], yb[k - lag : k + 1])[-1]
-            v = np.where(np.isfinite(v), v, np.where(v > 0, hi, lo))
-            yb[k] = np.minimum(np.maximum(v, lo), hi)
-        return yb[lag:]
+        return m.simulate(uu, yi, bound=self.bound)
 
     def simulate_members(self, u, y_init) -> np.ndarray:
         """Each member's free run, ``(n_members, T - L, n_y)``, aligned with ``y[L:]`` (clipped to the bound)."""

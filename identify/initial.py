@@ -29,14 +29,15 @@ from .lm import least_squares
 MAX_ITER = 50
 
 
-def estimate_initial(model, u, y, *, warmup: int) -> np.ndarray:
+def estimate_initial(model, u, y, *, warmup: int, bound=None) -> np.ndarray:
     """The first L rows of ``y`` (L = ``model.max_lag``) re-estimated from ``y[:L + warmup]``.
 
     ``model``: anything with ``max_lag``, ``n_outputs`` and ``simulate(u, y_init)`` (a
     :class:`~servo_pendulum.identify.NarxModel` or :class:`~servo_pendulum.identify.NarxEnsemble`).
     ``u`` (T, n_u) and ``y`` (at least L + ``warmup`` rows, n_y) are measured, physical units.
     Returns an (L, n_y) array. Outputs are weighted by their spread over the warm-up so that
-    every output counts alike whatever its unit.
+    every output counts alike whatever its unit. ``bound``: passed on to ``model.simulate``
+    (:class:`~servo_pendulum.identify.NarxModel` only; an ensemble applies its own).
     """
     if int(warmup) != warmup or warmup < 1:
         raise ConfigError(f"warmup must be a positive integer number of samples, got {warmup!r}", "warmup")
@@ -59,9 +60,11 @@ def estimate_initial(model, u, y, *, warmup: int) -> np.ndarray:
     spread = np.std(y_w, axis=0)
     scale = 1.0 / np.where(spread > 0, spread, np.maximum(np.abs(y_w).max(axis=0), 1.0))
 
+    extra = {} if bound is None else {"bound": bound}
+
     def residuals(x: np.ndarray) -> np.ndarray:
         y0 = x.reshape(L, -1)
-        run = np.asarray(model.simulate(u_w, y0), dtype=np.float64).reshape(warmup, -1)
+        run = np.asarray(model.simulate(u_w, y0, **extra), dtype=np.float64).reshape(warmup, -1)
         return np.concatenate([((y0 - y_w[:L]) * scale).ravel(), ((run - y_w[L:]) * scale).ravel()])
 
     start = y_w[:L].ravel().copy()

@@ -54,6 +54,7 @@ from .narx_options import (  # noqa: F401 (RANK_TOLERANCE, check_regressor_rank:
     closed_loop_controls,
     curriculum,
     diverging_start,
+    output_bound_arrays,
     recorded,
     sample_period,
     shared_gain,
@@ -417,12 +418,14 @@ class NarxModel:
             raise DataError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}", "y")
         return self._net.predict(u, y)
 
-    def simulate(self, u, y_init, *, warmup: int = 0) -> np.ndarray:
+    def simulate(self, u, y_init, *, warmup: int = 0, bound=None) -> np.ndarray:
         """Free run: predictions of ``y[L:len(u)]`` fed back, driven by ``u``, from the first L rows of ``y_init``.
 
         ``warmup=W`` > 0: the L starting rows are first re-estimated from the first ``L + W`` rows
         of ``y_init`` (:func:`~servo_pendulum.identify.initial.estimate_initial`: less of the
-        sensor's noise in the start), so ``y_init`` must hold at least ``L + W`` measured rows."""
+        sensor's noise in the start), so ``y_init`` must hold at least ``L + W`` measured rows.
+        ``bound=(lo, hi)`` [output units], each a number or one per output: every prediction is
+        clamped to it before it is fed back (a tank that overflows, a saturating sensor)."""
         u = _signal("u", u, self.n_inputs)
         y_init = _signal("y_init", y_init, self.n_outputs)
         if len(y_init) < self.max_lag:
@@ -430,8 +433,11 @@ class NarxModel:
         if warmup:
             from .initial import estimate_initial
 
-            y_init = np.ascontiguousarray(estimate_initial(self, u, y_init, warmup=warmup))
-        return self._net.simulate(u, y_init)
+            y_init = np.ascontiguousarray(estimate_initial(self, u, y_init, warmup=warmup, bound=bound))
+        if bound is None:
+            return self._net.simulate(u, y_init)
+        lo, hi = output_bound_arrays(bound, self.n_outputs)
+        return self._net.simulate(u, y_init, (lo.tolist(), hi.tolist()))
 
     def k_step(self, u, y, k: int) -> np.ndarray:
         """k-step-ahead predictions of ``y[L + k - 1:]``, restarted from measured data at every start."""

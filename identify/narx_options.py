@@ -174,6 +174,20 @@ class NoValidationWarning(RuntimeWarning):
     trainlm's validation stop was off: it ran to its epoch limit or another stop."""
 
 
+def output_bound_arrays(bound, n_outputs: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo, hi)`` [output units], each a number or one per output, as two (n_outputs,) arrays;
+    a :class:`~servo_pendulum.errors.ConfigError` (field ``bound``) unless finite with lo < hi."""
+    try:
+        lo, hi = (np.broadcast_to(np.asarray(b, dtype=np.float64), (n_outputs,)).copy() for b in bound)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(
+            f"bound must be (lo, hi), numbers or one per output ({n_outputs}), got {bound!r}", "bound"
+        ) from e
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo < hi)):
+        raise ConfigError(f"bound must be finite (lo, hi) with lo < hi, got {bound!r}", "bound")
+    return lo, hi
+
+
 #: ``horizon="full"``: one window per episode over all of it.
 FULL = "full"
 

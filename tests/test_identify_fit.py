@@ -112,6 +112,17 @@ def test_the_bound_clips_every_step(data, ensemble):
     # fed back clipped: not the clipped unclipped run
     free = NarxEnsemble(ensemble.members).simulate_members(uv, yv[:L])
     assert not np.array_equal(runs, np.clip(free, lo, hi))
+    # the clamped run (Rust, simulate(bound=)) is the one-step map applied to its own clipped past
+    m = ensemble.members[0]
+    uu = uv[L - m.max_lag :]
+    yb = np.zeros((len(uu), 1))
+    yb[: m.max_lag, 0] = np.ravel(yv[L - m.max_lag : L])
+    for k in range(m.max_lag, len(uu)):
+        yb[k] = np.clip(m.predict(uu[k - m.max_lag : k + 1], yb[k - m.max_lag : k + 1])[-1], lo, hi)
+    np.testing.assert_allclose(runs[0], yb[m.max_lag :], rtol=1e-12, atol=1e-12)
+    with pytest.raises(ConfigError) as e:
+        m.simulate(uv, yv[:L], bound=(hi, lo))
+    assert e.value.field == "bound"
     p = tight.predict(uv, yv)
     assert p.min() >= lo and p.max() <= hi
 

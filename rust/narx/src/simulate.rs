@@ -59,19 +59,31 @@ impl NarxModel {
     /// Free run (parallel): the model's own outputs fed back, driven by `u` (T rows), started
     /// from the first `L` rows of `y_init`. Returns the predictions of `y[L..T]`.
     pub fn simulate(&self, u: &Signal, y_init: &Signal) -> Signal {
-        self.simulate_free::<false>(u, y_init)
+        self.simulate_free::<false>(u, y_init, None)
+    }
+
+    /// [`simulate`](Self::simulate) with every prediction clamped to `[lo[c], hi[c]]` (physical
+    /// units) before it is fed back; NaN becomes `lo`. A run that never leaves the bound is
+    /// `simulate` bit for bit. The check that `lo < hi` is the caller's.
+    pub fn simulate_bounded(&self, u: &Signal, y_init: &Signal, lo: &[f64], hi: &[f64]) -> Signal {
+        self.simulate_free::<false>(u, y_init, Some((lo, hi)))
     }
 
     /// [`simulate`](Self::simulate) with the hidden layer's `tanh` chosen: with
     /// [`Tanh::Portable`] each rollout of [`simulate_many`](Self::simulate_many) is this bit for bit.
     pub fn simulate_with(&self, tanh: Tanh, u: &Signal, y_init: &Signal) -> Signal {
         match tanh {
-            Tanh::Libm => self.simulate_free::<false>(u, y_init),
-            Tanh::Portable => self.simulate_free::<true>(u, y_init),
+            Tanh::Libm => self.simulate_free::<false>(u, y_init, None),
+            Tanh::Portable => self.simulate_free::<true>(u, y_init, None),
         }
     }
 
-    fn simulate_free<const PORTABLE: bool>(&self, u: &Signal, y_init: &Signal) -> Signal {
+    fn simulate_free<const PORTABLE: bool>(
+        &self,
+        u: &Signal,
+        y_init: &Signal,
+        bound: Option<(&[f64], &[f64])>,
+    ) -> Signal {
         let l = self.max_lag();
         let t = u.rows();
         let un = normalise(u, &self.input_map);
@@ -85,8 +97,24 @@ impl NarxModel {
         let mut out = Signal::zeros(t.saturating_sub(l), self.n_outputs);
         for k in l..t {
             self.step_normalised::<PORTABLE>(k, &un, &yn, &mut x, &mut a, &mut o);
-            yn.row_mut(k).copy_from_slice(&o);
-            self.physical(&o, out.row_mut(k - l));
+            let row = out.row_mut(k - l);
+            self.physical(&o, row);
+            match bound {
+                None => yn.row_mut(k).copy_from_slice(&o),
+                Some((lo, hi)) => {
+                    // Inside the bound the normalised prediction is fed back as it is (so an
+                    // unclamped run is `simulate` bit for bit), a clamped one normalised again.
+                    for c in 0..self.n_outputs {
+                        let v = row[c];
+                        if v >= lo[c] && v <= hi[c] {
+                            yn.row_mut(k)[c] = o[c];
+                        } else {
+                            row[c] = if v > hi[c] { hi[c] } else { lo[c] };
+                            yn.row_mut(k)[c] = self.output_map.apply(c, row[c]);
+                        }
+                    }
+                }
+            }
         }
         out
     }

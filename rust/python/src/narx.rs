@@ -239,17 +239,30 @@ impl NarxNet {
         Ok(to_py(py, py.detach(|| self.model.predict(&u, &y))))
     }
 
-    /// Free run of `y[L:]` driven by `u`, from the first L rows of `y_init`.
+    /// Free run of `y[L:]` driven by `u`, from the first L rows of `y_init`; with `bound`
+    /// `(lo, hi)` (one value per output, lo < hi), every prediction clamped before it is fed back.
+    #[pyo3(signature = (u, y_init, bound=None))]
     fn simulate<'py>(
         &self,
         py: Python<'py>,
         u: PyReadonlyArray2<'py, f64>,
         y_init: PyReadonlyArray2<'py, f64>,
+        bound: Option<(Vec<f64>, Vec<f64>)>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         check_cols("u", "u", &u, self.model.n_inputs)?;
         check_cols("y_init", "y_init", &y_init, self.model.n_outputs)?;
         let (u, y) = (signal(&u), signal(&y_init));
-        Ok(to_py(py, py.detach(|| self.model.simulate(&u, &y))))
+        match bound {
+            None => Ok(to_py(py, py.detach(|| self.model.simulate(&u, &y)))),
+            Some((lo, hi)) => {
+                let n = self.model.n_outputs;
+                let ok = lo.len() == n && hi.len() == n && lo.iter().zip(&hi).all(|(a, b)| a < b);
+                if !ok {
+                    return Err(errors::data("bound", format!("bound must be (lo, hi), {n} numbers each, lo < hi")));
+                }
+                Ok(to_py(py, py.detach(|| self.model.simulate_bounded(&u, &y, &lo, &hi))))
+            }
+        }
     }
 
     /// k-step-ahead predictions of `y[L + k - 1:]`.
