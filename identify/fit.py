@@ -9,7 +9,7 @@ data given, nothing from a test record):
    (6, 6, 5), five seeded members each (seeds ``1000 seed + i``): ``NarxModel.fit(...,
    structure="linear+tansig", normalization="standard", max_epochs=0)`` (the least-squares ARX
    plus Nguyen-Widrow hidden units with zero output weights), then ``refine`` on the free-run error
-   over the curriculum horizons 10, 50, 200 (20 epochs each) and the full window length (300
+   over the curriculum horizons 10, 50, 200 (20 epochs each) and whole episodes (``"full"``, 300
    epochs), ``validation_fraction=0``; every horizon capped at the shortest episode less the
    member's ``max_lag``. Lags are capped at a tenth of the shortest episode.
 3. The result, a :class:`~servo_pendulum.identify.NarxEnsemble`, runs free as the step-wise median
@@ -141,10 +141,11 @@ def _train_member(u, y, episode, cfg, seed, curriculum, opts, regularization=0.0
             threads=1,
         )
     lens = [len(u)] if episode is None else np.unique(episode, return_counts=True)[1].tolist()
-    longest = min(n for n in lens if n > m.max_lag) - m.max_lag
-    horizons = []
+    shortest = min(n for n in lens if n > m.max_lag) - m.max_lag
+    horizons: list[int | str] = []
     for hz, epochs in curriculum:
-        hz = longest if hz is None else min(int(hz), longest)
+        # None: one window per episode over all of it (each episode its own length).
+        hz = "full" if hz is None else min(int(hz), shortest)
         horizons.append(hz)
         m = m.refine(
             u,

@@ -64,7 +64,7 @@ def test_provenance_records_the_choices(ensemble):
     p = ensemble.provenance
     assert p["dt"] == 1.0 and p["recipe"] == "R3" and p["n_samples"] == 600
     assert p["configs"] == [[3, 3, 3]] and p["member_seeds"] == [0, 1]
-    assert p["member_horizons"] == [[10, 597], [10, 597]]  # full length: 600 - max_lag
+    assert p["member_horizons"] == [[10, "full"], [10, "full"]]  # whole record: one window of 600 - max_lag
     assert len(p["member_wall_s"]) == 2 and "why" in p and p["bound"]["why"]
 
 
@@ -206,7 +206,11 @@ def test_episodes(data):
     u, y, uv, yv = data
     e = identify.fit([u[:300], u[300:]], [y[:300], y[300:]], dt=1.0, **SMALL)
     assert e.provenance["n_episodes"] == 2
-    assert e.provenance["member_horizons"][0] == [10, 297]  # shortest episode less max_lag
+    assert e.provenance["member_horizons"][0] == [10, "full"]  # one whole-episode window each
+    assert e.members[0].provenance["refinement"]["windows"] == [2, 0]
+    # Episodes of different lengths: each is one window of its own length, none dropped.
+    uneven = identify.fit([u[:200], u[200:]], [y[:200], y[200:]], dt=1.0, **SMALL)
+    assert uneven.members[0].provenance["refinement"]["windows"] == [2, 0]
     pairs = identify.fit([(u[:300], y[:300]), (u[300:], y[300:])], dt=1.0, **SMALL)
     np.testing.assert_array_equal(pairs.simulate(uv, yv[:3]), e.simulate(uv, yv[:3]))
 
