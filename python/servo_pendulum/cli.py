@@ -5,6 +5,7 @@
     servo-pendulum sweep --out runs/sweep                     # hidden sizes 10..100 (Table 2)
     servo-pendulum compare --model runs/train/model.npz       # surrogate env against true env
     servo-pendulum demo --out runs/demo                       # train, compare, one report
+    servo-pendulum identify --data log.csv --input u --output y --dt 0.1 --out runs/id   # logged data
     servo-pendulum presets                                    # parameters with units
     servo-pendulum rl train --env surrogate --model runs/train/model.npz --out runs/rl/a   # RL policy
     servo-pendulum rl eval --policy runs/rl/a --env true      # seeded episodes on the plant
@@ -28,6 +29,7 @@ from .workflow_config import (
     CollectConfig,
     CompareConfig,
     DemoConfig,
+    IdentifyConfig,
     RlEvalConfig,
     RlTrainConfig,
     SweepConfig,
@@ -71,6 +73,10 @@ def compare_config(args: argparse.Namespace) -> CompareConfig:
 
 def demo_config(args: argparse.Namespace) -> DemoConfig:
     return _config(DemoConfig, args)
+
+
+def identify_config(args: argparse.Namespace) -> IdentifyConfig:
+    return _config(IdentifyConfig, args)
 
 
 def rl_train_config(args: argparse.Namespace) -> RlTrainConfig:
@@ -135,6 +141,16 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _identify(args: argparse.Namespace) -> int:
+    from . import workflow_identify
+
+    run = workflow_identify.identify_data(identify_config(args))
+    print()
+    print(workflow_identify.results_table(run.report))
+    print(f"wall time {run.wall_seconds:.1f} s; wrote {run.out}/")
+    return 0
+
+
 def _presets(args: argparse.Namespace) -> int:
     from servo_pendulum.plant import PARAMETERS, PRESETS
 
@@ -185,6 +201,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _compare(args)
         if args.command == "demo":
             return _demo(args)
+        if args.command == "identify":
+            return _identify(args)
         if args.command == "rl":
             return _rl(args)
         return _presets(args)

@@ -217,3 +217,49 @@ def _hyperparam(text: str) -> tuple[str, object]:
         return name.strip(), ast.literal_eval(value.strip())
     except (ValueError, SyntaxError):
         return name.strip(), value.strip()  # a string, e.g. an activation's name
+
+
+def _columns(text: str) -> list[str]:
+    """``--input``/``--output``: comma-separated column names or 0-based indices."""
+    values = [v.strip() for v in text.split(",")]
+    if not values or not all(values):
+        raise argparse.ArgumentTypeError(f"expected comma-separated column names or 0-based indices, got {text!r}")
+    return values
+
+
+def _int_tuples(text: str, size: int, what: str, full: bool = False) -> list[tuple]:
+    """``A:B[:C],...``: tuples of ``size`` non-negative integers (``full`` allowed first when ``full``)."""
+    out = []
+    for item in text.split(","):
+        parts = [p.strip() for p in item.split(":")]
+        try:
+            if len(parts) != size:
+                raise ValueError
+            values = [None if full and k == 0 and p == "full" else int(p) for k, p in enumerate(parts)]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {item!r} in {text!r}") from None
+        if any(v is not None and v < 0 for v in values):
+            raise argparse.ArgumentTypeError(f"values must be non-negative, got {item!r}")
+        out.append(tuple(values))
+    return out
+
+
+def _member_configs(text: str) -> list[tuple]:
+    configs = _int_tuples(text, 3, "INPUT_LAGS:OUTPUT_LAGS:HIDDEN items, e.g. 5:3:3,4:4:5")
+    if any(max(a, b) < 1 or h < 1 for a, b, h in configs):
+        raise argparse.ArgumentTypeError(f"each configuration needs a lag >= 1 and hidden >= 1, got {text!r}")
+    return configs
+
+
+def _curriculum(text: str) -> list[tuple]:
+    stages = _int_tuples(
+        text, 2, "HORIZON:EPOCHS items (HORIZON a number of samples or 'full'), e.g. 10:20,full:300", True
+    )
+    if any(h is not None and h < 1 for h, _ in stages):
+        raise argparse.ArgumentTypeError(f"horizons must be at least 1 sample, got {text!r}")
+    return stages
+
+
+def _lag_pair(text: str) -> list[int]:
+    (pair,) = _int_tuples(text.replace(",", ":"), 2, "INPUT_LAGS,OUTPUT_LAGS, e.g. 6,6")
+    return list(pair)

@@ -7,10 +7,14 @@ import argparse
 from pathlib import Path
 
 from .cli_args import (
+    _columns,
     _compare_arguments,
+    _curriculum,
     _DefaultsHelp,
     _hyperparam,
     _int_list,
+    _lag_pair,
+    _member_configs,
     _paper_network_arguments,
     _param,
     _positive,
@@ -20,6 +24,7 @@ from .workflow_config import (
     CollectConfig,
     CompareConfig,
     DemoConfig,
+    IdentifyConfig,
     RlEvalConfig,
     RlTrainConfig,
     SweepConfig,
@@ -276,6 +281,8 @@ def _parser() -> argparse.ArgumentParser:
     _compare_arguments(t, model=False, episodes=_D.episodes)
     t.add_argument("--out", type=Path, default=_D.out, help="output folder")
 
+    _add_identify_parser(sub)
+
     p = sub.add_parser(
         "presets",
         help="list presets and physical parameters with units",
@@ -284,6 +291,128 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="machine-readable output")
     _add_rl_parser(sub)
     return parser
+
+
+def _add_identify_parser(sub) -> None:
+    # The recipe's constants, for the help text only (numpy and the compiled module: no Gymnasium).
+    from servo_pendulum.identify.fit import CONFIGS, CURRICULUM, MEMBERS, WORKERS
+
+    from .workflow_identify import QUICK
+
+    def stages(curriculum) -> str:
+        return ",".join(f"{'full' if h is None else h}:{e}" for h, e in curriculum)
+
+    def kinds(configs) -> str:
+        return ",".join(":".join(str(v) for v in c) for c in configs)
+
+    _I = IdentifyConfig()
+    t = sub.add_parser(
+        "identify",
+        help="identify a model from logged input/output data (a CSV file or a Dataset .npz)",
+        description=(
+            "Identify a NARX ensemble from logged data with servo_pendulum.identify.fit (recipe R3: members of "
+            "four capacities trained on the free-run error over a horizon curriculum up to the whole record, an "
+            "output bound from the data, median-combined; every choice made from the estimation record alone). "
+            "--data is a CSV file with a header row (columns by name or 0-based index; trailing commas, empty "
+            "columns and blank lines are ignored) or a Dataset .npz ('servo-pendulum collect'). The optional test "
+            "record (--test, or other columns of the same file with --test-input/--test-output) is only scored. "
+            "Writes DIR/model.npz (NarxEnsemble.save), DIR/report.md and DIR/report.json (one-step and free-run "
+            "RMSE and fit % per output for the ensemble and a least-squares ARX beside it, on each record; the "
+            "recipe's choices and why; wall time), DIR/free_run.png (free run against measured, with the "
+            "members' 10-90 % band) and DIR/manifest.json. Example (Cascaded Tanks): servo-pendulum identify "
+            "--data cascaded_tanks.csv --input uEst --output yEst --test-input uVal --test-output yVal --dt 4 "
+            "--out runs/tanks"
+        ),
+        formatter_class=_DefaultsHelp,
+    )
+    t.add_argument(
+        "--data", type=Path, required=True, help="estimation record: a CSV file with a header row, or a Dataset .npz"
+    )
+    t.add_argument(
+        "--test",
+        type=Path,
+        default=None,
+        help="test record, scored only, never used for a choice (default: none; the --data file when only "
+        "--test-input/--test-output are given)",
+    )
+    t.add_argument(
+        "--input",
+        type=_columns,
+        default=None,
+        metavar="COLS",
+        help="input columns: comma-separated names from the header, or 0-based indices (required for a CSV "
+        "file; default for a Dataset: its u, names from its metadata)",
+    )
+    t.add_argument(
+        "--output",
+        type=_columns,
+        default=None,
+        metavar="COLS",
+        help="output columns, as --input (default for a Dataset: its y)",
+    )
+    t.add_argument(
+        "--test-input", type=_columns, default=None, metavar="COLS", help="the test record's inputs (default: --input)"
+    )
+    t.add_argument(
+        "--test-output",
+        type=_columns,
+        default=None,
+        metavar="COLS",
+        help="the test record's outputs (default: --output)",
+    )
+    t.add_argument(
+        "--dt",
+        type=float,
+        default=None,
+        metavar="S",
+        help="sample period [s], positive (required for a CSV file; default for a Dataset: its dt)",
+    )
+    t.add_argument("--seed", type=int, default=_I.seed, help="recipe seed: member i is seeded 1000 SEED + i")
+    t.add_argument(
+        "--members",
+        type=_positive(int),
+        default=None,
+        help=f"seeded members per configuration (default: the recipe's, {MEMBERS})",
+    )
+    t.add_argument(
+        "--configs",
+        type=_member_configs,
+        default=None,
+        metavar="NU:NY:H,...",
+        help="member configurations, input lags:output lags:hidden neurons, not capped to the data "
+        f"(default: the recipe's, {kinds(CONFIGS)}, lags capped at a tenth of the record)",
+    )
+    t.add_argument(
+        "--curriculum",
+        type=_curriculum,
+        default=None,
+        metavar="H:EPOCHS,...",
+        help="refine's stages: free-run horizon [samples] (or 'full', the whole record) and epochs "
+        f"(default: the recipe's, {stages(CURRICULUM)})",
+    )
+    t.add_argument(
+        "--workers",
+        type=_positive(int),
+        default=None,
+        help=f"members trained at once; the result does not depend on it (default: {WORKERS})",
+    )
+    t.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"a shrunken recipe for a first look or a test: {QUICK['members']} members of "
+        f"{kinds(QUICK['configs'])}, curriculum {stages(QUICK['curriculum'])} (options given explicitly win)",
+    )
+    t.add_argument(
+        "--arx-lags",
+        type=_lag_pair,
+        default=None,
+        metavar="NU,NY",
+        help="input and output lags of the ARX reported beside the ensemble (default: the largest of the "
+        "recipe's configurations)",
+    )
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.add_argument("--no-plot", action="store_true", help="skip the PNG (no matplotlib needed)")
+    t.add_argument("--out", type=Path, default=_I.out, help="output folder")
 
 
 def _add_rl_parser(sub) -> None:

@@ -61,3 +61,59 @@ def plot_dataset(dataset, path: str | os.PathLike, max_seconds: float | None = 2
     )
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_free_run(panels, path: str | os.PathLike, *, band: tuple[float, float], members: int) -> None:
+    """``servo-pendulum identify``'s plot: one column per record (estimation, test), one row per
+    output: the measured output, the ensemble's free run (the members' median) with the members'
+    ``band`` quantiles shaded, and ARX's free run, against time [s]. Each panel dict holds
+    ``label``, ``dt`` [s], ``y`` (T, n_y), ``names``, ``ensemble`` = (L, free run (T - L, n_y),
+    band (2, T - L, n_y) or None), ``arx`` = (L, free run) and the free-run RMSEs ``rmse``,
+    ``arx_rmse`` (None where a run diverged)."""
+    plt = _pyplot()
+    n_y = panels[0]["y"].shape[1]
+    fig, axes = plt.subplots(
+        n_y,
+        len(panels),
+        figsize=(6.5 * len(panels), 1.0 + 2.6 * n_y),
+        squeeze=False,
+        sharex="col",
+        constrained_layout=True,
+    )
+
+    def rmse(v):
+        return "diverged" if v is None or not np.isfinite(v) else f"{v:.4g}"
+
+    for j, p in enumerate(panels):
+        y, dt = p["y"], p["dt"]
+        t = np.arange(len(y)) * dt
+        L, free, spread = p["ensemble"]
+        La, arx = p["arx"]
+        for i in range(n_y):
+            ax = axes[i, j]
+            ax.plot(t, y[:, i], lw=0.8, color="k", label="measured")
+            if spread is not None:
+                ax.fill_between(
+                    t[L:],
+                    spread[0, :, i],
+                    spread[1, :, i],
+                    color="tab:blue",
+                    alpha=0.25,
+                    lw=0,
+                    label=f"members' {int(100 * band[0])}-{int(100 * band[1])} % band ({members} members)",
+                )
+            ax.plot(t[L:], free[:, i], lw=0.9, color="tab:blue", label=f"identify.fit (RMSE {rmse(p['rmse'][i])})")
+            ax.plot(
+                t[La:], arx[:, i], lw=0.7, color="tab:orange", ls="--", label=f"ARX (RMSE {rmse(p['arx_rmse'][i])})"
+            )
+            # A diverging ARX run must not squash the rest: the view is the measured range, widened.
+            lo, hi = float(np.min(y[:, i])), float(np.max(y[:, i]))
+            pad = 0.5 * (hi - lo) if hi > lo else 1.0
+            ax.set_ylim(lo - pad, hi + pad)
+            ax.set_ylabel(p["names"][i])
+            ax.legend(loc="best", fontsize=7)
+        axes[0, j].set_title(p["label"], fontsize=9)
+        axes[-1, j].set_xlabel("time [s]")
+    fig.suptitle("free run from the first L measured samples against the measured output")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

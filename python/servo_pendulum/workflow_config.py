@@ -249,8 +249,54 @@ class RlEvalConfig(_Config):
     out: Path | None = None
 
 
+@dataclass(frozen=True)
+class IdentifyConfig(_Config):
+    """``servo-pendulum identify``: :func:`servo_pendulum.identify.fit` on logged data from a file
+    (see :func:`servo_pendulum.workflow_identify.identify_data`).
+
+    ``data``/``test``: a CSV with a header row or a Dataset ``.npz``; ``input``/``output``: the
+    columns (names, or 0-based indices), ``None`` for a Dataset's own u and y; ``test_input``/
+    ``test_output`` ``None``: the same as ``input``/``output`` (given without ``test``, they pick
+    the test record from ``data``'s file). ``dt`` [s] ``None``: the Dataset's (required for a CSV).
+    ``members``, ``configs`` ((input lags, output lags, hidden) per member kind), ``curriculum``
+    ((horizon [samples] or None for the full record, epochs) per stage) and ``workers`` ``None``:
+    the recipe's (``quick``: a shrunken recipe for tests and quick looks). ``arx_lags`` (input,
+    output) ``None``: the recipe's largest lags."""
+
+    KIND: ClassVar[str] = "identify"
+    PATHS: ClassVar[tuple[str, ...]] = ("data", "test", "out")
+
+    data: Path | None = None
+    test: Path | None = None
+    input: tuple[str, ...] | None = None
+    output: tuple[str, ...] | None = None
+    test_input: tuple[str, ...] | None = None
+    test_output: tuple[str, ...] | None = None
+    dt: float | None = None  # [s]
+    seed: int = 0
+    members: int | None = None
+    configs: tuple[tuple[int, int, int], ...] | None = None
+    curriculum: tuple[tuple[int | None, int], ...] | None = None  # horizons [samples]
+    workers: int | None = None
+    quick: bool = False
+    arx_lags: tuple[int, int] | None = None
+    progress: bool = True
+    plot: bool = True
+    out: Path = Path("runs/identify")
+
+
 CONFIGS: dict[str, type[_Config]] = {
-    c.KIND: c for c in (CollectConfig, TrainConfig, SweepConfig, CompareConfig, DemoConfig, RlTrainConfig, RlEvalConfig)
+    c.KIND: c
+    for c in (
+        CollectConfig,
+        TrainConfig,
+        SweepConfig,
+        CompareConfig,
+        DemoConfig,
+        RlTrainConfig,
+        RlEvalConfig,
+        IdentifyConfig,
+    )
 }
 
 
@@ -315,6 +361,7 @@ __all__ = [
     "CollectConfig",
     "CompareConfig",
     "DemoConfig",
+    "IdentifyConfig",
     "NetworkOptions",
     "RlEvalConfig",
     "RlTrainConfig",
