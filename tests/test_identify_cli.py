@@ -329,3 +329,30 @@ def test_identify_config_fields_round_trip():
         arx_lags=(5, 5),
     )
     assert IdentifyConfig.from_dict(json.loads(json.dumps(c.to_dict()))) == c
+
+
+def test_quick_recipe_and_the_syntax_of_the_recipe_options(tmp_path, capsys):
+    u, y, _ = two_tanks(120, seed=7)
+    data = write_csv(tmp_path / "d.csv", {"u": u, "y": y})
+    base = ["identify", "--data", str(data), "--input", "u", "--output", "y", "--dt", "1", "--no-plot", "--no-progress"]
+    assert cli.main([*base, "--quick", "--members", "1", "--arx-lags", "2,1", "--out", str(tmp_path / "q")]) == 0
+    r = json.loads((tmp_path / "q" / "report.json").read_text())
+    # --quick's recipe, the member count given beside it winning; the ARX lags as given.
+    assert r["recipe"]["configs"] == [[3, 3, 3]] and r["recipe"]["members_per_config"] == 1
+    assert r["recipe"]["curriculum"] == [[10, 10], [None, 20]]
+    assert (r["arx"]["input_lags"], r["arx"]["output_lags"], r["arx"]["why"]) == (2, 1, "given (--arx-lags)")
+    capsys.readouterr()
+    for option, value, message in [
+        ("--configs", "5:3", "INPUT_LAGS:OUTPUT_LAGS:HIDDEN"),
+        ("--configs", "0:0:3", "a lag >= 1"),
+        ("--curriculum", "0:5", "at least 1 sample"),
+        ("--curriculum", "10:full", "HORIZON:EPOCHS"),
+        ("--arx-lags", "6", "INPUT_LAGS,OUTPUT_LAGS"),
+        ("--members", "0", "must be positive"),
+        ("--input", "u,,y", "column names"),
+    ]:
+        with pytest.raises(SystemExit) as e:
+            cli.main([*base, option, value])
+        assert e.value.code == 2
+        err = capsys.readouterr().err
+        assert option in err and message in err, (option, err)

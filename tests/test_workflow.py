@@ -16,6 +16,7 @@ from servo_pendulum.workflow_config import (
     CollectConfig,
     CompareConfig,
     DemoConfig,
+    IdentifyConfig,
     RlEvalConfig,
     RlTrainConfig,
     SweepConfig,
@@ -48,7 +49,8 @@ def test_identification_imports_no_gymnasium():
 def test_help_and_version_import_neither_rl_nor_gymnasium(capsys):
     code = (
         "from servo_pendulum.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
-        "try:\n    main(['rl', 'train', '--help'])\nexcept SystemExit:\n    pass"
+        "try:\n    main(['rl', 'train', '--help'])\nexcept SystemExit:\n    pass\n"
+        "try:\n    main(['identify', '--help'])\nexcept SystemExit:\n    pass"
     )
     loaded = _modules_after(code)
     assert "gymnasium" not in loaded and "servo_pendulum.rl" not in loaded and "servo_pendulum.envs" not in loaded
@@ -78,6 +80,7 @@ def test_the_command_line_defaults_are_the_configs_defaults():
     assert cli.demo_config(_parse("demo")) == DemoConfig()
     assert cli.rl_train_config(_parse("rl", "train", "--env", "true")) == RlTrainConfig()
     assert cli.rl_eval_config(_parse("rl", "eval", "--policy", "lsvf", "--env", "true")) == RlEvalConfig()
+    assert cli.identify_config(_parse("identify", "--data", "d.csv")) == IdentifyConfig(data=Path("d.csv"))
     demo = DemoConfig(preset="quanser-ip02", seed=4, out=Path("d"))
     assert demo.train_config() == TrainConfig(preset="quanser-ip02", seed=4, out=Path("d/train"))
     assert workflow.train_argv(demo.train_config()) == [
@@ -107,6 +110,17 @@ def test_the_command_line_defaults_are_the_configs_defaults():
         DemoConfig(preset="quanser-ip02", episodes=3),
         RlTrainConfig(env="surrogate", model=Path("m.npz"), hyperparams=(("learning_rate", 1e-4),)),
         RlEvalConfig(policy="runs/rl/a", env="surrogate", reward="quadratic", out=Path("e")),
+        IdentifyConfig(
+            data=Path("d.csv"),
+            test=Path("t.npz"),
+            input=("uEst",),
+            output=("yEst", "2"),
+            dt=4.0,
+            configs=((3, 3, 3), (5, 5, 5)),
+            curriculum=((10, 20), (None, 300)),
+            arx_lags=(6, 6),
+            quick=True,
+        ),
     ],
 )
 def test_configs_round_trip_through_the_manifest(tmp_path, config):
@@ -239,6 +253,7 @@ COMMANDS = [
     (("demo",), DemoConfig, cli.demo_config),
     (("rl", "train"), RlTrainConfig, cli.rl_train_config),
     (("rl", "eval"), RlEvalConfig, cli.rl_eval_config),
+    (("identify",), IdentifyConfig, cli.identify_config),
 ]
 
 

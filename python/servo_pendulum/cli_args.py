@@ -228,18 +228,15 @@ def _columns(text: str) -> list[str]:
 
 
 def _int_tuples(text: str, size: int, what: str, full: bool = False) -> list[tuple]:
-    """``A:B[:C],...``: tuples of ``size`` non-negative integers (``full`` allowed first when ``full``)."""
+    """``A:B[:C],...``: tuples of ``size`` non-negative integers (``full``, read as None, allowed
+    first when ``full``)."""
     out = []
     for item in text.split(","):
         parts = [p.strip() for p in item.split(":")]
-        try:
-            if len(parts) != size:
-                raise ValueError
-            values = [None if full and k == 0 and p == "full" else int(p) for k, p in enumerate(parts)]
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {what}, got {item!r} in {text!r}") from None
-        if any(v is not None and v < 0 for v in values):
-            raise argparse.ArgumentTypeError(f"values must be non-negative, got {item!r}")
+        numbers = all(p.isdigit() or (full and k == 0 and p == "full") for k, p in enumerate(parts))
+        if len(parts) != size or not numbers:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {item!r} in {text!r}")
+        values = [None if p == "full" else int(p) for p in parts]
         out.append(tuple(values))
     return out
 
@@ -261,5 +258,9 @@ def _curriculum(text: str) -> list[tuple]:
 
 
 def _lag_pair(text: str) -> list[int]:
-    (pair,) = _int_tuples(text.replace(",", ":"), 2, "INPUT_LAGS,OUTPUT_LAGS, e.g. 6,6")
-    return list(pair)
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != 2 or not all(p.isdigit() for p in parts):
+        raise argparse.ArgumentTypeError(
+            f"expected INPUT_LAGS,OUTPUT_LAGS (non-negative integers, e.g. 6,6), got {text!r}"
+        )
+    return [int(p) for p in parts]
