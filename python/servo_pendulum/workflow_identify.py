@@ -248,10 +248,8 @@ def read_record(
             cols = _read_csv(path, flag, specs)
             (u_names, u), (y_names, y) = cols[f"{prefix}input"], cols[f"{prefix}output"]
             episodes, dt = [(u, y)], None
-    except PermissionError as e:
-        raise DataError(f"{flag} {path}: cannot read it ({e.strerror})", role) from e
-    except IsADirectoryError as e:
-        raise DataError(f"{flag} {path}: not a file", role) from e
+    except OSError as e:  # unreadable (permissions, I/O): one line, not a traceback
+        raise DataError(f"{flag} {path}: cannot read it ({e.strerror or e})", role) from e
     both = sorted(set(u_names) & set(y_names))
     if both:
         raise ConfigError(f"{flag} {path}: column {both[0]!r} is both an input and an output", f"{prefix}output")
@@ -284,35 +282,42 @@ def _summary(y: np.ndarray, y_hat: np.ndarray, names: list[str]) -> dict[str, An
 
 @dataclass
 class _Scored:
-    """A model's one-step and free-run predictions on a record's episodes, aligned with ``y[L:]``."""
+    """A model's one-step and free-run predictions on the episodes ``kept`` of a record (those
+    longer than its lag L), each aligned with that episode's ``y[L:]``."""
 
     lag: int
+    kept: list[int]
     one_step: list[np.ndarray]
     free_run: list[np.ndarray]
     band: list[np.ndarray] | None = None  # (2, T - L, n_y) per episode
 
     def report(self, record: Record) -> dict[str, Any]:
-        y = np.vstack([ey[self.lag :] for _, ey in record.episodes])
+        y = np.vstack([record.episodes[i][1][self.lag :] for i in self.kept])
         return {
             "first_sample": self.lag,
             "n_scored": len(y),
+            "episodes_scored": len(self.kept),
             "one_step": _summary(y, np.vstack(self.one_step), record.outputs),
             "free_run": _summary(y, np.vstack(self.free_run), record.outputs),
         }
 
 
-def _score(model, record: Record, members: Callable | None = None) -> _Scored:
-    """One-step (``model.predict(u, y)``) and free run (``model.simulate(u, y[:L])``) per episode;
-    with ``members`` (the ensemble's ``simulate_members``), the free run is their median (exactly
-    what ``simulate`` returns) and the band their :data:`BAND` quantiles."""
+def _score(model, record: Record, role: str, members: Callable | None = None) -> _Scored:
+    """One-step (``model.predict(u, y)``) and free run (``model.simulate(u, y[:L])``) per episode
+    longer than L; with ``members`` (the ensemble's ``simulate_members``), the free run is their
+    median (exactly what ``simulate`` returns) and the band their :data:`BAND` quantiles."""
     L = model.max_lag
-    short = [len(u) for u, _ in record.episodes if len(u) <= L]
-    if short:
+    kept = [i for i, (u, _) in enumerate(record.episodes) if len(u) > L]
+    if not kept:
+        longest = max(len(u) for u, _ in record.episodes)
         raise DataError(
-            f"{record.path}: {short[0]} samples are too short for the model's lags (it needs more than L = {L})", "test"
+            f"--{role} {record.path}: {longest} samples are too short for the model's lags (it needs more than "
+            f"L = {L})",
+            role,
         )
     one, free, band = [], [], []
-    for u, y in record.episodes:
+    for i in kept:
+        u, y = record.episodes[i]
         one.append(model.predict(u, y))
         if members is None:
             free.append(model.simulate(u, y[:L]))
@@ -320,7 +325,7 @@ def _score(model, record: Record, members: Callable | None = None) -> _Scored:
             runs = members(u, y[:L])
             free.append(np.median(runs, axis=0))
             band.append(np.quantile(runs, BAND, axis=0))
-    return _Scored(L, one, free, band if members is not None else None)
+    return _Scored(L, kept, one, free, band if members is not None else None)
 
 
 # The run ----------------------------------------------------------------------------------------
@@ -424,12 +429,12 @@ def _sample_time(c: IdentifyConfig, data: Record) -> float:
     return float(c.dt)
 
 
-def _max_lag_bound(kw: dict[str, Any]) -> int:
-    """The largest lag the ensemble can have (the recipe may cap it lower)."""
+def _max_lag_bound(c: IdentifyConfig, kw: dict[str, Any]) -> int:
+    """The largest lag the ensemble or the ARX can have (the recipe may cap the ensemble's lower)."""
     from servo_pendulum.identify.fit import CONFIGS
 
     configs = kw.get("configs") or CONFIGS
-    return max(max(int(a), int(b)) for a, b, _ in configs)
+    return max([max(int(a), int(b)) for a, b, _ in configs] + list(c.arx_lags or ()))
 
 
 def identify_data(config: IdentifyConfig) -> IdentifyRun:
@@ -447,12 +452,10 @@ def identify_data(config: IdentifyConfig) -> IdentifyRun:
     test = _test_record(c, data)
     kw = _recipe(c)
     if test is not None:
-        short = min(len(u) for u, _ in test.episodes)
-        if short <= _max_lag_bound(kw):
-            raise DataError(
-                f"--test {test.path}: {short} samples are too short for the recipe's lags (up to {_max_lag_bound(kw)})",
-                "test",
-            )
+        # Before training: an episode no longer than the lags is left out of the scores, all of them is an error.
+        longest, lag = max(len(u) for u, _ in test.episodes), _max_lag_bound(c, kw)
+        if longest <= lag:
+            raise DataError(f"--test {test.path}: {longest} samples are too short for the lags (up to {lag})", "test")
     _writable(c.out)
 
     _log(f"estimation record: {data.describe()}, dt = {dt:g} s")
@@ -477,14 +480,18 @@ def identify_data(config: IdentifyConfig) -> IdentifyRun:
         y_all = np.vstack([y for _, y in pairs])
         episode = np.concatenate([np.full(len(u), i) for i, (u, _) in enumerate(pairs)]) if len(pairs) > 1 else None
         arx = ArxModel.fit(u_all, y_all, input_lags=arx_lags[0], output_lags=arx_lags[1], episode=episode, dt=dt)
-    notes = sorted({f"{w.category.__name__}: {w.message}" for w in caught})
+    # The library's warnings (rank, validation, overflow) go into the report; deprecations are not ours to report.
+    notes = sorted(
+        {f"{w.category.__name__}: {w.message}" for w in caught if issubclass(w.category, (UserWarning, RuntimeWarning))}
+    )
     for n in notes:
         _log(f"warning: {n}")
 
     records = {"estimation": data} if test is None else {"estimation": data, "test": test}
     scored: dict[str, dict[str, _Scored]] = {}
     for name, rec in records.items():
-        scored[name] = {"ensemble": _score(ens, rec, ens.simulate_members), "arx": _score(arx, rec)}
+        role = "data" if name == "estimation" else "test"
+        scored[name] = {"ensemble": _score(ens, rec, role, ens.simulate_members), "arx": _score(arx, rec, role)}
 
     out = c.out
     outputs = [out / "model.npz", out / "report.json", out / "report.md"]
@@ -543,18 +550,21 @@ def identify_data(config: IdentifyConfig) -> IdentifyRun:
         panels = []
         for name, rec in records.items():
             s_ens, s_arx = scored[name]["ensemble"], scored[name]["arx"]
-            u, y = rec.episodes[0]
+            # The first episode both scored (the longer lag scores a subset of the other's).
+            first = min(set(s_ens.kept) & set(s_arx.kept))
+            e_ens, e_arx = s_ens.kept.index(first), s_arx.kept.index(first)
+            y = rec.episodes[first][1]
             label = f"{name}: {rec.path.name} ({', '.join(rec.inputs)} -> {', '.join(rec.outputs)})"
             if len(rec.episodes) > 1:
-                label += f", episode 1 of {len(rec.episodes)}"
+                label += f", episode {first + 1} of {len(rec.episodes)}"
             panels.append(
                 {
                     "label": label,
                     "dt": dt,
                     "y": y,
                     "names": rec.outputs,
-                    "ensemble": (s_ens.lag, s_ens.free_run[0], s_ens.band[0] if s_ens.band else None),
-                    "arx": (s_arx.lag, s_arx.free_run[0]),
+                    "ensemble": (s_ens.lag, s_ens.free_run[e_ens], s_ens.band[e_ens] if s_ens.band else None),
+                    "arx": (s_arx.lag, s_arx.free_run[e_arx]),
                     "rmse": report["records"][name]["ensemble"]["free_run"]["rmse"],
                     "arx_rmse": report["records"][name]["arx"]["free_run"]["rmse"],
                 }
