@@ -12,6 +12,8 @@ data given, nothing from a test record):
    over the curriculum horizons 10, 50, 200 (20 epochs each) and whole episodes (``"full"``, 300
    epochs), ``validation_fraction=0``; every horizon capped at the shortest episode less the
    member's ``max_lag``. Lags are capped at a tenth of the shortest episode.
+   Every refine stage has weight decay, MATLAB's regularization ratio r = 1e-3 (:data:`REGULARIZATION`,
+   chosen on the hold-outs below).
 3. The result, a :class:`~servo_pendulum.identify.NarxEnsemble`, runs free as the step-wise median
    of its members' free runs, each clipped to the bound.
 
@@ -46,8 +48,11 @@ CURRICULUM: tuple[tuple[int | None, int], ...] = ((10, 20), (50, 20), (200, 20),
 #: The bound's margin (fraction of the range) and the samples at the max that mean saturation.
 MARGIN = 0.2
 SATURATION_COUNT = 3
-#: refine's weight decay (MATLAB's regularization ratio r: minimise (1 - r) mse + r msw).
-REGULARIZATION = 0.0
+#: refine's weight decay (MATLAB's regularization ratio r: minimise (1 - r) mse + r msw). Chosen on
+#: the Cascaded Tanks estimation record's two hold-outs (last quarter; central quarter), 10 recipe
+#: seeds each: mean of the two median ensemble RMSEs 0.501 V at r = 0, 0.484 at 3e-4, 0.474 at 1e-3
+#: (3 seeds: 3e-3 and 1e-2 worse); docs/identification-workflow.md.
+REGULARIZATION = 1e-3
 #: Lags at most this fraction of the shortest episode.
 LAG_FRACTION = 0.1
 #: Members trained at once (threads=1 each; the result does not depend on it). Measured on the
