@@ -1,0 +1,29 @@
+"""identify.fit on servo-pendulum data (issue 11, item 6), shrunk; the full comparison with
+``servo-pendulum train`` is ``benchmarks/bench_fit_pendulum.py`` (docs/identification-workflow.md)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from servo_pendulum import identify
+from servo_pendulum.identify import collect, stability
+from servo_pendulum.identify.surrogate import closed_loop_fit
+
+
+def test_fit_on_wide_episodes_with_lags_1_holds_the_closed_loop(surrogate_data):
+    # collect_wide's falls leave episodes of 20-50 samples: fit takes the episodes as a list and
+    # caps every horizon at the shortest, so its full-length stage is one window per short episode.
+    episodes = [(ep.u, ep.y) for ep in surrogate_data.episodes()]
+    ens = identify.fit(
+        episodes, dt=surrogate_data.dt, members=2, configs=[(1, 1, 5)], curriculum=[(10, 10), (None, 20)]
+    )
+    shortest = min(len(u) for u, _ in episodes)
+    assert ens.provenance["n_episodes"] == len(episodes) and ens.provenance["dt"] == surrogate_data.dt
+    assert all(h == [10, shortest - 1] for h in ens.provenance["member_horizons"])
+    test = collect(5.0, noise_std=5.0, seed=1000)  # the paper's 5 V excitation, an independent seed
+    gain = np.asarray(test.metadata["gain"])
+    plant = stability.plant_spectral_radius("paper", gain, test.dt)
+    for m in ens.members:
+        # measured: radius 0.9780 (the plant 0.9780), worst state 99.89-99.90 % over 5 s
+        assert abs(stability.model_spectral_radius(m, gain) - plant) < 0.01
+        assert min(closed_loop_fit(m, test)) > 99.0
