@@ -12,8 +12,10 @@ data given, nothing from a test record):
    over the curriculum horizons 10, 50, 200 (20 epochs each) and whole episodes (``"full"``, 300
    epochs), ``validation_fraction=0``; every horizon capped at the shortest episode less the
    member's ``max_lag``. Lags are capped at a tenth of the shortest episode.
-   Every refine stage has weight decay, MATLAB's regularization ratio r = 1e-3 (:data:`REGULARIZATION`,
-   chosen on the hold-outs below).
+   Every refine stage has weight decay from the noise: MATLAB's regularization ratio
+   r = min(:data:`DECAY` x the one-step MSE of least-squares ARX at the largest lags,
+   :data:`MAX_REGULARIZATION`) (1e-3 on Cascaded Tanks, chosen there on hold-outs; 1.4e-8 on the
+   noise-free pendulum).
 3. The result, a :class:`~servo_pendulum.identify.NarxEnsemble`, runs free as the step-wise median
    of its members' free runs, each clipped to the bound.
 
@@ -25,6 +27,7 @@ mixed pool, median-combined, was better on both hold-outs than the single config
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -33,9 +36,10 @@ import numpy as np
 
 from servo_pendulum.errors import ConfigError, DataError
 
+from .arx import ArxModel
 from .ensemble import NarxEnsemble
 from .narx import NarxModel
-from .narx_options import RedundantRegressorWarning, recorded, with_defaults
+from .narx_options import RedundantRegressorWarning, check_regressor_rank, recorded, with_defaults
 
 RECIPE = "R3"
 RECIPE_VERSION = 1
@@ -48,16 +52,27 @@ CURRICULUM: tuple[tuple[int | None, int], ...] = ((10, 20), (50, 20), (200, 20),
 #: The bound's margin (fraction of the range) and the samples at the max that mean saturation.
 MARGIN = 0.2
 SATURATION_COUNT = 3
-#: refine's weight decay (MATLAB's regularization ratio r: minimise (1 - r) mse + r msw). Chosen on
-#: the Cascaded Tanks estimation record's two hold-outs (last quarter; central quarter), 10 recipe
-#: seeds each: mean of the two median ensemble RMSEs 0.501 V at r = 0, 0.484 at 3e-4, 0.474 at 1e-3
-#: (3 seeds: 3e-3 and 1e-2 worse); docs/identification-workflow.md.
-REGULARIZATION = 1e-3
+#: refine's weight decay: MATLAB's regularization ratio r (minimise (1 - r) mse + r msw), set from
+#: the data as r = min(DECAY x the one-step residual MSE of least-squares ARX at the largest lags
+#: (normalised units), MAX_REGULARIZATION). No fixed r suits every record: on the noise-free pendulum
+#: r = 1e-6 already breaks the closed loop (radius 1.056 against the plant's 0.978; 1e-7 does not),
+#: while Cascaded Tanks wants 1e-3, chosen on its estimation record's two hold-outs (last quarter;
+#: central quarter), 10 recipe seeds each: mean of the two median ensemble RMSEs 0.501 V at r = 0,
+#: 0.484 at 3e-4, 0.474 at 1e-3 (3 seeds: 3e-3 and 1e-2 worse). The cap is that hold-out optimum; the
+#: noise term keeps noise-free data (ARX MSE ~1e-9: r ~1e-8) out of harm's way. Cascaded Tanks (ARX MSE
+#: 1.6e-4) sits at the cap. experiments/spikes/cascaded_tanks/regularization/.
+DECAY = 10.0
+MAX_REGULARIZATION = 1e-3
 #: Lags at most this fraction of the shortest episode.
 LAG_FRACTION = 0.1
 #: Members trained at once (threads=1 each; the result does not depend on it). Measured on the
 #: 2-core machine: 5.3-6.8 s per Cascaded Tanks fit against 9.0-10.5 s with 1 (docs/identification-workflow.md).
 WORKERS = 2
+DECAY_REASON = (
+    "weight decay r = min(DECAY x the one-step MSE of least-squares ARX at the largest lags (normalised "
+    "units), MAX_REGULARIZATION): it scales with the noise, so noise-free records are left almost free, "
+    "and is capped at the value Cascaded Tanks' hold-outs chose"
+)
 REASON = (
     "capacities are pooled and median-combined rather than one chosen by a hold-out, because on "
     "Cascaded Tanks every hold-out carved from the estimation record preferred the smaller models, "
@@ -108,6 +123,26 @@ def _episodes(u, y) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
+def noise_level(episodes, input_lags: int, output_lags: int) -> float:
+    """The one-step residual MSE of least-squares ARX with these lags on ``episodes``, in the
+    normalised units refine's errors are in (``mapminmax`` of the data: 2 error / range), averaged
+    over the outputs: an estimate of what no model of these lags can fit (noise, unmodelled)."""
+    y_all = np.concatenate([ey for _, ey in episodes])
+    u_all = np.concatenate([eu for eu, _ in episodes])
+    episode = (
+        None if len(episodes) == 1 else np.concatenate([np.full(len(eu), i) for i, (eu, _) in enumerate(episodes)])
+    )
+    arx = ArxModel.fit(u_all, y_all, input_lags=input_lags, output_lags=output_lags, episode=episode)
+    span = y_all.max(axis=0) - y_all.min(axis=0)
+    span = np.where(span > 0, span, 1.0)
+    sse, n = 0.0, 0
+    for eu, ey in episodes:
+        if len(eu) > arx.max_lag:
+            e = 2.0 * (ey[arx.max_lag :] - arx.predict(eu, ey)) / span
+            sse, n = sse + float(np.sum(e**2)), n + e.size
+    return sse / n if n else 0.0
+
+
 def output_bound(y: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """Step 1 of the recipe: ``(lo, hi, why)`` per output from the data ``y`` (T, n_y)."""
     lo_y, hi_y = y.min(axis=0), y.max(axis=0)
@@ -125,26 +160,21 @@ def output_bound(y: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
 
 
 def _train_member(u, y, episode, cfg, seed, curriculum, opts, regularization=0.0) -> tuple[NarxModel, float, list[int]]:
-    import warnings
-
     t0 = time.perf_counter()
     nu, ny, h = cfg
-    with warnings.catch_warnings():
-        # Lags 5 on one noisy output: the rank warning's advice (full-state outputs) does not apply.
-        warnings.simplefilter("ignore", RedundantRegressorWarning)
-        m = NarxModel.fit(
-            u,
-            y,
-            episode=episode,
-            input_lags=nu,
-            output_lags=ny,
-            hidden=h,
-            normalization="standard",
-            seed=seed,
-            structure="linear+tansig",
-            max_epochs=0,
-            threads=1,
-        )
+    m = NarxModel.fit(
+        u,
+        y,
+        episode=episode,
+        input_lags=nu,
+        output_lags=ny,
+        hidden=h,
+        normalization="standard",
+        seed=seed,
+        structure="linear+tansig",
+        max_epochs=0,
+        threads=1,
+    )
     lens = [len(u)] if episode is None else np.unique(episode, return_counts=True)[1].tolist()
     shortest = min(n for n in lens if n > m.max_lag) - m.max_lag
     horizons: list[int | str] = []
@@ -190,7 +220,8 @@ def fit(
     ``curriculum``: (horizon or None for full length, epochs) stages: these three shrink the recipe
     (tests, quick looks) and are recorded. ``workers``: members trained at once (threads=1 each; the
     result does not depend on it). ``progress=True``: a bar over the members. ``regularization``:
-    refine's weight decay ratio (default :data:`REGULARIZATION`). ``options``: trainlm
+    refine's weight decay ratio r in [0, 1) (default: from the noise, :data:`DECAY`, capped at
+    :data:`MAX_REGULARIZATION`). ``options``: trainlm
     options for refine (``mu``, ``mu_dec``, ...), as :meth:`NarxModel.refine` takes them.
 
     Raises :class:`~servo_pendulum.errors.ConfigError` (``dt`` missing, not positive or not finite,
@@ -218,8 +249,7 @@ def fit(
             f"curriculum must be (horizon >= 1 or None, epochs >= 0) pairs, got {curriculum!r}", "curriculum"
         )
     opts = with_defaults(options)
-    reg = REGULARIZATION if regularization is None else float(regularization)
-    if not (np.isfinite(reg) and 0.0 <= reg < 1.0):
+    if regularization is not None and not (np.isfinite(float(regularization)) and 0.0 <= float(regularization) < 1.0):
         raise ConfigError(f"regularization must be in [0, 1), got {regularization}", "regularization")
 
     episodes = _episodes(u, y)
@@ -250,6 +280,9 @@ def fit(
         None if len(episodes) == 1 else np.concatenate([np.full(len(eu), i) for i, (eu, _) in enumerate(episodes)])
     )
     lo, hi, why = output_bound(y_all)
+    biggest_lags = max(cfgs, key=lambda c: max(c[0], c[1]))
+    noise = noise_level(episodes, biggest_lags[0], biggest_lags[1]) if regularization is None else None
+    reg = min(DECAY * noise, MAX_REGULARIZATION) if noise is not None else float(regularization)
 
     jobs = [(cfg, 1000 * int(seed) + i) for cfg in cfgs for i in range(int(per))]
     t0 = time.perf_counter()
@@ -269,12 +302,21 @@ def fit(
             bar.update(1)
         return out
 
+    # The regressors' rank is checked once per configuration, here, where a warning reaches the
+    # caller; the members' own checks (the same data) are silenced for the whole pool from this
+    # thread, since the filters are process-wide and catch_warnings in a worker is not thread-safe.
+    redundant = []
+    for nu, ny, _ in dict.fromkeys(cfgs):
+        if check_regressor_rank(episodes, nu, [ny] * y_all.shape[1], stacklevel=3):
+            redundant.append([nu, ny])
     try:
-        if workers > 1 and len(jobs) > 1:
-            with ThreadPoolExecutor(max_workers=int(workers)) as pool:
-                results = list(pool.map(run, jobs))
-        else:
-            results = [run(j) for j in jobs]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RedundantRegressorWarning)
+            if workers > 1 and len(jobs) > 1:
+                with ThreadPoolExecutor(max_workers=int(workers)) as pool:
+                    results = list(pool.map(run, jobs))
+            else:
+                results = [run(j) for j in jobs]
     finally:
         if bar is not None:
             bar.close()
@@ -295,6 +337,7 @@ def fit(
         "seed": int(seed),
         "configs": [list(c) for c in cfgs],
         "config_note": lag_note,
+        "redundant_lags": redundant,
         "members_per_config": int(per),
         "member_seeds": [s for _, s in jobs],
         "member_configs": [list(c) for c, _ in jobs],
@@ -302,6 +345,17 @@ def fit(
         "member_horizons": [hz for _, _, hz in results],
         "fit": {"structure": "linear+tansig", "normalization": "standard", "max_epochs": 0},
         "refine": {"validation_fraction": 0.0, "stride": "horizon", "regularization": reg, **recorded(opts)},
+        "decay": (
+            {
+                "DECAY": DECAY,
+                "MAX_REGULARIZATION": MAX_REGULARIZATION,
+                "arx_lags": list(biggest_lags[:2]),
+                "arx_one_step_mse": noise,
+                "why": DECAY_REASON,
+            }
+            if noise is not None
+            else "regularization given"
+        ),
         "bound": {"lo": lo.tolist(), "hi": hi.tolist(), "why": why, "margin": MARGIN},
         "combination": "step-wise median of the members' clipped free runs",
         "why": REASON,

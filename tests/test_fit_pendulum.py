@@ -12,14 +12,14 @@ from servo_pendulum.identify.surrogate import closed_loop_fit
 
 def test_fit_on_wide_episodes_with_lags_1_holds_the_closed_loop(surrogate_data):
     # collect_wide's falls leave episodes of 20-50 samples: fit takes the episodes as a list and
-    # caps every horizon at the shortest, so its full-length stage is one window per short episode.
+    # caps the fixed horizons at the shortest; its full-length stage is one window per episode.
     episodes = [(ep.u, ep.y) for ep in surrogate_data.episodes()]
     ens = identify.fit(
         episodes, dt=surrogate_data.dt, members=2, configs=[(1, 1, 5)], curriculum=[(10, 10), (None, 20)]
     )
-    shortest = min(len(u) for u, _ in episodes)
     assert ens.provenance["n_episodes"] == len(episodes) and ens.provenance["dt"] == surrogate_data.dt
-    assert all(h == [10, shortest - 1] for h in ens.provenance["member_horizons"])
+    assert all(h == [10, "full"] for h in ens.provenance["member_horizons"])
+    assert ens.members[0].provenance["refinement"]["windows"] == [len(episodes), 0]
     test = collect(5.0, noise_std=5.0, seed=1000)  # the paper's 5 V excitation, an independent seed
     gain = np.asarray(test.metadata["gain"])
     plant = stability.plant_spectral_radius("paper", gain, test.dt)

@@ -55,9 +55,33 @@ def test_fit_recovers_the_noise_free_free_run_better_than_one_step_training(data
         for s in range(3):
             m = NarxModel.fit(u, y, input_lags=3, output_lags=3, seed=s)
             one_step.append(_rmse(m.simulate(uv, yv[: m.max_lag]), yv[m.max_lag :]))
-    # measured: 0.0035 against 0.009-0.010 (noise std 0.02)
+    # measured: 0.0039 (weight decay r = 1e-3, the cap; 0.0035 without) against 0.009-0.010 (noise std 0.02)
     assert ours < 0.6 * min(one_step)
     assert ours < 0.02
+
+
+def test_weight_decay_follows_the_noise(data, ensemble):
+    from servo_pendulum.identify.fit import DECAY, MAX_REGULARIZATION, noise_level
+
+    u, y, uv, yv = data
+    decay = ensemble.provenance["decay"]
+    assert decay["arx_lags"] == [3, 3] and decay["arx_one_step_mse"] == pytest.approx(
+        noise_level([(u[:, None], y[:, None])], 3, 3)
+    )
+    # Noise std 0.02 on a range of about 0.3: DECAY x ARX's MSE is above the cap.
+    assert DECAY * decay["arx_one_step_mse"] > MAX_REGULARIZATION
+    assert ensemble.provenance["refine"]["regularization"] == MAX_REGULARIZATION
+    assert ensemble.members[0].provenance["refinement"]["regularization"] == MAX_REGULARIZATION
+    # Noise-free and linear: ARX fits it, its one-step MSE is at rounding level, so is the decay (the
+    # noise-free nonlinear tanks would not do: ARX's residual there is unmodelled dynamics, 8e-4).
+    y_lin = np.convolve(u, np.r_[0.0, 0.1 * 0.8 ** np.arange(len(u))])[: len(u)]  # 0.8 y(k-1) + 0.1 u(k-1)
+    clean = identify.fit(u, y_lin, dt=1.0, members=1, configs=[(1, 1, 2)], curriculum=[(10, 5)])
+    assert clean.provenance["refine"]["regularization"] < 1e-9
+    given = identify.fit(u, y, dt=1.0, regularization=0.0, **SMALL)
+    assert given.provenance["refine"]["regularization"] == 0.0 and given.provenance["decay"] == "regularization given"
+    with pytest.raises(ConfigError) as e:
+        identify.fit(u, y, dt=1.0, regularization=1.5, **SMALL)
+    assert e.value.field == "regularization"
 
 
 def test_provenance_records_the_choices(ensemble):
