@@ -159,6 +159,37 @@ def output_bound(y: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
     return lo, hi, why
 
 
+def _redundant(episodes, nu: int, ny: int) -> bool:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RedundantRegressorWarning)
+        return check_regressor_rank(episodes, nu, [ny] * episodes[0][1].shape[1]) > 0
+
+
+def _resolve_lags(episodes, cfgs, *, reduce: bool):
+    """The configurations with lags the data resolve: where the regressor matrix is rank-deficient
+    (noise-free full-state outputs with output lags above 1, say), the output lags and then the
+    input lags are lowered one at a time until it is not (``reduce``; the recipe's own
+    configurations only). Returns ``(configs, reductions, still_redundant)``; what stays redundant
+    is warned about once per configuration, here in the calling thread."""
+    out, reductions, redundant = [], [], []
+    for nu, ny, h in cfgs:
+        a, b = nu, ny
+        while reduce and (a > 1 or b > 1) and _redundant(episodes, a, b):
+            if b > 1:
+                b -= 1
+            else:
+                a -= 1
+        if (a, b) != (nu, ny):
+            reductions.append(
+                {"from": [nu, ny, h], "to": [a, b, h], "why": "the regressors at the given lags are rank-deficient"}
+            )
+        out.append((a, b, h))
+    for a, b, _ in dict.fromkeys(out):
+        if check_regressor_rank(episodes, a, [b] * episodes[0][1].shape[1], stacklevel=4):
+            redundant.append([a, b])
+    return out, reductions, redundant
+
+
 def _train_member(u, y, episode, cfg, seed, curriculum, opts, regularization=0.0) -> tuple[NarxModel, float, list[int]]:
     t0 = time.perf_counter()
     nu, ny, h = cfg
@@ -280,11 +311,14 @@ def fit(
         None if len(episodes) == 1 else np.concatenate([np.full(len(eu), i) for i, (eu, _) in enumerate(episodes)])
     )
     lo, hi, why = output_bound(y_all)
+    cfgs, reductions, redundant = _resolve_lags(episodes, cfgs, reduce=configs is None)
     biggest_lags = max(cfgs, key=lambda c: max(c[0], c[1]))
     noise = noise_level(episodes, biggest_lags[0], biggest_lags[1]) if regularization is None else None
     reg = min(DECAY * noise, MAX_REGULARIZATION) if noise is not None else float(regularization)
 
-    jobs = [(cfg, 1000 * int(seed) + i) for cfg in cfgs for i in range(int(per))]
+    # Configurations that became equal by lag reduction pool their members (distinct seeds).
+    counts = {c: cfgs.count(c) for c in dict.fromkeys(cfgs)}
+    jobs = [(cfg, 1000 * int(seed) + i) for cfg, k in counts.items() for i in range(int(per) * k)]
     t0 = time.perf_counter()
     bar = None
     if progress:
@@ -305,10 +339,6 @@ def fit(
     # The regressors' rank is checked once per configuration, here, where a warning reaches the
     # caller; the members' own checks (the same data) are silenced for the whole pool from this
     # thread, since the filters are process-wide and catch_warnings in a worker is not thread-safe.
-    redundant = []
-    for nu, ny, _ in dict.fromkeys(cfgs):
-        if check_regressor_rank(episodes, nu, [ny] * y_all.shape[1], stacklevel=3):
-            redundant.append([nu, ny])
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RedundantRegressorWarning)
@@ -338,6 +368,7 @@ def fit(
         "configs": [list(c) for c in cfgs],
         "config_note": lag_note,
         "redundant_lags": redundant,
+        "lag_reductions": reductions,
         "members_per_config": int(per),
         "member_seeds": [s for _, s in jobs],
         "member_configs": [list(c) for c, _ in jobs],

@@ -27,3 +27,18 @@ def test_fit_on_wide_episodes_with_lags_1_holds_the_closed_loop(surrogate_data):
         # measured: radius 0.9780 (the plant 0.9780), worst state 99.89-99.90 % over 5 s
         assert abs(stability.model_spectral_radius(m, gain) - plant) < 0.01
         assert min(closed_loop_fit(m, test)) > 99.0
+
+
+def test_fit_lowers_lags_the_full_state_cannot_resolve(surrogate_data):
+    # Noise-free full state: output lags above 1 make the regressors rank-deficient (y(k-1) is a
+    # function of y(k-2), u(k-2)); the recipe lowers them until they are not, and says so.
+    episodes = [(ep.u, ep.y) for ep in surrogate_data.episodes()]
+    ens = identify.fit(episodes, dt=surrogate_data.dt, members=1, curriculum=[(10, 5)])
+    p = ens.provenance
+    assert p["lag_reductions"] and all(r["to"][1] == 1 for r in p["lag_reductions"])
+    assert all(m.output_lags == [1, 1, 1, 1] for m in ens.members) and p["redundant_lags"] == []
+    # Configurations that became equal pool their members under distinct seeds.
+    pairs = {(tuple(c), s) for c, s in zip(p["member_configs"], p["member_seeds"])}
+    assert len(ens.members) == 4 and len(pairs) == 4
+    # The noise-free data get almost no weight decay.
+    assert p["refine"]["regularization"] < 1e-7
