@@ -190,7 +190,9 @@ def _resolve_lags(episodes, cfgs, *, reduce: bool):
     return out, reductions, redundant
 
 
-def _train_member(u, y, episode, cfg, seed, curriculum, opts, regularization=0.0) -> tuple[NarxModel, float, list[int]]:
+def _train_member(
+    u, y, episode, cfg, seed, curriculum, opts, regularization=0.0
+) -> tuple[NarxModel, float, list[int | str]]:
     t0 = time.perf_counter()
     nu, ny, h = cfg
     m = NarxModel.fit(
@@ -314,7 +316,11 @@ def fit(
     cfgs, reductions, redundant = _resolve_lags(episodes, cfgs, reduce=configs is None)
     biggest_lags = max(cfgs, key=lambda c: max(c[0], c[1]))
     noise = noise_level(episodes, biggest_lags[0], biggest_lags[1]) if regularization is None else None
-    reg = min(DECAY * noise, MAX_REGULARIZATION) if noise is not None else float(regularization)
+    if noise is not None:
+        reg = min(DECAY * noise, MAX_REGULARIZATION)
+    else:
+        assert regularization is not None
+        reg = float(regularization)
 
     # Configurations that became equal by lag reduction pool their members (distinct seeds).
     counts = {c: cfgs.count(c) for c in dict.fromkeys(cfgs)}
