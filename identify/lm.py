@@ -57,8 +57,15 @@ def least_squares(
     of the augmented system, which never squares the Jacobian's condition number (on the NIST
     StRD problems both solvers reach the certified values to the same 8-11 digits).
 
+    The options must let the inner loop end: ``mu``, ``mu_max`` finite and positive, ``mu_dec``
+    in (0, 1), and ``mu_inc`` large enough that mu goes from the floor 1e-20 to ``mu_max`` in at
+    most ``servo_lm::MAX_MU_INCREASES`` (10 000) increases (at least 1.0069 for the default
+    ``mu_max``; the default 10 takes 30); else a ``ConfigError`` naming the option.
+
     Exceptions raised by ``fun`` or ``jac`` propagate. Non-finite residuals at a trial point are
-    a rejected step, not an error; at ``x0`` they are a ``ValueError``.
+    a rejected step, not an error; at ``x0`` they are a ``ValueError``. Ctrl-C raises
+    ``KeyboardInterrupt``, also between trials that do not call ``fun``; the GIL is held
+    throughout (``fun`` is Python).
     """
     x0 = np.asarray(x0, dtype=np.float64)
     if x0.ndim != 1 or len(x0) == 0:

@@ -24,6 +24,7 @@ __all__ = [
     "VectorCore",
     "__version__",
     "_narx_from_state",
+    "_stop_long_calls",
     "collect",
     "derivative",
     "derived",
@@ -415,6 +416,7 @@ class NarxNet:
     def n_outputs(self) -> int: ...
 
 def _narx_from_state(state: Mapping[str, Any]) -> NarxNet: ...
+def _stop_long_calls(timeout: float) -> None: ...
 
 _F32x4 = npt.NDArray[np.float32]
 _F64 = npt.NDArray[np.float64]

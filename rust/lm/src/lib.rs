@@ -7,6 +7,10 @@
 //! - a step is accepted only if the training MSE strictly decreases and the solve was not
 //!   singular, then `mu = max(mu * mu_dec, 1e-20)`; otherwise `mu *= mu_inc` and it retries
 //!   until `mu > mu_max`;
+//! - the options are checked so that this inner loop ends: `mu`, `mu_max` and `mu_inc` finite,
+//!   `mu_inc > 1`, `mu_dec` in (0, 1), and at most [`MAX_MU_INCREASES`] increases from the floor
+//!   to `mu_max`; before each retry the time limit and [`Observer::retry`] (Ctrl-C) are checked,
+//!   so a user can stop any epoch;
 //! - before each epoch the stop checks run in the toolbox's order: goal, epochs, time, min_grad
 //!   (`2 ||J'e/N|| < min_grad`), mu_max, validation failures;
 //! - every stop returns the best weights: best by validation MSE when there is a validation set
@@ -31,4 +35,7 @@ mod trainlm;
 pub use dense::{ClosureProblem, FiniteDifference};
 pub use linalg::{add_gram_lower, add_gram_lower_rows, cholesky_in_place, cholesky_solve, mirror_lower};
 pub use problem::LeastSquaresProblem;
-pub use trainlm::{train, EpochRecord, LmError, Observer, Options, Solver, StopReason, TrainError, Training};
+pub use trainlm::{
+    train, EpochRecord, LmError, Observer, Options, Solver, StopReason, TrainError, Training, MAX_MU_INCREASES,
+    MU_FLOOR,
+};

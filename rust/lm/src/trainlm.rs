@@ -54,21 +54,41 @@ impl Default for Options {
     }
 }
 
+/// The floor trainlm keeps mu at after an accepted step (`mu = max(mu * mu_dec, MU_FLOOR)`).
+pub const MU_FLOOR: f64 = 1e-20;
+
+/// The most increases of mu one epoch may take, from the floor (or a lower starting `mu`) to
+/// `mu_max`: each is a trial step costing a full evaluation of the errors, and trainlm's defaults
+/// take at most 30. It bounds the inner loop, which otherwise runs ~1e16 times for
+/// `mu_inc = 1 + 1e-15`.
+pub const MAX_MU_INCREASES: f64 = 10_000.0;
+
 impl Options {
-    /// Reject values trainlm could not run with.
+    /// Reject values trainlm could not run with, or whose inner loop (raise mu until a step is
+    /// accepted or mu passes `mu_max`) could not end in [`MAX_MU_INCREASES`] trials.
     pub fn validate(&self) -> Result<(), LmError> {
         let bad = |field, bound, value| Err(LmError::Option { field, bound, value });
-        let positive = [("mu", self.mu), ("mu_max", self.mu_max), ("mu_inc", self.mu_inc), ("time", self.time_s)];
-        for (name, v) in positive {
-            if v.is_nan() || v <= 0.0 {
-                return bad(name, "positive", v);
+        // Normal (not subnormal) values: `mu * mu_inc > mu` then holds for every `mu_inc > 1`.
+        for (name, v) in [("mu", self.mu), ("mu_max", self.mu_max), ("mu_inc", self.mu_inc)] {
+            if !(v.is_finite() && v >= f64::MIN_POSITIVE) {
+                return bad(name, "finite and at least 2.2e-308", v);
             }
+        }
+        if self.time_s.is_nan() || self.time_s <= 0.0 {
+            return bad("time", "positive", self.time_s);
         }
         if !(self.mu_dec > 0.0 && self.mu_dec < 1.0) {
             return bad("mu_dec", "in (0, 1)", self.mu_dec);
         }
         if !(self.mu_inc > 1.0) {
             return bad("mu_inc", "greater than 1", self.mu_inc);
+        }
+        let lowest = self.mu.min(MU_FLOOR);
+        // In logarithms: mu_max / lowest can overflow.
+        let span = self.mu_max.ln() - lowest.ln();
+        if span / self.mu_inc.ln() > MAX_MU_INCREASES {
+            let least = (span / MAX_MU_INCREASES).exp();
+            return Err(LmError::SlowDamping { mu_inc: self.mu_inc, least, from: lowest, mu_max: self.mu_max });
         }
         for (name, v) in [("goal", self.goal), ("min_grad", self.min_grad)] {
             if v.is_nan() || v < 0.0 {
@@ -99,6 +119,9 @@ impl std::str::FromStr for Solver {
 pub enum LmError {
     /// An option outside its range: `field` must be `bound`, got `value`.
     Option { field: &'static str, bound: &'static str, value: f64 },
+    /// `mu_inc` so close to 1 that mu would need more than [`MAX_MU_INCREASES`] increases to go
+    /// from `from` (the floor, or a lower starting mu) to `mu_max`; `least` is the smallest it may be.
+    SlowDamping { mu_inc: f64, least: f64, from: f64, mu_max: f64 },
     /// An option given by name (`field`) is none of `known`.
     Unknown { field: &'static str, got: String, known: &'static [&'static str] },
     /// The starting point's length is not the problem's number of parameters.
@@ -114,6 +137,7 @@ impl LmError {
     pub fn field(&self) -> &'static str {
         match self {
             LmError::Option { field, .. } | LmError::Unknown { field, .. } => field,
+            LmError::SlowDamping { .. } => "mu_inc",
             LmError::StartLength { .. } | LmError::NonFiniteStart { .. } => "x0",
             LmError::NoErrors => "errors",
         }
@@ -124,6 +148,10 @@ impl fmt::Display for LmError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             LmError::Option { field, bound, value } => write!(f, "{field} must be {bound}, got {value}"),
+            LmError::SlowDamping { mu_inc, least, from, mu_max } => write!(
+                f,
+                "mu_inc must be at least {least:.6} so that mu goes from {from:e} to mu_max {mu_max:e} in at most {MAX_MU_INCREASES} increases, got {mu_inc}"
+            ),
             LmError::Unknown { field, got, known } => {
                 let quoted: Vec<String> = known.iter().map(|k| format!("{k:?}")).collect();
                 write!(f, "{field} must be {}, got {got:?}", quoted.join(" or "))
@@ -201,6 +229,13 @@ pub struct EpochRecord {
 /// Called after each epoch is recorded; return `false` to stop with [`StopReason::Interrupted`].
 pub trait Observer {
     fn epoch(&mut self, record: &EpochRecord) -> bool;
+
+    /// Called inside an epoch before each retry of a rejected step, with the raised `mu`, so a
+    /// user can stop a long inner loop too; return `false` to stop with
+    /// [`StopReason::Interrupted`] (the epoch is then not recorded). Goes on by default.
+    fn retry(&mut self, _mu: f64) -> bool {
+        true
+    }
 }
 
 impl Observer for () {
@@ -424,7 +459,9 @@ pub fn train<P: LeastSquaresProblem>(
         }
 
         // The Levenberg-Marquardt inner loop: raise mu until a step lowers the training MSE.
+        // `validate` bounds its trials; the observer and the clock are checked before each retry.
         let mut accepted = false;
+        let mut stopped = None;
         while mu <= options.mu_max {
             if let Some(dx) = lin.step(mu) {
                 let x2 = &x + dx;
@@ -432,12 +469,25 @@ pub fn train<P: LeastSquaresProblem>(
                 if perf2.is_finite() && perf2 < perf {
                     x = x2;
                     perf = perf2;
-                    mu = (mu * options.mu_dec).max(1e-20);
+                    mu = (mu * options.mu_dec).max(MU_FLOOR);
                     accepted = true;
                     break;
                 }
             }
             mu *= options.mu_inc;
+            if mu <= options.mu_max {
+                if !observer.retry(mu) {
+                    stopped = Some(StopReason::Interrupted);
+                    break;
+                }
+                if start.elapsed().as_secs_f64() > options.time_s {
+                    stopped = Some(StopReason::Time);
+                    break;
+                }
+            }
+        }
+        if let Some(reason) = stopped {
+            break reason;
         }
         epoch += 1;
         if accepted {

@@ -1,6 +1,9 @@
 //! trainlm's documented behaviour, on small problems with known answers.
 use nalgebra::{DMatrix, DVector};
-use servo_lm::{train, ClosureProblem, EpochRecord, LeastSquaresProblem, Options, Solver, StopReason};
+use servo_lm::{
+    train, ClosureProblem, EpochRecord, LeastSquaresProblem, Observer, Options, Solver, StopReason, MAX_MU_INCREASES,
+    MU_FLOOR,
+};
 
 /// Misra1a (NIST StRD, lower difficulty): y = b1 (1 - exp(-b2 x)).
 const MISRA_X: [f64; 14] =
@@ -195,4 +198,93 @@ fn finite_difference_jacobian_agrees_with_the_analytic_one() {
     for (a, b) in j1.iter().zip(j2.iter()) {
         assert!((a - b).abs() < 1e-5 * a.abs().max(1.0), "{a} vs {b}");
     }
+}
+
+/// Residuals that no step can lower (a zero Jacobian): every trial is rejected, so each epoch
+/// runs the inner loop until mu passes mu_max. `calls` counts the evaluations.
+fn flat<'a>(calls: &'a std::cell::Cell<usize>, sleep_ms: u64) -> ClosureProblem<'a, ()> {
+    ClosureProblem::new(1, 2, move |_: &DVector<f64>| {
+        calls.set(calls.get() + 1);
+        std::thread::sleep(std::time::Duration::from_millis(sleep_ms));
+        Ok(DVector::from_element(2, 1.0))
+    })
+    .with_jacobian(|_: &DVector<f64>| Ok(DMatrix::zeros(2, 1)))
+}
+
+#[test]
+fn options_whose_inner_loop_could_not_end_are_refused() {
+    let o = Options::default();
+    let field = |o: Options| o.validate().unwrap_err().field();
+    assert_eq!(field(Options { mu_max: f64::INFINITY, ..o }), "mu_max");
+    assert_eq!(field(Options { mu_max: f64::NAN, ..o }), "mu_max");
+    assert_eq!(field(Options { mu: 1e-310, ..o }), "mu", "a subnormal mu times mu_inc can round back to mu");
+    assert_eq!(field(Options { mu_inc: f64::INFINITY, ..o }), "mu_inc");
+    assert_eq!(field(Options { mu_inc: 1.0, ..o }), "mu_inc");
+    assert_eq!(field(Options { mu_dec: 1.0, ..o }), "mu_dec");
+    // 1 + 1e-15 would need ~6e16 increases from the floor 1e-20 to 1e10.
+    let err = Options { mu_inc: 1.0 + 1e-15, ..o }.validate().unwrap_err();
+    assert_eq!(err.field(), "mu_inc");
+    let least = (30.0 * 10f64.ln() / MAX_MU_INCREASES).exp();
+    assert!(err.to_string().contains(&format!("{least:.6}")), "{err}");
+    assert!(Options { mu_inc: least * 1.0001, ..o }.validate().is_ok());
+    assert!(Options { mu_inc: least / 1.0001, ..o }.validate().is_err());
+    // A huge mu_max is fine with a large enough mu_inc (no overflow in the check).
+    assert!(Options { mu_max: 1e300, ..o }.validate().is_ok());
+}
+
+#[test]
+fn the_inner_loop_takes_at_most_the_bounded_number_of_trials() {
+    let calls = std::cell::Cell::new(0);
+    let least = (30.0 * 10f64.ln() / MAX_MU_INCREASES).exp() * 1.0001;
+    let opts = Options { epochs: 5, min_grad: 0.0, mu: MU_FLOOR, mu_inc: least, ..Options::default() };
+    let t = train(&mut flat(&calls, 0), DVector::from_element(1, 0.0), &opts, &mut ()).unwrap();
+    // One evaluation to linearise, then one per trial from the floor past mu_max, in one epoch.
+    assert_eq!(t.stop_reason, StopReason::MaxMu);
+    assert_eq!(t.history.len(), 2);
+    let trials = calls.get() - 1;
+    assert!(trials as f64 <= MAX_MU_INCREASES + 1.0 && trials > 9_000, "{trials} trials");
+}
+
+/// Counts the retries and stops at the `stop_at`-th.
+struct StopAtRetry {
+    mus: Vec<f64>,
+    stop_at: usize,
+}
+
+impl Observer for StopAtRetry {
+    fn epoch(&mut self, _: &EpochRecord) -> bool {
+        true
+    }
+    fn retry(&mut self, mu: f64) -> bool {
+        self.mus.push(mu);
+        self.mus.len() < self.stop_at
+    }
+}
+
+#[test]
+fn the_observer_can_stop_an_epoch_between_its_trials() {
+    let calls = std::cell::Cell::new(0);
+    let opts = Options { min_grad: 0.0, ..Options::default() };
+    let mut observer = StopAtRetry { mus: Vec::new(), stop_at: 5 };
+    let t = train(&mut flat(&calls, 0), DVector::from_element(1, 0.0), &opts, &mut observer).unwrap();
+    assert_eq!(t.stop_reason, StopReason::Interrupted);
+    assert_eq!(t.history.len(), 1, "the interrupted epoch is not recorded");
+    let want = [1e-2, 1e-1, 1.0, 10.0, 100.0];
+    assert_eq!(observer.mus.len(), want.len());
+    for (got, want) in observer.mus.iter().zip(want) {
+        assert!((got / want - 1.0).abs() < 1e-12, "{got} vs {want}");
+    }
+    // Linearise once, then the trials at 1e-3 .. 10 (the fifth retry, at 100, is not run).
+    assert_eq!(calls.get(), 1 + 5);
+}
+
+#[test]
+fn the_time_limit_is_checked_between_trials() {
+    // 14 trials of 20 ms from 1e-3 to 1e10; the limit of 50 ms falls inside the first epoch.
+    let calls = std::cell::Cell::new(0);
+    let opts = Options { min_grad: 0.0, time_s: 0.05, ..Options::default() };
+    let t = train(&mut flat(&calls, 20), DVector::from_element(1, 0.0), &opts, &mut ()).unwrap();
+    assert_eq!(t.stop_reason, StopReason::Time);
+    assert_eq!(t.history.len(), 1);
+    assert!(calls.get() < 1 + 14, "{} evaluations", calls.get());
 }

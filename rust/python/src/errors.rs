@@ -3,7 +3,7 @@
 //! as `cls(message, field)` so that `err.field` names what was wrong. A step before the first
 //! reset is Gymnasium's `ResetNeeded`, its own contract.
 
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PySystemExit, PyValueError};
 use pyo3::intern;
 use pyo3::prelude::*;
 use servo_control::ControlError;
@@ -76,7 +76,7 @@ fn env_class(e: &EnvError) -> Class {
 
 fn lm_class(e: &LmError) -> Class {
     match e {
-        LmError::Option { .. } | LmError::Unknown { .. } => Class::Config,
+        LmError::Option { .. } | LmError::Unknown { .. } | LmError::SlowDamping { .. } => Class::Config,
         LmError::StartLength { .. } | LmError::NoErrors | LmError::NonFiniteStart { .. } => Class::Training,
     }
 }
@@ -177,6 +177,12 @@ pub fn model(field: &str, message: String) -> PyErr {
 /// An option the binding converts itself (a duration to a whole number of steps).
 pub fn config(field: &str, message: String) -> PyErr {
     raise(Class::Config, field, message)
+}
+
+/// The interpreter is exiting and a long call (in a daemon thread) stops: `SystemExit`, which
+/// a thread's excepthook passes over in silence.
+pub fn shutting_down() -> PyErr {
+    PySystemExit::new_err("servo_pendulum: the interpreter is exiting; the call was stopped")
 }
 
 /// An option enum from its name, by the core crate's `FromStr` (`"alive".parse::<Reward>()`).

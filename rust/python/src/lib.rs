@@ -9,6 +9,7 @@ mod config;
 mod design;
 mod env;
 mod errors;
+mod exit;
 mod lm;
 mod narx;
 mod params;
@@ -38,5 +39,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(narx::_narx_from_state, m)?)?;
     m.add_class::<vector::VectorCore>()?;
     m.add_class::<surrogate::SurrogateCore>()?;
+    exit::register(m)?;
     Ok(())
 }

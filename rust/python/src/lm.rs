@@ -1,11 +1,12 @@
 use crate::config::PyTrainlmOptions;
 use crate::errors;
+use crate::exit::{self, LongCall};
 use nalgebra::{DMatrix, DVector};
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use servo_lm::{ClosureProblem, Options, TrainError};
+use servo_lm::{ClosureProblem, EpochRecord, Observer, Options, TrainError};
 
 /// The records of a training run as a dict of lists (epoch, perf, vperf, tperf, mu, gradient, val_fail).
 pub fn history_dict<'py>(py: Python<'py>, history: &[servo_lm::EpochRecord]) -> PyResult<Bound<'py, PyDict>> {
@@ -47,9 +48,39 @@ fn matrix_from(py: Python<'_>, value: &Bound<'_, PyAny>, rows: usize, cols: usiz
     Ok(DMatrix::from_fn(rows, cols, |i, j| a[[i, j]]))
 }
 
+/// Checks for Ctrl-C (and interpreter exit) after each epoch and before each retry of the inner
+/// loop, which can run long without calling `fun` (a singular step is rejected unevaluated).
+struct Signals<'py> {
+    py: Python<'py>,
+    error: Option<PyErr>,
+}
+
+impl Signals<'_> {
+    fn go_on(&mut self) -> bool {
+        match exit::check().and_then(|()| self.py.check_signals()) {
+            Ok(()) => true,
+            Err(e) => {
+                self.error = Some(e);
+                false
+            }
+        }
+    }
+}
+
+impl Observer for Signals<'_> {
+    fn epoch(&mut self, _: &EpochRecord) -> bool {
+        self.go_on()
+    }
+
+    fn retry(&mut self, _: f64) -> bool {
+        self.go_on()
+    }
+}
+
 /// trainlm on `min ||fun(x)||^2` with `options` (a `TrainlmOptions`; its `epochs` bounds the
 /// iterations, its `max_fail` and `time` are not used). Returns a dict: x, sse, stop_reason,
-/// message, n_iter, history.
+/// message, n_iter, history. The GIL stays held (`fun` is Python); Ctrl-C raises
+/// `KeyboardInterrupt`, checked between trials as well as inside `fun`.
 #[pyfunction]
 #[pyo3(signature = (fun, x0, jac=None, options=None))]
 pub fn least_squares<'py>(
@@ -66,6 +97,7 @@ pub fn least_squares<'py>(
     if x0.iter().any(|v| !v.is_finite()) {
         return Err(errors::data("x0", "x0 must be finite".into()));
     }
+    let _call = LongCall::start(py)?;
     let n = x0.len();
     let r0 = vector_from(py, &fun.call1((PyArray1::from_slice(py, &x0),))?, "fun(x0)")?;
     let m = r0.len();
@@ -73,6 +105,7 @@ pub fn least_squares<'py>(
         return Err(errors::data("fun", "fun(x0) returned no residuals".into()));
     }
     let residuals = |x: &DVector<f64>| -> PyResult<DVector<f64>> {
+        exit::check()?;
         let r = vector_from(py, &fun.call1((PyArray1::from_slice(py, x.as_slice()),))?, "fun(x)")?;
         if r.len() != m {
             return Err(errors::data("fun", format!("fun returned {} residuals, {m} at x0", r.len())));
@@ -85,7 +118,12 @@ pub fn least_squares<'py>(
             matrix_from(py, &jac.call1((PyArray1::from_slice(py, x.as_slice()),))?, m, n)
         });
     }
-    let training = servo_lm::train(&mut problem, DVector::from_vec(x0), &options, &mut ()).map_err(|e| match e {
+    let mut signals = Signals { py, error: None };
+    let trained = servo_lm::train(&mut problem, DVector::from_vec(x0), &options, &mut signals);
+    if let Some(e) = signals.error {
+        return Err(e);
+    }
+    let training = trained.map_err(|e| match e {
         TrainError::Problem(err) => err,
         TrainError::Invalid(e) => errors::lm(e),
     })?;

@@ -1,5 +1,6 @@
 use crate::config::{PyFitOptions, PyRefineOptions};
 use crate::errors;
+use crate::exit::{self, LongCall};
 use crate::lm::history_dict;
 use numpy::{
     ndarray::{Array2, Array3},
@@ -96,6 +97,7 @@ impl NarxNet {
         options: PyRef<'py, PyFitOptions>,
         progress: Option<Py<PyAny>>,
     ) -> PyResult<(NarxNet, Bound<'py, PyDict>)> {
+        let _call = LongCall::start(py)?; // until the result is built (see `exit`)
         let eps: Vec<Episode> = episodes.iter().map(|(u, y)| Episode { u: signal(u), y: signal(y) }).collect();
         let options = options.inner.clone();
         let (result, interrupted) = run_observed(py, progress, |observer| NarxModel::fit(&eps, &options, observer))?;
@@ -129,6 +131,7 @@ impl NarxNet {
         options: PyRef<'py, PyRefineOptions>,
         progress: Option<Py<PyAny>>,
     ) -> PyResult<(NarxNet, Bound<'py, PyDict>)> {
+        let _call = LongCall::start(py)?; // until the result is built (see `exit`)
         let m = &self.model;
         let mut eps = Vec::with_capacity(episodes.len());
         for (i, (u, y, control)) in episodes.iter().enumerate() {
@@ -428,41 +431,75 @@ pub fn _narx_from_state(state: &Bound<'_, PyDict>) -> PyResult<NarxNet> {
     )
 }
 
-/// Run `work` with the GIL released, re-attaching after each epoch to check for Ctrl-C and call
-/// `progress`. Returns the result and whether Ctrl-C (or a KeyboardInterrupt from the callback)
+/// What `run_observed` checks after each epoch and before each retry of trainlm's inner loop:
+/// Ctrl-C, interpreter exit and (after an epoch) the progress callback.
+struct Watch<'a> {
+    progress: &'a Option<Py<PyAny>>,
+    interrupted: &'a mut bool,
+    callback_error: &'a mut Option<PyErr>,
+}
+
+impl Watch<'_> {
+    /// Whether to go on after `outcome` (a signal check or the callback's answer).
+    fn settle(&mut self, py: Python<'_>, outcome: PyResult<bool>) -> bool {
+        match outcome {
+            Ok(go_on) => go_on,
+            Err(e) => {
+                if e.is_instance_of::<PyKeyboardInterrupt>(py) {
+                    *self.interrupted = true;
+                } else {
+                    *self.callback_error = Some(e);
+                }
+                false
+            }
+        }
+    }
+}
+
+impl servo_lm::Observer for Watch<'_> {
+    fn epoch(&mut self, rec: &EpochRecord) -> bool {
+        // At exit, stop without attaching: the exit hook waits for this call to leave Rust.
+        if exit::stopping() {
+            *self.interrupted = true;
+            return false;
+        }
+        Python::attach(|py| {
+            let outcome = py.check_signals().and_then(|()| {
+                let Some(cb) = self.progress else { return Ok(true) };
+                let r = cb.call1(py, (rec.epoch, rec.perf, rec.vperf, rec.mu, rec.gradient, rec.val_fail))?;
+                Ok(!matches!(r.extract::<bool>(py), Ok(false)))
+            });
+            self.settle(py, outcome)
+        })
+    }
+
+    fn retry(&mut self, _mu: f64) -> bool {
+        if exit::stopping() {
+            *self.interrupted = true;
+            return false;
+        }
+        Python::attach(|py| {
+            let outcome = py.check_signals().map(|()| true);
+            self.settle(py, outcome)
+        })
+    }
+}
+
+/// Run `work` with the GIL released, re-attaching after each epoch (and before each retry of
+/// trainlm's inner loop) to check for Ctrl-C and, after an epoch, call `progress`. Returns the
+/// result and whether Ctrl-C (or a KeyboardInterrupt from the callback, or interpreter exit)
 /// stopped it; any other exception from the callback is returned as the error.
 fn run_observed<T: Send>(
     py: Python<'_>,
     progress: Option<Py<PyAny>>,
     work: impl FnOnce(&mut dyn servo_lm::Observer) -> T + Send,
 ) -> PyResult<(T, bool)> {
+    let _call = LongCall::start(py)?;
     let mut interrupted = false;
     let mut callback_error: Option<PyErr> = None;
     let result = py.detach(|| {
-        let mut observer = |rec: &EpochRecord| -> bool {
-            Python::attach(|py| {
-                if let Err(e) = py.check_signals() {
-                    if e.is_instance_of::<PyKeyboardInterrupt>(py) {
-                        interrupted = true;
-                    } else {
-                        callback_error = Some(e);
-                    }
-                    return false;
-                }
-                let Some(cb) = &progress else { return true };
-                match cb.call1(py, (rec.epoch, rec.perf, rec.vperf, rec.mu, rec.gradient, rec.val_fail)) {
-                    Ok(r) => !matches!(r.extract::<bool>(py), Ok(false)),
-                    Err(e) => {
-                        if e.is_instance_of::<PyKeyboardInterrupt>(py) {
-                            interrupted = true;
-                        } else {
-                            callback_error = Some(e);
-                        }
-                        false
-                    }
-                }
-            })
-        };
+        let mut observer =
+            Watch { progress: &progress, interrupted: &mut interrupted, callback_error: &mut callback_error };
         work(&mut observer)
     });
     match callback_error {
