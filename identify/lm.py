@@ -20,8 +20,8 @@ class LeastSquaresResult:
 
     ``cost`` is ``0.5 * ||r(x)||^2`` (scipy's convention); ``mse`` is trainlm's performance,
     ``||r||^2 / m``. ``stop_reason`` is one of ``"goal"``, ``"epochs"`` (``max_iter`` reached),
-    ``"min_grad"``, ``"mu_max"``; ``message`` is trainlm's wording. ``history`` holds per-iteration
-    arrays ``epoch``, ``perf`` (MSE), ``mu``, ``gradient`` (``2 ||J'r/m||``).
+    ``"time"``, ``"min_grad"``, ``"mu_max"``; ``message`` is trainlm's wording. ``history`` holds
+    per-iteration arrays ``epoch``, ``perf`` (MSE), ``mu``, ``gradient`` (``2 ||J'r/m||``).
     """
 
     x: np.ndarray
@@ -45,6 +45,7 @@ def least_squares(
     max_iter: int = _DEFAULTS.epochs,
     min_grad: float = _DEFAULTS.min_grad,
     goal: float = _DEFAULTS.goal,
+    time: float = _DEFAULTS.time,
     solver: str = _DEFAULTS.solver,
 ) -> LeastSquaresResult:
     """Minimise ``||fun(x)||^2`` by Levenberg-Marquardt exactly as MATLAB's ``trainlm`` does.
@@ -53,7 +54,8 @@ def least_squares(
     finite differences. The step solves ``(J'J/m + mu I) dx = -J'r/m``; it is accepted only if
     the MSE strictly decreases (then ``mu *= mu_dec``, floored at 1e-20), else ``mu *= mu_inc``
     until ``mu > mu_max``. Stops, checked in trainlm's order: ``goal`` (MSE), ``max_iter``,
-    ``min_grad`` (``2 ||J'r/m||``), ``mu_max``. ``solver="qr"`` solves the same damped step by QR
+    ``time`` (wall clock [s], also checked between the trials of an iteration), ``min_grad``
+    (``2 ||J'r/m||``), ``mu_max``. ``solver="qr"`` solves the same damped step by QR
     of the augmented system, which never squares the Jacobian's condition number (on the NIST
     StRD problems both solvers reach the certified values to the same 8-11 digits).
 
@@ -80,6 +82,7 @@ def least_squares(
         mu_dec=float(mu_dec),
         mu_inc=float(mu_inc),
         mu_max=float(mu_max),
+        time=float(time),
         solver=solver,
     )
     raw = _native.least_squares(fun, x0.tolist(), jac, options)

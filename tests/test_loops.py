@@ -71,6 +71,14 @@ def test_a_slow_but_valid_damping_schedule_still_runs_to_its_end():
     assert done.stdout.split() == ["mu_max", "returned"], done.stdout + done.stderr
 
 
+def test_least_squares_stops_at_its_time_limit():
+    from servo_pendulum.identify import least_squares
+
+    # Residuals with their minimum at infinity: every step is accepted, no other stop is reached.
+    res = least_squares(lambda x: 1.0 / (1.0 + x**2), [0.5, 0.5], max_iter=10**9, min_grad=0, time=0.2)
+    assert res.stop_reason == "time" and res.n_iter > 0
+
+
 def test_ctrl_c_stops_a_long_least_squares():
     # Residuals with their minimum at infinity: every step is accepted, no stop is ever reached.
     code = textwrap.dedent(

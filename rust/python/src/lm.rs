@@ -78,7 +78,7 @@ impl Observer for Signals<'_> {
 }
 
 /// trainlm on `min ||fun(x)||^2` with `options` (a `TrainlmOptions`; its `epochs` bounds the
-/// iterations, its `max_fail` and `time` are not used). Returns a dict: x, sse, stop_reason,
+/// iterations, its `time` the wall clock [s], its `max_fail` is not used). Returns a dict: x, sse, stop_reason,
 /// message, n_iter, history. The GIL stays held (`fun` is Python); Ctrl-C raises
 /// `KeyboardInterrupt`, checked between trials as well as inside `fun`.
 #[pyfunction]
@@ -90,9 +90,9 @@ pub fn least_squares<'py>(
     jac: Option<Bound<'py, PyAny>>,
     options: Option<PyRef<'py, PyTrainlmOptions>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    // No validation data and no clock: only the damping schedule, the goal and the epochs apply.
+    // No validation data: the damping schedule, the goal, the epochs and the clock apply.
     let given = options.map_or_else(Options::default, |o| o.inner);
-    let options = Options { max_fail: Options::default().max_fail, time_s: Options::default().time_s, ..given };
+    let options = Options { max_fail: Options::default().max_fail, ..given };
     options.validate().map_err(errors::lm)?;
     if x0.iter().any(|v| !v.is_finite()) {
         return Err(errors::data("x0", "x0 must be finite".into()));
