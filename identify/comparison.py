@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from . import metrics
+from ._files import save_figure, write_text
 from .rollouts import EpisodeComparison
 
 STATE_NAMES = ("x", "x_dot", "theta", "theta_dot")
@@ -369,8 +370,8 @@ class Comparison:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         paths = [out / "report.md", out / "report.json"]
-        paths[0].write_text(self.markdown(images=plots))
-        paths[1].write_text(json.dumps(self.to_dict(), indent=2))
+        write_text(paths[0], self.markdown(images=plots))
+        write_text(paths[1], json.dumps(self.to_dict(), indent=2))
         if plots:
             paths += [out / "trajectories.png", out / "error_growth.png"]
             self.plot_trajectories(paths[2])
@@ -416,7 +417,7 @@ class Comparison:
             f"{'open' if s['open_loop'] else 'closed'} loop; dotted: parting (|theta error| > {s['tolerance_rad']:g} rad)",
             fontsize=10,
         )
-        fig.savefig(path, dpi=100)
+        save_figure(fig, path, dpi=100)
         plt.close(fig)
 
     def plot_error_growth(self, path: str | os.PathLike) -> None:
@@ -445,7 +446,7 @@ class Comparison:
         first_short = int(np.argmax(alive < n)) + 1 if len(alive) and np.any(alive < n) else None
         note = "" if first_short is None else f"; from step {first_short} fewer than all episodes remain"
         fig.suptitle(f"Error growth, surrogate minus true, over {n} episodes{note}", fontsize=10)
-        fig.savefig(path, dpi=100)
+        save_figure(fig, path, dpi=100)
         plt.close(fig)
 
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from servo_pendulum.errors import DataError, DatasetFormatError
 
-from ._files import read_npz
+from ._files import atomic_write, read_npz
 
 FORMAT_NAME = "servo-pendulum-dataset"
 FORMAT_VERSION = 1
@@ -207,7 +207,7 @@ class Dataset:
         """Write the dataset as ``.npz`` (see the module docstring for the format)."""
         assert self.t is not None and self.episode is not None  # __post_init__ fills them
         optional = {} if self.w is None else {"w": self.w}
-        with open(path, "wb") as f:
+        with atomic_write(path) as f:
             np.savez(
                 f,
                 format=np.array(FORMAT_NAME),

@@ -26,7 +26,7 @@ import numpy as np
 
 from servo_pendulum.errors import ConfigError, DataError, ModelFormatError
 
-from ._files import read_npz
+from ._files import atomic_write, read_npz
 from .narx import NarxModel
 from .narx_options import _signal, output_bound_arrays
 
@@ -158,7 +158,7 @@ class NarxEnsemble:
                 with open(file, "rb") as f:
                     arrays[f"member_{i}"] = np.frombuffer(f.read(), dtype=np.uint8)
         bound = np.zeros(0) if self.bound is None else np.stack(self.bound)
-        with open(path, "wb") as f:
+        with atomic_write(path) as f:
             np.savez(
                 f,
                 format=np.array(FORMAT_NAME),

@@ -12,7 +12,7 @@ import numpy as np
 from servo_pendulum import _native
 from servo_pendulum.errors import ModelFormatError
 
-from ._files import read_npz
+from ._files import atomic_write, read_npz
 
 FORMAT_NAME = "servo-pendulum-narx"
 FORMAT_VERSION = 2
@@ -35,7 +35,7 @@ def save(
         version = FORMAT_VERSION
     else:
         version = 1  # a paper network: readable by releases that know only version 1
-    with open(path, "wb") as f:
+    with atomic_write(path) as f:
         np.savez(
             f,
             format=np.array(FORMAT_NAME),

@@ -20,6 +20,7 @@ import numpy as np
 from servo_pendulum.errors import DataError
 
 from . import metrics, stability
+from ._files import save_figure, write_text
 from .arx import ArxModel
 from .dataset import Dataset
 from .narx import NarxModel
@@ -228,9 +229,9 @@ def write(
     rows: list[StudyRow], out: Path, heldout_seconds: float, extra: dict[str, Any], plant_radius: float | None = None
 ) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    (out / "table.md").write_text(table_markdown(rows, heldout_seconds, plant_radius))
+    write_text(out / "table.md", table_markdown(rows, heldout_seconds, plant_radius))
     payload = {"format": TABLE_FORMAT, "format_version": TABLE_VERSION, "rows": [r.__dict__ for r in rows], **extra}
-    (out / "table.json").write_text(json.dumps(payload, indent=2, default=float))
+    write_text(out / "table.json", json.dumps(payload, indent=2, default=float))
 
 
 # Figures --------------------------------------------------------------------------------------
@@ -271,7 +272,7 @@ def plot_regression(model: NarxModel, data: Dataset, path: Path, max_points: int
         ax.legend(fontsize=7, markerscale=3)
     kind = "NARX" if not getattr(model, "linear", False) else f"{model.structure} NARX"
     fig.suptitle(f"Regression, {kind} {model.hidden} hidden ({model.n_params} parameters)")
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 
@@ -352,7 +353,7 @@ def plot_validation(model, arx, heldout: Dataset, path: Path, label: str | None 
     axes[4, 0].set_xlabel("time [s]")
     axes[4, 1].set_xlabel("time [s]")
     fig.suptitle("\n".join(["Closed-loop free run on held-out data (LSVF on the model's own states)"] + notes))
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 
@@ -386,5 +387,5 @@ def plot_sweep(rows: list[StudyRow], path: Path) -> None:
     b.set_xlabel("hidden neurons")
     b.set_ylabel("closed-loop free-run fit, theta [%]")
     b.legend()
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)

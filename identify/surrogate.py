@@ -37,6 +37,7 @@ from servo_pendulum import _native
 from servo_pendulum.errors import ConfigError
 
 from . import stability
+from ._files import save_figure
 from .arx import ArxModel
 from .dataset import Dataset
 from .narx import NarxModel
@@ -302,5 +303,5 @@ def plot_k_step(candidates: list[Candidate], data: Dataset, path, ks=(1, 2, 5, 1
         ax.grid(True, which="both", alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle("Error growth with horizon on wide-range test data")
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
     plt.close(fig)

@@ -59,7 +59,9 @@ def plot_dataset(dataset, path: str | os.PathLike, max_seconds: float | None = 2
             else ""
         )
     )
-    fig.savefig(path, dpi=110)
+    from servo_pendulum.identify._files import save_figure
+
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -115,5 +117,7 @@ def plot_free_run(panels, path: str | os.PathLike, *, band: tuple[float, float],
         axes[0, j].set_title(p["label"], fontsize=9)
         axes[-1, j].set_xlabel("time [s]")
     fig.suptitle("free run from the first L measured samples against the measured output")
-    fig.savefig(path, dpi=110)
+    from servo_pendulum.identify._files import save_figure
+
+    save_figure(fig, path, dpi=110)
     plt.close(fig)

@@ -43,7 +43,9 @@ def plot_returns(progress_csv: str | os.PathLike, path: str | os.PathLike, title
         top.set_title(title)
     for ax in (top, bottom):
         ax.grid(alpha=0.3)
-    fig.savefig(path, dpi=110)
+    from servo_pendulum.identify._files import save_figure
+
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -61,5 +63,7 @@ def plot_evaluations(evaluations: list[Evaluation], path: str | os.PathLike) -> 
         ax.grid(alpha=0.3, axis="y")
     episodes = ", ".join(sorted({str(e.episodes) for e in evaluations}))
     fig.suptitle(f"{episodes} seeded episodes each (deterministic actions)")
-    fig.savefig(path, dpi=110)
+    from servo_pendulum.identify._files import save_figure
+
+    save_figure(fig, path, dpi=110)
     plt.close(fig)

@@ -216,7 +216,9 @@ def train(
             "gymnasium": gym.__version__,
         },
     }
-    (out / "run.json").write_text(json.dumps(run, indent=2, default=str) + "\n")
+    from servo_pendulum.identify._files import write_text
+
+    write_text(out / "run.json", json.dumps(run, indent=2, default=str) + "\n")
     if plot:
         from .rl_plots import plot_returns
 

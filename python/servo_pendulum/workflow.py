@@ -294,7 +294,9 @@ def train_surrogate(config: TrainConfig) -> TrainRun:
     table = surrogate.table_markdown(
         candidates, chosen.name, plant_rho, seconds, float(test.metadata.get("noise_std", float("nan")))
     )
-    (out / "table.md").write_text(table)
+    from servo_pendulum.identify._files import write_text
+
+    write_text(out / "table.md", table)
     payload = {
         "format": TABLE_FORMAT,
         "format_version": TABLE_VERSION,
@@ -306,7 +308,7 @@ def train_surrogate(config: TrainConfig) -> TrainRun:
         "n_samples": len(data),
         "seconds": seconds,
     }
-    (out / "table.json").write_text(json.dumps(payload, indent=2, default=float))
+    write_text(out / "table.json", json.dumps(payload, indent=2, default=float))
     outputs += [out / "table.md", out / "table.json"]
     if c.plot:
         arx = next((m.model for m in candidates if m.name == "arx"), None)

@@ -323,7 +323,9 @@ def write_manifest(
     }
     path = out / MANIFEST_NAME
     out.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(payload, indent=2, default=str) + "\n")
+    from servo_pendulum.identify._files import write_text
+
+    write_text(path, json.dumps(payload, indent=2, default=str) + "\n")
     return path
 
 

@@ -91,7 +91,9 @@ def demo(config: DemoConfig) -> DemoRun:
     result = compare_surrogate(compare_config)
     wall = time.perf_counter() - start
     walls = {"total": wall, "train": train_wall, "compare": wall - train_wall}
-    (c.out / "report.md").write_text(_demo_report(argv, run, result, walls, plots=c.plot))
+    from servo_pendulum.identify._files import write_text
+
+    write_text(c.out / "report.md", _demo_report(argv, run, result, walls, plots=c.plot))
     payload = {
         "format": DEMO_FORMAT,
         "format_version": DEMO_VERSION,
@@ -107,7 +109,7 @@ def demo(config: DemoConfig) -> DemoRun:
             **{k: v for k, v in result.to_dict().items() if k not in ("episodes", "format", "format_version")},
         },
     }
-    (c.out / "report.json").write_text(json.dumps(payload, indent=2))
+    write_text(c.out / "report.json", json.dumps(payload, indent=2))
     write_manifest(
         c.out,
         c,

@@ -575,8 +575,10 @@ def identify_data(config: IdentifyConfig) -> IdentifyRun:
     report["wall_seconds"]["total"] = wall
     report = _finite_or_none(report)
     markdown = report_markdown(report)
-    (out / "report.json").write_text(json.dumps(report, indent=2) + "\n")
-    (out / "report.md").write_text(markdown)
+    from servo_pendulum.identify._files import write_text
+
+    write_text(out / "report.json", json.dumps(report, indent=2) + "\n")
+    write_text(out / "report.md", markdown)
     write_manifest(out, c, outputs, {"wall_seconds": wall})
     return IdentifyRun(ens, report, markdown, wall, out, outputs)
 

@@ -24,7 +24,9 @@ def _write_eval(evaluation, out: Path, plot: bool) -> list[Path]:
     stem = f"eval-{evaluation.kind}"
     payload = {"format": EVAL_FORMAT, "format_version": EVAL_VERSION, **evaluation.to_json()}
     written = [out / f"{stem}.json"]
-    written[0].write_text(json.dumps(payload, indent=2) + "\n")
+    from servo_pendulum.identify._files import write_text
+
+    write_text(written[0], json.dumps(payload, indent=2) + "\n")
     if plot:
         rl.plot_evaluations([evaluation], out / f"{stem}.png")
         written.append(out / f"{stem}.png")
