@@ -125,3 +125,18 @@ def test_least_squares_in_a_daemon_thread_at_exit_does_not_abort():
         done = run_child(code)
         assert done.returncode == 0 and done.stdout.strip() == "main exits", done.stderr
         assert "FATAL" not in done.stderr and "Traceback" not in done.stderr, done.stderr
+
+
+def test_the_main_thread_may_still_fit_after_the_exit_hook():
+    # An atexit hook registered before the import runs after the package's: its calls in the
+    # main thread are not stopped (only other threads' are).
+    code = """
+        import atexit
+        def late():
+            from servo_pendulum.identify import least_squares
+            print(least_squares(lambda x: x - 1.0, [3.0]).stop_reason)
+        atexit.register(late)
+        import servo_pendulum.identify
+    """
+    done = run_child(code)
+    assert done.returncode == 0 and done.stdout.split() == ["min_grad"], done.stdout + done.stderr

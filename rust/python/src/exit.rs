@@ -16,35 +16,51 @@ static ACTIVE: AtomicUsize = AtomicUsize::new(0);
 /// function, or one epoch, should take less.
 pub const EXIT_WAIT_S: f64 = 10.0;
 
-/// Whether the interpreter is exiting (a long call should stop now).
-pub fn stopping() -> bool {
+fn stopping() -> bool {
     STOPPING.load(Ordering::SeqCst)
 }
 
-/// `Err(SystemExit)` once the interpreter is exiting.
-pub fn check() -> PyResult<()> {
-    if stopping() {
-        Err(errors::shutting_down())
-    } else {
-        Ok(())
-    }
+/// A call that can run long, counted while it lives when it runs outside the main thread (the
+/// main thread runs the exit hook, so it is never inside such a call then). Create and drop it
+/// with the GIL held, so the hook sees it gone only once the thread has left Rust.
+pub struct LongCall {
+    stop_at_exit: bool,
 }
 
-/// Counts a call that can run long while it lives; create and drop it with the GIL held, so
-/// the exit hook sees it gone only once the thread has left Rust.
-pub struct LongCall(());
-
 impl LongCall {
-    pub fn start(_py: Python<'_>) -> PyResult<Self> {
-        check()?;
-        ACTIVE.fetch_add(1, Ordering::SeqCst);
-        Ok(LongCall(()))
+    /// Refused (`SystemExit`) in a thread other than the main one once the interpreter exits.
+    pub fn start(py: Python<'_>) -> PyResult<Self> {
+        let threading = py.import("threading")?;
+        let main = threading.call_method0("main_thread")?.getattr("ident")?;
+        let stop_at_exit = !main.eq(threading.call_method0("get_ident")?)?;
+        let call = LongCall { stop_at_exit };
+        if stop_at_exit {
+            call.check()?;
+            ACTIVE.fetch_add(1, Ordering::SeqCst);
+        }
+        Ok(call)
+    }
+
+    /// Whether to stop now: the interpreter is exiting and this call is in another thread.
+    pub fn should_stop(&self) -> bool {
+        self.stop_at_exit && stopping()
+    }
+
+    /// `Err(SystemExit)` when [`LongCall::should_stop`].
+    pub fn check(&self) -> PyResult<()> {
+        if self.should_stop() {
+            Err(errors::shutting_down())
+        } else {
+            Ok(())
+        }
     }
 }
 
 impl Drop for LongCall {
     fn drop(&mut self) {
-        ACTIVE.fetch_sub(1, Ordering::SeqCst);
+        if self.stop_at_exit {
+            ACTIVE.fetch_sub(1, Ordering::SeqCst);
+        }
     }
 }
 

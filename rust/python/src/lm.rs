@@ -1,6 +1,6 @@
 use crate::config::PyTrainlmOptions;
 use crate::errors;
-use crate::exit::{self, LongCall};
+use crate::exit::LongCall;
 use nalgebra::{DMatrix, DVector};
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::intern;
@@ -50,14 +50,15 @@ fn matrix_from(py: Python<'_>, value: &Bound<'_, PyAny>, rows: usize, cols: usiz
 
 /// Checks for Ctrl-C (and interpreter exit) after each epoch and before each retry of the inner
 /// loop, which can run long without calling `fun` (a singular step is rejected unevaluated).
-struct Signals<'py> {
+struct Signals<'a, 'py> {
     py: Python<'py>,
+    call: &'a LongCall,
     error: Option<PyErr>,
 }
 
-impl Signals<'_> {
+impl Signals<'_, '_> {
     fn go_on(&mut self) -> bool {
-        match exit::check().and_then(|()| self.py.check_signals()) {
+        match self.call.check().and_then(|()| self.py.check_signals()) {
             Ok(()) => true,
             Err(e) => {
                 self.error = Some(e);
@@ -67,7 +68,7 @@ impl Signals<'_> {
     }
 }
 
-impl Observer for Signals<'_> {
+impl Observer for Signals<'_, '_> {
     fn epoch(&mut self, _: &EpochRecord) -> bool {
         self.go_on()
     }
@@ -97,7 +98,7 @@ pub fn least_squares<'py>(
     if x0.iter().any(|v| !v.is_finite()) {
         return Err(errors::data("x0", "x0 must be finite".into()));
     }
-    let _call = LongCall::start(py)?;
+    let call = LongCall::start(py)?;
     let n = x0.len();
     let r0 = vector_from(py, &fun.call1((PyArray1::from_slice(py, &x0),))?, "fun(x0)")?;
     let m = r0.len();
@@ -105,7 +106,7 @@ pub fn least_squares<'py>(
         return Err(errors::data("fun", "fun(x0) returned no residuals".into()));
     }
     let residuals = |x: &DVector<f64>| -> PyResult<DVector<f64>> {
-        exit::check()?;
+        call.check()?;
         let r = vector_from(py, &fun.call1((PyArray1::from_slice(py, x.as_slice()),))?, "fun(x)")?;
         if r.len() != m {
             return Err(errors::data("fun", format!("fun returned {} residuals, {m} at x0", r.len())));
@@ -118,7 +119,7 @@ pub fn least_squares<'py>(
             matrix_from(py, &jac.call1((PyArray1::from_slice(py, x.as_slice()),))?, m, n)
         });
     }
-    let mut signals = Signals { py, error: None };
+    let mut signals = Signals { py, call: &call, error: None };
     let trained = servo_lm::train(&mut problem, DVector::from_vec(x0), &options, &mut signals);
     if let Some(e) = signals.error {
         return Err(e);

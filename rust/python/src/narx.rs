@@ -1,6 +1,6 @@
 use crate::config::{PyFitOptions, PyRefineOptions};
 use crate::errors;
-use crate::exit::{self, LongCall};
+use crate::exit::LongCall;
 use crate::lm::history_dict;
 use numpy::{
     ndarray::{Array2, Array3},
@@ -97,10 +97,11 @@ impl NarxNet {
         options: PyRef<'py, PyFitOptions>,
         progress: Option<Py<PyAny>>,
     ) -> PyResult<(NarxNet, Bound<'py, PyDict>)> {
-        let _call = LongCall::start(py)?; // until the result is built (see `exit`)
+        let call = LongCall::start(py)?; // until the result is built (see `exit`)
         let eps: Vec<Episode> = episodes.iter().map(|(u, y)| Episode { u: signal(u), y: signal(y) }).collect();
         let options = options.inner.clone();
-        let (result, interrupted) = run_observed(py, progress, |observer| NarxModel::fit(&eps, &options, observer))?;
+        let (result, interrupted) =
+            run_observed(py, &call, progress, |observer| NarxModel::fit(&eps, &options, observer))?;
         let fitted = result.map_err(errors::narx)?;
         let info = training_dict(py, &fitted.training, interrupted)?;
         info.set_item("counts", fitted.counts.to_vec())?;
@@ -131,7 +132,7 @@ impl NarxNet {
         options: PyRef<'py, PyRefineOptions>,
         progress: Option<Py<PyAny>>,
     ) -> PyResult<(NarxNet, Bound<'py, PyDict>)> {
-        let _call = LongCall::start(py)?; // until the result is built (see `exit`)
+        let call = LongCall::start(py)?; // until the result is built (see `exit`)
         let m = &self.model;
         let mut eps = Vec::with_capacity(episodes.len());
         for (i, (u, y, control)) in episodes.iter().enumerate() {
@@ -153,7 +154,7 @@ impl NarxNet {
             eps.push(RefineEpisode { u: signal(u), y: signal(y), control });
         }
         let options = options.inner.clone();
-        let (result, interrupted) = run_observed(py, progress, |observer| m.refine(&eps, &options, observer))?;
+        let (result, interrupted) = run_observed(py, &call, progress, |observer| m.refine(&eps, &options, observer))?;
         let refined = result.map_err(errors::narx)?;
         let info = training_dict(py, &refined.training, interrupted)?;
         info.set_item("windows", refined.windows.to_vec())?;
@@ -434,6 +435,7 @@ pub fn _narx_from_state(state: &Bound<'_, PyDict>) -> PyResult<NarxNet> {
 /// What `run_observed` checks after each epoch and before each retry of trainlm's inner loop:
 /// Ctrl-C, interpreter exit and (after an epoch) the progress callback.
 struct Watch<'a> {
+    call: &'a LongCall,
     progress: &'a Option<Py<PyAny>>,
     interrupted: &'a mut bool,
     callback_error: &'a mut Option<PyErr>,
@@ -459,7 +461,7 @@ impl Watch<'_> {
 impl servo_lm::Observer for Watch<'_> {
     fn epoch(&mut self, rec: &EpochRecord) -> bool {
         // At exit, stop without attaching: the exit hook waits for this call to leave Rust.
-        if exit::stopping() {
+        if self.call.should_stop() {
             *self.interrupted = true;
             return false;
         }
@@ -474,7 +476,7 @@ impl servo_lm::Observer for Watch<'_> {
     }
 
     fn retry(&mut self, _mu: f64) -> bool {
-        if exit::stopping() {
+        if self.call.should_stop() {
             *self.interrupted = true;
             return false;
         }
@@ -491,15 +493,15 @@ impl servo_lm::Observer for Watch<'_> {
 /// stopped it; any other exception from the callback is returned as the error.
 fn run_observed<T: Send>(
     py: Python<'_>,
+    call: &LongCall,
     progress: Option<Py<PyAny>>,
     work: impl FnOnce(&mut dyn servo_lm::Observer) -> T + Send,
 ) -> PyResult<(T, bool)> {
-    let _call = LongCall::start(py)?;
     let mut interrupted = false;
     let mut callback_error: Option<PyErr> = None;
     let result = py.detach(|| {
         let mut observer =
-            Watch { progress: &progress, interrupted: &mut interrupted, callback_error: &mut callback_error };
+            Watch { call, progress: &progress, interrupted: &mut interrupted, callback_error: &mut callback_error };
         work(&mut observer)
     });
     match callback_error {
