@@ -94,12 +94,13 @@ def lsvf_policy(gain: Sequence[float] | np.ndarray) -> LinearStateFeedback:
     return LinearStateFeedback(gain)
 
 
-def sb3_policy(path: str | os.PathLike, max_voltage: float) -> Policy:
+def sb3_policy(path: str | os.PathLike, max_voltage: float, *, trust_pickle: bool = False) -> Policy:
     """A saved stable-baselines3 model (PPO, SAC, TD3, A2C or DDPG, whichever loads it), acting
     deterministically; an action box of ``[-1, 1]`` is scaled to ``+-max_voltage`` [V]; the
-    ``vecnormalize.pkl`` of ``rl train`` beside it normalises the observations
-    (:func:`servo_pendulum.policy.load_sb3`)."""
-    return load_sb3(path, max_voltage, name=str(path))
+    ``obs_normalization.npz`` of ``rl train`` beside it normalises the observations
+    (:func:`servo_pendulum.policy.load_sb3`: nothing is unpickled unless ``trust_pickle``, which
+    runs any code in the files)."""
+    return load_sb3(path, max_voltage, name=str(path), trust_pickle=trust_pickle)
 
 
 def check_policy(spec: str | Policy) -> None:
@@ -121,10 +122,12 @@ def make_policy(
     *,
     gain: Sequence[float] | np.ndarray | None = None,
     max_voltage: float = _native.EnvConfig().max_voltage,
+    trust_pickle: bool = False,
 ) -> Policy:
     """A :class:`~servo_pendulum.policy.Policy` from its name: ``"lsvf"`` (needs ``gain``),
     ``"zero"``, ``"random"``, or the path of a saved stable-baselines3 model; a policy or a plain
-    callable (observations (n, 4) -> volts (n,)) is taken as it is. Anything else raises ``ValueError``."""
+    callable (observations (n, 4) -> volts (n,)) is taken as it is. Anything else raises ``ValueError``.
+    ``trust_pickle``: see :func:`sb3_policy`."""
     check_policy(spec)
     if isinstance(spec, Policy) or callable(spec):
         return as_policy(spec)
@@ -136,7 +139,7 @@ def make_policy(
         return FunctionPolicy(_zero, "zero", "zero (V = excitation only)")
     if spec == "random":
         return UniformRandom(_zero, "random", f"random: uniform in [-{max_voltage:g}, {max_voltage:g}] V")
-    return sb3_policy(spec, max_voltage)
+    return sb3_policy(spec, max_voltage, trust_pickle=trust_pickle)
 
 
 # Entry point ----------------------------------------------------------------------------------
@@ -171,6 +174,7 @@ def compare(
     true_env: EnvFactory | None = None,
     surrogate_env: EnvFactory | None = None,
     progress: bool = False,
+    trust_pickle: bool = False,
 ) -> Comparison:
     """Roll out the surrogate of ``model`` and the true env side by side (module docstring).
 
@@ -188,7 +192,8 @@ def compare(
     ``true_env`` / ``surrogate_env``: factories (no arguments) returning the envs, instead of
     ``gym.make("ServoPendulum-v0", ...)`` and ``gym.make("ServoPendulumSurrogate-v0", model=model,
     ...)``; each is called once and its env used for every episode. ``progress``: a bar over the
-    episodes on stderr.
+    episodes on stderr. ``trust_pickle``: let a stable-baselines3 ``policy`` be unpickled (this
+    runs any code in its files: only for files you trust; :func:`servo_pendulum.policy.load_sb3`).
     """
     if int(episodes) != episodes or episodes < 1:
         raise ConfigError(f"episodes must be a positive integer, got {episodes}", "episodes")
@@ -236,7 +241,7 @@ def compare(
     try:
         max_voltage = float(np.asarray(true.action_space.high).reshape(-1)[0])
         gain = design.lsvf_gain(preset, design.DEFAULT_POLES, **overrides) if policy == "lsvf" else None
-        pol = make_policy(policy, gain=gain, max_voltage=max_voltage)
+        pol = make_policy(policy, gain=gain, max_voltage=max_voltage, trust_pickle=trust_pickle)
         dt = float(getattr(true.unwrapped, "dt", 0.01))
         plant = true.unwrapped
         settings = {

@@ -236,6 +236,10 @@ class Dataset:
             metadata = json.loads(str(fields["metadata"]))
         except ValueError as e:
             raise DatasetFormatError(f"{path}: dataset metadata is not valid JSON: {e}") from e
+        if not isinstance(metadata, dict):
+            raise DatasetFormatError(
+                f"{path}: dataset metadata must be a JSON object, got {type(metadata).__name__}", "metadata"
+            )
         try:
             return cls(
                 fields["u"], fields["y"], float(fields["dt"]), fields["t"], fields["episode"], metadata, fields.get("w")

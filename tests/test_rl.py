@@ -60,7 +60,7 @@ def runs(tmp_path_factory, model_path):
 @pytest.mark.parametrize("kind", rl.KINDS)
 def test_train_writes_policy_progress_run_json_and_plots(runs, model_path, kind):
     folder = runs[kind]
-    for name in ("policy.zip", "vecnormalize.pkl", "sb3/progress.csv"):
+    for name in ("policy.zip", "obs_normalization.npz", "sb3/progress.csv"):
         assert (folder / name).stat().st_size > 0, name
     progress = rl.read_progress(folder / "progress.csv")
     assert (folder / "progress.csv").read_text().splitlines()[0] == ",".join(rl.PROGRESS_COLUMNS)
@@ -113,9 +113,12 @@ def test_eval_episode_i_is_a_single_env_reset_with_seed_plus_i(runs, model_path)
     policy = rl.load_policy(runs["surrogate"])
     evaluation = rl.evaluate(policy, "surrogate", 3, seed=11, model=model_path)
     assert evaluation.reward == rl.DEFAULT_REWARD and evaluation.max_steps == 1000
-    from stable_baselines3.common.vec_env import VecNormalize
+    from servo_pendulum.policy import ObservationStats
 
-    stats = VecNormalize.load(str(policy.vecnormalize), rl.make_sb3_env("surrogate", 1, model=model_path))
+    # SB3's own VecNormalize, holding the saved statistics, normalises the observations here.
+    stats = ObservationStats.load(policy.obs_stats_file).to_vecnormalize(
+        rl.make_sb3_env("surrogate", 1, model=model_path)
+    )
     for i in (0, 2):
         env = gym.wrappers.RescaleAction(
             gym.make("ServoPendulumSurrogate-v0", model=str(model_path), reward=rl.DEFAULT_REWARD),
@@ -286,14 +289,13 @@ def test_importing_the_module_does_not_import_sb3_or_torch():
 
 def test_compare_acts_as_rl_eval_does_with_the_saved_observation_statistics(runs):
     """A policy from 'rl train' in 'compare' sees observations normalised as in training."""
-    from stable_baselines3.common.vec_env import VecNormalize
-
     from servo_pendulum.identify.compare import make_policy
+    from servo_pendulum.policy import ObservationStats
 
     policy = rl.load_policy(runs["true"])
-    stats = VecNormalize.load(str(policy.vecnormalize), rl.make_sb3_env("true", 1))
+    stats = ObservationStats.load(policy.obs_stats_file).to_vecnormalize(rl.make_sb3_env("true", 1))
     as_compared = make_policy(str(runs["true"] / "policy.zip"), max_voltage=24.0)
-    assert "vecnormalize.pkl" in as_compared.description
+    assert "obs_normalization.npz" in as_compared.description
     for obs in np.random.default_rng(0).uniform(-0.05, 0.05, (5, 4)).astype(np.float32):
         volts = 24.0 * float(policy.act(stats.normalize_obs(obs[None]))[0, 0])
         assert as_compared.action(obs, 0.0) == pytest.approx(volts, rel=1e-6, abs=1e-9)

@@ -25,6 +25,16 @@ from collections.abc import Sequence
 from typing import Any
 
 from .cli_parser import _parser
+from .errors import (
+    ConfigError,
+    ControlDesignError,
+    DataError,
+    DatasetFormatError,
+    EnvStateError,
+    ModelFormatError,
+    ParameterError,
+    TrainingError,
+)
 from .workflow_config import (
     CollectConfig,
     CompareConfig,
@@ -172,43 +182,113 @@ def _presets(args: argparse.Namespace) -> int:
 
 
 def _rl(args: argparse.Namespace) -> int:
-    import gymnasium as gym
-
     from . import workflow
 
+    if args.rl_command == "train":
+        workflow.rl_train(rl_train_config(args))
+    else:
+        workflow.rl_eval(rl_eval_config(args))
+    return 0
+
+
+_COMMANDS = {
+    "collect": _collect,
+    "train": _train,
+    "sweep": _study,
+    "compare": _compare,
+    "demo": _demo,
+    "identify": _identify,
+    "rl": _rl,
+    "presets": _presets,
+}
+
+#: Exit codes (docs/cli.md): 0 done, 1 the work failed, 2 the command or its input is wrong
+#: (argparse exits 2 for bad arguments itself), 130 interrupted.
+EXIT_RUNTIME, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
+
+# The errors about what the user handed in: options, parameters, data and files. TrainingError
+# (training could not run) and EnvStateError (a simulation went somewhere it cannot continue
+# from) are failures of the work, exit 1.
+_USAGE_ERRORS = (ConfigError, ParameterError, ControlDesignError, DataError, DatasetFormatError, ModelFormatError)
+
+
+def _named(error: BaseException, name: str) -> bool:
+    return any(c.__name__ == name for c in type(error).__mro__)
+
+
+def _exit_code(error: BaseException) -> int | None:
+    """The exit code for ``error``, None for what must propagate (SystemExit and the like)."""
+    if isinstance(error, KeyboardInterrupt):
+        return EXIT_INTERRUPTED
+    if _named(error, "PanicException"):  # pyo3's, a BaseException: a bug in the native code
+        return EXIT_RUNTIME
+    if not isinstance(error, Exception):
+        return None
+    if isinstance(error, (TrainingError, EnvStateError)):
+        return EXIT_RUNTIME
+    # A missing extra (Gymnasium's DependencyNotInstalled, an ImportError) is fixed by installing it.
+    if isinstance(error, _USAGE_ERRORS + (ImportError,)) or _named(error, "DependencyNotInstalled"):
+        return EXIT_USAGE
+    # A path that is missing, or a file where a folder belongs (or the reverse), is the user's to
+    # fix; any other OS error (no permission, a full disk, a file-size limit) is the run failing.
+    if isinstance(error, (FileNotFoundError, FileExistsError, IsADirectoryError, NotADirectoryError)):
+        return EXIT_USAGE
+    if isinstance(error, OSError):
+        return EXIT_RUNTIME
+    if isinstance(error, ValueError):  # a ValueError of numpy or the standard library on bad input
+        return EXIT_USAGE
+    return EXIT_RUNTIME
+
+
+def _message(error: BaseException) -> str:
+    """One line for ``error``."""
+    if isinstance(error, KeyboardInterrupt):
+        return "interrupted"
+    if _named(error, "PanicException"):
+        return f"internal error in the native code (please report it): {error}"
+    if isinstance(error, OSError) and error.strerror:
+        where = f"{error.filename}" + (f" -> {error.filename2}" if error.filename2 else "")
+        return f"{error.strerror}: {where}" if error.filename else error.strerror
+    if isinstance(error, (ValueError, ImportError, OSError)) or _named(error, "DependencyNotInstalled"):
+        text = str(error)
+    else:
+        text = f"{type(error).__name__}: {error}"
+    return " ".join(text.split()) or type(error).__name__
+
+
+def _skip_plots_without_matplotlib(args: argparse.Namespace, command: str) -> None:
+    """Plots are extras: without matplotlib the command does its work and says it left them out."""
+    if getattr(args, "no_plot", True):
+        return
     try:
-        if args.rl_command == "train":
-            workflow.rl_train(rl_train_config(args))
-        else:
-            workflow.rl_eval(rl_eval_config(args))
-        return 0
-    except (ValueError, FileNotFoundError, gym.error.DependencyNotInstalled) as e:
-        print(f"servo-pendulum rl {args.rl_command}: error: {e}", file=sys.stderr)
-        return 2
+        import matplotlib  # noqa: F401
+    except ImportError:
+        print(
+            f'servo-pendulum {command}: matplotlib is not installed, plots skipped (pip install "servo-pendulum[plot]")',
+            file=sys.stderr,
+        )
+        args.no_plot = True
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command of ``argv`` and return its exit code: 0 done, 1 the work failed (training,
+    writing a file, an internal error), 2 a bad argument, option, input file or missing extra,
+    130 interrupted; the error as one line on stderr, never a traceback (set
+    ``SERVO_PENDULUM_TRACEBACK=1`` to see one). argparse's own usage errors exit 2 through ``SystemExit``."""
+    import os
+
     parser = _parser()
     args = parser.parse_args(argv)
+    command = args.command + (f" {args.rl_command}" if args.command == "rl" else "")
     try:
-        if args.command == "collect":
-            return _collect(args)
-        if args.command == "train":
-            return _train(args)
-        if args.command == "sweep":
-            return _study(args)
-        if args.command == "compare":
-            return _compare(args)
-        if args.command == "demo":
-            return _demo(args)
-        if args.command == "identify":
-            return _identify(args)
-        if args.command == "rl":
-            return _rl(args)
-        return _presets(args)
-    except (ValueError, FileNotFoundError) as e:  # bad parameter, preset, file...
-        print(f"servo-pendulum {args.command}: error: {e}", file=sys.stderr)
-        return 2
+        _skip_plots_without_matplotlib(args, command)
+        return _COMMANDS[args.command](args)
+    except BaseException as e:
+        code = _exit_code(e)
+        if code is None or os.environ.get("SERVO_PENDULUM_TRACEBACK"):
+            raise
+        print(f"servo-pendulum {command}: error: {_message(e)}", file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

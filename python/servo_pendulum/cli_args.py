@@ -205,6 +205,17 @@ def _compare_arguments(t: argparse.ArgumentParser, *, model: bool, episodes: int
         )
     t.add_argument("--no-plot", action="store_true", help="skip the PNGs (no matplotlib needed)")
     t.add_argument("--no-progress", action="store_true", help="no progress bars")
+    _trust_pickle_argument(t)
+
+
+def _trust_pickle_argument(t: argparse.ArgumentParser) -> None:
+    t.add_argument(
+        "--trust-pickle",
+        action="store_true",
+        help="let a stable-baselines3 policy's files be unpickled (SB3's own loading; an earlier version's "
+        "vecnormalize.pkl): unpickling RUNS ANY CODE the file's author put in it, so only for files you trust "
+        "(default: nothing is unpickled)",
+    )
 
 
 def _hyperparam(text: str) -> tuple[str, object]:

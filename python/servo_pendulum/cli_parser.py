@@ -19,6 +19,7 @@ from .cli_args import (
     _param,
     _positive,
     _sensor_arguments,
+    _trust_pickle_argument,
 )
 from .workflow_config import (
     CollectConfig,
@@ -244,6 +245,7 @@ def _parser() -> argparse.ArgumentParser:
         help="seconds of held-out data to collect",
     )
     _paper_network_arguments(t, "")
+    t.add_argument("--no-plot", action="store_true", help="skip the PNGs (no matplotlib needed)")
     t.add_argument("--out", type=Path, default=_S.out, help="output folder")
 
     t = sub.add_parser(
@@ -440,7 +442,7 @@ def _add_rl_parser(sub) -> None:
             "plant, stepped as one native batch) or 'surrogate' (the NARX model of --model in place of the "
             "plant; an episode is cut when the model leaves its training domain). Observations are "
             "normalised by running statistics (VecNormalize). Shows a progress bar and writes "
-            "DIR/policy.zip, DIR/vecnormalize.pkl, DIR/progress.csv (timesteps, episodes, mean return and "
+            "DIR/policy.zip, DIR/obs_normalization.npz, DIR/progress.csv (timesteps, episodes, mean return and "
             "length of the episodes ended since the previous row, wall time [s]), DIR/sb3/progress.csv "
             "(SB3's losses), DIR/run.json (settings and wall time) and DIR/returns.png; then evaluates the "
             "policy (--eval-episodes seeded episodes) on its training env and, when that was the "
@@ -524,3 +526,4 @@ def _add_rl_parser(sub) -> None:
     e.add_argument(
         "--out", type=Path, default=None, help="output folder (default: the policy's folder; runs/rl/lsvf for the LSVF)"
     )
+    _trust_pickle_argument(e)

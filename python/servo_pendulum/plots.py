@@ -14,7 +14,7 @@ def _pyplot():
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError as e:
-        raise SystemExit('plotting needs matplotlib: pip install "servo-pendulum[plot]"') from e
+        raise ImportError('plotting needs matplotlib: pip install "servo-pendulum[plot]"', name="matplotlib") from e
     return plt
 
 

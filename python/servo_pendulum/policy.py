@@ -5,13 +5,18 @@ to voltages ``(n,)`` [V], before the amplifier's clipping. Three implementations
 
 - :class:`LinearStateFeedback`: the LSVF ``V = -K obs`` (pole placement, or any gain);
 - :class:`SB3Policy`: a saved stable-baselines3 model (:func:`load_sb3`), deterministic, with the
-  observation statistics (``vecnormalize.pkl``) it was trained with, its ``[-1, 1]`` actions
-  scaled to volts;
+  observation statistics it was trained with (:class:`ObservationStats`, ``obs_normalization.npz``),
+  its ``[-1, 1]`` actions scaled to volts;
 - :class:`FunctionPolicy`: any plain callable of the same signature.
 
 ``servo-pendulum compare`` (:mod:`servo_pendulum.identify.compare`) and ``rl eval``
 (:func:`servo_pendulum.rl.evaluate`) both act through this interface. Neither Gymnasium nor
 stable-baselines3 is imported here until an SB3 model is loaded.
+
+No code runs from a file unless asked: :func:`load_sb3` rebuilds SB3's pickled objects itself
+and reads the observation statistics from a plain ``.npz``; only ``trust_pickle=True`` lets SB3
+unpickle the zip's objects and reads an old ``vecnormalize.pkl``, and unpickling a file runs any
+code its author put in it.
 """
 
 from __future__ import annotations
@@ -28,7 +33,8 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from servo_pendulum import _native
-from servo_pendulum.errors import ConfigError
+from servo_pendulum.errors import ConfigError, ModelFormatError
+from servo_pendulum.sb3_files import LEGACY_OBS_STATS_FILE, OBS_STATS_FILE, ObservationStats, pickle_free_objects
 
 #: The stable-baselines3 algorithms :func:`load_sb3` tries, in this order, when a zip does not name its own.
 SB3_ALGOS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
@@ -111,9 +117,10 @@ def as_policy(policy: Policy | Callable[[np.ndarray], np.ndarray], name: str | N
 class SB3Policy(_Single):
     """A saved stable-baselines3 model acting deterministically.
 
-    ``agent``: the loaded algorithm; ``obs_stats``: its ``VecNormalize`` (frozen) or None;
-    ``volts_per_action`` [V]: the scale of its actions (``max_voltage`` for a ``[-1, 1]`` box, 1 for
-    a box in volts); ``run``: the ``run.json`` of ``servo-pendulum rl train`` beside it, if any.
+    ``agent``: the loaded algorithm; ``obs_stats``: its :class:`ObservationStats` or None, read
+    from ``obs_stats_file``; ``volts_per_action`` [V]: the scale of its actions (``max_voltage`` for
+    a ``[-1, 1]`` box, 1 for a box in volts); ``run``: the ``run.json`` of ``servo-pendulum rl
+    train`` beside it, if any.
     """
 
     agent: Any = field(repr=False)
@@ -123,8 +130,8 @@ class SB3Policy(_Single):
     path: Path
     volts_per_action: float
     normalized_actions: bool
-    obs_stats: Any = field(default=None, repr=False)
-    vecnormalize: Path | None = None
+    obs_stats: ObservationStats | None = field(default=None, repr=False)
+    obs_stats_file: Path | None = None
     run: dict[str, Any] | None = field(default=None, repr=False)
 
     @property
@@ -191,16 +198,32 @@ def load_sb3(
     *,
     name: str | None = None,
     algos: Sequence[str] = SB3_ALGOS,
+    trust_pickle: bool = False,
 ) -> SB3Policy:
-    """A saved stable-baselines3 model as an :class:`SB3Policy`.
+    """A saved stable-baselines3 model as an :class:`SB3Policy`, for prediction.
 
     ``path``: a folder written by ``servo-pendulum rl train``, its ``policy.zip``, or any SB3 zip
     (the ``.zip`` may be left off). The algorithm comes from ``run.json`` beside it, else from the
-    zip's saved policy class, else from the first of ``algos`` that loads it. ``vecnormalize.pkl``
-    beside it (``rl train``'s observation statistics) is applied to every observation.
+    zip's saved policy class, else from the first of ``algos`` that loads it.
+    ``obs_normalization.npz`` beside it (``rl train``'s observation statistics,
+    :class:`ObservationStats`) is applied to every observation.
     ``max_voltage`` [V]: what an action of 1 means when the action box is ``[-1, 1]``.
-    Raises ``FileNotFoundError`` for no file, ``ValueError`` for one no algorithm loads (or
-    without stable-baselines3).
+
+    **Code execution.** An SB3 zip stores some objects (spaces, the policy class, schedules,
+    buffers) as cloudpickle, and SB3's ``load`` unpickles them: unpickling runs any code the
+    file's author put there. By default (``trust_pickle=False``) nothing is unpickled: those
+    entries are rebuilt here and handed to SB3 as ``custom_objects`` (spaces from the readable
+    bounds saved beside them, the algorithm's ``MlpPolicy`` after checking it is the saved class,
+    constant schedules, no buffers), the network weights are read by ``torch.load`` with
+    ``weights_only=True`` (tensors and plain containers only), and a model with any other pickled
+    entry (custom policy classes, pickled ``policy_kwargs``) is refused with a ``ConfigError``
+    (field ``trust_pickle``). An earlier version's ``vecnormalize.pkl`` (a pickle) without
+    ``obs_normalization.npz`` is refused the same way. ``trust_pickle=True`` means the files are
+    yours: SB3 loads the zip its own way (unpickling) and ``vecnormalize.pkl`` is unpickled.
+
+    Raises ``FileNotFoundError`` for no file, ``ConfigError`` (a ``ValueError``) for one no
+    algorithm loads, that needs ``trust_pickle``, or without stable-baselines3, and
+    ``ModelFormatError`` for a damaged ``obs_normalization.npz``.
     """
     try:
         import stable_baselines3 as sb3
@@ -210,19 +233,33 @@ def load_sb3(
         ) from e
     file = policy_file(path)
     run_file = file.parent / "run.json"
-    run = json.loads(run_file.read_text()) if run_file.is_file() else None
-    named = str(run["algo"]).upper() if run is not None else _named_algo(file)
-    order = [named] if named is not None else list(algos)
+    run = None
+    if run_file.is_file():
+        try:
+            run = json.loads(run_file.read_text())
+        except (UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise ConfigError(f"{run_file}: not JSON ({e})", "policy") from None
+        if not isinstance(run, dict):
+            raise ConfigError(f"{run_file}: not a JSON object", "policy")
+    named = str(run["algo"]).upper() if run is not None and "algo" in run else _named_algo(file)
+    order = [named] if named is not None and named in SB3_ALGOS else list(algos)
     failures = []
     for algo in order:
+        cls = getattr(sb3, algo)
         try:
-            agent = getattr(sb3, algo).load(str(file), device="cpu")
+            custom = None if trust_pickle else pickle_free_objects(file, cls)
+            agent = cls.load(str(file), device="cpu", custom_objects=custom)
             break
         except Exception as e:  # the wrong algorithm fails somewhere while rebuilding its policy
-            failures.append(f"{algo}: {type(e).__name__}: {e}")
+            failures.append(e)
     else:
+        needs_trust = [e for e in failures if isinstance(e, ConfigError) and e.field == "trust_pickle"]
+        if len(needs_trust) == len(failures):
+            raise needs_trust[0]
+        first = next(e for e in failures if e not in needs_trust)
         raise ConfigError(
-            f"{file}: not a stable-baselines3 model that {', '.join(order)} loads ({failures[0]})", "policy"
+            f"{file}: not a stable-baselines3 model that {', '.join(order)} loads ({type(first).__name__}: {first})",
+            "policy",
         )
     obs_shape = getattr(agent.observation_space, "shape", None)
     act_shape = getattr(agent.action_space, "shape", None)
@@ -233,19 +270,14 @@ def load_sb3(
         )
     low, high = np.asarray(agent.action_space.low, np.float64), np.asarray(agent.action_space.high, np.float64)
     normalized = bool(np.allclose(low, -1.0) and np.allclose(high, 1.0))
-    # `servo-pendulum rl train` saves the observation statistics it trained with beside the policy
-    # (VecNormalize); the policy only makes sense on observations normalised the same way.
-    stats_file = file.parent / "vecnormalize.pkl"
-    stats = None
-    if stats_file.is_file():
-        with open(stats_file, "rb") as f:
-            stats = pickle.load(f)
-        stats.training = False
+    stats, stats_file = _observation_stats(file.parent, trust_pickle)
+    if stats is not None and stats.mean.shape != (4,):
+        raise ModelFormatError(f"{stats_file}: statistics of {stats.mean.shape} observations, not (4,)", "mean")
     units = f"actions in [-1, 1] scaled to +-{max_voltage:g} V" if normalized else "actions in volts"
-    normalised = f", observations normalised by {stats_file.name}" if stats is not None else ""
+    normalised = f", observations normalised by {stats_file.name}" if stats_file is not None else ""
     label = type(agent).__name__
     if name is None:
-        name = f"{label} ({run['env']} env)" if run is not None else f"{label} ({file})"
+        name = f"{label} ({run['env']} env)" if run is not None and "env" in run else f"{label} ({file})"
     return SB3Policy(
         agent,
         name,
@@ -255,13 +287,38 @@ def load_sb3(
         float(max_voltage) if normalized else 1.0,
         normalized,
         stats,
-        stats_file if stats is not None else None,
+        stats_file,
         run,
     )
 
 
+def _observation_stats(folder: Path, trust_pickle: bool) -> tuple[ObservationStats | None, Path | None]:
+    """The observation statistics ``rl train`` saved in ``folder``: :data:`OBS_STATS_FILE`, else
+    (``trust_pickle`` only) an earlier version's pickled ``VecNormalize``; (None, None) for none."""
+    # The policy only makes sense on observations normalised the way it was trained.
+    stats_file = folder / OBS_STATS_FILE
+    if stats_file.is_file():
+        return ObservationStats.load(stats_file), stats_file
+    legacy = folder / LEGACY_OBS_STATS_FILE
+    if not legacy.is_file():
+        return None, None
+    if not trust_pickle:
+        raise ConfigError(
+            f"{legacy}: observation statistics saved as a pickle by an earlier version; unpickling runs any code "
+            f"the file's author put in it, so it is not read: pass trust_pickle=True (--trust-pickle) only for a "
+            f"file you trust (ObservationStats.from_vecnormalize(...).save('{OBS_STATS_FILE}') converts it once)",
+            "trust_pickle",
+        )
+    with open(legacy, "rb") as f:
+        vec_normalize = pickle.load(f)  # the caller trusts this file (trust_pickle=True)
+    return ObservationStats.from_vecnormalize(vec_normalize), legacy
+
+
 __all__ = [
+    "LEGACY_OBS_STATS_FILE",
+    "OBS_STATS_FILE",
     "SB3_ALGOS",
+    "ObservationStats",
     "FunctionPolicy",
     "LinearStateFeedback",
     "Policy",

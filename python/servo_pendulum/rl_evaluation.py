@@ -28,12 +28,14 @@ def lsvf_policy(preset: str = "paper", max_voltage: float | None = None, **overr
     return LinearStateFeedback(gain, "LSVF (pole placement)", max_voltage=volts)
 
 
-def load_policy(path: str | os.PathLike) -> SB3Policy:
+def load_policy(path: str | os.PathLike, *, trust_pickle: bool = False) -> SB3Policy:
     """A policy saved by :func:`~servo_pendulum.rl.train`: ``DIR`` or ``DIR/policy.zip``, with
-    ``DIR/run.json`` and ``DIR/vecnormalize.pkl`` when present (:func:`servo_pendulum.policy.load_sb3`).
-    Actions are deterministic (the policy's mean)."""
+    ``DIR/run.json`` and ``DIR/obs_normalization.npz`` when present (:func:`servo_pendulum.policy.load_sb3`).
+    Actions are deterministic (the policy's mean). Nothing is unpickled unless ``trust_pickle``
+    (which runs any code in the files: only for files you trust; an earlier version's
+    ``vecnormalize.pkl`` needs it)."""
     _sb3()
-    return load_sb3(policy_file(path), algos=[a.upper() for a in ALGOS])
+    return load_sb3(policy_file(path), algos=[a.upper() for a in ALGOS], trust_pickle=trust_pickle)
 
 
 @dataclass
@@ -98,6 +100,7 @@ def evaluate(
     model=None,
     reward: str | None = None,
     label: str | None = None,
+    trust_pickle: bool = False,
     **env_kwargs: Any,
 ) -> Evaluation:
     """Run ``episodes`` seeded episodes of ``policy`` on ``kind`` and return their returns and lengths.
@@ -108,12 +111,13 @@ def evaluate(
     a reset seeded ``seed + i``, so a call repeats exactly. The episodes run side by side as one
     :func:`make_sb3_env` batch (the same envs as training). ``reward``: default the policy's
     training reward (:data:`DEFAULT_REWARD` for the LSVF). ``model``: the surrogate (``kind="surrogate"``).
+    ``trust_pickle``: see :func:`load_policy` (a policy given by its path).
     """
     _sb3()
     if isinstance(policy, str) and policy == "lsvf":
         pol: Policy = lsvf_policy(**{k: env_kwargs[k] for k in ("max_voltage",) if k in env_kwargs})
     elif isinstance(policy, (str, os.PathLike)):
-        pol = load_policy(policy)
+        pol = load_policy(policy, trust_pickle=trust_pickle)
     else:
         pol = as_policy(policy)
     if episodes < 1:

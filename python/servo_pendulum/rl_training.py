@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from servo_pendulum.errors import ConfigError
+from servo_pendulum.policy import OBS_STATS_FILE, ObservationStats
 
 from .rl_envs import (
     DEFAULT_HYPERPARAMS,
@@ -136,8 +137,9 @@ def train(
     Writes to ``out``:
 
     - ``policy.zip``: the SB3 model (``PPO.load`` / ``SAC.load``);
-    - ``vecnormalize.pkl``: the observation statistics when ``normalize_obs`` (SB3's
-      ``VecNormalize``; :func:`load_policy` applies them);
+    - ``obs_normalization.npz``: the observation statistics when ``normalize_obs`` (SB3's
+      ``VecNormalize`` as :class:`~servo_pendulum.policy.ObservationStats`, plain arrays, no
+      pickle; :func:`load_policy` applies them);
     - ``progress.csv``: one row every ``log_every`` steps (default: PPO's rollout, or 1/100 of the
       run), columns :data:`PROGRESS_COLUMNS`: mean return and length of the episodes that ended
       since the previous row (``nan`` when none did), cumulative episodes, wall time [s];
@@ -187,7 +189,7 @@ def train(
         wall = time.perf_counter() - start
         agent.save(out / "policy.zip")
         if normalize_obs:
-            venv.save(str(out / "vecnormalize.pkl"))
+            ObservationStats.from_vecnormalize(venv).save(out / OBS_STATS_FILE)
     finally:
         torch.set_num_threads(previous_threads)
         venv.close()

@@ -414,10 +414,11 @@ def sweep(config: SweepConfig) -> SweepRun:
     for h, m in models.items():
         m.save(out / "models" / f"narx_{h}.npz")
         outputs.append(out / "models" / f"narx_{h}.npz")
-    study.plot_sweep(rows, out / "sweep.png")
-    study.plot_regression(best_model, data, out / "regression.png")
-    study.plot_validation(best_model, arx, heldout, out / "validation.png")
-    outputs += [out / "sweep.png", out / "regression.png", out / "validation.png"]
+    if c.plot:
+        study.plot_sweep(rows, out / "sweep.png")
+        study.plot_regression(best_model, data, out / "regression.png")
+        study.plot_validation(best_model, arx, heldout, out / "validation.png")
+        outputs += [out / "sweep.png", out / "regression.png", out / "validation.png"]
     write_manifest(out, c, outputs, {"wall_seconds": wall})
     return SweepRun(study.table_markdown(rows, heldout_s, plant_rho), rows, wall, out)
 

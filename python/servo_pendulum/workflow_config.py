@@ -159,6 +159,7 @@ class SweepConfig(NetworkOptions, _Config):
     heldout: Path | None = None
     heldout_duration: float = 20.0  # [s]
     progress: bool = True
+    plot: bool = True
     out: Path = Path("runs/sweep")
 
 
@@ -180,6 +181,7 @@ class CompareConfig(_Config):
     progress: bool = True
     plot: bool = True
     out: Path = Path("runs/compare")
+    trust_pickle: bool = False  # unpickle an SB3 policy's files (runs any code in them)
 
 
 @dataclass(frozen=True)
@@ -200,6 +202,7 @@ class DemoConfig(_Config):
     progress: bool = True
     plot: bool = True
     out: Path = Path("runs/demo")
+    trust_pickle: bool = False  # unpickle an SB3 policy's files (runs any code in them)
 
     def train_config(self) -> TrainConfig:
         """The training stage: ``train``'s defaults, this preset and seed, into ``out/train``."""
@@ -247,6 +250,7 @@ class RlEvalConfig(_Config):
     reward: str | None = None
     plot: bool = True
     out: Path | None = None
+    trust_pickle: bool = False  # unpickle the policy's files (runs any code in them)
 
 
 @dataclass(frozen=True)

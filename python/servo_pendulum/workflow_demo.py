@@ -39,6 +39,7 @@ def compare_surrogate(config: CompareConfig, *, model: Path | None = None):
         open_loop=c.open_loop,
         tolerance=c.tolerance,
         progress=c.progress,
+        trust_pickle=c.trust_pickle,
     )
     outputs = result.write(c.out, plots=c.plot)
     write_manifest(c.out, c.replace(model=Path(path)), outputs, {"wall_seconds": result.wall_seconds})
@@ -87,6 +88,7 @@ def demo(config: DemoConfig) -> DemoRun:
         progress=c.progress,
         plot=c.plot,
         out=c.out / "compare",
+        trust_pickle=c.trust_pickle,
     )
     result = compare_surrogate(compare_config)
     wall = time.perf_counter() - start

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from servo_pendulum.errors import ConfigError
+from servo_pendulum.policy import OBS_STATS_FILE
 
 from .workflow_config import RlEvalConfig, RlTrainConfig, write_manifest
 
@@ -76,7 +77,7 @@ def rl_train(config: RlTrainConfig) -> RlTrainRun:
     run = result.run
     print(f"trained in {run['wall_s']:.1f} s ({run['steps_per_s']:.0f} steps/s); wrote {c.out}/")
     outputs = [c.out / name for name in ("policy.zip", "progress.csv", "run.json", "sb3")]
-    outputs += [c.out / "vecnormalize.pkl"] * c.normalize_obs + [c.out / "returns.png"] * c.plot
+    outputs += [c.out / OBS_STATS_FILE] * c.normalize_obs + [c.out / "returns.png"] * c.plot
     evaluations = []
     if c.eval_episodes:
         evaluations = [rl.evaluate(result.policy_path, c.env, c.eval_episodes, c.eval_seed, model=c.model)]
@@ -98,7 +99,7 @@ def rl_eval(config: RlEvalConfig):
     c = config
     if c.env == "true" and c.model is not None:
         raise ConfigError("--model applies to --env surrogate only", "model")
-    policy = rl.lsvf_policy() if c.policy == "lsvf" else rl.load_policy(c.policy)
+    policy = rl.lsvf_policy() if c.policy == "lsvf" else rl.load_policy(c.policy, trust_pickle=c.trust_pickle)
     model = c.model
     if c.env == "surrogate" and model is None:
         trained_on = getattr(policy, "model", None)
