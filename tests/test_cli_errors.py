@@ -149,6 +149,23 @@ def test_bad_arguments_are_argparse_usage_errors_exit_2(capsys):
     _no_traceback(done.stderr)
 
 
+def test_a_damaged_model_never_gives_a_traceback(surrogate_model, tmp_path):
+    """A model whose output_max is shorter than output_min: a panic of the native code on the first
+    step today (exit 1, an internal error), a ModelFormatError once the loader checks it (exit 2)."""
+    surrogate_model.save(tmp_path / "model.npz")
+    with np.load(tmp_path / "model.npz") as f:
+        arrays = dict(f)
+    arrays["output_max"] = arrays["output_max"][:2]
+    np.savez(tmp_path / "bad.npz", **arrays)
+    argv = ["compare", "--model", tmp_path / "bad.npz", "--episodes", "1", "--steps", "5", "--no-plot"]
+    done = _run([*argv, "--no-progress", "--out", tmp_path / "cmp"], env={"RUST_BACKTRACE": "0"})
+    assert done.returncode in (1, 2), done.stderr
+    _no_traceback(done.stderr)
+    assert "compare: error:" in done.stderr
+    if done.returncode == 1:
+        assert "internal error in the native code" in done.stderr
+
+
 class PanicException(BaseException):
     """Stands in for pyo3's PanicException (a BaseException, matched by its name)."""
 

@@ -207,6 +207,14 @@ def test_compare_cli_does_not_run_a_pickle_beside_the_policy(run_copy, tmp_path,
     assert marker.read_text() == "ran"
 
 
+def test_missing_statistics_of_a_normalised_run_are_an_error(run_copy):
+    (run_copy / OBS_STATS_FILE).unlink()
+    with pytest.raises(ConfigError, match="trained on normalised observations"):
+        load_sb3(run_copy)
+    (run_copy / "run.json").unlink()  # a bare SB3 zip: nothing says it needs statistics
+    assert load_sb3(run_copy).obs_stats is None
+
+
 def test_the_plain_statistics_win_over_a_pickle_beside_them(run_copy, tmp_path):
     marker = tmp_path / "marker"
     (run_copy / LEGACY_OBS_STATS_FILE).write_bytes(_payload_bytes(marker))

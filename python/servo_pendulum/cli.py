@@ -12,7 +12,8 @@
 
 Every subcommand has ``--help``; ``servo-pendulum --version`` prints the version. This module
 only maps the arguments (parsed by :mod:`.cli_parser`) onto the configs of
-:mod:`.workflow_config` and calls :mod:`.workflow`, which does the work and writes the run folder. ``main(argv)`` returns the exit code, so tests call it directly.
+:mod:`.workflow_config` and calls :mod:`.workflow`, which does the work and writes the run folder. ``main(argv)`` returns the exit code, so tests call it directly: 0 done, 1 the work failed, 2 a bad
+argument or input (an error is one line on stderr, never a traceback; docs/cli.md has the mapping).
 """
 
 from __future__ import annotations

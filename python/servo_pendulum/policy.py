@@ -271,6 +271,13 @@ def load_sb3(
     low, high = np.asarray(agent.action_space.low, np.float64), np.asarray(agent.action_space.high, np.float64)
     normalized = bool(np.allclose(low, -1.0) and np.allclose(high, 1.0))
     stats, stats_file = _observation_stats(file.parent, trust_pickle)
+    if stats is None and run is not None and run.get("normalize_obs") is True:
+        # Raw observations would give a policy trained on normalised ones a wrong action, silently.
+        raise ConfigError(
+            f"{file.parent}: run.json says the policy was trained on normalised observations, but "
+            f"{OBS_STATS_FILE} (their statistics) is missing",
+            "policy",
+        )
     if stats is not None and stats.mean.shape != (4,):
         raise ModelFormatError(f"{stats_file}: statistics of {stats.mean.shape} observations, not (4,)", "mean")
     units = f"actions in [-1, 1] scaled to +-{max_voltage:g} V" if normalized else "actions in volts"
