@@ -286,3 +286,38 @@ def test_a_custom_policy_class_needs_trust(run_copy):
     with pytest.raises(ConfigError, match="policy_class") as e:
         load_sb3(run_copy)
     assert e.value.field == "trust_pickle"
+
+
+def test_sizes_in_the_zip_cannot_make_the_loader_allocate_gigabytes(run_copy):
+    def huge_buffers(data):
+        data["n_envs"], data["n_steps"] = 10**9, 10**9  # a rollout buffer of 1e18 steps, were it allocated
+
+    _rewrite_data(run_copy / "policy.zip", huge_buffers)
+    assert load_sb3(run_copy).agent.n_steps == 1  # prediction needs no training buffer
+    _rewrite_data(run_copy / "policy.zip", lambda data: data.update(policy_kwargs={"net_arch": [10**6, 10**6]}))
+    with pytest.raises(ConfigError, match="needs at least 1000004000000 weights"):
+        load_sb3(run_copy)
+    _rewrite_data(run_copy / "policy.zip", lambda data: data.update(policy_kwargs={"net_arch": ["64"]}))
+    with pytest.raises(ConfigError, match="positive layer widths"):
+        load_sb3(run_copy)
+
+
+def test_byte_flips_of_the_statistics_are_refused_or_harmless(run_dir, tmp_path):
+    """Every flipped byte (a sample of 300 positions) is a ModelFormatError or, in the zip's
+    bookkeeping (timestamps and the like), leaves the statistics as they were; never other values."""
+    raw = (run_dir / OBS_STATS_FILE).read_bytes()
+    good = ObservationStats.load(run_dir / OBS_STATS_FILE)
+    positions = np.random.default_rng(0).choice(len(raw), 300, replace=False)
+    refused = 0
+    for i in positions:
+        damaged = bytearray(raw)
+        damaged[i] ^= 0xFF
+        (tmp_path / "flipped.npz").write_bytes(bytes(damaged))
+        try:
+            stats = ObservationStats.load(tmp_path / "flipped.npz")
+        except ModelFormatError:
+            refused += 1
+            continue
+        for name in ("mean", "var", "count", "clip_obs", "epsilon", "norm_obs", "ret_var", "gamma"):
+            np.testing.assert_array_equal(getattr(stats, name), getattr(good, name), err_msg=f"byte {i}: {name}")
+    assert refused > 150  # most bytes are the arrays and their CRC-checked headers

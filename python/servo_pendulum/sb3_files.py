@@ -16,6 +16,7 @@ import json
 import math
 import os
 import zipfile
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -231,7 +232,17 @@ def _read_plain_npz(path: Path, max_bytes: int) -> dict[str, np.ndarray]:
                 arrays[name] = np.lib.format.read_array(f, allow_pickle=False)
     except ModelFormatError:
         raise
-    except (OSError, EOFError, ValueError, zipfile.BadZipFile, KeyError) as e:
+    # zipfile's own: NotImplementedError (an unknown compression), RuntimeError (encrypted), zlib.error.
+    except (
+        OSError,
+        EOFError,
+        ValueError,
+        zipfile.BadZipFile,
+        KeyError,
+        NotImplementedError,
+        RuntimeError,
+        zlib.error,
+    ) as e:
         if isinstance(e, FileNotFoundError):
             raise
         raise ModelFormatError(f"{path}: not a readable observation statistics file ({e})", "file") from None
@@ -292,20 +303,61 @@ def _constant(value: float) -> Callable[[float], float]:
     return lambda _progress_remaining: value
 
 
+def _check_network_size(file: Path, data: dict[str, Any], weights_bytes: int) -> None:
+    """Refuse a ``policy_kwargs["net_arch"]`` whose layers need more weights than ``policy.pth``
+    holds: SB3 would allocate them before it finds the file's weights do not fit."""
+    kwargs = data.get("policy_kwargs")
+    arch = kwargs.get("net_arch") if isinstance(kwargs, dict) else None
+    if arch is None:
+        return  # SB3's default MlpPolicy: two layers of 64 or 256
+    stacks = list(arch.values()) if isinstance(arch, dict) else [arch]
+    shape = (
+        data.get("observation_space", {}).get("_shape", [1]) if isinstance(data.get("observation_space"), dict) else [1]
+    )
+    inputs = math.prod(int(n) for n in shape) if all(isinstance(n, int) and n > 0 for n in shape) else 1
+    weights = 0
+    for stack in stacks:
+        widths = stack if isinstance(stack, list) else [stack]
+        if not all(isinstance(w, int) and not isinstance(w, bool) and w > 0 for w in widths):
+            raise ConfigError(
+                f"{file}: policy_kwargs net_arch {arch!r} is not lists of positive layer widths", "policy"
+            )
+        previous = inputs
+        for w in widths:
+            weights += previous * w  # a lower bound: the biases and output layers come on top
+            previous = w
+    if 4 * weights > 2 * weights_bytes + (1 << 20):
+        raise ConfigError(
+            f"{file}: policy_kwargs net_arch {arch!r} needs at least {weights} weights; policy.pth holds {weights_bytes} bytes",
+            "policy",
+        )
+
+
 def pickle_free_objects(file: Path, cls: Any) -> dict[str, Any]:
     """``custom_objects`` for ``cls.load(file)`` replacing every pickled entry of the zip's ``data``,
     so that SB3 unpickles nothing: the spaces from their readable fields, the policy class from the
     algorithm's ``MlpPolicy`` (after checking it is the saved one), schedules as constants (they
-    matter for training only), counters and buffers as None, the training buffers one step long.
-    Raises ``ConfigError`` naming an entry it cannot rebuild. The ``.pth`` tensors SB3 reads with ``torch.load(weights_only=True)``,
-    which loads tensors and plain containers only."""
+    matter for training only), counters and buffers as None, the training buffers one step long
+    for one env. Raises ``ConfigError`` naming an entry it cannot rebuild, or for a network larger
+    than the weights the zip holds (checked before SB3 allocates it). The ``.pth`` tensors SB3
+    reads with ``torch.load(weights_only=True)``, which loads tensors and plain containers only."""
     try:
         with zipfile.ZipFile(file) as z:
             info = z.getinfo("data")
             if info.file_size > 64 << 20:
                 raise ConfigError(f"{file}: its 'data' entry unpacks to {info.file_size} bytes", "policy")
             data = json.loads(z.read(info).decode("utf-8"))
-    except (zipfile.BadZipFile, KeyError, UnicodeDecodeError, json.JSONDecodeError, OSError) as e:
+            weights_bytes = sum(m.file_size for m in z.infolist() if m.filename == "policy.pth")
+    except (
+        zipfile.BadZipFile,
+        KeyError,
+        UnicodeDecodeError,
+        json.JSONDecodeError,
+        OSError,
+        NotImplementedError,
+        RuntimeError,
+        zlib.error,
+    ) as e:
         raise ConfigError(f"{file}: not a stable-baselines3 model ({type(e).__name__}: {e})", "policy") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{file}: not a stable-baselines3 model (its data is not an object)", "policy")
@@ -315,7 +367,8 @@ def pickle_free_objects(file: Path, cls: Any) -> dict[str, Any]:
     if not (isinstance(saved, dict) and str(named).startswith(f"<function {policy_cls.__name__}.__init__ ")):
         raise _pickle_needed(file, "policy_class", f"is not {cls.__name__}'s MlpPolicy ({policy_cls.__name__})")
     objects: dict[str, Any] = {"policy_class": policy_cls}
-    objects.update({key: 1 for key in _SB3_BUFFER_SIZES if key in data})
+    objects.update({key: 1 for key in (*_SB3_BUFFER_SIZES, "n_envs") if key in data})
+    _check_network_size(file, data, weights_bytes)
     for key, item in data.items():
         if key == "policy_class" or not (isinstance(item, dict) and ":serialized:" in item):
             continue
