@@ -253,10 +253,12 @@ def load_sb3(
         except Exception as e:  # the wrong algorithm fails somewhere while rebuilding its policy
             failures.append(e)
     else:
-        needs_trust = [e for e in failures if isinstance(e, ConfigError) and e.field == "trust_pickle"]
-        if len(needs_trust) == len(failures):
-            raise needs_trust[0]
-        first = next(e for e in failures if e not in needs_trust)
+        # This module's own refusals (not a zip, needs trust_pickle) say it best when every
+        # algorithm met one; otherwise the first failure of SB3 itself.
+        ours = [e for e in failures if isinstance(e, ConfigError)]
+        if len(ours) == len(failures):
+            raise next((e for e in ours if e.field != "trust_pickle"), ours[0])
+        first = next(e for e in failures if e not in ours)
         raise ConfigError(
             f"{file}: not a stable-baselines3 model that {', '.join(order)} loads ({type(first).__name__}: {first})",
             "policy",
