@@ -141,7 +141,7 @@ def main() -> None:
     lines = [
         f"| method (seeds {seeds}) | test free-run RMSE [V] | wall per fit [s] |",
         "|---|---|---|",
-        f"| `identify.fit` ensemble (20 members, median), median over seeds | **{np.median(ens_all):.3f}** "
+        f"| `identify.fit` ensemble ({len(runs[0]['members'])} members, median), median over seeds | **{np.median(ens_all):.3f}** "
         f"({' '.join(f'{v:.3f}' for v in ens_all)}) | {np.median([r['wall_s'] for r in runs]):.1f} "
         f"({min(r['wall_s'] for r in runs):.1f}-{max(r['wall_s'] for r in runs):.1f}) |",
         f"| its members: median [min, max] over all {len(mem_all)} | {np.median(mem_all):.3f} "

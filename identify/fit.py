@@ -6,7 +6,7 @@ data given, nothing from a test record):
 1. An output bound per output: ``[min - 0.2 range, max]``, the max widened by 0.2 range too unless
    at least 3 samples sit at the max (then the record saturates there).
 2. Members of four capacities, (input lags, output lags, hidden) = (5, 3, 3), (4, 4, 5), (5, 5, 5),
-   (6, 6, 5), five seeded members each (seeds ``1000 seed + i``): ``NarxModel.fit(...,
+   (6, 6, 5), ten seeded members each (seeds ``1000 seed + i``): ``NarxModel.fit(...,
    structure="linear+tansig", normalization="standard", max_epochs=0)`` (the least-squares ARX
    plus Nguyen-Widrow hidden units with zero output weights), then ``refine`` on the free-run error
    over the curriculum horizons 10, 50, 200 (20 epochs each) and whole episodes (``"full"``, 300
@@ -45,8 +45,11 @@ RECIPE = "R3"
 RECIPE_VERSION = 1
 #: (input lags, output lags, hidden) of the members.
 CONFIGS: tuple[tuple[int, int, int], ...] = ((5, 3, 3), (4, 4, 5), (5, 5, 5), (6, 6, 5))
-#: Seeded members per configuration.
-MEMBERS = 5
+#: Seeded members per configuration: 10 (40 members). With weight decay, measured on the Cascaded
+#: Tanks estimation record's two hold-outs (pools of seeds 0-9, median-combined): the mean of the
+#: two median RMSEs is 0.497 V with 8 members, 0.505 with 12, 0.474 with 20 and 0.453 with 40
+#: (0.456 with the seeds paired otherwise). Without decay the spike had found 20 (40 no better).
+MEMBERS = 10
 #: (horizon, epochs) of refine's stages; None is the full window length.
 CURRICULUM: tuple[tuple[int | None, int], ...] = ((10, 20), (50, 20), (200, 20), (None, 300))
 #: The bound's margin (fraction of the range) and the samples at the max that mean saturation.

@@ -95,7 +95,7 @@ def test_provenance_records_the_choices(ensemble):
 def test_default_recipe_is_the_spikes(data):
     from servo_pendulum.identify.fit import CONFIGS, CURRICULUM, MEMBERS
 
-    assert CONFIGS == ((5, 3, 3), (4, 4, 5), (5, 5, 5), (6, 6, 5)) and MEMBERS == 5
+    assert CONFIGS == ((5, 3, 3), (4, 4, 5), (5, 5, 5), (6, 6, 5)) and MEMBERS == 10
     assert CURRICULUM == ((10, 20), (50, 20), (200, 20), (None, 300))
 
 
