@@ -14,12 +14,19 @@ File format (``.npz``, format version 1): arrays ``u``, ``y``, ``t``, ``episode`
 scalars ``dt`` and ``format_version``, the string ``format`` = ``"servo-pendulum-dataset"``, and
 ``metadata``: a JSON string (preset, parameters, gain, noise settings, seed, falls, ...).
 Optional: the array ``w``, present only when the dataset has one (files without it, including
-those written before it existed, load with ``w = None``).
+those written before it existed, load with ``w = None``). ``checksum``: ``"sha256:"`` and the
+hex SHA-256 of the other arrays (names, dtypes, shapes, bytes;
+:func:`servo_pendulum.identify._files.checksum`), written by :meth:`Dataset.save` and verified
+by :meth:`Dataset.load`; files written before it existed have none and still load. Loading
+checks every array (``u``, ``y``, ``t``, ``w``, ``dt`` float64 and finite, ``episode`` integer
+and non-decreasing, shapes agreeing, ``metadata`` a JSON object whose ``gain``,
+``episode_gains`` and ``max_voltage`` are numbers) before use.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -29,7 +36,7 @@ import numpy as np
 
 from servo_pendulum.errors import DataError, DatasetFormatError
 
-from ._files import atomic_write, read_npz
+from ._files import MAX_BYTES, Fields, atomic_write, check_json, number, read_npz, with_checksum
 
 FORMAT_NAME = "servo-pendulum-dataset"
 FORMAT_VERSION = 1
@@ -81,7 +88,12 @@ class Dataset:
             raise DataError(f"dt must be a positive number of seconds, got {self.dt}", "dt")
         if self.episode is None:
             self.episode = np.zeros(n, dtype=np.int64)
-        self.episode = np.array(self.episode, dtype=np.int64)
+        episode = np.asarray(self.episode)
+        if episode.dtype.kind not in "iub" and not (
+            episode.dtype.kind == "f" and np.all(np.isfinite(episode)) and np.all(episode == np.round(episode))
+        ):
+            raise DataError("episode must hold integer indices (a NaN would become INT64_MIN)", "episode")
+        self.episode = np.array(episode, dtype=np.int64)
         if self.episode.shape != (n,):
             raise DataError(f"episode must have shape ({n},), got {self.episode.shape}", "episode")
         if np.any(np.diff(self.episode) < 0):
@@ -91,6 +103,8 @@ class Dataset:
         self.t = np.array(self.t, dtype=np.float64)
         if self.t.shape != (n,):
             raise DataError(f"t must have shape ({n},), got {self.t.shape}", "t")
+        if not np.all(np.isfinite(self.t)):
+            raise DataError("t must be finite (it holds NaN or infinity)", "t")
         self.metadata = dict(self.metadata)
 
     # Views ------------------------------------------------------------------------------------
@@ -206,24 +220,26 @@ class Dataset:
     def save(self, path: str | os.PathLike) -> None:
         """Write the dataset as ``.npz`` (see the module docstring for the format)."""
         assert self.t is not None and self.episode is not None  # __post_init__ fills them
-        optional = {} if self.w is None else {"w": self.w}
+        arrays = {} if self.w is None else {"w": self.w}
+        arrays.update(
+            format=np.array(FORMAT_NAME),
+            format_version=np.array(FORMAT_VERSION),
+            u=self.u,
+            y=self.y,
+            t=self.t,
+            episode=self.episode,
+            dt=np.array(self.dt),
+            metadata=np.array(json.dumps(self.metadata)),
+        )
         with atomic_write(path) as f:
-            np.savez(
-                f,
-                format=np.array(FORMAT_NAME),
-                format_version=np.array(FORMAT_VERSION),
-                u=self.u,
-                y=self.y,
-                t=self.t,
-                episode=self.episode,
-                dt=np.array(self.dt),
-                metadata=np.array(json.dumps(self.metadata)),
-                **optional,  # type: ignore[arg-type]  # the stub fears it fills allow_pickle (which older numpy lacks)
-            )
+            np.savez(f, **with_checksum(arrays))  # type: ignore[arg-type]  # the stub fears it fills allow_pickle
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> Dataset:
-        """Read a dataset written by :meth:`save`; raises :class:`DatasetFormatError` otherwise."""
+    def load(cls, path: str | os.PathLike, *, max_bytes: int = MAX_BYTES) -> Dataset:
+        """Read a dataset written by :meth:`save`; raises :class:`DatasetFormatError` naming the
+        field at fault. Every array's dtype, shape and finiteness is checked, and a file with a
+        ``checksum`` must match it; ``max_bytes`` limits the arrays' total size (default 2 GiB),
+        checked before anything is read."""
         fields = read_npz(
             path,
             format_name=FORMAT_NAME,
@@ -231,14 +247,52 @@ class Dataset:
             required={"u", "y", "t", "episode", "dt", "metadata"},
             what="servo-pendulum dataset",
             error=DatasetFormatError,
+            max_bytes=max_bytes,
+        )
+        f = Fields(fields, path, DatasetFormatError)
+        u, y = f.floats("u", 2), f.floats("y", 2)
+        n = len(u)
+        if n == 0:
+            raise f.fail("u", "a dataset needs at least one sample")
+        if len(y) != n:
+            raise f.fail("y", f"u and y must have the same number of samples, got {n} and {len(y)}")
+        t = f.floats("t")
+        episode = f.array("episode", "iu", 1)
+        for key, a in (("t", t), ("episode", episode)):
+            if a.shape != (n,):
+                raise f.fail(key, f"must have shape ({n},), got {a.shape}")
+        if episode.dtype.kind == "u" and len(episode) and int(episode.max()) > np.iinfo(np.int64).max:
+            raise f.fail("episode", "holds indices beyond int64")
+        if np.any(np.diff(episode.astype(np.int64)) < 0):
+            raise f.fail("episode", "indices must be non-decreasing (episodes stored one after another)")
+        dt = float(f.floats("dt", 0))
+        if not dt > 0:
+            raise f.fail("dt", f"must be a positive sample period [s], got {dt}")
+        w = None
+        if "w" in fields:
+            w = f.floats("w", 2)
+            if w.shape != u.shape:
+                raise f.fail("w", f"must have the shape of u {u.shape}, got {w.shape}")
+        metadata = f.json_object("metadata")
+        n_episodes = len(np.unique(episode))
+        gain = metadata.get("gain")
+        ok = gain is None or (isinstance(gain, list) and all(number(v) and math.isfinite(v) for v in gain))
+        check_json(f, "metadata", gain, "gain", "a list of finite numbers", ok)
+        rows = metadata.get("episode_gains")
+        ok = rows is None or (
+            isinstance(rows, list)
+            and len(rows) == n_episodes
+            and all(isinstance(r, list) and len(r) == len(rows[0]) for r in rows)
+            and all(number(v) and math.isfinite(v) for r in rows for v in r)
+        )
+        check_json(f, "metadata", rows, "episode_gains", f"one row of finite numbers per episode ({n_episodes})", ok)
+        vmax = metadata.get("max_voltage")
+        check_json(
+            f, "metadata", vmax, "max_voltage", "a positive number [V]", vmax is None or (number(vmax) and vmax > 0)
         )
         try:
-            metadata = json.loads(str(fields["metadata"]))
+            return cls(u, y, dt, t, episode, metadata, w)
         except ValueError as e:
-            raise DatasetFormatError(f"{path}: dataset metadata is not valid JSON: {e}") from e
-        try:
-            return cls(
-                fields["u"], fields["y"], float(fields["dt"]), fields["t"], fields["episode"], metadata, fields.get("w")
-            )
-        except ValueError as e:
-            raise DatasetFormatError(f"{path}: dataset content is invalid: {e}", getattr(e, "field", None)) from e
+            raise DatasetFormatError(
+                f"{path}: dataset content is invalid: {e}", getattr(e, "field", None) or "file"
+            ) from e

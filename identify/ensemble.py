@@ -10,7 +10,10 @@ each member's free run is clipped to it at every step and fed back clipped.
 File format (``.npz``): ``format`` = ``"servo-pendulum-narx-ensemble"``, ``format_version`` 1,
 ``n_members``, ``member_<i>`` (uint8: the bytes of member i's NARX model file, as
 :meth:`NarxModel.save` writes it), ``bound`` ((2, n_y) ``[lo; hi]``, or shape (0,) for none) and
-``provenance`` (a JSON string).
+``provenance`` (a JSON string), and ``checksum``: ``"sha256:"`` and the hex SHA-256 of the other
+arrays (their names, dtypes, shapes and bytes; :func:`servo_pendulum.identify._files.checksum`),
+which :meth:`NarxEnsemble.load` verifies (files written before it existed have none and still
+load). A loaded ensemble's arrays are all checked (each member as a model file) before use.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import numpy as np
 
 from servo_pendulum.errors import ConfigError, DataError, ModelFormatError
 
-from ._files import atomic_write, read_npz
+from ._files import MAX_BYTES, Fields, atomic_write, read_npz, with_checksum
 from .narx import NarxModel
 from .narx_options import _signal, output_bound_arrays
 
@@ -158,51 +161,43 @@ class NarxEnsemble:
                 with open(file, "rb") as f:
                     arrays[f"member_{i}"] = np.frombuffer(f.read(), dtype=np.uint8)
         bound = np.zeros(0) if self.bound is None else np.stack(self.bound)
+        arrays.update(
+            format=np.array(FORMAT_NAME),
+            format_version=np.array(FORMAT_VERSION),
+            n_members=np.array(len(self.members)),
+            bound=bound,
+            provenance=np.array(json.dumps(self.provenance)),
+        )
         with atomic_write(path) as f:
-            np.savez(
-                f,
-                format=np.array(FORMAT_NAME),
-                format_version=np.array(FORMAT_VERSION),
-                n_members=np.array(len(self.members)),
-                bound=bound,
-                provenance=np.array(json.dumps(self.provenance)),
-                **arrays,  # type: ignore[arg-type]
-            )
+            np.savez(f, **with_checksum(arrays))  # type: ignore[arg-type]
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> NarxEnsemble:
-        """Read an ensemble written by :meth:`save`; :class:`ModelFormatError` names the field at fault."""
+    def load(cls, path: str | os.PathLike, *, max_bytes: int = MAX_BYTES) -> NarxEnsemble:
+        """Read an ensemble written by :meth:`save`; :class:`ModelFormatError` names the field at fault.
+        ``max_bytes`` limits the arrays' total size (each member's too), checked before reading them."""
         what = "servo-pendulum NARX ensemble"
         fields = read_npz(
-            path, format_name=FORMAT_NAME, version=FORMAT_VERSION, required=set(), what=what, error=ModelFormatError
+            path,
+            format_name=FORMAT_NAME,
+            version=FORMAT_VERSION,
+            required={"n_members", "bound", "provenance"},
+            what=what,
+            error=ModelFormatError,
+            max_bytes=max_bytes,
         )
-        for key in ("n_members", "bound", "provenance"):
-            if key not in fields:
-                raise ModelFormatError(f"{path}: {what} file is missing {key!r}", key)
-        try:
-            n = int(fields["n_members"])
-        except (TypeError, ValueError) as e:
-            raise ModelFormatError(f"{path}: n_members is not an integer: {e}", "n_members") from e
-        if n < 1:
-            raise ModelFormatError(f"{path}: n_members must be >= 1, got {n}", "n_members")
-        try:
-            provenance = json.loads(str(fields["provenance"]))
-        except ValueError as e:
-            raise ModelFormatError(f"{path}: provenance is not valid JSON: {e}", "provenance") from e
+        f = Fields(fields, path, ModelFormatError)
+        n = f.integer("n_members", 1, 2**31 - 1)  # a missing member_<i> is named below
+        provenance = f.json_object("provenance")
         members = []
         for i in range(n):
             key = f"member_{i}"
-            if key not in fields:
-                raise ModelFormatError(f"{path}: {what} file is missing {key!r}", key)
-            data = fields[key]
-            if data.dtype != np.uint8 or data.ndim != 1:
-                raise ModelFormatError(f"{path}: {key} must be the bytes (uint8) of a NARX model file", key)
+            data = f.array(key, "u", 1, itemsize=1)
             try:
-                members.append(NarxModel.load(io.BytesIO(data.tobytes())))  # type: ignore[arg-type]
+                members.append(NarxModel.load(io.BytesIO(data.tobytes()), max_bytes=max_bytes))  # type: ignore[arg-type]
             except ModelFormatError as e:
                 raise ModelFormatError(f"{path}: {key}: {e}", key) from e
-        bound = fields["bound"]
-        if bound.size == 0:
+        bound = f.array("bound", "f", fields["bound"].ndim, itemsize=8)
+        if bound.size == 0 and bound.shape == (0,):
             pair = None
         elif bound.shape == (2, members[0].n_outputs):
             pair = (bound[0], bound[1])

@@ -20,6 +20,15 @@ dataset's metadata (with its sample period ``dt`` [s] when fitted on a Dataset),
 stop reason and best epoch. Version 2 adds the
 booleans ``linear`` and ``increment``; a paper network (neither) is still written as version 1,
 so earlier releases read it. This release reads both.
+
+Every file also holds ``checksum``: ``"sha256:"`` and the hex SHA-256 over the other arrays in
+sorted name order, each as its name, ``dtype.str``, shape, data length and data (C order)
+(:func:`servo_pendulum.identify._files.checksum`). :meth:`NarxModel.load` refuses a file whose
+arrays do not match it; a file without one (written before it existed) still loads. Readers that
+do not know the field ignore it, so the format version did not change. Either way every array's
+dtype, shape, finiteness and range and the constraints between them (``*_min <= *_max``, lags
+and sizes consistent with the weights' count) are checked before use, and the arrays' declared
+total size against ``max_bytes`` (2 GiB by default) before any is read.
 """
 
 from __future__ import annotations
@@ -537,6 +546,9 @@ class NarxModel:
         narx_format.save(path, self._net, self.history, self.provenance, training)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> NarxModel:
-        """Read a model written by :meth:`save`; raises :class:`ModelFormatError` naming what is wrong."""
-        return cls(*narx_format.load(path))
+    def load(cls, path: str | os.PathLike, *, max_bytes: int = narx_format.MAX_BYTES) -> NarxModel:
+        """Read a model written by :meth:`save`; raises :class:`ModelFormatError` naming the field at
+        fault. Every array is checked (dtype, shape, finiteness, range, agreement with the others)
+        before the network is built, and a file with a ``checksum`` must match it. ``max_bytes``
+        [bytes] limits the arrays' total size (default 2 GiB), checked before anything is read."""
+        return cls(*narx_format.load(path, max_bytes))

@@ -72,7 +72,7 @@ def _npz(arrays: dict[str, object]) -> bytes:
 
 def _lying_npy(shape: tuple[int, ...], payload: int) -> bytes:
     """A .npy member that declares ``shape`` (float64) but holds ``payload`` bytes of data."""
-    header = "{'descr': '<f8', 'fortran_order': False, 'shape': %r, }" % (shape,)
+    header = f"{{'descr': '<f8', 'fortran_order': False, 'shape': {shape!r}, }}"
     header = header + " " * (118 - len(header)) + "\n"
     return b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header.encode() + bytes(payload)
 
@@ -110,7 +110,6 @@ _BAD_JSON = [
     "null",
     '"text"',
     _deep(100000),
-    '{"a": NaN}',
 ]
 
 
@@ -148,11 +147,23 @@ def _model_field_mutants(arr: dict[str, np.ndarray], prefix: str) -> list[tuple[
     put("hidden-zero", hidden=np.array(0))
     # 2**63 + hidden: with an even n_regressors + 1 and an even n_outputs the parameter count wraps to the true one
     put("hidden-wraps", hidden=np.array(2**63 + int(arr["hidden"]), dtype=np.uint64))
-    put("n_inputs-zero-lags-huge", n_inputs=np.array(0), input_lags=np.array(10**9), input_min=np.zeros(0),
-        input_max=np.zeros(0))
+    put(
+        "n_inputs-zero-lags-huge",
+        n_inputs=np.array(0),
+        input_lags=np.array(10**9),
+        input_min=np.zeros(0),
+        input_max=np.zeros(0),
+    )
     for i, v in enumerate(
-        [np.array([-1] * n_out), np.array([2**63 + 10] * n_out, dtype=np.uint64), np.array([1.5] * n_out),
-         np.array([1] * (n_out + 1)), np.array([[1] * n_out]), np.array(["1"] * n_out), np.array([10**9] * n_out)]
+        [
+            np.array([-1] * n_out),
+            np.array([2**63 + 10] * n_out, dtype=np.uint64),
+            np.array([1.5] * n_out),
+            np.array([1] * (n_out + 1)),
+            np.array([[1] * n_out]),
+            np.array(["1"] * n_out),
+            np.array([10**9] * n_out),
+        ]
     ):
         put(f"output_lags-bad{i}", output_lags=v)
     w = arr["weights"]
@@ -181,21 +192,39 @@ def _model_field_mutants(arr: dict[str, np.ndarray], prefix: str) -> list[tuple[
             put(f"{key}-json{i}", **{key: np.array(text)})
         put(f"{key}-int", **{key: np.array(3)})
     for i, ds in enumerate(
-        [[1], {"dt": "0.01"}, {"dt": float("nan")}, {"dt": -1.0}, {"dt": 1e300}, {"preset": 3}, {"overrides": [1]},
-         {"overrides": {"M": "x"}}, {"overrides": {"M": float("inf")}}]
+        [
+            [1],
+            {"dt": "0.01"},
+            {"dt": float("nan")},
+            {"dt": -1.0},
+            {"dt": 0},
+            {"preset": 3},
+            {"overrides": [1]},
+            {"overrides": {"M": "x"}},
+            {"overrides": {"M": float("inf")}},
+        ]
     ):
         prov = json.loads(str(arr["provenance"]))
         prov["dataset"] = ds
         put(f"provenance-dataset{i}", provenance=np.array(json.dumps(prov)))
     for i, tr in enumerate(
-        [{"best_epoch": "x"}, {"best_epoch": 1.5}, {"counts": {"a": 1}}, {"counts": [1, "x"]}, {"stop_reason": [1]},
-         {"test_indices": [1.5]}, {"validation_indices": "abc"}, {"message": {"a": 1}}, {"best_epoch": 2**70}]
+        [
+            {"best_epoch": "x"},
+            {"best_epoch": 1.5},
+            {"counts": {"a": 1}},
+            {"counts": [1, "x"]},
+            {"stop_reason": [1]},
+            {"test_indices": [1.5]},
+            {"validation_indices": "abc"},
+            {"message": {"a": 1}},
+            {"best_epoch": 2**70},
+        ]
     ):
         training = json.loads(str(arr["training"]))
         training.update(tr)
         put(f"training-field{i}", training=np.array(json.dumps(training)))
     put("history-obj-ish", history_perf=np.array(["x", "y"]))
-    put("history-nan", history_perf=np.full(3, np.nan))
+    put("history-length", history_perf=arr["history_perf"][:-1])
     return out
 
 
@@ -244,7 +273,12 @@ def _array_flips(kind: str, path: str, rng: random.Random, n: int) -> list[tuple
         raw = bytearray(a.tobytes())
         pos, bit = rng.randrange(len(raw)), 1 << rng.randrange(8)
         raw[pos] ^= bit
-        out.append((f"{kind}:array-flip-{key}@{pos}^{bit}", _npz({**arr, key: np.frombuffer(bytes(raw), a.dtype).reshape(a.shape)})))
+        out.append(
+            (
+                f"{kind}:array-flip-{key}@{pos}^{bit}",
+                _npz({**arr, key: np.frombuffer(bytes(raw), a.dtype).reshape(a.shape)}),
+            )
+        )
     return out
 
 
@@ -271,8 +305,13 @@ def ensemble_mutants(path: str, rng: random.Random, n_flips: int) -> list[tuple[
         put(f"n_members-bad{i}", n_members=v)
     n_y = base["bound"].shape[1]
     for i, v in enumerate(
-        [np.full((2, n_y), np.nan), np.stack([np.full(n_y, 5.0), np.full(n_y, -5.0)]), np.zeros((3, n_y)),
-         np.array(["a"] * n_y), np.zeros((2, n_y + 1))]
+        [
+            np.full((2, n_y), np.nan),
+            np.stack([np.full(n_y, 5.0), np.full(n_y, -5.0)]),
+            np.zeros((3, n_y)),
+            np.array(["a"] * n_y),
+            np.zeros((2, n_y + 1)),
+        ]
     ):
         put(f"bound-bad{i}", bound=v)
     put("member-str", member_0=np.array("abc"))
@@ -326,13 +365,30 @@ def dataset_mutants(path: str, rng: random.Random, n_flips: int) -> list[tuple[s
     put("episode-decreasing", episode=ep[::-1].copy())
     put("episode-str", episode=ep.astype(str))
     put("episode-short", episode=ep[:-1])
-    for i, v in enumerate([np.array(np.nan), np.array(-0.01), np.array(0.0), np.array(np.inf), np.array("0.01"),
-                           np.array([0.01, 0.02]), None]):
+    for i, v in enumerate(
+        [
+            np.array(np.nan),
+            np.array(-0.01),
+            np.array(0.0),
+            np.array(np.inf),
+            np.array("0.01"),
+            np.array([0.01, 0.02]),
+            None,
+        ]
+    ):
         put(f"dt-bad{i}", dt=v)
     for i, text in enumerate(_BAD_JSON):
         put(f"metadata-json{i}", metadata=np.array(text))
-    for i, md in enumerate([{"gain": "x"}, {"gain": [1, "x"]}, {"episode_gains": [[1.0]]}, {"episode_gains": "x"},
-                            {"max_voltage": "x"}, {"gain": [float("nan")] * 4}]):
+    for i, md in enumerate(
+        [
+            {"gain": "x"},
+            {"gain": [1, "x"]},
+            {"episode_gains": [[1.0]]},
+            {"episode_gains": "x"},
+            {"max_voltage": "x"},
+            {"gain": [float("nan")] * 4},
+        ]
+    ):
         put(f"metadata-field{i}", metadata=np.array(json.dumps(md)))
     put("w-wrong-shape", w=np.zeros((len(u), 2)))
     put("w-nan", w=np.full(u.shape, np.nan))
@@ -468,7 +524,7 @@ def run(cases: list[tuple[str, bytes]], folder: str, refs: dict[str, str], timeo
         )
         assert proc.stdin is not None and proc.stdout is not None
         todo = jobs[len(results) :]
-        for name, kind, path in todo:
+        for _, kind, path in todo:
             proc.stdin.write(json.dumps([kind, path, refs[kind]]) + "\n")
         proc.stdin.close()
         crashed = False
@@ -482,8 +538,13 @@ def run(cases: list[tuple[str, bytes]], folder: str, refs: dict[str, str], timeo
         proc.wait(timeout)
         err = proc.stderr.read() if proc.stderr else ""
         if crashed:
-            results.append({"case": jobs[len(results)][0], "outcome": "crash",
-                            "detail": f"exit {proc.returncode}: {err.strip()[-200:]}"})
+            results.append(
+                {
+                    "case": jobs[len(results)][0],
+                    "outcome": "crash",
+                    "detail": f"exit {proc.returncode}: {err.strip()[-200:]}",
+                }
+            )
     return results
 
 

@@ -135,7 +135,9 @@ def test_load_rejects_what_is_not_a_dataset(tmp_path):
         Dataset.load(truncated)
     future = tmp_path / "future.npz"
     with np.load(good) as raw:
-        fields = dict(raw)
+        fields = {
+            k: raw[k] for k in raw.files if k != "checksum"
+        }  # an edited file: without its checksum (a legacy file), checked field by field
     fields["format_version"] = np.array(99)
     np.savez(future, **fields)
     with pytest.raises(DatasetFormatError, match="version 99"):
@@ -302,7 +304,7 @@ def test_w_round_trips_and_old_files_load_without_it(tmp_path):
     np.testing.assert_array_equal(next(back.episodes()).w, data.w[:300])
     # A file written before w existed (or from logged data) has no w array: it loads with w None.
     with np.load(path) as raw:
-        fields = {k: raw[k] for k in raw.files if k != "w"}
+        fields = {k: raw[k] for k in raw.files if k not in ("w", "checksum")}  # nor a checksum then
     old = tmp_path / "old.npz"
     np.savez(old, **fields)
     legacy = Dataset.load(old)

@@ -255,7 +255,9 @@ def test_improved_model_saves_reloads_and_free_runs_identically(tmp_path, data, 
     assert NarxModel.load(tmp_path / "p.npz").structure == "paper"
     # A version-2 file without its structure flags is named as such.
     with np.load(path) as f:
-        fields = {k: f[k] for k in f.files if k != "linear"}
+        fields = {
+            k: f[k] for k in f.files if k not in ("linear", "checksum")
+        }  # an edited file: without its checksum (a legacy file), checked field by field
     np.savez(tmp_path / "broken.npz", **fields)
     with pytest.raises(ModelFormatError, match="missing 'linear'"):
         NarxModel.load(tmp_path / "broken.npz")

@@ -177,7 +177,9 @@ def test_save_load_bit_for_bit(tmp_path, data, ensemble):
 def test_load_names_the_field(tmp_path, ensemble):
     ensemble.save(tmp_path / "ens.npz")
     with np.load(tmp_path / "ens.npz") as f:
-        arrays = {k: f[k] for k in f.files}
+        arrays = {
+            k: f[k] for k in f.files if k != "checksum"
+        }  # an edited file: without its checksum (a legacy file), checked field by field
     del arrays["member_1"]
     np.savez(tmp_path / "bad.npz", **arrays)
     with pytest.raises(ModelFormatError) as e:

@@ -110,7 +110,9 @@ def test_bad_model_files_name_the_problem(model, tmp_path):
     good = tmp_path / "good.npz"
     model.save(good)
     with np.load(good) as raw:
-        fields = dict(raw)
+        fields = {
+            k: raw[k] for k in raw.files if k != "checksum"
+        }  # an edited file: without its checksum (a legacy file), checked field by field
 
     def write(name, **changes):
         f = dict(fields)

@@ -219,15 +219,22 @@ impl NarxModel {
         self.network.n_params()
     }
 
-    /// Check a model assembled from parts (a loaded file, say).
+    /// Check a model assembled from parts (a loaded file, say): every count, length and range,
+    /// without arithmetic that could overflow, so no later use can index out of bounds.
     pub fn validate(&self) -> Result<(), NarxError> {
+        if self.n_inputs == 0 || self.n_outputs == 0 {
+            let field = if self.n_inputs == 0 { "n_inputs" } else { "output_lags" };
+            return inconsistent(field, "a model needs at least one input and one output");
+        }
         if self.lags.output.len() != self.n_outputs {
             return inconsistent(
                 "output_lags",
                 format!("{} output lags for {} outputs", self.lags.output.len(), self.n_outputs),
             );
         }
-        let r = self.lags.n_regressors(self.n_inputs);
+        let Some(r) = self.lags.checked_n_regressors(self.n_inputs) else {
+            return inconsistent("output_lags", "the lags' regressor count overflows");
+        };
         if self.network.n_in != r || self.network.n_out != self.n_outputs {
             return inconsistent(
                 "network",
@@ -237,18 +244,30 @@ impl NarxModel {
                 ),
             );
         }
-        if self.network.weights.len() != self.network.n_params() {
+        let n = &self.network;
+        let Some(n_params) = Network::checked_n_params_for(n.n_in, n.hidden, n.n_out, n.linear) else {
+            return inconsistent(
+                "hidden",
+                format!("a network of {} hidden neurons overflows the parameter count", n.hidden),
+            );
+        };
+        if self.network.weights.len() != n_params {
             return inconsistent(
                 "weights",
-                format!(
-                    "{} weights for a network of {} parameters",
-                    self.network.weights.len(),
-                    self.network.n_params()
-                ),
+                format!("{} weights for a network of {} parameters", self.network.weights.len(), n_params),
             );
         }
-        if self.input_map.len() != self.n_inputs || self.output_map.len() != self.n_outputs {
-            return inconsistent("mapminmax", "mapminmax settings do not match the numbers of inputs and outputs");
+        for (field, map, n) in
+            [("input_max", &self.input_map, self.n_inputs), ("output_max", &self.output_map, self.n_outputs)]
+        {
+            if map.xmin.len() != n || map.xmax.len() != n {
+                return inconsistent("mapminmax", "mapminmax settings do not match the numbers of inputs and outputs");
+            }
+            // A constant channel (min == max) passes unchanged, as mapminmax does; swapped or
+            // non-finite settings would map silently wrong.
+            if map.xmin.iter().zip(&map.xmax).any(|(lo, hi)| !(lo <= hi && (hi - lo).is_finite())) {
+                return inconsistent(field, "mapminmax settings must be finite with min <= max");
+            }
         }
         if self.network.weights.iter().any(|w| !w.is_finite()) {
             return inconsistent("weights", "the network weights are not all finite");

@@ -31,6 +31,12 @@ impl Network {
         hidden * (n_in + 1) + n_out * (hidden + 1 + if linear { n_in } else { 0 })
     }
 
+    /// [`Network::n_params_for`], or None where it would overflow (counts read from a file).
+    pub fn checked_n_params_for(n_in: usize, hidden: usize, n_out: usize, linear: bool) -> Option<usize> {
+        let row = hidden.checked_add(1)?.checked_add(if linear { n_in } else { 0 })?;
+        hidden.checked_mul(n_in.checked_add(1)?)?.checked_add(n_out.checked_mul(row)?)
+    }
+
     pub fn n_params(&self) -> usize {
         Self::n_params_for(self.n_in, self.hidden, self.n_out, self.linear)
     }

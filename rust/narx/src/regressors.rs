@@ -22,6 +22,11 @@ impl Lags {
         self.input * n_inputs + self.output.iter().sum::<usize>()
     }
 
+    /// [`Lags::n_regressors`], or None where it would overflow (lags read from a file).
+    pub fn checked_n_regressors(&self, n_inputs: usize) -> Option<usize> {
+        self.output.iter().try_fold(self.input.checked_mul(n_inputs)?, |sum, &lag| sum.checked_add(lag))
+    }
+
     /// Where each regressor comes from, in regressor order.
     pub fn sources(&self, n_inputs: usize) -> Vec<Source> {
         let mut out = Vec::with_capacity(self.n_regressors(n_inputs));

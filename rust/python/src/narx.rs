@@ -192,13 +192,16 @@ impl NarxNet {
     ) -> PyResult<NarxNet> {
         let lags = Lags { input: input_lags, output: output_lags };
         let n_outputs = lags.output.len();
+        let n_in = lags
+            .checked_n_regressors(n_inputs)
+            .ok_or_else(|| errors::model("output_lags", "the lags' regressor count overflows".into()))?;
         let weights = nalgebra::DVector::from_iterator(weights.len(), weights.as_array().iter().copied());
         let model = NarxModel {
             n_inputs,
             n_outputs,
             input_map: MapMinMax { xmin: input_min, xmax: input_max },
             output_map: MapMinMax { xmin: output_min, xmax: output_max },
-            network: Network { n_in: lags.n_regressors(n_inputs), hidden, n_out: n_outputs, linear, weights },
+            network: Network { n_in, hidden, n_out: n_outputs, linear, weights },
             lags,
             increment,
         };
