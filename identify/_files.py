@@ -39,7 +39,7 @@ def checksum(arrays: dict[str, np.ndarray]) -> str:
         shape = ",".join(str(n) for n in a.shape)
         h.update(f"{key}\0{a.dtype.str}\0{shape}\0".encode())
         h.update(a.nbytes.to_bytes(8, "little"))
-        h.update(memoryview(a.reshape(-1).view(np.uint8)) if a.nbytes else b"")
+        h.update(a.reshape(-1).view(np.uint8).data if a.nbytes else b"")  # the bytes, not a copy
     return "sha256:" + h.hexdigest()
 
 
