@@ -81,6 +81,18 @@ def _read_member(z: zipfile.ZipFile, info: zipfile.ZipInfo, name: str, fail) -> 
     return arr.reshape(shape[::-1]).T if fortran_order else arr.reshape(shape)
 
 
+def declared_bytes(file: IO[bytes]) -> int:
+    """The arrays' total size the zip directory of ``file`` declares (0 if it has none to read:
+    the loader then says why)."""
+    try:
+        with zipfile.ZipFile(file) as z:
+            return sum(i.file_size for i in z.infolist())
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, NotImplementedError):
+        return 0
+    finally:
+        file.seek(0)
+
+
 def _starts_like_npy(path: Any) -> bool:
     """The file begins with the .npy magic (``np.save``'s output, not an archive)."""
     if isinstance(path, (str, os.PathLike)):
@@ -120,7 +132,7 @@ def read_npz(
     def fail(message: str, field: str) -> ServoPendulumError:
         return error(f"{label}: {message}", field)
 
-    if not (isinstance(max_bytes, int) and not isinstance(max_bytes, bool) and max_bytes >= 0):
+    if not (isinstance(max_bytes, (int, np.integer)) and not isinstance(max_bytes, bool) and max_bytes >= 0):
         raise ConfigError(f"max_bytes must be a non-negative integer, got {max_bytes!r}", "max_bytes")
     try:
         if _starts_like_npy(path):

@@ -29,7 +29,7 @@ import numpy as np
 
 from servo_pendulum.errors import ConfigError, DataError, ModelFormatError
 
-from ._files import MAX_BYTES, Fields, atomic_write, read_npz, with_checksum
+from ._files import MAX_BYTES, Fields, atomic_write, declared_bytes, read_npz, with_checksum
 from .narx import NarxModel
 from .narx_options import _signal, output_bound_arrays
 
@@ -189,13 +189,15 @@ class NarxEnsemble:
         n = f.integer("n_members", 1, 2**31 - 1)  # a missing member_<i> is named below
         provenance = f.json_object("provenance")
         members = []
+        budget = max_bytes  # shared: members decompressed may not add up beyond it either
         for i in range(n):
             key = f"member_{i}"
-            data = f.array(key, "u", 1, itemsize=1)
+            data = io.BytesIO(f.array(key, "u", 1, itemsize=1).tobytes())
             try:
-                members.append(NarxModel.load(io.BytesIO(data.tobytes()), max_bytes=max_bytes))  # type: ignore[arg-type]
+                members.append(NarxModel.load(data, max_bytes=max(budget, 0)))  # type: ignore[arg-type]
             except ModelFormatError as e:
                 raise ModelFormatError(f"{path}: {key}: {e}", key) from e
+            budget -= declared_bytes(data)
         bound = f.array("bound", "f", fields["bound"].ndim, itemsize=8)
         if bound.size == 0 and bound.shape == (0,):
             pair = None

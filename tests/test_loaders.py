@@ -4,6 +4,7 @@ files carry a SHA-256 checksum; files written before it existed still load."""
 
 import collections
 import hashlib
+import io
 import os
 import sys
 from pathlib import Path
@@ -158,3 +159,21 @@ def test_dataset_refuses_non_finite_time_and_non_integer_episodes():
         Dataset(u, y, 0.1, episode=np.array([0, 0, np.nan, 1]))
     assert e.value.field == "episode"
     assert Dataset(u, y, 0.1, episode=np.array([0.0, 0.0, 1.0, 1.0])).n_episodes == 2
+
+
+def test_an_ensembles_members_share_its_size_limit(files, tmp_path):
+    """Members deflated from 8 MB each: one fits max_bytes = 12 MB, the two together do not."""
+    with np.load(files["ensemble"]) as f:
+        arrays = {k: f[k] for k in f.files if k != "checksum"}
+    for i in (0, 1):
+        with np.load(io.BytesIO(arrays[f"member_{i}"].tobytes())) as m:
+            member = {k: m[k] for k in m.files if k != "checksum"}
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **member, padding=np.zeros(2**20))  # 8 MB declared, a few KB stored
+        arrays[f"member_{i}"] = np.frombuffer(buf.getvalue(), dtype=np.uint8)
+    np.savez(tmp_path / "ens.npz", **arrays)
+    assert os.path.getsize(tmp_path / "ens.npz") < 100_000
+    assert NarxEnsemble.load(tmp_path / "ens.npz", max_bytes=20 * 2**20).n_members == 2
+    with pytest.raises(ModelFormatError) as e:
+        NarxEnsemble.load(tmp_path / "ens.npz", max_bytes=12 * 2**20)
+    assert e.value.field == "member_1" and "max_bytes" in str(e.value)
