@@ -93,6 +93,8 @@ class Dataset:
             episode.dtype.kind == "f" and np.all(np.isfinite(episode)) and np.all(episode == np.round(episode))
         ):
             raise DataError("episode must hold integer indices (a NaN would become INT64_MIN)", "episode")
+        if episode.dtype.kind == "u" and episode.size and int(episode.max()) > np.iinfo(np.int64).max:
+            raise DataError("episode indices must fit in int64", "episode")
         self.episode = np.array(episode, dtype=np.int64)
         if self.episode.shape != (n,):
             raise DataError(f"episode must have shape ({n},), got {self.episode.shape}", "episode")

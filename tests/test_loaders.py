@@ -159,6 +159,9 @@ def test_dataset_refuses_non_finite_time_and_non_integer_episodes():
         Dataset(u, y, 0.1, episode=np.array([0, 0, np.nan, 1]))
     assert e.value.field == "episode"
     assert Dataset(u, y, 0.1, episode=np.array([0.0, 0.0, 1.0, 1.0])).n_episodes == 2
+    with pytest.raises(DataError) as e:
+        Dataset(u, y, 0.1, episode=np.full(4, 2**63 + 10, dtype=np.uint64))  # would wrap to negative
+    assert e.value.field == "episode"
 
 
 def test_an_ensembles_members_share_its_size_limit(files, tmp_path):
