@@ -147,6 +147,10 @@ def _model_field_mutants(arr: dict[str, np.ndarray], prefix: str) -> list[tuple[
     put("hidden-zero", hidden=np.array(0))
     # 2**63 + hidden: with an even n_regressors + 1 and an even n_outputs the parameter count wraps to the true one
     put("hidden-wraps", hidden=np.array(2**63 + int(arr["hidden"]), dtype=np.uint64))
+    # Output lags whose sum wraps to the true one: (2**63 + a) + (2**63 + b) = 2**64 + a + b
+    lags = [int(v) for v in arr["output_lags"]]
+    wrapped = [2**63 + lags[0], 2**63 + lags[1]] + lags[2:]
+    put("output_lags-wraps", output_lags=np.array(wrapped, dtype=np.uint64))
     put(
         "n_inputs-zero-lags-huge",
         n_inputs=np.array(0),

@@ -94,6 +94,13 @@ def test_checksum_is_the_documented_one_and_refuses_a_flipped_weight(files, tmp_
     with pytest.raises(ModelFormatError) as e:
         NarxModel.load(tmp_path / "flipped.npz")
     assert e.value.field == "checksum"
+    import gymnasium as gym
+
+    import servo_pendulum.envs  # noqa: F401  (registers the envs)
+
+    with pytest.raises(ModelFormatError) as e:  # the surrogate env loads through NarxModel.load
+        gym.make("ServoPendulumSurrogate-v0", model=str(tmp_path / "flipped.npz"))
+    assert e.value.field == "checksum"
     # Without its checksum the same file is a legacy one: valid, so it loads (and differs).
     del arrays["checksum"]
     np.savez(tmp_path / "legacy.npz", **{**arrays, "weights": w})
