@@ -238,7 +238,9 @@ def model_mutants(path: str, rng: random.Random, n_flips: int) -> list[tuple[str
     out = [(name, _npz(a)) for name, a in _model_field_mutants(arr, "model:")]
     out.append(("model:lying-shape", _with_member(raw, "weights", _lying_npy((2**27,), 1000))))
     out.append(("model:lying-shape-huge", _with_member(raw, "weights", _lying_npy((2**40,), 10))))
-    out.append(("model:bomb-history", _npz({**arr, "history_perf": np.zeros(2**26)})))  # 512 MB deflates small
+    bomb = io.BytesIO()  # 128 MB of zeros deflated to ~130 kB (under the 2 GiB limit: read, then refused)
+    np.savez_compressed(bomb, **{**{k: v for k, v in arr.items() if k != "checksum"}, "history_perf": np.zeros(2**24)})
+    out.append(("model:bomb-history", bomb.getvalue()))
     out.append(("model:not-zip", b"PK\x03\x04" + bytes(100)))
     out.append(("model:truncated", raw[: len(raw) // 2]))
     out.append(("model:empty", b""))
