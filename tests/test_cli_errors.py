@@ -86,11 +86,12 @@ def test_a_dataset_whose_metadata_is_null_is_one_line_exit_2(dataset, tmp_path, 
     with np.load(dataset) as f:
         arrays = dict(f)
     bad = tmp_path / "null.npz"
+    arrays.pop("checksum", None)  # an edited file without its checksum reads as an earlier version's
     np.savez(bad, **{**arrays, "metadata": np.array("null")})
     for argv in (["train", *QUICK_TRAIN, "--data", bad], ["sweep", "--hidden", "2", "--data", bad]):
         assert cli.main([*map(str, argv), "--no-plot", "--out", str(tmp_path / "out")]) == 2
         err = capsys.readouterr().err
-        assert "error:" in err and "metadata must be a JSON object" in err and "NoneType" in err
+        assert "error:" in err and "metadata: must be a JSON object" in err and "NoneType" in err
         _no_traceback(err)
     done = _run(["train", *QUICK_TRAIN, "--data", bad, "--no-plot", "--out", tmp_path / "out"])
     assert done.returncode == 2 and "metadata" in done.stderr
