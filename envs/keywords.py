@@ -14,14 +14,14 @@ constructors take them with :func:`take`, their signatures come from :func:`sign
 from __future__ import annotations
 
 import inspect
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
 
 from gymnasium.vector import AutoresetMode
 
-from servo_pendulum import _native
+from servo_pendulum import _native, limits
 from servo_pendulum.errors import ConfigError
 
 #: The Rust defaults of the episode rules (sample period, substeps, limits, reward).
@@ -231,11 +231,35 @@ def document(cls: type[Any], kind: str, *, exclude: Iterable[str] = ()) -> None:
     init.__signature__ = signature(kind, leading, rest)
 
 
+def reset_options(options: Any) -> Mapping[str, Any]:
+    """``reset``'s ``options``: None (no options) or a mapping; anything else (a list, say,
+    which would otherwise be read as no options at all) is a ConfigError naming ``options``."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ConfigError(f"options must be a dict or None, got {type(options).__name__} {options!r:.80}", "options")
+    return options
+
+
+#: Bytes one sub-env of a vector env holds (parameters, plant coefficients, rules, generators,
+#: state and the per-step output arrays), measured: ``docs/usage.md``, "What is refused".
+BYTES_PER_SUB_ENV = 2048
+
+
+def check_num_envs(num_envs: Any, extra_state: int = 0) -> int:
+    """``num_envs`` as an int >= 1 whose sub-envs fit the memory budget (``extra_state``: more
+    float64 values per sub-env, a surrogate's delay lines)."""
+    n = limits.integer("num_envs", num_envs, least=1)
+    per_env = BYTES_PER_SUB_ENV + 8 * extra_state
+    limits.check_memory("num_envs", n * per_env, f"{n} sub-envs of about {per_env} bytes")
+    return n
+
+
 def env_config(env: Any, dt: float, reward: str, *, gain=None, substeps: int | None = None) -> _native.EnvConfig:
     """The episode rules an env was built with: its sample period ``dt`` [s], its resolved limits
     (``env.max_voltage`` [V], ``env.x_limit`` [m], ``env.theta_limit`` [rad]), the LSVF ``gain``
     (or None), ``reward`` and, for the plant, RK4 ``substeps`` (a surrogate steps once per period)."""
-    extra = {} if substeps is None else {"substeps": int(substeps)}
+    extra = {} if substeps is None else {"substeps": limits.integer("substeps", substeps, least=1)}
     return _native.EnvConfig(
         dt=float(dt),
         max_voltage=env.max_voltage,

@@ -84,11 +84,12 @@ class PendulumEnvBase(gym.Env):
         """Reset the core at ``options["state"]`` (checked), or at a start drawn by the core's
         start generator from ``np_random``'s PCG64 stream (so seeding and pickling stay
         Gymnasium's, and the draws are those of ``np_random.uniform(-0.05, 0.05, size=4)``)."""
-        if options is not None and "state" in options:
-            state = np.asarray(options["state"], dtype=np.float64)
+        given = keywords.reset_options(options)
+        if "state" in given:
+            state = np.asarray(given["state"], dtype=np.float64)
             if state.shape != (4,) or not np.all(np.isfinite(state)):
                 raise DataError(
-                    f'options["state"] must be 4 finite numbers [x m, x_dot m/s, theta rad, theta_dot rad/s], got {options["state"]!r}',
+                    f'options["state"] must be 4 finite numbers [x m, x_dot m/s, theta rad, theta_dot rad/s], got {given["state"]!r}',
                     "state",
                 )
             return self._core.reset([float(v) for v in state])

@@ -154,10 +154,11 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        if options is not None and "history" in options:
-            if "state" in options:
+        given = keywords.reset_options(options)
+        if "history" in given:
+            if "state" in given:
                 raise DataError('give options["state"] or options["history"], not both', "history")
-            obs = self._reset_history(options["history"])
+            obs = self._reset_history(given["history"])
         else:
             obs = self._reset_core(options)
         self._after_reset()

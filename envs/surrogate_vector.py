@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import operator
 import secrets
 from typing import Any
 
@@ -10,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-from servo_pendulum import _native
+from servo_pendulum import _native, limits
 
 from . import design, keywords, rendering
 from .vector import _MODES, _NAMES, ServoPendulumVectorEnv
@@ -74,7 +73,7 @@ class ServoPendulumSurrogateVectorEnv(ServoPendulumVectorEnv):
             max_episode_steps,
             _MODES[mode],
             secrets.randbits(62),
-            operator.index(kw.threads),
+            limits.threads(kw.threads),
         )
         self.lsvf_gain = None if gain is None else np.broadcast_to(gain, (n, 4)).copy()
         self._pole_length = float(params["l"])

@@ -13,7 +13,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from servo_pendulum import _native
+from servo_pendulum import _native, limits
 from servo_pendulum.errors import ConfigError, DataError
 
 from . import design, keywords, rendering
@@ -190,7 +190,7 @@ class ServoPendulumVectorEnv(VectorEnv):
             _randomize_entries(kw.randomize),
             # Unseeded runs differ, as Gymnasium's do; `reset(seed=...)` reseeds everything.
             secrets.randbits(62),
-            operator.index(kw.threads),
+            limits.threads(kw.threads),
         )
         self.lsvf_gain = None if gains is None else gains.copy()
         self._finish_init(n, max_episode_steps, mode, render_mode, indices)
@@ -198,9 +198,7 @@ class ServoPendulumVectorEnv(VectorEnv):
     def _check_common(self, num_envs, render_mode, kw):
         """The arguments every native vector env checks alike (``kw``: its keywords); returns them normalised."""
         max_episode_steps, render_envs = kw.max_episode_steps, kw.render_envs
-        n = operator.index(num_envs)
-        if n < 1:
-            raise ConfigError(f"num_envs must be at least 1, got {num_envs!r}", "num_envs")
+        n = keywords.check_num_envs(num_envs)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(
                 f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}",
@@ -270,7 +268,7 @@ class ServoPendulumVectorEnv(VectorEnv):
         n = self.num_envs
         seeds = self._seeds(seed)
         super().reset(seed=seeds[0] if seeds is not None and isinstance(seed, (int, np.integer)) else None)
-        options = dict(options or {})
+        options = dict(keywords.reset_options(options))
         mask = options.pop("reset_mask", None)
         if mask is not None:
             if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (n,):
@@ -335,6 +333,13 @@ class ServoPendulumVectorEnv(VectorEnv):
                     "_time": done.copy(),
                 }
                 info["_final_info"] = done.copy()
+        if terminated.any():
+            # A state that stopped being finite ends its episode with reward 0 (servo_env's
+            # outcome); flagged as the single env flags it.
+            last = obs if final_obs is None else np.where((terminated | truncated)[:, None], final_obs, obs)
+            bad = terminated & ~np.isfinite(last).all(axis=1)
+            if bad.any():
+                info["non_finite"], info["_non_finite"] = bad, bad.copy()
         everyone = self._everyone
         info["voltage"], info["_voltage"] = voltage, everyone.copy()
         info["time"], info["_time"] = time, everyone.copy()

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from servo_pendulum import _native
+from servo_pendulum import _native, limits
 from servo_pendulum import control as design
 from servo_pendulum.errors import ConfigError, ControlDesignError
 
@@ -105,6 +105,10 @@ def collect(
         raise ConfigError(
             f"duration_s ({duration_s} s) must cover at least one sample period dt ({dt} s)", "duration_s"
         )
+    # u, w, y (4), t and episode per sample in Rust, the y and episode copies handed to numpy,
+    # then the Dataset's own arrays: 8 * (1 + 1 + 4 + 1 + 1 + 4 + 1 + 7) bytes.
+    samples = int(episodes) * math.ceil(duration_s / dt)
+    limits.check_memory("duration_s", samples * 160, f"{samples} samples of {int(episodes)} episode(s) at dt={dt} s")
     noise_per_state = _per_state("measurement_noise", measurement_noise, scalar_ok=True)
     quantization_steps = _per_state("quantization", quantization, scalar_ok=False)
 

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from servo_pendulum import _native
+from servo_pendulum import _native, limits
 from servo_pendulum.errors import ConfigError, DataError, TrainingError
 
 from . import narx_format
@@ -49,6 +49,7 @@ from .narx_options import (  # noqa: F401 (RANK_TOLERANCE, check_regressor_rank:
     _progress,
     _signal,
     _split_episodes,
+    check_fit_memory,
     check_fit_options,
     check_regressor_rank,
     closed_loop_controls,
@@ -168,6 +169,9 @@ class NarxModel:
                 "u",
             )
         check_regressor_rank(episodes, int(input_lags), lags)
+        threads = limits.threads(threads)
+        n_regressors = int(input_lags) * u.shape[1] + sum(lags)
+        check_fit_memory(len(u), n_regressors, int(hidden), n_out, structure == "linear+tansig", threads)
 
         options = _native.FitOptions(
             input_lags=int(input_lags),
@@ -350,7 +354,7 @@ class NarxModel:
             seed=int(seed),
             normalization=normalization,
             train=trainlm(opts, max_epochs),
-            threads=int(threads),
+            threads=limits.threads(threads),
         )
         bar, callback = _progress(progress, int(max_epochs), f"refine H={horizon}")
         try:

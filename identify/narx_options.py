@@ -4,6 +4,7 @@ arrays and episodes, the regressors' rank, and the epoch progress bar."""
 
 from __future__ import annotations
 
+import os
 import sys
 import warnings
 from collections.abc import Iterable, Sequence
@@ -11,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from servo_pendulum import _native
+from servo_pendulum import _native, limits
 from servo_pendulum.errors import ConfigError, DataError, TrainingError
 
 #: trainlm's defaults (the toolbox's), from Rust: ``servo_lm::Options::default()``.
@@ -394,6 +395,34 @@ def check_fit_options(
     if int(seed) != seed or not (0 <= seed < 2**64):
         raise ConfigError(f"seed must be an integer in [0, 2**64), got {seed}", "seed")
     return lags
+
+
+def fit_memory_bytes(n_samples: int, n_regressors: int, hidden: int, n_out: int, linear: bool, workers: int) -> int:
+    """What ``NarxModel.fit`` allocates [bytes], as servo-narx and servo-lm do (exact Python
+    integers, so no size wraps): the normal equations (p x p for p weights: the sum, its scaled
+    copy, the damped copy and its factor), each worker's sufficient statistics (packed
+    hidden-pair products ``S(S+1)/2`` by the regressor pairs and by a block of samples) and the
+    regressor, target and activation arrays."""
+    r, s, o = n_regressors, hidden, n_out
+    p = s * (r + 1) + o * (s + 1 + (r if linear else 0))
+    ps, px, ph, width = s * (s + 1) // 2, (r + 1) * (r + 2) // 2, s * (r + 1), s + 1 + (r if linear else 0)
+    block = min(max((1 << 20) // max(ps, 1), 256), 4096)
+    per_worker = ps * px + ph * width + width * width + p + block * (ps + px + ph + width)
+    data = n_samples * (r + 2 * o + s)
+    return 8 * (4 * p * p + workers * per_worker + data)
+
+
+def check_fit_memory(n_samples: int, n_regressors: int, hidden: int, n_out: int, linear: bool, threads: int) -> None:
+    """Refuse a fit beyond the memory budget (:mod:`servo_pendulum.limits`), naming ``hidden``."""
+    workers = threads if threads > 0 else (os.cpu_count() or 1)
+    need = fit_memory_bytes(n_samples, n_regressors, hidden, n_out, linear, workers)
+    p = hidden * (n_regressors + 1) + n_out * (hidden + 1 + (n_regressors if linear else 0))
+    limits.check_memory(
+        "hidden",
+        need,
+        f"{p} weights: {p}x{p} normal equations and {workers} worker(s)' products of {hidden} hidden neurons, "
+        f"{n_samples} samples",
+    )
 
 
 def shared_gain(gain, max_voltage, n_inputs: int, n_outputs: int) -> np.ndarray:

@@ -24,6 +24,7 @@ __all__ = [
     "VectorCore",
     "__version__",
     "_narx_from_state",
+    "_panic_for_tests",
     "_stop_long_calls",
     "collect",
     "derivative",
@@ -416,6 +417,7 @@ class NarxNet:
     def n_outputs(self) -> int: ...
 
 def _narx_from_state(state: Mapping[str, Any]) -> NarxNet: ...
+def _panic_for_tests(message: str) -> None: ...
 def _stop_long_calls(timeout: float) -> None: ...
 
 _F32x4 = npt.NDArray[np.float32]

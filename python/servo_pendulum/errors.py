@@ -21,8 +21,10 @@ __all__ = [
     "DataError",
     "DatasetFormatError",
     "EnvStateError",
+    "InternalError",
     "ModelFormatError",
     "ParameterError",
+    "ResourceLimitError",
     "ServoPendulumError",
     "TrainingError",
 ]
@@ -80,3 +82,15 @@ class EnvStateError(ServoPendulumError):
     """The episode's state forbids the call: a non-finite action or state, a start outside a
     learned model's domain, an ended sub-env stepped with autoreset disabled, a pickled state
     that does not fit."""
+
+
+class ResourceLimitError(ServoPendulumError, MemoryError):
+    """An argument asks for more memory or threads than :mod:`servo_pendulum.limits` allows
+    (``num_envs``, ``hidden``, ``duration_s``, ``threads``, ...): refused before anything is
+    allocated, the estimate in the message. Also a :class:`MemoryError`."""
+
+
+class InternalError(ServoPendulumError, RuntimeError):
+    """A Rust panic caught at the binding (a bug: please report it with the message). The call
+    had no effect that outlives it; also a :class:`RuntimeError`, never pyo3's
+    ``PanicException`` (a ``BaseException`` that ``except Exception`` misses)."""

@@ -117,6 +117,14 @@ pub enum EnvError {
     NonFiniteTime(f64),
     /// `step` before the first `reset`.
     NeedsReset,
+    /// The RK4 step `dt / substeps` [s] is too long for the plant's fastest damping rate
+    /// (`rate` [1/s], [`Plant::fastest_rate`]): the integration would diverge to NaN.
+    Stiff {
+        dt: f64,
+        substeps: u32,
+        rate: f64,
+        needed: f64,
+    },
     /// An option given by name (`field`) is none of `known`.
     Unknown {
         field: &'static str,
@@ -153,6 +161,7 @@ impl EnvError {
             EnvError::NonFiniteState(_) | EnvError::StateLength { .. } => "state",
             EnvError::NonFiniteTime(_) => "time",
             EnvError::NeedsReset => "reset",
+            EnvError::Stiff { .. } => "substeps",
             EnvError::Unknown { field, .. } => field,
         }
     }
@@ -176,6 +185,13 @@ impl fmt::Display for EnvError {
             }
             EnvError::NonFiniteTime(t) => write!(f, "the episode time must be finite, got {t} s"),
             EnvError::NeedsReset => write!(f, "Cannot call env.step() before calling env.reset()"),
+            EnvError::Stiff { dt, substeps, rate, needed } => write!(
+                f,
+                "substeps ({substeps}) too few for dt ({dt} s): RK4 steps of {:e} s diverge on this plant, whose fastest \
+                 rate (damping and fall) is {rate:.4e} 1/s (steps must satisfy step * rate <= {RK4_LIMIT}); use substeps >= {needed:.0} \
+                 or a shorter dt (a zero or tiny rotor inertia Jm makes the cart's drag fast, a short pendulum its fall)",
+                dt / *substeps as f64
+            ),
             EnvError::Unknown { field, got, known } => write!(f, "{field} must be {}, got {got:?}", one_of(known)),
         }
     }
@@ -209,6 +225,19 @@ impl EnvConfig {
         Ok(())
     }
 
+    /// Refuse a plant whose fastest damping mode this configuration's RK4 step cannot follow
+    /// ([`Plant::fastest_rate`]; [`EnvError::Stiff`] names `substeps`).
+    pub fn check_plant(&self, plant: &Plant) -> Result<(), EnvError> {
+        let rate = plant.fastest_rate();
+        let h = self.dt / self.substeps as f64;
+        if h * rate <= RK4_LIMIT {
+            Ok(())
+        } else {
+            let needed = (self.dt * rate / RK4_LIMIT).ceil();
+            Err(EnvError::Stiff { dt: self.dt, substeps: self.substeps, rate, needed })
+        }
+    }
+
     /// The voltage the amplifier applies for `action` [V] in `state`: the LSVF output added when
     /// there is one, then the saturation at `+-max_voltage`. The one rule [`EnvCore`] and the
     /// batch of `servo-vector` both use.
@@ -221,9 +250,14 @@ impl EnvConfig {
         commanded.clamp(-self.max_voltage, self.max_voltage)
     }
 
-    /// Reward and termination of a step that applied `voltage` [V] and ended in `state`.
+    /// Reward and termination of a step that applied `voltage` [V] and ended in `state`. A
+    /// state that is no longer finite (the integration blew up) terminates with reward 0, never
+    /// the alive bonus; [`non_finite`] tells it apart for the envs' `info`.
     #[inline]
     pub fn outcome(&self, state: &State, voltage: f64) -> (f64, bool) {
+        if non_finite(state) {
+            return (0.0, true);
+        }
         let [x, _, theta, _] = *state;
         let terminated = !(x.abs() <= self.x_limit && theta.abs() <= self.theta_limit);
         let reward = match self.reward {
@@ -240,6 +274,16 @@ impl EnvConfig {
         };
         (reward, terminated)
     }
+}
+
+/// `h * rate` above which an explicit RK4 step diverges on a real decay rate (the stability
+/// region of classic RK4 meets the negative real axis at about -2.785).
+pub const RK4_LIMIT: f64 = 2.78;
+
+/// A state with a NaN or infinite entry.
+#[inline]
+pub fn non_finite(state: &State) -> bool {
+    state.iter().any(|v| !v.is_finite())
 }
 
 /// What one step produced.
@@ -271,6 +315,7 @@ pub struct EnvCore {
 impl EnvCore {
     pub fn new(plant: Plant, config: EnvConfig) -> Result<Self, EnvError> {
         config.validate()?;
+        config.check_plant(&plant)?;
         Ok(EnvCore { plant, config, state: [0.0; 4], time: 0.0, needs_reset: true })
     }
 
@@ -392,6 +437,36 @@ mod tests {
             assert!(!closed.step(0.0).unwrap().terminated);
         }
         assert!(closed.state()[2].abs() < 1e-3);
+    }
+
+    #[test]
+    fn a_step_too_long_for_the_plant_is_refused_and_names_substeps() {
+        let mut p = Params::PAPER;
+        p.set("Jm", 0.0).unwrap();
+        let plant = Plant::new(p).unwrap();
+        let e = EnvCore::new(plant, EnvConfig::default()).unwrap_err();
+        assert!(matches!(e, EnvError::Stiff { needed, .. } if needed == 10.0), "{e}");
+        assert_eq!(e.field(), "substeps");
+        let mut env = EnvCore::new(plant, EnvConfig { substeps: 10, ..EnvConfig::default() }).unwrap();
+        env.reset([0.0; 4]).unwrap();
+        for _ in 0..50 {
+            assert!(!non_finite(&env.step(24.0).unwrap().state));
+        }
+        let slow = EnvConfig { dt: 10.0, ..EnvConfig::default() };
+        assert!(matches!(EnvCore::new(Plant::new(Params::PAPER).unwrap(), slow), Err(EnvError::Stiff { .. })));
+    }
+
+    #[test]
+    fn a_non_finite_state_terminates_with_no_reward() {
+        for reward in [Reward::Alive, Reward::Quadratic] {
+            let c = EnvConfig { reward, ..EnvConfig::default() };
+            assert_eq!(c.outcome(&[0.0, f64::NAN, 0.0, 0.0], 0.0), (0.0, true));
+            assert_eq!(c.outcome(&[f64::INFINITY, 0.0, 0.0, 0.0], 0.0), (0.0, true));
+        }
+        let mut env = core(EnvConfig::default());
+        env.reset([0.0, 0.0, 0.0, 1e300]).unwrap();
+        let t = env.step(0.0).unwrap();
+        assert!(non_finite(&t.state) && t.terminated && t.reward == 0.0);
     }
 
     #[test]

@@ -50,7 +50,7 @@ impl Plant {
             + (p.motor_friction + p.torque_constant * p.back_emf_constant / p.armature_resistance) / (nr * nr);
         let reflected_inertia = p.rotor_inertia / (nr * nr);
         let ml = p.pendulum_mass * p.length;
-        Ok(Plant {
+        let plant = Plant {
             params,
             alpha,
             beta,
@@ -60,7 +60,78 @@ impl Plant {
             inertia_pivot: p.pendulum_inertia + ml * p.length,
             mgl: ml * p.gravity,
             portable_trig: false,
-        })
+        };
+        plant.check_derived()?;
+        Ok(plant)
+    }
+
+    /// The smallest determinant of the mass matrix over all angles, `(M + m + Jr)(J + m l^2) -
+    /// (m l)^2` [kg^2 m^2] (at `theta = 0` or `pi`), as the derivative computes it.
+    fn det_min(&self) -> f64 {
+        self.mass_total * self.inertia_pivot - self.ml * self.ml
+    }
+
+    /// Parameters each within bounds can still make the equations unusable: a coefficient that
+    /// overflows (`Ki = 1e308`), underflows to zero, or a mass matrix whose determinant is lost
+    /// to rounding (`M + Jr` and `J` both negligible beside `m`: the cart and bob then move as
+    /// one rigid body and the angle's equation is singular).
+    fn check_derived(&self) -> Result<(), ParamError> {
+        let p = &self.params;
+        let det = self.det_min();
+        let checks: [(&'static str, &'static str, f64, bool, &[&'static str]); 6] = [
+            ("voltage-to-force gain", "Ki/(Ra n r) [N/V]", self.alpha, self.alpha > 0.0, &["Ki", "Ra", "n", "r"]),
+            (
+                "cart drag",
+                "Beq + (Bm + Ki Kb/Ra)/(n r)^2 [N s/m]",
+                self.beta,
+                self.beta >= 0.0,
+                &["Beq", "Bm", "Ki", "Kb", "Ra", "n", "r"],
+            ),
+            (
+                "moving mass",
+                "M + m + Jm/(n r)^2 [kg]",
+                self.mass_total,
+                self.mass_total > 0.0,
+                &["M", "m", "Jm", "n", "r"],
+            ),
+            ("pivot inertia", "J + m l^2 [kg m^2]", self.inertia_pivot, self.inertia_pivot > 0.0, &["J", "m", "l"]),
+            ("gravity torque", "m g l [N m]", self.mgl, self.mgl > 0.0, &["m", "g", "l"]),
+            // Relative to its terms: below 1e-9 more than nine digits of every acceleration are rounding.
+            (
+                "mass-matrix determinant",
+                "(M + m + Jr)(J + m l^2) - (m l)^2, relative to its first term",
+                det / (self.mass_total * self.inertia_pivot),
+                det > 1e-9 * self.mass_total * self.inertia_pivot,
+                &["M", "m", "J", "Jm", "l", "n", "r"],
+            ),
+        ];
+        for (quantity, formula, value, positive, names) in checks {
+            if !(value.is_finite() && positive && (value == 0.0 || value.is_normal())) {
+                let extreme = |n: &&'static str| {
+                    let v = p.get(n).expect("a table name");
+                    if v > 0.0 {
+                        v.ln().abs()
+                    } else {
+                        0.0
+                    }
+                };
+                let name = names.iter().max_by(|a, b| extreme(a).total_cmp(&extreme(b))).copied().unwrap_or("M");
+                return Err(ParamError::Derived { name, quantity, formula, value });
+            }
+        }
+        Ok(())
+    }
+
+    /// A bound on the plant's fastest rate [1/s] an explicit integrator must follow: the trace
+    /// of `M^-1 D` for the mass matrix `M` at `theta = 0` and the viscous damping
+    /// `D = diag(beta, Bp)` (the eigenvalues of `M^-1 D` are real, non-negative and sum to its
+    /// trace), plus the growth rate of the falling pendulum, `sqrt(m g l (M + m + Jr) / det)`.
+    /// Classic RK4 diverges once a step `h` [s] times a real rate exceeds about 2.785, so a step
+    /// must satisfy `h * fastest_rate() <= 2.78` (checked by `servo_env::EnvConfig`).
+    pub fn fastest_rate(&self) -> f64 {
+        let det = self.det_min();
+        (self.beta * self.inertia_pivot + self.params.pivot_damping * self.mass_total) / det
+            + (self.mgl * self.mass_total / det).sqrt()
     }
 
     /// This plant with `sin`/`cos` from [`trig::sin_cos`] (plain IEEE operations, within an

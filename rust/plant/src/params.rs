@@ -82,8 +82,23 @@ pub const PARAM_INFO: [ParamInfo; 14] = [
 /// A parameter was rejected: unknown name, or a value outside its bound.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ParamError {
-    Unknown { name: String },
-    OutOfRange { name: &'static str, value: f64, info: ParamInfo },
+    Unknown {
+        name: String,
+    },
+    OutOfRange {
+        name: &'static str,
+        value: f64,
+        info: ParamInfo,
+    },
+    /// Each parameter within its bound, but a coefficient derived from several of them is not
+    /// usable (`quantity` with `formula` is `value`): `name` is the most extreme of those
+    /// parameters (the farthest from 1 in its SI unit), the likeliest to be a typo.
+    Derived {
+        name: &'static str,
+        quantity: &'static str,
+        formula: &'static str,
+        value: f64,
+    },
 }
 
 impl fmt::Display for ParamError {
@@ -100,6 +115,11 @@ impl fmt::Display for ParamError {
                 };
                 write!(f, "parameter `{name}` ({}, {}) must be {bound}, got {value}", info.description, info.unit)
             }
+            ParamError::Derived { name, quantity, formula, value } => write!(
+                f,
+                "the {quantity} {formula} = {value:e} is not usable (not finite, zero, or lost to rounding) with these \
+                 parameters; `{name}` is the most extreme of them"
+            ),
         }
     }
 }
@@ -111,7 +131,7 @@ impl ParamError {
     pub fn field(&self) -> &str {
         match self {
             ParamError::Unknown { name } => name,
-            ParamError::OutOfRange { name, .. } => name,
+            ParamError::OutOfRange { name, .. } | ParamError::Derived { name, .. } => name,
         }
     }
 }

@@ -181,3 +181,30 @@ fn portable_trig_agrees_with_libm_to_rounding() {
         assert!((a[i] - b[i]).abs() <= 1e-12 * a[i].abs().max(1.0), "state {i}: {} vs {}", a[i], b[i]);
     }
 }
+
+#[test]
+fn parameters_whose_coefficients_overflow_or_vanish_are_named() {
+    for (name, value) in [("Ki", 1e308), ("m", 1e-308), ("l", 1e308), ("Ra", 1e-308)] {
+        let mut p = Params::PAPER;
+        p.set(name, value).unwrap(); // within its own bound
+        let e = Plant::new(p).unwrap_err();
+        assert!(matches!(e, ParamError::Derived { .. }), "{name}: {e}");
+        assert_eq!(e.field(), name, "{e}");
+    }
+    // An immovable cart is extreme but usable.
+    let mut heavy = Params::PAPER;
+    heavy.set("M", 1e308).unwrap();
+    assert!(Plant::new(heavy).is_ok());
+}
+
+#[test]
+fn fastest_rate_bounds_the_damping_and_the_fall() {
+    let p = paper();
+    // beta (M + m + Jr)^-1 is the cart's drag rate, sqrt(g / l) roughly the fall's.
+    let rate = p.fastest_rate();
+    assert!(rate > p.beta / (131.204) && rate < 40.0, "{rate}");
+    let mut massless = Params::PAPER;
+    massless.set("Jm", 0.0).unwrap();
+    let fast = Plant::new(massless).unwrap().fastest_rate();
+    assert!(fast > 2_000.0, "a massless rotor leaves only M + m for the drag: {fast}");
+}

@@ -23,7 +23,7 @@ pub fn collect<'py>(
         )
     })?;
     let config = CollectConfig { noise_hold_steps, ..config.inner };
-    let data = py.detach(|| servo_collect::collect(plant, &config)).map_err(errors::env)?;
+    let data = errors::detach(py, || servo_collect::collect(plant, &config))?.map_err(errors::env)?;
 
     let n = data.u.len();
     let out = PyDict::new(py);

@@ -1,9 +1,9 @@
 use crate::config::{env_config, PyEnvConfig};
 use crate::{errors, params};
-use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyTuple};
-use pyo3::{intern, IntoPyObjectExt};
+use pyo3::types::{PyDict, PyFloat, PyTuple};
+use pyo3::{intern, IntoPyObjectExt, PyTypeInfo};
 use servo_env::start::Pcg64;
 use servo_plant::State;
 
@@ -27,33 +27,65 @@ fn shape_error(shape: &[usize]) -> PyErr {
     )
 }
 
-/// One voltage from a float32/float64 array of shape (1,) or (), a Python or numpy scalar, or a
-/// one-element sequence. Anything else is a `DataError`.
-pub(crate) fn parse_action(action: &Bound<'_, PyAny>) -> PyResult<f64> {
-    if let Ok(a) = action.cast::<PyArrayDyn<f32>>() {
-        if a.ndim() > 1 || a.len() != 1 {
-            return Err(shape_error(a.shape()));
-        }
-        // SAFETY: the array holds exactly one element, so its data pointer addresses it.
-        return Ok(unsafe { *a.data() } as f64);
-    }
-    if let Ok(a) = action.cast::<PyArrayDyn<f64>>() {
-        if a.ndim() > 1 || a.len() != 1 {
-            return Err(shape_error(a.shape()));
-        }
-        // SAFETY: as above, one element.
-        return Ok(unsafe { *a.data() });
-    }
-    let py = action.py();
-    // Other dtypes and sequences: let numpy convert, then apply the same shape rule.
+/// `obj` as a float64 array if it holds real numbers: a float or integer dtype (or Python
+/// ints and floats). Refused, as a `DataError` naming `field`: bool (a voltage is not a truth
+/// value), complex (the imaginary part would be dropped), strings and bytes (`"3.0"` is not a
+/// number), objects, datetimes, and masked arrays (numpy would drop the mask).
+pub(crate) fn real_array<'py>(
+    obj: &Bound<'py, PyAny>,
+    field: &str,
+    what: &str,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let py = obj.py();
     let numpy = py.import(intern!(py, "numpy"))?;
-    let converted = numpy
-        .call_method1(intern!(py, "asarray"), (action, intern!(py, "float64")))
-        .map_err(|_| errors::data("action", format!("action must be a voltage [V], got {action}")))?;
-    match converted.cast::<PyArrayDyn<f64>>() {
-        Ok(a) if a.ndim() <= 1 && a.len() == 1 => Ok(a.readonly().as_array().iter().next().copied().unwrap()),
-        Ok(a) => Err(shape_error(a.shape())),
-        Err(_) => Err(errors::data("action", format!("action must be a voltage [V], got {action}"))),
+    let refuse = |why: String| errors::data(field, format!("{field} must be {what}, got {why}"));
+    let masked = numpy.getattr(intern!(py, "ma"))?.call_method1(intern!(py, "isMaskedArray"), (obj,))?;
+    if masked.is_truthy()? {
+        return Err(refuse("a masked array (pass its .filled(...) values)".into()));
+    }
+    let arr = numpy.call_method1(intern!(py, "asarray"), (obj,)).map_err(|_| refuse(format!("{obj}")))?;
+    let kind: String = arr.getattr(intern!(py, "dtype"))?.getattr(intern!(py, "kind"))?.extract()?;
+    if !matches!(kind.as_str(), "f" | "i" | "u") {
+        let dtype = arr.getattr(intern!(py, "dtype"))?;
+        return Err(refuse(format!("{obj:.60} of dtype {dtype} (real numbers only: float or integer)")));
+    }
+    let converted = arr.call_method1(intern!(py, "astype"), (intern!(py, "float64"),))?;
+    Ok(converted.cast_into::<PyArrayDyn<f64>>()?)
+}
+
+/// `obj` is exactly a numpy `ndarray` (not a subclass such as a masked array).
+pub(crate) fn plain_ndarray(obj: &Bound<'_, PyAny>) -> bool {
+    obj.get_type().is(PyUntypedArray::type_object(obj.py()))
+}
+
+/// One voltage from a float32/float64 array of shape (1,) or (), a Python or numpy real scalar,
+/// or a one-element sequence ([`real_array`]'s dtypes). Anything else is a `DataError`.
+pub(crate) fn parse_action(action: &Bound<'_, PyAny>) -> PyResult<f64> {
+    if let Ok(v) = action.cast_exact::<PyFloat>() {
+        return Ok(v.value());
+    }
+    if plain_ndarray(action) {
+        if let Ok(a) = action.cast::<PyArrayDyn<f32>>() {
+            if a.ndim() > 1 || a.len() != 1 {
+                return Err(shape_error(a.shape()));
+            }
+            // SAFETY: the array holds exactly one element, so its data pointer addresses it.
+            return Ok(unsafe { *a.data() } as f64);
+        }
+        if let Ok(a) = action.cast::<PyArrayDyn<f64>>() {
+            if a.ndim() > 1 || a.len() != 1 {
+                return Err(shape_error(a.shape()));
+            }
+            // SAFETY: as above, one element.
+            return Ok(unsafe { *a.data() });
+        }
+    }
+    // Other dtypes, scalars and sequences: real numbers only, then the same shape rule.
+    let a = real_array(action, "action", "a voltage [V] (a real number)")?;
+    if a.ndim() <= 1 && a.len() == 1 {
+        Ok(a.readonly().as_array().iter().next().copied().unwrap())
+    } else {
+        Err(shape_error(a.shape()))
     }
 }
 
@@ -104,6 +136,9 @@ impl EnvCore {
         let info = PyDict::new(py);
         info.set_item(intern!(py, "voltage"), t.voltage)?;
         info.set_item(intern!(py, "time"), t.time)?;
+        if servo_env::non_finite(&t.state) {
+            info.set_item(intern!(py, "non_finite"), true)?;
+        }
         Ok((observation(py, &t.state), t.reward, t.terminated, false, info))
     }
 

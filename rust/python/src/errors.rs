@@ -21,6 +21,7 @@ pyo3::import_exception!(servo_pendulum.errors, DataError);
 pyo3::import_exception!(servo_pendulum.errors, ModelFormatError);
 pyo3::import_exception!(servo_pendulum.errors, TrainingError);
 pyo3::import_exception!(servo_pendulum.errors, EnvStateError);
+pyo3::import_exception!(servo_pendulum.errors, InternalError);
 
 /// Which Python class an error becomes.
 #[derive(Clone, Copy)]
@@ -65,6 +66,7 @@ fn env_class(e: &EnvError) -> Class {
         EnvError::OutOfRange { .. }
         | EnvError::StateSetting { .. }
         | EnvError::NonFiniteGain(_)
+        | EnvError::Stiff { .. }
         | EnvError::Unknown { .. } => Class::Config,
         EnvError::NonFiniteAction(_)
         | EnvError::NonFiniteState(_)
@@ -177,6 +179,40 @@ pub fn model(field: &str, message: String) -> PyErr {
 /// An option the binding converts itself (a duration to a whole number of steps).
 pub fn config(field: &str, message: String) -> PyErr {
     raise(Class::Config, field, message)
+}
+
+/// A caught Rust panic as `InternalError` (a `ServoPendulumError` and a `RuntimeError`), not
+/// pyo3's `PanicException`, which derives from `BaseException` and so escapes `except
+/// Exception`. `catch_unwind` at the entry points rather than a panic hook: a hook runs before
+/// the unwinding and cannot choose the exception pyo3 raises; the default hook still prints
+/// where the panic happened, for a bug report.
+fn panicked(payload: Box<dyn std::any::Any + Send>) -> PyErr {
+    let what = payload
+        .downcast_ref::<&str>()
+        .map(|s| (*s).to_owned())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "a panic without a message".to_owned());
+    InternalError::new_err((
+        format!("internal error in the Rust core (please report it): {what}; the object called may be inconsistent"),
+        "panic".to_owned(),
+    ))
+}
+
+/// `work()` with a panic inside it turned into `InternalError` (the GIL held).
+pub fn catch<T>(work: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(work)).unwrap_or_else(|p| Err(panicked(p)))
+}
+
+/// `work()` with the GIL released and a panic inside it turned into `InternalError`.
+pub fn detach<T: Send>(py: Python<'_>, work: impl FnOnce() -> T + Send) -> PyResult<T> {
+    py.detach(|| std::panic::catch_unwind(std::panic::AssertUnwindSafe(work))).map_err(panicked)
+}
+
+/// Panic with `message` inside [`detach`], for the test that a panic reaches Python as
+/// `InternalError` (no other entry point panics on purpose).
+#[pyfunction]
+pub fn _panic_for_tests(py: Python<'_>, message: String) -> PyResult<()> {
+    detach::<()>(py, move || panic!("{message}"))
 }
 
 /// The interpreter is exiting and a long call (in a daemon thread) stops: `SystemExit`, which

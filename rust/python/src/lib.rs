@@ -39,6 +39,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(narx::_narx_from_state, m)?)?;
     m.add_class::<vector::VectorCore>()?;
     m.add_class::<surrogate::SurrogateCore>()?;
+    m.add_function(wrap_pyfunction!(errors::_panic_for_tests, m)?)?;
     exit::register(m)?;
     Ok(())
 }

@@ -120,7 +120,7 @@ pub fn least_squares<'py>(
         });
     }
     let mut signals = Signals { py, call: &call, error: None };
-    let trained = servo_lm::train(&mut problem, DVector::from_vec(x0), &options, &mut signals);
+    let trained = errors::catch(|| Ok(servo_lm::train(&mut problem, DVector::from_vec(x0), &options, &mut signals)))?;
     if let Some(e) = signals.error {
         return Err(e);
     }

@@ -32,6 +32,13 @@ fn closed_loop(m: &NarxModel, gain: &PyReadonlyArray2<'_, f64>, max_input: f64) 
         let (rows, cols) = (m.n_inputs, m.n_outputs);
         return Err(errors::data("gain", format!("gain must have shape ({rows}, {cols}), got {:?}", gain.shape())));
     }
+    if gain.as_array().iter().any(|v| !v.is_finite()) {
+        return Err(errors::data("gain", "gain contains NaN or infinite values".into()));
+    }
+    // The saturation clamps to [-max_input, max_input]: NaN or a negative limit would panic there.
+    if max_input.is_nan() || max_input < 0.0 {
+        return Err(errors::config("max_input", format!("max_input must be >= 0 [V] (may be inf), got {max_input}")));
+    }
     Ok(ClosedLoop { gain: gain.as_array().iter().copied().collect(), max_input })
 }
 
@@ -240,7 +247,7 @@ impl NarxNet {
         check_cols("u", "u", &u, self.model.n_inputs)?;
         check_cols("y", "y", &y, self.model.n_outputs)?;
         let (u, y) = (signal(&u), signal(&y));
-        Ok(to_py(py, py.detach(|| self.model.predict(&u, &y))))
+        Ok(to_py(py, errors::detach(py, || self.model.predict(&u, &y))?))
     }
 
     /// Free run of `y[L:]` driven by `u`, from the first L rows of `y_init`; with `bound`
@@ -257,14 +264,14 @@ impl NarxNet {
         check_cols("y_init", "y_init", &y_init, self.model.n_outputs)?;
         let (u, y) = (signal(&u), signal(&y_init));
         match bound {
-            None => Ok(to_py(py, py.detach(|| self.model.simulate(&u, &y)))),
+            None => Ok(to_py(py, errors::detach(py, || self.model.simulate(&u, &y))?)),
             Some((lo, hi)) => {
                 let n = self.model.n_outputs;
                 let ok = lo.len() == n && hi.len() == n && lo.iter().zip(&hi).all(|(a, b)| a < b);
                 if !ok {
                     return Err(errors::data("bound", format!("bound must be (lo, hi), {n} numbers each, lo < hi")));
                 }
-                Ok(to_py(py, py.detach(|| self.model.simulate_bounded(&u, &y, &lo, &hi))))
+                Ok(to_py(py, errors::detach(py, || self.model.simulate_bounded(&u, &y, &lo, &hi))?))
             }
         }
     }
@@ -280,7 +287,7 @@ impl NarxNet {
         check_cols("u", "u", &u, self.model.n_inputs)?;
         check_cols("y", "y", &y, self.model.n_outputs)?;
         let (u, y) = (signal(&u), signal(&y));
-        Ok(to_py(py, py.detach(|| self.model.k_step(&u, &y, k))))
+        Ok(to_py(py, errors::detach(py, || self.model.k_step(&u, &y, k))?))
     }
 
     /// Closed-loop free run `u = sat(-K y_hat + w)`; returns `(y_hat[L:], u[L:])`.
@@ -309,7 +316,7 @@ impl NarxNet {
             }
             None => None,
         };
-        let (y, u) = py.detach(|| m.simulate_closed_loop(&control, &w, &yi, &ui, teacher.as_ref()));
+        let (y, u) = errors::detach(py, || m.simulate_closed_loop(&control, &w, &yi, &ui, teacher.as_ref()))?;
         Ok((to_py(py, y), to_py(py, u)))
     }
 
@@ -330,7 +337,7 @@ impl NarxNet {
         check_batch("y_init", &y_init, batch, m.n_outputs, m.max_lag())?;
         let options = BatchOptions { tanh: parse_tanh(tanh)?, ..BatchOptions::default() };
         let (u, y_init) = (values(&u), values(&y_init));
-        let out = py.detach(|| m.simulate_many_with(&options, &u, &y_init, batch));
+        let out = errors::detach(py, || m.simulate_many_with(&options, &u, &y_init, batch))?;
         Ok(rollouts_to_py(py, out.map_err(errors::narx)?))
     }
 
@@ -358,7 +365,8 @@ impl NarxNet {
         let control = closed_loop(m, &gain, max_input)?;
         let options = BatchOptions { tanh: parse_tanh(tanh)?, ..BatchOptions::default() };
         let (w, y_init, u_init) = (values(&w), values(&y_init), values(&u_init));
-        let out = py.detach(|| m.simulate_closed_loop_many_with(&options, &control, &w, &y_init, &u_init, batch));
+        let out =
+            errors::detach(py, || m.simulate_closed_loop_many_with(&options, &control, &w, &y_init, &u_init, batch))?;
         let (y, u) = out.map_err(errors::narx)?;
         Ok((rollouts_to_py(py, y), rollouts_to_py(py, u)))
     }
@@ -499,11 +507,11 @@ fn run_observed<T: Send>(
 ) -> PyResult<(T, bool)> {
     let mut interrupted = false;
     let mut callback_error: Option<PyErr> = None;
-    let result = py.detach(|| {
+    let result = errors::detach(py, || {
         let mut observer =
             Watch { call, progress: &progress, interrupted: &mut interrupted, callback_error: &mut callback_error };
         work(&mut observer)
-    });
+    })?;
     match callback_error {
         Some(e) => Err(e),
         None => Ok((result, interrupted)),

@@ -87,7 +87,8 @@ impl SurrogateCore {
         py: Python<'py>,
         action: &Bound<'py, PyAny>,
     ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool, Bound<'py, PyDict>)> {
-        let t = self.core.step(parse_action(action)?).map_err(errors::env)?;
+        let voltage = parse_action(action)?;
+        let t = errors::catch(|| self.core.step(voltage).map_err(errors::env))?;
         let info = PyDict::new(py);
         info.set_item(intern!(py, "voltage"), t.voltage)?;
         info.set_item(intern!(py, "time"), t.time)?;

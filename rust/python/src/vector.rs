@@ -37,35 +37,33 @@ fn parse_actions(actions: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<f64>> {
         errors::data("actions", why)
     };
     let fits = |shape: &[usize]| matches!(shape, [m] if *m == n) || matches!(shape, [m, 1] if *m == n);
-    if let Ok(a) = actions.cast::<PyArrayDyn<f32>>() {
-        if !fits(a.shape()) {
-            return Err(shape_error(a.shape()));
+    if crate::env::plain_ndarray(actions) {
+        if let Ok(a) = actions.cast::<PyArrayDyn<f32>>() {
+            if !fits(a.shape()) {
+                return Err(shape_error(a.shape()));
+            }
+            let a = a.readonly();
+            return Ok(match a.as_slice() {
+                Ok(s) => s.iter().map(|&v| v as f64).collect(),
+                Err(_) => a.as_array().iter().map(|&v| v as f64).collect(),
+            });
         }
-        let a = a.readonly();
-        return Ok(match a.as_slice() {
-            Ok(s) => s.iter().map(|&v| v as f64).collect(),
-            Err(_) => a.as_array().iter().map(|&v| v as f64).collect(),
-        });
-    }
-    if let Ok(a) = actions.cast::<PyArrayDyn<f64>>() {
-        if !fits(a.shape()) {
-            return Err(shape_error(a.shape()));
+        if let Ok(a) = actions.cast::<PyArrayDyn<f64>>() {
+            if !fits(a.shape()) {
+                return Err(shape_error(a.shape()));
+            }
+            let a = a.readonly();
+            return Ok(match a.as_slice() {
+                Ok(s) => s.to_vec(),
+                Err(_) => a.as_array().iter().copied().collect(),
+            });
         }
-        let a = a.readonly();
-        return Ok(match a.as_slice() {
-            Ok(s) => s.to_vec(),
-            Err(_) => a.as_array().iter().copied().collect(),
-        });
     }
-    let py = actions.py();
-    let converted = py
-        .import(intern!(py, "numpy"))?
-        .call_method1(intern!(py, "asarray"), (actions, intern!(py, "float64")))
-        .map_err(|_| errors::data("actions", format!("actions must be voltages [V], got {actions}")))?;
-    match converted.cast::<PyArrayDyn<f64>>() {
-        Ok(a) if fits(a.shape()) => Ok(a.readonly().as_array().iter().copied().collect()),
-        Ok(a) => Err(shape_error(a.shape())),
-        Err(_) => Err(errors::data("actions", format!("actions must be voltages [V], got {actions}"))),
+    let a = crate::env::real_array(actions, "actions", "voltages [V] (real numbers)")?;
+    if fits(a.shape()) {
+        Ok(a.readonly().as_array().iter().copied().collect())
+    } else {
+        Err(shape_error(a.shape()))
     }
 }
 
@@ -246,7 +244,7 @@ impl VectorCore {
                 }
             };
             let batch = &mut self.batch;
-            py.detach(|| batch.step(&actions, out)).map_err(errors::vector)?;
+            errors::detach(py, || batch.step(&actions, out))?.map_err(errors::vector)?;
         }
         let (fo, fv, ft) = match finals {
             Some((fo, fv, ft)) => (Some(fo), Some(fv), Some(ft)),

@@ -577,8 +577,9 @@ impl<D: Dynamics> Batch<D> {
             return Err(VecError::Empty);
         }
         check_len("configs", n, configs.len())?;
-        for (index, c) in configs.iter().enumerate() {
+        for (index, (c, m)) in configs.iter().zip(&models).enumerate() {
             c.validate().map_err(|error| VecError::Config { index, error })?;
+            dynamics.check_config(m, c).map_err(|error| VecError::Config { index, error })?;
         }
         let state_len = dynamics.state_len();
         if state_len < 4 {

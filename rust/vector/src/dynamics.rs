@@ -29,6 +29,12 @@ pub trait Dynamics: Sync {
     /// (`config` for what a start may need besides: the sample period, the LSVF).
     fn start(&self, model: &Self::Model, config: &EnvConfig, observed: &State, state: &mut [f64]);
 
+    /// Whether `config` can step `model` (the true plant: its RK4 step against the plant's
+    /// fastest rate, [`EnvConfig::check_plant`]). Called once per sub-env when a batch is built.
+    fn check_config(&self, _model: &Self::Model, _config: &EnvConfig) -> Result<(), servo_env::EnvError> {
+        Ok(())
+    }
+
     /// Whether an episode may start at `observed` (why not, if not). Random starts are drawn in
     /// the box a `Dynamics` must always accept; explicit ones are checked with this first.
     fn check_start(&self, _model: &Self::Model, _observed: &State) -> Result<(), String> {
@@ -102,6 +108,10 @@ impl Refusal {
 pub struct TruePlant;
 
 impl Dynamics for TruePlant {
+    fn check_config(&self, plant: &Plant, config: &EnvConfig) -> Result<(), servo_env::EnvError> {
+        config.check_plant(plant)
+    }
+
     type Model = Plant;
 
     #[inline]

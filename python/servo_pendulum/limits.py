@@ -1,0 +1,84 @@
+"""The sizes an argument may ask for, checked before anything is allocated.
+
+A request beyond these raises :class:`~servo_pendulum.errors.ResourceLimitError` (a
+``ValueError`` and a ``MemoryError``) naming the argument and the estimate, instead of letting
+the allocator abort the interpreter (Rust aborts on a failed allocation: no exception to catch).
+
+- :data:`MEMORY_BUDGET_BYTES`: what one call may allocate, 8 GiB unless the environment
+  variable ``SERVO_PENDULUM_MEMORY_BUDGET`` gives another figure in bytes (read at each check,
+  so a test or a large machine can change it).
+- :data:`MAX_THREADS`: worker threads per call (``threads`` of the vector envs and of ``fit``).
+
+The estimates (bytes per sub-env, per sample, per Jacobian entry) are the arrays the Rust core
+allocates, counted from its code; the figures in ``docs/usage.md`` ("What is refused") were
+measured against them.
+"""
+
+from __future__ import annotations
+
+import operator
+import os
+
+from servo_pendulum.errors import ConfigError, ResourceLimitError
+
+#: One call's allocation limit [bytes] unless ``SERVO_PENDULUM_MEMORY_BUDGET`` says otherwise.
+MEMORY_BUDGET_BYTES = 8 * 2**30
+
+#: Worker threads a call may start (a thread costs its stack; more than cores gains nothing).
+MAX_THREADS = 256
+
+
+def memory_budget() -> int:
+    """The budget in force [bytes]: ``SERVO_PENDULUM_MEMORY_BUDGET`` if set, else :data:`MEMORY_BUDGET_BYTES`."""
+    given = os.environ.get("SERVO_PENDULUM_MEMORY_BUDGET")
+    if given is None:
+        return MEMORY_BUDGET_BYTES
+    try:
+        budget = int(given)
+    except ValueError:
+        raise ConfigError(
+            f"SERVO_PENDULUM_MEMORY_BUDGET must be a whole number of bytes, got {given!r}",
+            "SERVO_PENDULUM_MEMORY_BUDGET",
+        ) from None
+    if budget <= 0:
+        raise ConfigError(
+            f"SERVO_PENDULUM_MEMORY_BUDGET must be positive, got {budget}", "SERVO_PENDULUM_MEMORY_BUDGET"
+        )
+    return budget
+
+
+def check_memory(field: str, estimate_bytes: int, what: str) -> None:
+    """Refuse a call whose ``estimate_bytes`` (``what`` it is made of) exceeds the budget,
+    naming ``field``, the argument that sets the size."""
+    budget = memory_budget()
+    if estimate_bytes > budget:
+        raise ResourceLimitError(
+            f"{field} asks for about {estimate_bytes / 2**30:.3g} GiB ({what}), more than the memory budget of "
+            f"{budget / 2**30:.3g} GiB (servo_pendulum.limits; SERVO_PENDULUM_MEMORY_BUDGET raises it)",
+            field,
+        )
+
+
+def integer(field: str, value: object, *, least: int = 0) -> int:
+    """``value`` as an int if it is an integer (a Python or numpy int, not a bool, not a float
+    with a fraction), at least ``least``; otherwise a ConfigError naming ``field``."""
+    if isinstance(value, bool):
+        raise ConfigError(f"{field} must be an integer, got {value!r}", field)
+    try:
+        n = operator.index(value)  # type: ignore[arg-type]
+    except TypeError:
+        if isinstance(value, float) and value.is_integer():
+            n = int(value)
+        else:
+            raise ConfigError(f"{field} must be an integer, got {value!r}", field) from None
+    if n < least:
+        raise ConfigError(f"{field} must be an integer >= {least}, got {n}", field)
+    return n
+
+
+def threads(value: object, field: str = "threads") -> int:
+    """A ``threads`` argument: 0 (one per core) up to :data:`MAX_THREADS`."""
+    n = integer(field, value)
+    if n > MAX_THREADS:
+        raise ResourceLimitError(f"{field} must be at most {MAX_THREADS} (0: one per core), got {n}", field)
+    return n
