@@ -182,6 +182,7 @@ def test_a_non_finite_state_terminates_with_reward_zero_and_a_flag():
         np.bool_(False),
         np.array([object()]),
         np.array(["2026-01-01"], dtype="datetime64[D]"),
+        10**400,
     ],
     ids=repr,
 )

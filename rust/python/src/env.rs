@@ -2,7 +2,7 @@ use crate::config::{env_config, PyEnvConfig};
 use crate::{errors, params};
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyFloat, PyTuple};
+use pyo3::types::{PyDict, PyFloat, PyInt, PyTuple};
 use pyo3::{intern, IntoPyObjectExt, PyTypeInfo};
 use servo_env::start::Pcg64;
 use servo_plant::State;
@@ -39,8 +39,9 @@ pub(crate) fn real_array<'py>(
     let py = obj.py();
     let numpy = py.import(intern!(py, "numpy"))?;
     let refuse = |why: String| errors::data(field, format!("{field} must be {what}, got {why}"));
-    let masked = numpy.getattr(intern!(py, "ma"))?.call_method1(intern!(py, "isMaskedArray"), (obj,))?;
-    if masked.is_truthy()? {
+    // Only an ndarray subclass can be masked: plain arrays, scalars and lists skip the call.
+    let subclass = obj.cast::<PyUntypedArray>().is_ok() && !plain_ndarray(obj);
+    if subclass && numpy.getattr(intern!(py, "ma"))?.call_method1(intern!(py, "isMaskedArray"), (obj,))?.is_truthy()? {
         return Err(refuse("a masked array (pass its .filled(...) values)".into()));
     }
     let arr = numpy.call_method1(intern!(py, "asarray"), (obj,)).map_err(|_| refuse(format!("{obj}")))?;
@@ -63,6 +64,12 @@ pub(crate) fn plain_ndarray(obj: &Bound<'_, PyAny>) -> bool {
 pub(crate) fn parse_action(action: &Bound<'_, PyAny>) -> PyResult<f64> {
     if let Ok(v) = action.cast_exact::<PyFloat>() {
         return Ok(v.value());
+    }
+    if let Ok(v) = action.cast_exact::<PyInt>() {
+        // Exactly int (bool is a subclass, refused below); beyond f64's range it is not a voltage.
+        return v.extract::<f64>().map_err(|_| {
+            errors::data("action", "action must be a voltage [V], got an int beyond the float range".into())
+        });
     }
     if plain_ndarray(action) {
         if let Ok(a) = action.cast::<PyArrayDyn<f32>>() {
