@@ -259,9 +259,9 @@ def env_config(env: Any, dt: float, reward: str, *, gain=None, substeps: int | N
     """The episode rules an env was built with: its sample period ``dt`` [s], its resolved limits
     (``env.max_voltage`` [V], ``env.x_limit`` [m], ``env.theta_limit`` [rad]), the LSVF ``gain``
     (or None), ``reward`` and, for the plant, RK4 ``substeps`` (a surrogate steps once per period)."""
-    extra = {} if substeps is None else {"substeps": limits.integer("substeps", substeps, least=1)}
+    extra = {} if substeps is None else {"substeps": limits.integer("substeps", substeps, least=1, most=2**32 - 1)}
     return _native.EnvConfig(
-        dt=float(dt),
+        dt=limits.real("dt", dt),
         max_voltage=env.max_voltage,
         x_limit=env.x_limit,
         theta_limit=env.theta_limit,

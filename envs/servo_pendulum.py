@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from servo_pendulum import _native
+from servo_pendulum import _native, limits
 from servo_pendulum.errors import ConfigError, DataError
 
 from . import design, keywords, rendering
@@ -50,9 +50,12 @@ class PendulumEnvBase(gym.Env):
         design.resolve_params(preset, **overrides)  # names a bad preset or parameter
         defaults = design.PRESETS[preset]
         self.preset = preset
-        self.max_voltage = float(defaults.max_voltage if max_voltage is None else max_voltage)
-        self.x_limit = float(defaults.x_limit if x_limit is None else x_limit)
-        self.theta_limit = float(kw.theta_limit)
+        # Checked here, before the spaces are built from them (Box raises a bare ValueError).
+        self.max_voltage = limits.real(
+            "max_voltage", defaults.max_voltage if max_voltage is None else max_voltage, positive=True
+        )
+        self.x_limit = limits.real("x_limit", defaults.x_limit if x_limit is None else x_limit, positive=True)
+        self.theta_limit = limits.real("theta_limit", kw.theta_limit, positive=True)
 
         gain: list[float] | None = None
         if controller == "lsvf":

@@ -205,11 +205,7 @@ class ServoPendulumVectorEnv(VectorEnv):
                 "render_mode",
             )
         if max_episode_steps is not None:
-            max_episode_steps = operator.index(max_episode_steps)
-            if max_episode_steps < 1:
-                raise ConfigError(
-                    f"max_episode_steps must be at least 1 or None, got {max_episode_steps}", "max_episode_steps"
-                )
+            max_episode_steps = limits.integer("max_episode_steps", max_episode_steps, least=1)
         design.check_controller(kw.controller, kw.lsvf_gain, kw.lsvf_poles)
         mode = _autoreset_mode(kw.autoreset_mode)
         indices = (render_envs,) if isinstance(render_envs, (int, np.integer)) else tuple(render_envs)
@@ -220,9 +216,10 @@ class ServoPendulumVectorEnv(VectorEnv):
     def _limits(self, defaults: design.Preset, kw) -> None:
         """The preset, limits and controller every sub-env shares (they define the spaces)."""
         self.preset = defaults.name
-        self.max_voltage = float(defaults.max_voltage if kw.max_voltage is None else kw.max_voltage)
-        self.x_limit = float(defaults.x_limit if kw.x_limit is None else kw.x_limit)
-        self.theta_limit = float(kw.theta_limit)
+        max_voltage = defaults.max_voltage if kw.max_voltage is None else kw.max_voltage
+        self.max_voltage = limits.real("max_voltage", max_voltage, positive=True)
+        self.x_limit = limits.real("x_limit", defaults.x_limit if kw.x_limit is None else kw.x_limit, positive=True)
+        self.theta_limit = limits.real("theta_limit", kw.theta_limit, positive=True)
         self.controller = kw.controller
 
     def _finish_init(self, n, max_episode_steps, mode, render_mode, indices) -> None:

@@ -216,3 +216,24 @@ def test_reset_options_must_be_a_mapping(surrogate_model):
     raised(lambda: ServoPendulumVectorEnv(2).reset(options=[1, 2]), errors.ConfigError, "options")
     s = gym.make("ServoPendulumSurrogate-v0", model=surrogate_model)
     raised(lambda: s.reset(options=("state",)), errors.ConfigError, "options")
+
+
+@pytest.mark.parametrize(
+    "kw, field",
+    [
+        ({"substeps": 2**40}, "substeps"),
+        ({"theta_limit": "0.2"}, "theta_limit"),
+        ({"x_limit": float("nan")}, "x_limit"),
+        ({"max_voltage": -1.0}, "max_voltage"),
+        ({"dt": b"0.01"}, "dt"),
+    ],
+    ids=repr,
+)
+def test_env_numbers_are_real_and_in_range(kw, field):
+    raised(lambda: gym.make("ServoPendulum-v0", **kw), errors.ConfigError, field)
+    raised(lambda: ServoPendulumVectorEnv(2, **kw), errors.ConfigError, field)
+
+
+def test_max_episode_steps_is_a_whole_number_in_range():
+    for bad in (2**70, True, 0, 2.5):
+        raised(lambda b=bad: ServoPendulumVectorEnv(2, max_episode_steps=b), errors.ConfigError, "max_episode_steps")

@@ -59,9 +59,10 @@ def check_memory(field: str, estimate_bytes: int, what: str) -> None:
         )
 
 
-def integer(field: str, value: object, *, least: int = 0) -> int:
+def integer(field: str, value: object, *, least: int = 0, most: int = 2**64 - 1) -> int:
     """``value`` as an int if it is an integer (a Python or numpy int, not a bool, not a float
-    with a fraction), at least ``least``; otherwise a ConfigError naming ``field``."""
+    with a fraction) in ``[least, most]`` (the Rust field's range: ``u64`` by default); otherwise
+    a ConfigError naming ``field``."""
     if isinstance(value, bool):
         raise ConfigError(f"{field} must be an integer, got {value!r}", field)
     try:
@@ -71,9 +72,24 @@ def integer(field: str, value: object, *, least: int = 0) -> int:
             n = int(value)
         else:
             raise ConfigError(f"{field} must be an integer, got {value!r}", field) from None
-    if n < least:
-        raise ConfigError(f"{field} must be an integer >= {least}, got {n}", field)
+    if not least <= n <= most:
+        raise ConfigError(f"{field} must be an integer in [{least}, {most}], got {n}", field)
     return n
+
+
+def real(field: str, value: object, *, positive: bool = False) -> float:
+    """``value`` as a float if it is a real number (not a string, bytes, bool or complex, which
+    ``float()`` would read or reject with a bare error), and, with ``positive``, greater than 0
+    (infinity allowed, NaN not); otherwise a ConfigError naming ``field``."""
+    if isinstance(value, (str, bytes, bool, complex)):
+        raise ConfigError(f"{field} must be a real number, got {value!r}", field)
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ConfigError(f"{field} must be a real number, got {value!r:.80}", field) from None
+    if positive and not v > 0:
+        raise ConfigError(f"{field} must be positive (may be inf), got {v}", field)
+    return v
 
 
 def threads(value: object, field: str = "threads") -> int:
