@@ -52,10 +52,10 @@ class PendulumEnvBase(gym.Env):
         self.preset = preset
         # Checked here, before the spaces are built from them (Box raises a bare ValueError).
         self.max_voltage = limits.real(
-            "max_voltage", defaults.max_voltage if max_voltage is None else max_voltage, positive=True
+            "max_voltage", defaults.max_voltage if max_voltage is None else max_voltage, positive=True, unit="V"
         )
-        self.x_limit = limits.real("x_limit", defaults.x_limit if x_limit is None else x_limit, positive=True)
-        self.theta_limit = limits.real("theta_limit", kw.theta_limit, positive=True)
+        self.x_limit = limits.real("x_limit", defaults.x_limit if x_limit is None else x_limit, positive=True, unit="m")
+        self.theta_limit = limits.real("theta_limit", kw.theta_limit, positive=True, unit="rad")
 
         gain: list[float] | None = None
         if controller == "lsvf":
@@ -181,7 +181,8 @@ class ServoPendulumEnv(PendulumEnvBase):
     saturates, so out-of-range voltages are clipped. With ``controller="lsvf"`` the action is an
     excitation voltage added to the LSVF output ``-K s`` before the clipping (the paper's
     excitation point). A NaN, infinite or wrongly shaped action raises `ValueError` and leaves the
-    state unchanged.
+    state unchanged, as does one that is not a real number (a string, bytes, bool, complex, a
+    masked array: `DataError`).
 
     ## Observation Space
 
@@ -211,7 +212,9 @@ class ServoPendulumEnv(PendulumEnvBase):
 
     ## Episode End
 
-    1. Termination: `|x| > x_limit` or `|theta| > theta_limit`.
+    1. Termination: `|x| > x_limit` or `|theta| > theta_limit`; or a state that is no longer
+       finite, with reward 0 and `info["non_finite"] = True` (configurations whose RK4 step
+       would diverge are refused when the env is built).
     2. Truncation: 1000 steps (10 s at the default `dt`), by the `TimeLimit` wrapper of `gym.make`.
 
     ## Arguments

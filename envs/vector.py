@@ -217,9 +217,11 @@ class ServoPendulumVectorEnv(VectorEnv):
         """The preset, limits and controller every sub-env shares (they define the spaces)."""
         self.preset = defaults.name
         max_voltage = defaults.max_voltage if kw.max_voltage is None else kw.max_voltage
-        self.max_voltage = limits.real("max_voltage", max_voltage, positive=True)
-        self.x_limit = limits.real("x_limit", defaults.x_limit if kw.x_limit is None else kw.x_limit, positive=True)
-        self.theta_limit = limits.real("theta_limit", kw.theta_limit, positive=True)
+        self.max_voltage = limits.real("max_voltage", max_voltage, positive=True, unit="V")
+        self.x_limit = limits.real(
+            "x_limit", defaults.x_limit if kw.x_limit is None else kw.x_limit, positive=True, unit="m"
+        )
+        self.theta_limit = limits.real("theta_limit", kw.theta_limit, positive=True, unit="rad")
         self.controller = kw.controller
 
     def _finish_init(self, n, max_episode_steps, mode, render_mode, indices) -> None:

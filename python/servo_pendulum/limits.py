@@ -77,7 +77,7 @@ def integer(field: str, value: object, *, least: int = 0, most: int = 2**64 - 1)
     return n
 
 
-def real(field: str, value: object, *, positive: bool = False) -> float:
+def real(field: str, value: object, *, positive: bool = False, unit: str = "") -> float:
     """``value`` as a float if it is a real number (not a string, bytes, bool or complex, which
     ``float()`` would read or reject with a bare error), and, with ``positive``, greater than 0
     (infinity allowed, NaN not); otherwise a ConfigError naming ``field``."""
@@ -88,7 +88,10 @@ def real(field: str, value: object, *, positive: bool = False) -> float:
     except (TypeError, ValueError):
         raise ConfigError(f"{field} must be a real number, got {value!r:.80}", field) from None
     if positive and not v > 0:
-        raise ConfigError(f"{field} must be positive (may be inf), got {v}", field)
+        # Worded as servo_env's own check (`EnvConfig::validate`) words it.
+        shown = "NaN" if v != v else str(int(v)) if v.is_integer() else repr(v)
+        where = f" ({unit})" if unit else ""
+        raise ConfigError(f"{field}{where} must be positive, got {shown}", field)
     return v
 
 
