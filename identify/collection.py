@@ -87,16 +87,18 @@ def collect(
     Returns a :class:`Dataset` with ``u`` (T, 1) the applied voltage [V], ``w`` (T, 1) the
     excitation [V] and ``y`` (T, 4) the measured state.
     """
-    duration_s = float(duration_s)
+    duration_s = limits.real("duration_s", duration_s)
     if not (np.isfinite(duration_s) and duration_s > 0):
         raise ConfigError(f"duration_s must be a positive number of seconds, got {duration_s}", "duration_s")
-    if int(episodes) != episodes or episodes < 1:
+    if not limits.whole(episodes) or episodes < 1:
         raise ConfigError(f"episodes must be a positive integer, got {episodes}", "episodes")
-    if int(seed) != seed or not (0 <= seed < 2**64):
+    if not limits.whole(seed) or not (0 <= seed < 2**64):
         raise ConfigError(f"seed must be an integer in [0, 2**64), got {seed}", "seed")
-    if int(substeps) != substeps or substeps < 1:
-        raise ConfigError(f"substeps must be a positive integer, got {substeps}", "substeps")
-    noise_std, noise_hold, dt = float(noise_std), float(noise_hold), float(dt)
+    if not limits.whole(substeps) or not (1 <= substeps < 2**32):
+        raise ConfigError(f"substeps must be a positive integer below 2**32, got {substeps}", "substeps")
+    noise_std, noise_hold, dt = (
+        limits.real(k, v) for k, v in (("noise_std", noise_std), ("noise_hold", noise_hold), ("dt", dt))
+    )
     if not (np.isfinite(noise_std) and noise_std >= 0):
         raise ConfigError(f"noise_std must be a non-negative number of volts, got {noise_std}", "noise_std")
     if not (np.isfinite(dt) and dt > 0):
@@ -283,14 +285,14 @@ def collect_wide(
     ``theta_limit``, a histogram of that ratio, the fraction of samples at the amplifier limit
     (overall and per part), and samples per part, in stabilised and in fallen episodes.
     """
-    duration_s = float(duration_s)
+    duration_s = limits.real("duration_s", duration_s)
     if not (np.isfinite(duration_s) and duration_s > 0):
         raise ConfigError(f"duration_s must be a positive number of seconds, got {duration_s}", "duration_s")
-    if int(episodes) != episodes or episodes < 2:
+    if not limits.whole(episodes) or episodes < 2:
         raise ConfigError(
             f"episodes must be an integer >= 2 (nominal and random-gain LSVF episodes), got {episodes}", "episodes"
         )
-    if int(seed) != seed or not (0 <= seed < 2**64):
+    if not limits.whole(seed) or not (0 <= seed < 2**64):
         raise ConfigError(f"seed must be an integer in [0, 2**64), got {seed}", "seed")
     noise_scale = float(WIDE_NOISE_SCALE.get(preset, 1.0) if noise_scale is None else noise_scale)
     if not (np.isfinite(noise_scale) and noise_scale >= 0):

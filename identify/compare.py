@@ -48,6 +48,7 @@ import numpy as np
 
 from servo_pendulum import _native
 from servo_pendulum.errors import ConfigError
+from servo_pendulum.limits import whole
 from servo_pendulum.policy import FunctionPolicy, LinearStateFeedback, Policy, as_policy, load_sb3
 
 from .comparison import (
@@ -190,12 +191,12 @@ def compare(
     ...)``; each is called once and its env used for every episode. ``progress``: a bar over the
     episodes on stderr.
     """
-    if int(episodes) != episodes or episodes < 1:
+    if not whole(episodes) or episodes < 1:
         raise ConfigError(f"episodes must be a positive integer, got {episodes}", "episodes")
     steps = (OPEN_LOOP_STEPS if open_loop else CLOSED_LOOP_STEPS) if steps is None else steps
-    if int(steps) != steps or steps < 1:
+    if not whole(steps) or steps < 1:
         raise ConfigError(f"steps must be a positive integer, got {steps}", "steps")
-    if int(seed) != seed or seed < 0:
+    if not whole(seed) or seed < 0:
         raise ConfigError(f"seed must be a non-negative integer, got {seed}", "seed")
     if not (np.isfinite(tolerance) and tolerance > 0):
         raise ConfigError(f"tolerance must be a positive number of radians, got {tolerance}", "tolerance")

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from servo_pendulum import limits
 from servo_pendulum.errors import ConfigError, DataError
 
 from .arx import ArxModel
@@ -269,15 +270,17 @@ def fit(
         raise ConfigError(f"dt must be a number [s], got {dt!r}", "dt") from e
     if not (np.isfinite(dt) and dt > 0):
         raise ConfigError(f"dt must be positive and finite [s], got {dt}", "dt")
-    if int(seed) != seed or seed < 0:
+    if not limits.whole(seed) or seed < 0:
         raise ConfigError(f"seed must be a non-negative integer, got {seed}", "seed")
     per = MEMBERS if members is None else members
-    if int(per) != per or per < 1:
+    if not limits.whole(per) or per < 1:
         raise ConfigError(f"members must be a positive integer, got {members}", "members")
-    if int(workers) != workers or workers < 1:
+    if not limits.whole(workers) or workers < 1:
         raise ConfigError(f"workers must be a positive integer, got {workers}", "workers")
     stages = list(CURRICULUM if curriculum is None else curriculum)
-    if not stages or any((h is not None and (int(h) != h or h < 1)) or int(e) != e or e < 0 for h, e in stages):
+    if not stages or any(
+        (h is not None and (not limits.whole(h) or h < 1)) or not limits.whole(e) or e < 0 for h, e in stages
+    ):
         raise ConfigError(
             f"curriculum must be (horizon >= 1 or None, epochs >= 0) pairs, got {curriculum!r}", "curriculum"
         )

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from servo_pendulum import limits
 from servo_pendulum.errors import ConfigError, DataError
 
 from .lm import least_squares
@@ -39,7 +40,7 @@ def estimate_initial(model, u, y, *, warmup: int, bound=None) -> np.ndarray:
     every output counts alike whatever its unit. ``bound``: passed on to ``model.simulate``
     (:class:`~servo_pendulum.identify.NarxModel` only; an ensemble applies its own).
     """
-    if int(warmup) != warmup or warmup < 1:
+    if not limits.whole(warmup) or warmup < 1:
         raise ConfigError(f"warmup must be a positive integer number of samples, got {warmup!r}", "warmup")
     warmup = int(warmup)
     L = int(model.max_lag)

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from servo_pendulum import _native
+from servo_pendulum import _native, limits
 from servo_pendulum.errors import ConfigError, DataError
 
 #: trainlm's defaults (the toolbox's), from Rust: ``servo_lm::Options::default()``.
@@ -72,7 +72,7 @@ def least_squares(
     x0 = np.asarray(x0, dtype=np.float64)
     if x0.ndim != 1 or len(x0) == 0:
         raise DataError(f"x0 must be a non-empty 1-D array, got shape {x0.shape}", "x0")
-    if int(max_iter) != max_iter or max_iter < 0:
+    if not limits.whole(max_iter) or max_iter < 0:
         raise ConfigError(f"max_iter must be a non-negative integer, got {max_iter}", "max_iter")
     options = _native.TrainlmOptions(
         epochs=int(max_iter),

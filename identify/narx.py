@@ -328,7 +328,7 @@ class NarxModel:
         whole = horizon == FULL
         checks = (("stride", stride, 0), ("max_epochs", max_epochs, 0))
         for name, v, least in ((("horizon", horizon, 1),) if not whole else ()) + checks:
-            if int(v) != v or v < least:
+            if not limits.whole(v) or v < least:
                 raise ConfigError(f"{name} must be an integer >= {least}, got {v}", name)
         if not (0.0 <= float(validation_fraction) < 1.0):
             raise ConfigError(
@@ -445,7 +445,7 @@ class NarxModel:
 
     def k_step(self, u, y, k: int) -> np.ndarray:
         """k-step-ahead predictions of ``y[L + k - 1:]``, restarted from measured data at every start."""
-        if int(k) != k or k < 1:
+        if not limits.whole(k) or k < 1:
             raise ConfigError(f"k must be a positive integer, got {k}", "k")
         u = _signal("u", u, self.n_inputs)
         y = _signal("y", y, self.n_outputs)

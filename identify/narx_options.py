@@ -39,15 +39,15 @@ def with_defaults(given: dict[str, Any]) -> dict[str, Any]:
 def trainlm(opts: dict[str, Any], epochs: int) -> _native.TrainlmOptions:
     """The native options of :func:`with_defaults`' dict and an epoch limit."""
     return _native.TrainlmOptions(
-        epochs=int(epochs),
-        goal=float(opts["goal"]),
-        max_fail=int(opts["max_fail"]),
-        min_grad=float(opts["min_grad"]),
-        mu=float(opts["mu"]),
-        mu_dec=float(opts["mu_dec"]),
-        mu_inc=float(opts["mu_inc"]),
-        mu_max=float(opts["mu_max"]),
-        time=float(opts["time"]),
+        epochs=limits.integer("max_epochs", epochs),
+        goal=limits.real("goal", opts["goal"]),
+        max_fail=limits.integer("max_fail", opts["max_fail"]),
+        min_grad=limits.real("min_grad", opts["min_grad"]),
+        mu=limits.real("mu", opts["mu"]),
+        mu_dec=limits.real("mu_dec", opts["mu_dec"]),
+        mu_inc=limits.real("mu_inc", opts["mu_inc"]),
+        mu_max=limits.real("mu_max", opts["mu_max"]),
+        time=limits.real("time", opts["time"]),
         solver=str(opts["solver"]),
     )
 
@@ -200,7 +200,11 @@ def curriculum(horizon, max_epochs) -> list[tuple[int | str, int]]:
     seq = isinstance(horizon, Iterable) and not isinstance(horizon, (str, bytes))
     stages = list(horizon) if seq else [horizon]
     counts = stages[:-1] if stages and stages[-1] == FULL else stages
-    if not stages or any(isinstance(h, str) or int(h) != h or h < 1 for h in counts) or counts != sorted(counts):
+    if (
+        not stages
+        or any(isinstance(h, str) or not limits.whole(h) or h < 1 for h in counts)
+        or counts != sorted(counts)
+    ):
         raise ConfigError(
             'horizon must be a positive integer, "full", or an increasing sequence of integers '
             f'(optionally ending with "full"), got {horizon!r}',
@@ -216,7 +220,7 @@ def curriculum(horizon, max_epochs) -> list[tuple[int | str, int]]:
     else:
         epochs = [max_epochs] * len(stages)
     for e in epochs:
-        if int(e) != e or e < 0:
+        if not limits.whole(e) or e < 0:
             raise ConfigError(f"max_epochs must be non-negative integers, got {max_epochs!r}", "max_epochs")
     return [(h if h == FULL else int(h), int(e)) for h, e in zip(stages, epochs)]
 
@@ -372,27 +376,27 @@ def check_fit_options(
     # One count for all outputs or one per output (isinstance rather than np.isscalar, whose
     # TypeGuard retypes an int as numpy's scalar union).
     if isinstance(output_lags, Iterable) and not isinstance(output_lags, (str, bytes)):
-        lags = [int(v) for v in output_lags]
+        lags = [limits.integer("output_lags", v) for v in output_lags]
     else:
-        lags = [int(output_lags)] * n_out
+        lags = [limits.integer("output_lags", output_lags)] * n_out
     if len(lags) != n_out:
         raise ConfigError(
             f"output_lags must be one count or {n_out} counts (one per output), got {output_lags!r}", "output_lags"
         )
     for name, v in [("input_lags", input_lags), *[(f"output_lags[{i}]", v) for i, v in enumerate(lags)]]:
-        if int(v) != v or v < 0:
+        if not limits.whole(v) or v < 0:
             raise ConfigError(f"{name} must be a non-negative integer, got {v}", name.partition("[")[0])
     if structure not in STRUCTURES:
         raise ConfigError(f"structure must be one of {STRUCTURES}, got {structure!r}", "structure")
     least_hidden = 0 if structure == "linear+tansig" else 1
-    if int(hidden) != hidden or hidden < least_hidden:
+    if not limits.whole(hidden) or hidden < least_hidden:
         what = "a non-negative" if least_hidden == 0 else "a positive"
         raise ConfigError(f"hidden must be {what} integer for structure {structure!r}, got {hidden}", "hidden")
     if increment and min(lags, default=0) < 1:
         raise ConfigError(f"increment=True needs every output fed back (all output_lags >= 1), got {lags}", "increment")
-    if int(max_epochs) != max_epochs or max_epochs < 0:
+    if not limits.whole(max_epochs) or max_epochs < 0:
         raise ConfigError(f"max_epochs must be a non-negative integer, got {max_epochs}", "max_epochs")
-    if int(seed) != seed or not (0 <= seed < 2**64):
+    if not limits.whole(seed) or not (0 <= seed < 2**64):
         raise ConfigError(f"seed must be an integer in [0, 2**64), got {seed}", "seed")
     return lags
 
@@ -417,11 +421,15 @@ def check_fit_memory(n_samples: int, n_regressors: int, hidden: int, n_out: int,
     workers = threads if threads > 0 else (os.cpu_count() or 1)
     need = fit_memory_bytes(n_samples, n_regressors, hidden, n_out, linear, workers)
     p = hidden * (n_regressors + 1) + n_out * (hidden + 1 + (n_regressors if linear else 0))
+
+    def count(n: int) -> str:  # a hidden=10**300 would print 300 digits
+        return str(n) if n < 10**12 else f"~1e{len(str(n)) - 1}"
+
     limits.check_memory(
         "hidden",
         need,
-        f"{p} weights: {p}x{p} normal equations and {workers} worker(s)' products of {hidden} hidden neurons, "
-        f"{n_samples} samples",
+        f"{count(p)} weights: {count(p)}x{count(p)} normal equations and {workers} worker(s)' products of "
+        f"{count(hidden)} hidden neurons, {n_samples} samples",
     )
 
 

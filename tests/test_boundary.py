@@ -237,3 +237,41 @@ def test_env_numbers_are_real_and_in_range(kw, field):
 def test_max_episode_steps_is_a_whole_number_in_range():
     for bad in (2**70, True, 0, 2.5):
         raised(lambda b=bad: ServoPendulumVectorEnv(2, max_episode_steps=b), errors.ConfigError, "max_episode_steps")
+
+
+@pytest.mark.parametrize(
+    "kw, field",
+    [
+        ({"output_lags": 2.5}, "output_lags"),
+        ({"output_lags": "0.2"}, "output_lags"),
+        ({"input_lags": float("nan")}, "input_lags"),
+        ({"hidden": float("inf")}, "hidden"),
+        ({"seed": "0"}, "seed"),
+        ({"max_fail": -1}, "max_fail"),
+        ({"max_fail": float("nan")}, "max_fail"),
+        ({"mu": "0.001"}, "mu"),
+    ],
+    ids=repr,
+)
+def test_fit_numbers_are_whole_or_real_as_they_should_be(kw, field):
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(200, 1))
+    args = {"hidden": 2, "max_epochs": 1, **kw}
+    raised(lambda: NarxModel.fit(u, np.cumsum(u, 0), **args), errors.ConfigError, field)
+
+
+@pytest.mark.parametrize(
+    "kw, field",
+    [
+        ({"episodes": float("nan")}, "episodes"),
+        ({"episodes": float("inf")}, "episodes"),
+        ({"seed": "0.2"}, "seed"),
+        ({"substeps": 1e308}, "substeps"),
+        ({"noise_std": "1"}, "noise_std"),
+    ],
+    ids=repr,
+)
+def test_collect_numbers_are_whole_or_real_as_they_should_be(kw, field):
+    from servo_pendulum.identify import collect
+
+    raised(lambda: collect(1.0, **kw), errors.ConfigError, field)

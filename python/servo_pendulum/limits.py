@@ -18,6 +18,9 @@ from __future__ import annotations
 
 import operator
 import os
+from typing import TypeGuard
+
+import numpy as np
 
 from servo_pendulum.errors import ConfigError, ResourceLimitError
 
@@ -52,11 +55,28 @@ def check_memory(field: str, estimate_bytes: int, what: str) -> None:
     naming ``field``, the argument that sets the size."""
     budget = memory_budget()
     if estimate_bytes > budget:
+        # Python ints do not wrap, but a float of one beyond 1e308 overflows.
+        gib = estimate_bytes / 2**30 if estimate_bytes < 2**1000 else float("inf")
         raise ResourceLimitError(
-            f"{field} asks for about {estimate_bytes / 2**30:.3g} GiB ({what}), more than the memory budget of "
+            f"{field} asks for about {gib:.3g} GiB ({what}), more than the memory budget of "
             f"{budget / 2**30:.3g} GiB (servo_pendulum.limits; SERVO_PENDULUM_MEMORY_BUDGET raises it)",
             field,
         )
+
+
+def whole(value: object) -> TypeGuard[float]:
+    """``value`` is a whole number: a Python or numpy int (not a bool) or a float with no
+    fraction. False, never an exception, for NaN, infinities, strings and anything else, so
+    ``if not whole(n) or n < 1: raise ConfigError(...)`` names the argument for every input."""
+    if isinstance(value, bool):
+        return False
+    if isinstance(value, float):
+        return value.is_integer()
+    try:
+        operator.index(value)  # type: ignore[arg-type]
+    except TypeError:
+        return isinstance(value, np.floating) and bool(np.isfinite(value)) and float(value).is_integer()
+    return True
 
 
 def integer(field: str, value: object, *, least: int = 0, most: int = 2**64 - 1) -> int:

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from servo_pendulum import limits
 from servo_pendulum.errors import ConfigError, DataError, DatasetFormatError
 
 from .workflow_config import IdentifyConfig, write_manifest
@@ -361,7 +362,7 @@ def _check(c: IdentifyConfig) -> None:
             raise ConfigError(f"--dt must be positive and finite [s], got {c.dt}", "dt")
     for name in ("members", "workers"):
         v = getattr(c, name)
-        if v is not None and (int(v) != v or v < 1):
+        if v is not None and (not limits.whole(v) or v < 1):
             raise ConfigError(f"--{name} must be a positive integer, got {v}", name)
     if c.seed < 0:
         raise ConfigError(f"--seed must be a non-negative integer, got {c.seed}", "seed")
