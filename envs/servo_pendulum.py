@@ -56,6 +56,7 @@ class PendulumEnvBase(gym.Env):
         )
         self.x_limit = limits.real("x_limit", defaults.x_limit if x_limit is None else x_limit, positive=True, unit="m")
         self.theta_limit = limits.real("theta_limit", kw.theta_limit, positive=True, unit="rad")
+        limits.float32_bound("max_voltage", self.max_voltage, "V")
 
         gain: list[float] | None = None
         if controller == "lsvf":

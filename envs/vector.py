@@ -222,6 +222,7 @@ class ServoPendulumVectorEnv(VectorEnv):
             "x_limit", defaults.x_limit if kw.x_limit is None else kw.x_limit, positive=True, unit="m"
         )
         self.theta_limit = limits.real("theta_limit", kw.theta_limit, positive=True, unit="rad")
+        limits.float32_bound("max_voltage", self.max_voltage, "V")
         self.controller = kw.controller
 
     def _finish_init(self, n, max_episode_steps, mode, render_mode, indices) -> None:

@@ -225,6 +225,7 @@ def test_reset_options_must_be_a_mapping(surrogate_model):
         ({"theta_limit": "0.2"}, "theta_limit"),
         ({"x_limit": float("nan")}, "x_limit"),
         ({"max_voltage": -1.0}, "max_voltage"),
+        ({"max_voltage": 1e308}, "max_voltage"),
         ({"dt": b"0.01"}, "dt"),
     ],
     ids=repr,

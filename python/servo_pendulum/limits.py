@@ -97,6 +97,17 @@ def integer(field: str, value: object, *, least: int = 0, most: int = 2**64 - 1)
     return n
 
 
+def float32_bound(field: str, value: float, unit: str) -> float:
+    """``value`` if it is infinite or representable in float32 (a space's bound: Gymnasium's
+    ``Box`` refuses a finite one beyond float32's range with a bare ValueError)."""
+    big = float(np.finfo(np.float32).max)
+    if np.isfinite(value) and abs(value) > big:
+        raise ConfigError(
+            f"{field} ({unit}) must be inf or at most {big:.4g} (the spaces are float32), got {value}", field
+        )
+    return value
+
+
 def real(field: str, value: object, *, positive: bool = False, unit: str = "") -> float:
     """``value`` as a float if it is a real number (not a string, bytes, bool or complex, which
     ``float()`` would read or reject with a bare error), and, with ``positive``, greater than 0
