@@ -109,7 +109,8 @@ def collect(
         )
     # u, w, y (4), t and episode per sample in Rust, the y and episode copies handed to numpy,
     # then the Dataset's own arrays: 8 * (1 + 1 + 4 + 1 + 1 + 4 + 1 + 7) bytes.
-    samples = int(episodes) * math.ceil(duration_s / dt)
+    per_episode = duration_s / dt  # inf for a subnormal dt
+    samples = int(episodes) * (math.ceil(per_episode) if math.isfinite(per_episode) else 2**1000)
     limits.check_memory("duration_s", samples * 160, f"{samples} samples of {int(episodes)} episode(s) at dt={dt} s")
     noise_per_state = _per_state("measurement_noise", measurement_noise, scalar_ok=True)
     quantization_steps = _per_state("quantization", quantization, scalar_ok=False)

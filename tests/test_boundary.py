@@ -276,3 +276,9 @@ def test_collect_numbers_are_whole_or_real_as_they_should_be(kw, field):
     from servo_pendulum.identify import collect
 
     raised(lambda: collect(1.0, **kw), errors.ConfigError, field)
+
+
+def test_collect_with_a_subnormal_sample_period_is_a_resource_limit():
+    from servo_pendulum.identify import collect
+
+    raised(lambda: collect(3.0, dt=1e-308, noise_hold=1e-308), errors.ResourceLimitError, "duration_s")
