@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from servo_pendulum import _native
+from servo_pendulum import _native, limits
 from servo_pendulum.errors import ConfigError, DataError
 
 from . import design, keywords, rendering
@@ -50,9 +50,13 @@ class PendulumEnvBase(gym.Env):
         design.resolve_params(preset, **overrides)  # names a bad preset or parameter
         defaults = design.PRESETS[preset]
         self.preset = preset
-        self.max_voltage = float(defaults.max_voltage if max_voltage is None else max_voltage)
-        self.x_limit = float(defaults.x_limit if x_limit is None else x_limit)
-        self.theta_limit = float(kw.theta_limit)
+        # Checked here, before the spaces are built from them (Box raises a bare ValueError).
+        self.max_voltage = limits.real(
+            "max_voltage", defaults.max_voltage if max_voltage is None else max_voltage, positive=True, unit="V"
+        )
+        self.x_limit = limits.real("x_limit", defaults.x_limit if x_limit is None else x_limit, positive=True, unit="m")
+        self.theta_limit = limits.real("theta_limit", kw.theta_limit, positive=True, unit="rad")
+        limits.float32_bound("max_voltage", self.max_voltage, "V")
 
         gain: list[float] | None = None
         if controller == "lsvf":
@@ -84,11 +88,12 @@ class PendulumEnvBase(gym.Env):
         """Reset the core at ``options["state"]`` (checked), or at a start drawn by the core's
         start generator from ``np_random``'s PCG64 stream (so seeding and pickling stay
         Gymnasium's, and the draws are those of ``np_random.uniform(-0.05, 0.05, size=4)``)."""
-        if options is not None and "state" in options:
-            state = np.asarray(options["state"], dtype=np.float64)
+        given = keywords.reset_options(options)
+        if "state" in given:
+            state = np.asarray(given["state"], dtype=np.float64)
             if state.shape != (4,) or not np.all(np.isfinite(state)):
                 raise DataError(
-                    f'options["state"] must be 4 finite numbers [x m, x_dot m/s, theta rad, theta_dot rad/s], got {options["state"]!r}',
+                    f'options["state"] must be 4 finite numbers [x m, x_dot m/s, theta rad, theta_dot rad/s], got {given["state"]!r}',
                     "state",
                 )
             return self._core.reset([float(v) for v in state])
@@ -177,7 +182,8 @@ class ServoPendulumEnv(PendulumEnvBase):
     saturates, so out-of-range voltages are clipped. With ``controller="lsvf"`` the action is an
     excitation voltage added to the LSVF output ``-K s`` before the clipping (the paper's
     excitation point). A NaN, infinite or wrongly shaped action raises `ValueError` and leaves the
-    state unchanged.
+    state unchanged, as does one that is not a real number (a string, bytes, bool, complex, a
+    masked array: `DataError`).
 
     ## Observation Space
 
@@ -207,7 +213,9 @@ class ServoPendulumEnv(PendulumEnvBase):
 
     ## Episode End
 
-    1. Termination: `|x| > x_limit` or `|theta| > theta_limit`.
+    1. Termination: `|x| > x_limit` or `|theta| > theta_limit`; or a state that is no longer
+       finite, with reward 0 and `info["non_finite"] = True` (configurations whose RK4 step
+       would diverge are refused when the env is built).
     2. Truncation: 1000 steps (10 s at the default `dt`), by the `TimeLimit` wrapper of `gym.make`.
 
     ## Arguments

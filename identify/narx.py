@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from servo_pendulum import _native
+from servo_pendulum import _native, limits
 from servo_pendulum.errors import ConfigError, DataError, TrainingError
 
 from . import narx_format
@@ -58,6 +58,7 @@ from .narx_options import (  # noqa: F401 (RANK_TOLERANCE, check_regressor_rank:
     _progress,
     _signal,
     _split_episodes,
+    check_fit_memory,
     check_fit_options,
     check_regressor_rank,
     closed_loop_controls,
@@ -177,6 +178,9 @@ class NarxModel:
                 "u",
             )
         check_regressor_rank(episodes, int(input_lags), lags)
+        threads = limits.threads(threads)
+        n_regressors = int(input_lags) * u.shape[1] + sum(lags)
+        check_fit_memory(len(u), n_regressors, int(hidden), n_out, structure == "linear+tansig", threads)
 
         options = _native.FitOptions(
             input_lags=int(input_lags),
@@ -333,7 +337,7 @@ class NarxModel:
         whole = horizon == FULL
         checks = (("stride", stride, 0), ("max_epochs", max_epochs, 0))
         for name, v, least in ((("horizon", horizon, 1),) if not whole else ()) + checks:
-            if int(v) != v or v < least:
+            if not limits.whole(v) or v < least:
                 raise ConfigError(f"{name} must be an integer >= {least}, got {v}", name)
         if not (0.0 <= float(validation_fraction) < 1.0):
             raise ConfigError(
@@ -359,7 +363,7 @@ class NarxModel:
             seed=int(seed),
             normalization=normalization,
             train=trainlm(opts, max_epochs),
-            threads=int(threads),
+            threads=limits.threads(threads),
         )
         bar, callback = _progress(progress, int(max_epochs), f"refine H={horizon}")
         try:
@@ -450,7 +454,7 @@ class NarxModel:
 
     def k_step(self, u, y, k: int) -> np.ndarray:
         """k-step-ahead predictions of ``y[L + k - 1:]``, restarted from measured data at every start."""
-        if int(k) != k or k < 1:
+        if not limits.whole(k) or k < 1:
             raise ConfigError(f"k must be a positive integer, got {k}", "k")
         u = _signal("u", u, self.n_inputs)
         y = _signal("y", y, self.n_outputs)
