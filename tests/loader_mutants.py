@@ -113,18 +113,23 @@ _BAD_JSON = [
 ]
 
 
+def _changed(base: dict[str, object], changes: dict[str, object]) -> dict[str, object]:
+    """``base`` without its checksum (a legacy file), with ``changes`` applied (None removes a key)."""
+    a: dict[str, object] = {k: v for k, v in base.items() if k != "checksum"}
+    for k, v in changes.items():
+        if v is None:
+            a.pop(k, None)
+        else:
+            a[k] = v
+    return a
+
+
 def _model_field_mutants(arr: dict[str, np.ndarray], prefix: str) -> list[tuple[str, dict[str, object]]]:
     """Each an invalid variant of the model's arrays (written without a checksum: a legacy file)."""
     out: list[tuple[str, dict[str, object]]] = []
 
     def put(name: str, **changes: object) -> None:
-        a: dict[str, object] = {k: v for k, v in arr.items() if k != "checksum"}
-        for k, v in changes.items():
-            if v is None:
-                a.pop(k, None)
-            else:
-                a[k] = v
-        out.append((f"{prefix}{name}", a))
+        out.append((f"{prefix}{name}", _changed(arr, changes)))
 
     n_out = len(arr["output_min"])
     for key in ("input_min", "input_max", "output_min", "output_max"):
@@ -299,13 +304,7 @@ def ensemble_mutants(path: str, rng: random.Random, n_flips: int) -> list[tuple[
     out: list[tuple[str, bytes]] = []
 
     def put(name: str, **changes: object) -> None:
-        a: dict[str, object] = dict(base)
-        for k, v in changes.items():
-            if v is None:
-                a.pop(k, None)
-            else:
-                a[k] = v
-        out.append((f"ensemble:{name}", _npz(a)))
+        out.append((f"ensemble:{name}", _npz(_changed(base, changes))))
 
     for i, v in enumerate(_BAD_INTS + [np.array(0), np.array(3)]):
         put(f"n_members-bad{i}", n_members=v)
@@ -345,13 +344,7 @@ def dataset_mutants(path: str, rng: random.Random, n_flips: int) -> list[tuple[s
     out: list[tuple[str, bytes]] = []
 
     def put(name: str, **changes: object) -> None:
-        a: dict[str, object] = dict(base)
-        for k, v in changes.items():
-            if v is None:
-                a.pop(k, None)
-            else:
-                a[k] = v
-        out.append((f"dataset:{name}", _npz(a)))
+        out.append((f"dataset:{name}", _npz(_changed(base, changes))))
 
     u, y, t, ep = base["u"], base["y"], base["t"], base["episode"]
     for key, a in (("u", u), ("y", y), ("t", t)):
