@@ -386,6 +386,9 @@ def check_fit_options(
     for name, v in [("input_lags", input_lags), *[(f"output_lags[{i}]", v) for i, v in enumerate(lags)]]:
         if not limits.whole(v) or v < 0:
             raise ConfigError(f"{name} must be a non-negative integer, got {v}", name.partition("[")[0])
+    if input_lags == 0 and not any(lags):
+        # No delayed value at all: the network would have no regressor (found by tests/test_fuzz.py).
+        raise ConfigError("input_lags and output_lags are all 0: the model would have no regressor", "input_lags")
     if structure not in STRUCTURES:
         raise ConfigError(f"structure must be one of {STRUCTURES}, got {structure!r}", "structure")
     least_hidden = 0 if structure == "linear+tansig" else 1
