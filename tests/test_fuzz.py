@@ -202,3 +202,64 @@ def test_a_damaged_model_file_is_refused_or_unchanged(saved_model, tmp_path_fact
         return
     # Accepted: only bytes nothing reads were hit, so the model is the same one.
     np.testing.assert_array_equal(m.simulate(_U, _Y[:2]), expected)
+
+
+@pytest.fixture(scope="module")
+def vec_env():
+    e = gym.make_vec("ServoPendulum-v0", 3)
+    e.reset(seed=0)
+    yield e
+    e.close()
+
+
+@st.composite
+def batch_actions(draw):
+    dtype = draw(dtypes)
+    shape = draw(st.sampled_from([(3,), (3, 1), (1,), (2,), (4,), (3, 2), (), (0,)]))
+    values = draw(st.lists(edge_floats, min_size=6, max_size=6))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        base = np.resize(np.asarray(values, dtype=np.float64), int(np.prod(shape)) if shape else 1)
+        if np.dtype(dtype).kind in "US":
+            return base.astype(str).astype(dtype).reshape(shape)
+        return base.astype(dtype).reshape(shape)
+
+
+@FUZZ
+@given(action=st.one_of(batch_actions(), actions))
+def test_any_batch_of_actions_steps_or_is_refused(vec_env, action):
+    try:
+        obs, reward, terminated, truncated, _ = vec_env.step(action)
+    except ServoPendulumError:
+        return
+    assert obs.shape == (3, 4) and reward.shape == (3,) and terminated.shape == (3,) and truncated.shape == (3,)
+
+
+@pytest.fixture(scope="module")
+def saved_dataset(tmp_path_factory):
+    from servo_pendulum.identify import collect
+
+    d = collect(2.0, seed=0)
+    path = tmp_path_factory.mktemp("fuzz") / "data.npz"
+    d.save(path)
+    return path, path.read_bytes(), d
+
+
+@FUZZ
+@given(flips=st.lists(st.tuples(st.integers(0, 10**9), st.integers(0, 7)), min_size=1, max_size=4))
+def test_a_damaged_dataset_file_is_refused_or_unchanged(saved_dataset, tmp_path_factory, flips):
+    from servo_pendulum.identify import Dataset
+
+    path, raw, expected = saved_dataset
+    b = bytearray(raw)
+    for pos, bit in flips:
+        b[pos % len(b)] ^= 1 << bit
+    bad = tmp_path_factory.mktemp("flip") / "data.npz"
+    bad.write_bytes(bytes(b))
+    try:
+        d = Dataset.load(bad)
+    except ServoPendulumError:
+        return
+    for name in ("u", "y", "t", "episode"):
+        np.testing.assert_array_equal(getattr(d, name), getattr(expected, name))
+    assert d.dt == expected.dt and d.metadata == expected.metadata
