@@ -263,3 +263,11 @@ def test_a_damaged_dataset_file_is_refused_or_unchanged(saved_dataset, tmp_path_
     for name in ("u", "y", "t", "episode"):
         np.testing.assert_array_equal(getattr(d, name), getattr(expected, name))
     assert d.dt == expected.dt and d.metadata == expected.metadata
+
+
+def test_substeps_that_would_hang_a_step_are_refused():
+    # Found by the keywords property in CI: substeps=2**31 was accepted and a step ran ~40 s.
+    with pytest.raises(ServoPendulumError) as e:
+        gym.make("ServoPendulum-v0", substeps=2**31)
+    assert e.value.field == "substeps" and "100000" in str(e.value)
+    gym.make("ServoPendulum-v0", substeps=100_000).close()

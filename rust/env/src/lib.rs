@@ -199,6 +199,9 @@ impl fmt::Display for EnvError {
 
 impl std::error::Error for EnvError {}
 
+/// The most RK4 substeps per sample period an episode accepts (a step then takes about 2 ms).
+pub const MAX_SUBSTEPS: u32 = 100_000;
+
 impl EnvConfig {
     pub fn validate(&self) -> Result<(), EnvError> {
         let bad = |field, unit, value| Err(EnvError::OutOfRange { field, unit, bound: "positive", value });
@@ -207,6 +210,15 @@ impl EnvConfig {
         }
         if self.substeps == 0 {
             return Err(EnvError::OutOfRange { field: "substeps", unit: "", bound: "at least 1", value: 0.0 });
+        }
+        // Above this a single step takes seconds (RK4 steps of ~20 ns each): a hang, not a setting.
+        if self.substeps > MAX_SUBSTEPS {
+            return Err(EnvError::OutOfRange {
+                field: "substeps",
+                unit: "",
+                bound: "at most 100000",
+                value: self.substeps as f64,
+            });
         }
         for (field, unit, v) in [
             ("max_voltage", "V", self.max_voltage),
