@@ -176,9 +176,16 @@ def _resolve_lags(episodes, cfgs, *, reduce: bool):
     configurations only). Returns ``(configs, reductions, still_redundant)``; what stays redundant
     is warned about once per configuration, here in the calling thread."""
     out, reductions, redundant = [], [], []
+    known: dict[tuple[int, int], bool] = {}  # each lag pair's SVD once
+
+    def deficient(a: int, b: int) -> bool:
+        if (a, b) not in known:
+            known[a, b] = _redundant(episodes, a, b)
+        return known[a, b]
+
     for nu, ny, h in cfgs:
         a, b = nu, ny
-        while reduce and (a > 1 or b > 1) and _redundant(episodes, a, b):
+        while reduce and (a > 1 or b > 1) and deficient(a, b):
             if b > 1:
                 b -= 1
             else:
@@ -188,8 +195,9 @@ def _resolve_lags(episodes, cfgs, *, reduce: bool):
                 {"from": [nu, ny, h], "to": [a, b, h], "why": "the regressors at the given lags are rank-deficient"}
             )
         out.append((a, b, h))
-    for a, b, _ in dict.fromkeys(out):
-        if check_regressor_rank(episodes, a, [b] * episodes[0][1].shape[1], stacklevel=4):
+    for a, b in dict.fromkeys((a, b) for a, b, _ in out):
+        # Still deficient (given configurations, or nothing left to lower): warn, with its advice.
+        if deficient(a, b) and check_regressor_rank(episodes, a, [b] * episodes[0][1].shape[1], stacklevel=4):
             redundant.append([a, b])
     return out, reductions, redundant
 
