@@ -42,9 +42,9 @@ dtypes = st.sampled_from(
 
 
 @st.composite
-def arrays(draw):
+def arrays(draw, shapes=((), (1,), (2,), (1, 1), (0,), (3, 2))):
     dtype = draw(dtypes)
-    shape = draw(st.sampled_from([(), (1,), (2,), (1, 1), (0,), (3, 2)]))
+    shape = draw(st.sampled_from(shapes))
     values = draw(st.lists(edge_floats, min_size=6, max_size=6))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -177,6 +177,19 @@ def test_least_squares_options_run_or_are_named(mu, mu_dec, mu_inc, mu_max, max_
     assert r.x.shape == (2,) and np.isfinite(r.cost)
 
 
+flip_lists = st.lists(st.tuples(st.integers(0, 10**9), st.integers(0, 7)), min_size=1, max_size=4)
+
+
+def _flipped(raw: bytes, flips, folder, name: str):
+    """``raw`` with the bits ``flips`` ((byte position mod length, bit)) inverted, written to ``folder/name``."""
+    b = bytearray(raw)
+    for pos, bit in flips:
+        b[pos % len(b)] ^= 1 << bit
+    path = folder / name
+    path.write_bytes(bytes(b))
+    return path
+
+
 @pytest.fixture(scope="module")
 def saved_model(tmp_path_factory):
     with warnings.catch_warnings():
@@ -188,14 +201,10 @@ def saved_model(tmp_path_factory):
 
 
 @FUZZ
-@given(flips=st.lists(st.tuples(st.integers(0, 10**9), st.integers(0, 7)), min_size=1, max_size=4))
+@given(flips=flip_lists)
 def test_a_damaged_model_file_is_refused_or_unchanged(saved_model, tmp_path_factory, flips):
-    path, raw, expected = saved_model
-    b = bytearray(raw)
-    for pos, bit in flips:
-        b[pos % len(b)] ^= 1 << bit
-    bad = tmp_path_factory.mktemp("flip") / "model.npz"
-    bad.write_bytes(bytes(b))
+    _, raw, expected = saved_model
+    bad = _flipped(raw, flips, tmp_path_factory.mktemp("flip"), "model.npz")
     try:
         m = NarxModel.load(bad)
     except ServoPendulumError:
@@ -212,21 +221,8 @@ def vec_env():
     e.close()
 
 
-@st.composite
-def batch_actions(draw):
-    dtype = draw(dtypes)
-    shape = draw(st.sampled_from([(3,), (3, 1), (1,), (2,), (4,), (3, 2), (), (0,)]))
-    values = draw(st.lists(edge_floats, min_size=6, max_size=6))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        base = np.resize(np.asarray(values, dtype=np.float64), int(np.prod(shape)) if shape else 1)
-        if np.dtype(dtype).kind in "US":
-            return base.astype(str).astype(dtype).reshape(shape)
-        return base.astype(dtype).reshape(shape)
-
-
 @FUZZ
-@given(action=st.one_of(batch_actions(), actions))
+@given(action=st.one_of(arrays(shapes=((3,), (3, 1), (1,), (2,), (4,), (3, 2), (), (0,))), actions))
 def test_any_batch_of_actions_steps_or_is_refused(vec_env, action):
     try:
         obs, reward, terminated, truncated, _ = vec_env.step(action)
@@ -246,16 +242,12 @@ def saved_dataset(tmp_path_factory):
 
 
 @FUZZ
-@given(flips=st.lists(st.tuples(st.integers(0, 10**9), st.integers(0, 7)), min_size=1, max_size=4))
+@given(flips=flip_lists)
 def test_a_damaged_dataset_file_is_refused_or_unchanged(saved_dataset, tmp_path_factory, flips):
     from servo_pendulum.identify import Dataset
 
-    path, raw, expected = saved_dataset
-    b = bytearray(raw)
-    for pos, bit in flips:
-        b[pos % len(b)] ^= 1 << bit
-    bad = tmp_path_factory.mktemp("flip") / "data.npz"
-    bad.write_bytes(bytes(b))
+    _, raw, expected = saved_dataset
+    bad = _flipped(raw, flips, tmp_path_factory.mktemp("flip"), "data.npz")
     try:
         d = Dataset.load(bad)
     except ServoPendulumError:
