@@ -9,6 +9,7 @@ import json
 import math
 import os
 import secrets
+import socket
 import stat
 import zipfile
 import zlib
@@ -207,7 +208,8 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb", **open_args: Any) ->
     system), which is flushed and fsynced, then renamed over ``path`` by ``os.replace`` (atomic
     on POSIX and Windows) and the folder fsynced. If anything fails first (an exception in the ``with``
     body, a full disk, a file-size limit), the temporary file is removed and ``path`` keeps its
-    previous content; a kill -9 leaves at most a stray ``.NAME.*.tmp`` beside it. The new file
+    previous content. A kill -9 mid-write leaves a stray ``.NAME.HOST-PID-TOKEN.tmp`` beside it; the
+    next successful save of ``NAME`` removes those whose process is gone (POSIX). The new file
     gets the old one's permissions, or the usual ones (0o666 less the umask) if it is new.
     ``mode`` is ``"wb"`` or ``"w"``; ``open_args`` go to :func:`open` (``encoding``, ``newline``).
     """
@@ -216,7 +218,7 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb", **open_args: Any) ->
     target = os.fspath(path)
     folder, name = os.path.split(os.path.abspath(target))
     while True:
-        tmp = os.path.join(folder, f".{name}.{secrets.token_hex(4)}.tmp")
+        tmp = os.path.join(folder, f".{name}.{_HOST}-{os.getpid()}-{secrets.token_hex(4)}.tmp")
         try:
             fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
             break
@@ -236,6 +238,37 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb", **open_args: Any) ->
             os.unlink(tmp)
         raise
     _fsync_folder(folder)
+    with contextlib.suppress(OSError):
+        _remove_orphans(folder, name)
+
+
+#: This machine in temporary names (a process id means nothing on another host sharing the folder).
+_HOST = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
+
+
+def _remove_orphans(folder: str, name: str) -> None:
+    """Remove the temporaries of ``name`` that writers on this host left when killed mid-write
+    (kill -9 skips every cleanup): those whose process no longer exists."""
+    if os.name != "posix":  # os.kill(pid, 0) would terminate the process on Windows
+        return
+    prefix = f".{name}.{_HOST}-"
+    for entry in os.scandir(folder):
+        if not (entry.name.startswith(prefix) and entry.name.endswith(".tmp")):
+            continue
+        pid = entry.name[len(prefix) : -len(".tmp")].split("-")[0]
+        if pid.isdigit() and not _alive(int(pid)):
+            with contextlib.suppress(OSError):
+                os.unlink(entry.path)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # PermissionError: it exists, run by someone else
+        return True
+    return True
 
 
 def _fsync_folder(folder: str) -> None:

@@ -178,6 +178,22 @@ def test_kill_9_mid_save_never_destroys_the_previous_file(tmp_path):
         assert len(Dataset.load(target)) in (10, 400_000)
     stray = [f for f in listing(tmp_path) if f != "data.npz"]
     assert all(f.startswith(".data.npz.") and f.endswith(".tmp") for f in stray), stray
+    # The next save clears what the killed writers left.
+    dataset(10).save(target)
+    assert listing(tmp_path) == ["data.npz"]
+
+
+def test_a_save_removes_only_the_orphans_of_dead_writers(tmp_path):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    mine = f".data.npz.{_files._HOST}-{os.getpid()}-0000.tmp"  # a live writer's (this process)
+    orphan = f".data.npz.{_files._HOST}-{dead.pid}-0000.tmp"
+    other_host = f".data.npz.00000000-{dead.pid}-0000.tmp"  # a process id of another machine
+    other_file = f".other.npz.{_files._HOST}-{dead.pid}-0000.tmp"
+    for name in (mine, orphan, other_host, other_file):
+        (tmp_path / name).write_bytes(b"partial")
+    dataset(10).save(tmp_path / "data.npz")
+    assert set(listing(tmp_path)) == {"data.npz", mine, other_host, other_file}
 
 
 def test_the_writer_refuses_modes_that_do_not_write_a_whole_file(tmp_path):

@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from servo_pendulum.errors import ConfigError
+from servo_pendulum.identify._files import atomic_write, write_text
 from servo_pendulum.policy import OBS_STATS_FILE, ObservationStats
 
 from .rl_envs import (
@@ -36,9 +37,10 @@ def _progress_callback(path: Path, total: int, log_every: int, progress: bool):
 
     class ProgressCSV(BaseCallback):
         def _on_training_start(self) -> None:
-            self._file = open(path, "w", newline="")
-            self._writer = csv.writer(self._file)
-            self._writer.writerow(PROGRESS_COLUMNS)
+            # The whole file is rewritten atomically at each row (a few hundred rows at most), so
+            # progress.csv is always complete: a kill mid-write leaves the rows before it.
+            self._rows: list[list[Any]] = [list(PROGRESS_COLUMNS)]
+            self._write()
             self._returns: list[float] = []
             self._lengths: list[int] = []
             self._episodes = 0
@@ -57,7 +59,7 @@ def _progress_callback(path: Path, total: int, log_every: int, progress: bool):
                 self._last_mean = (ret, length)
             else:
                 ret = length = float("nan")
-            self._writer.writerow(
+            self._rows.append(
                 [
                     self.num_timesteps,
                     self._episodes,
@@ -66,11 +68,15 @@ def _progress_callback(path: Path, total: int, log_every: int, progress: bool):
                     f"{time.perf_counter() - self._start:.3f}",
                 ]
             )
-            self._file.flush()
+            self._write()
             self._returns.clear()
             self._lengths.clear()
             if self._bar is not None and self._last_mean is not None:
                 self._bar.set_postfix(ep_return=f"{self._last_mean[0]:.1f}", ep_length=f"{self._last_mean[1]:.0f}")
+
+        def _write(self) -> None:
+            with atomic_write(path, "w", newline="") as f:
+                csv.writer(f).writerows(self._rows)
 
         def _on_step(self) -> bool:
             for info in self.locals.get("infos", ()):
@@ -92,7 +98,6 @@ def _progress_callback(path: Path, total: int, log_every: int, progress: bool):
                 self._row()
             if self._bar is not None:
                 self._bar.close()
-            self._file.close()
 
     return ProgressCSV()
 
@@ -187,7 +192,8 @@ def train(
         start = time.perf_counter()
         agent.learn(total_timesteps=steps, callback=callback)
         wall = time.perf_counter() - start
-        agent.save(out / "policy.zip")
+        with atomic_write(out / "policy.zip") as f:  # a failed save keeps the previous policy whole
+            agent.save(f)
         if normalize_obs:
             ObservationStats.from_vecnormalize(venv).save(out / OBS_STATS_FILE)
     finally:
@@ -218,8 +224,6 @@ def train(
             "gymnasium": gym.__version__,
         },
     }
-    from servo_pendulum.identify._files import write_text
-
     write_text(out / "run.json", json.dumps(run, indent=2, default=str) + "\n")
     if plot:
         from .rl_plots import plot_returns

@@ -156,16 +156,10 @@ class ObservationStats:
         }
         arrays.update({name: np.array(getattr(self, name), dtype=np.float64) for name in _OBS_STATS_SCALARS})
         arrays.update({name: np.array(getattr(self, name), dtype=np.bool_) for name in _OBS_STATS_FLAGS})
-        # Written beside the target and renamed over it, so a failed write leaves no half file.
-        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-        try:
-            with open(tmp, "wb") as f:
-                np.savez(f, **arrays)  # type: ignore[arg-type]
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        finally:
-            tmp.unlink(missing_ok=True)
+        from servo_pendulum.identify._files import atomic_write
+
+        with atomic_write(path) as f:  # a failed write leaves the previous file, never half of one
+            np.savez(f, **arrays)  # type: ignore[arg-type]
         return path
 
     @classmethod
