@@ -57,6 +57,9 @@ class Keyword:
     shown: str | None = None
     #: Another name accepted for this keyword (kept for existing callers).
     alias_of: str | None = None
+    #: The value is a name (``str``, or ``None`` where the default is ``None``): checked here, so a
+    #: number is a ConfigError naming the keyword, not the binding's TypeError.
+    text: bool = False
 
     def display(self) -> str:
         if self.shown is not None:
@@ -88,13 +91,14 @@ KEYWORDS: tuple[Keyword, ...] = (
     ),
     Keyword("render_envs", (0,), _VECTORS, "sub-envs `render()` draws (an index or a sequence)", shown="`(0,)`"),
     Keyword("threads", 0, _VECTORS, "worker threads for large batches (0: one per core)"),
-    Keyword("preset", "paper", _PLANTS, '`"paper"` (Table 1) or `"quanser-ip02"`'),
+    Keyword("preset", "paper", _PLANTS, '`"paper"` (Table 1) or `"quanser-ip02"`', text=True),
     Keyword(
         "preset",
         None,
         _SURROGATES,
         'rig whose limits and LSVF gain are used (`"paper"` when unrecorded)',
         shown="the model's training preset",
+        text=True,
     ),
     Keyword("dt", ENV_DEFAULTS.dt, _PLANTS, "sample period [s]"),
     Keyword(
@@ -108,7 +112,7 @@ KEYWORDS: tuple[Keyword, ...] = (
     Keyword("max_voltage", None, _ALL, "amplifier limit [V]", shown=_PRESET_MAX_V),
     Keyword("x_limit", None, _ALL, "track limit [m]", shown=_PRESET_X),
     Keyword("theta_limit", ENV_DEFAULTS.theta_limit, _ALL, "angle limit [rad]"),
-    Keyword("controller", None, _ALL, '`None`, or `"lsvf"`: action = excitation added to `-K s`'),
+    Keyword("controller", None, _ALL, '`None`, or `"lsvf"`: action = excitation added to `-K s`', text=True),
     Keyword(
         "lsvf_gain",
         None,
@@ -130,7 +134,7 @@ KEYWORDS: tuple[Keyword, ...] = (
         "parameter overrides)",
     ),
     Keyword("lsvf_poles", None, _ALL, "poles [1/s] for the default gain", shown="MODEL.md's"),
-    Keyword("reward", ENV_DEFAULTS.reward, _ALL, '`"alive"` or `"quadratic"`'),
+    Keyword("reward", ENV_DEFAULTS.reward, _ALL, '`"alive"` or `"quadratic"`', text=True),
     Keyword(
         "domain_margin",
         0.1,
@@ -192,6 +196,10 @@ def take(kind: str, kwargs: dict[str, Any], owner: str) -> tuple[SimpleNamespace
                 if k.alias_of in kwargs and kwargs[k.alias_of] != given:
                     raise TypeError(f"{owner}: give {k.alias_of} or its alias {k.name}, not both")
                 values[k.alias_of] = given
+    for k in keywords(kind):
+        v = values.get(k.name)
+        if k.text and not isinstance(v, str) and not (v is None and k.default is None):
+            raise ConfigError(f"{k.name} must be a name (a string), got {v!r}", k.name)
     return SimpleNamespace(**values), rest
 
 

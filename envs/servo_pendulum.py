@@ -90,7 +90,7 @@ class PendulumEnvBase(gym.Env):
         Gymnasium's, and the draws are those of ``np_random.uniform(-0.05, 0.05, size=4)``)."""
         given = keywords.reset_options(options)
         if "state" in given:
-            state = np.asarray(given["state"], dtype=np.float64)
+            state = limits.real_array("state", given["state"])
             if state.shape != (4,) or not np.all(np.isfinite(state)):
                 raise DataError(
                     f'options["state"] must be 4 finite numbers [x m, x_dot m/s, theta rad, theta_dot rad/s], got {given["state"]!r}',

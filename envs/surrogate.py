@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from servo_pendulum import _native
+from servo_pendulum import _native, limits
 from servo_pendulum.errors import ConfigError, DataError
 
 from . import design, keywords
@@ -48,6 +48,8 @@ def resolve(model, preset: str | None, dt: float | None, unexpected: dict[str, A
     model_dt = trained_on.get("dt")
     if dt is None:
         dt = keywords.ENV_DEFAULTS.dt if model_dt is None else float(model_dt)
+    elif not (limits.real("dt", dt, positive=True, unit="s") < float("inf")):
+        raise ConfigError(f"dt (s) must be finite, got {dt}", "dt")
     elif model_dt is not None and not np.isclose(float(dt), float(model_dt), rtol=1e-12, atol=0.0):
         raise ConfigError(
             f"dt = {dt} s, but the model was trained on data sampled every {model_dt} s: a NARX model steps at "
@@ -139,7 +141,7 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
         self.model, kw.preset, overrides, dt = resolve(kw.model, kw.preset, kw.dt, unexpected)
         gain = self._configure(render_mode, kw, overrides)
         self._pole_length = float(design.resolve_params(kw.preset, **overrides)["l"])
-        self.domain_margin = float(kw.domain_margin)
+        self.domain_margin = limits.real("domain_margin", kw.domain_margin)
         config = keywords.env_config(self, dt, kw.reward, gain=gain)
         self._core = _native.SurrogateCore(self.model._net, config, self.domain_margin, bool(kw.portable_math))
         if self.max_voltage > self.domain["voltage_high"] or -self.max_voltage < self.domain["voltage_low"]:
@@ -171,8 +173,8 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
                 f'options["history"] must be a dict {{"y": states ({n}, 4), "u": voltages ({n - 1},)}}, got {history!r}',
                 "history",
             )
-        y = np.ascontiguousarray(history["y"], dtype=np.float64)
-        u = np.ascontiguousarray(history["u"], dtype=np.float64).reshape(-1)
+        y = np.ascontiguousarray(limits.real_array("y", history["y"]))
+        u = np.ascontiguousarray(limits.real_array("u", history["u"])).reshape(-1)
         if y.shape != (n, 4):
             raise DataError(
                 f'options["history"]["y"] must have shape ({n}, 4) (this model\'s largest lag), got {y.shape}', "y"

@@ -63,7 +63,7 @@ class ServoPendulumSurrogateVectorEnv(ServoPendulumVectorEnv):
         gain = None
         if kw.controller == "lsvf":
             gain = self._gains(np.array([[params[k] for k in _NAMES]]), kw.lsvf_gain, kw.lsvf_poles, 1)[0]
-        self.domain_margin = float(kw.domain_margin)
+        self.domain_margin = limits.real("domain_margin", kw.domain_margin)
         config = keywords.env_config(self, dt, kw.reward, gain=gain)
         self._core = _native.VectorCore.surrogate(
             self.model._net,

@@ -56,6 +56,10 @@ def _per_env(name: str, value: Any, n: int) -> np.ndarray:
 
 def _randomize_entries(randomize: Mapping[str, Any] | None) -> list[tuple[str, str, float, float]]:
     entries = []
+    if randomize is not None and not isinstance(randomize, Mapping):
+        raise ConfigError(
+            f"randomize must be a mapping {{parameter: (lo, hi) or s}}, got {type(randomize).__name__}", "randomize"
+        )
     for name, spec in (randomize or {}).items():
         if isinstance(spec, (int, float, np.floating, np.integer)) and not isinstance(spec, bool):
             entries.append((str(name), "relative", float(spec), 0.0))
@@ -208,8 +212,12 @@ class ServoPendulumVectorEnv(VectorEnv):
             max_episode_steps = limits.integer("max_episode_steps", max_episode_steps, least=1)
         design.check_controller(kw.controller, kw.lsvf_gain, kw.lsvf_poles)
         mode = _autoreset_mode(kw.autoreset_mode)
-        indices = (render_envs,) if isinstance(render_envs, (int, np.integer)) else tuple(render_envs)
-        if not all(0 <= operator.index(i) < n for i in indices):
+        try:
+            indices = (render_envs,) if isinstance(render_envs, (int, np.integer)) else tuple(render_envs)
+            valid = all(not isinstance(i, bool) and 0 <= operator.index(i) < n for i in indices)
+        except TypeError:  # not an index nor a sequence of them
+            valid = False
+        if not valid:
             raise ConfigError(f"render_envs must be sub-env indices in [0, {n}), got {render_envs!r}", "render_envs")
         return n, max_episode_steps, mode, indices
 
@@ -244,7 +252,7 @@ class ServoPendulumVectorEnv(VectorEnv):
     @staticmethod
     def _gains(table: np.ndarray, lsvf_gain, lsvf_poles, n: int) -> np.ndarray:
         if lsvf_gain is not None:
-            g = np.asarray(lsvf_gain, dtype=np.float64)
+            g = limits.real_array("lsvf_gain", lsvf_gain)
             if g.shape == (4,):
                 g = np.broadcast_to(g, (n, 4))
             if g.shape != (n, 4) or not np.all(np.isfinite(g)):
@@ -279,7 +287,7 @@ class ServoPendulumVectorEnv(VectorEnv):
                 raise DataError('options["reset_mask"] must select at least one sub-env', "reset_mask")
         states = None
         if "state" in options:
-            states = np.asarray(options["state"], dtype=np.float64)
+            states = limits.real_array("state", options["state"])
             if states.shape == (4,):
                 states = np.broadcast_to(states, (n, 4))
             if states.shape != (n, 4):

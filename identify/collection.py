@@ -33,7 +33,10 @@ def _per_state(name: str, value: float | Sequence[float] | None, *, scalar_ok: b
     """Four finite non-negative values [m, m/s, rad, rad/s] (a scalar means the same for all four)."""
     if value is None:
         return [0.0] * 4
-    arr = np.asarray(value, dtype=np.float64)
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):  # complex, strings, ragged lists
+        raise ConfigError(f"{name} must be real numbers, got {value!r:.80}", name) from None
     if arr.ndim == 0 and scalar_ok:
         arr = np.full(4, float(arr))
     if arr.shape != (4,):
@@ -122,8 +125,9 @@ def collect(
     gain_arr = np.asarray(gain, dtype=np.float64)
     if gain_arr.shape != (4,) or not np.all(np.isfinite(gain_arr)):
         raise ConfigError(f"gain must be 4 finite numbers [V/m, V s/m, V/rad, V s/rad], got {gain!r}", "gain")
-    max_voltage = float(defaults.max_voltage if max_voltage is None else max_voltage)
-    x_limit = float(defaults.x_limit if x_limit is None else x_limit)
+    max_voltage = limits.real("max_voltage", defaults.max_voltage if max_voltage is None else max_voltage)
+    x_limit = limits.real("x_limit", defaults.x_limit if x_limit is None else x_limit)
+    theta_limit = limits.real("theta_limit", theta_limit)
     state0 = np.zeros(4) if initial_state is None else np.asarray(initial_state, dtype=np.float64)
     if state0.shape != (4,) or not np.all(np.isfinite(state0)):
         raise ConfigError(f"initial_state must be 4 finite numbers, got {initial_state!r}", "initial_state")

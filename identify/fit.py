@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from servo_pendulum import limits
-from servo_pendulum.errors import ConfigError, DataError
+from servo_pendulum.errors import ConfigError, DataError, ResourceLimitError
 
 from .arx import ArxModel
 from .ensemble import NarxEnsemble
@@ -51,6 +51,8 @@ CONFIGS: tuple[tuple[int, int, int], ...] = ((5, 3, 3), (4, 4, 5), (5, 5, 5), (6
 #: two median RMSEs is 0.497 V with 8 members, 0.505 with 12, 0.474 with 20 and 0.453 with 40
 #: (0.456 with the seeds paired otherwise). Without decay the spike had found 20 (40 no better).
 MEMBERS = 10
+#: The most seeded members per configuration one call takes (a bound on its job list, not advice).
+MAX_MEMBERS = 100_000
 #: (horizon, epochs) of refine's stages; None is the full window length.
 CURRICULUM: tuple[tuple[int | None, int], ...] = ((10, 20), (50, 20), (200, 20), (None, 300))
 #: The bound's margin (fraction of the range) and the samples at the max that mean saturation.
@@ -286,6 +288,8 @@ def fit(
     per = MEMBERS if members is None else members
     if not limits.whole(per) or per < 1:
         raise ConfigError(f"members must be a positive integer, got {members}", "members")
+    if per > MAX_MEMBERS:  # each member is a whole fit: past this the job list alone exhausts memory
+        raise ResourceLimitError(f"members must be at most {MAX_MEMBERS} per configuration, got {per}", "members")
     if not limits.whole(workers) or workers < 1:
         raise ConfigError(f"workers must be a positive integer, got {workers}", "workers")
     stages = list(CURRICULUM if curriculum is None else curriculum)
@@ -296,6 +300,8 @@ def fit(
             f"curriculum must be (horizon >= 1 or None, epochs >= 0) pairs, got {curriculum!r}", "curriculum"
         )
     opts = with_defaults(options)
+    if regularization is not None:
+        regularization = limits.real("regularization", regularization)
     if regularization is not None and not (np.isfinite(float(regularization)) and 0.0 <= float(regularization) < 1.0):
         raise ConfigError(f"regularization must be in [0, 1), got {regularization}", "regularization")
 

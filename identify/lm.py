@@ -75,14 +75,14 @@ def least_squares(
     if not limits.whole(max_iter) or max_iter < 0:
         raise ConfigError(f"max_iter must be a non-negative integer, got {max_iter}", "max_iter")
     options = _native.TrainlmOptions(
-        epochs=int(max_iter),
-        goal=float(goal),
-        min_grad=float(min_grad),
-        mu=float(mu),
-        mu_dec=float(mu_dec),
-        mu_inc=float(mu_inc),
-        mu_max=float(mu_max),
-        time=float(time),
+        epochs=limits.integer("max_iter", max_iter),
+        goal=limits.real("goal", goal),
+        min_grad=limits.real("min_grad", min_grad),
+        mu=limits.real("mu", mu),
+        mu_dec=limits.real("mu_dec", mu_dec),
+        mu_inc=limits.real("mu_inc", mu_inc),
+        mu_max=limits.real("mu_max", mu_max),
+        time=limits.real("time", time),
         solver=solver,
     )
     raw = _native.least_squares(fun, x0.tolist(), jac, options)

@@ -60,6 +60,7 @@ from .narx_options import (  # noqa: F401 (RANK_TOLERANCE, check_regressor_rank:
     _split_episodes,
     check_fit_memory,
     check_fit_options,
+    check_refine_memory,
     check_regressor_rank,
     closed_loop_controls,
     curriculum,
@@ -339,6 +340,13 @@ class NarxModel:
         for name, v, least in ((("horizon", horizon, 1),) if not whole else ()) + checks:
             if not limits.whole(v) or v < least:
                 raise ConfigError(f"{name} must be an integer >= {least}, got {v}", name)
+        # Converted once here, so a value Rust cannot hold (1e308, a list, None) is a named error.
+        if not whole:
+            horizon = limits.integer("horizon", horizon, least=1)
+        stride, max_epochs = limits.integer("stride", stride), limits.integer("max_epochs", max_epochs)
+        seed = limits.integer("seed", seed)
+        validation_fraction = limits.real("validation_fraction", validation_fraction)
+        regularization = limits.real("regularization", regularization)
         if not (0.0 <= float(validation_fraction) < 1.0):
             raise ConfigError(
                 f"validation_fraction must be in [0, 1), got {validation_fraction}", "validation_fraction"
@@ -353,6 +361,12 @@ class NarxModel:
             raise ConfigError(f"regularization must be in [0, 1), got {regularization}", "regularization")
         if holdout not in ("windows", "tail"):
             raise ConfigError(f'holdout must be "windows" or "tail", got {holdout!r}', "holdout")
+        longest = max(len(pu) for pu, _ in pieces)
+        n_params = len(self._net.state()["weights"])
+        span = longest if whole else min(int(horizon), longest)
+        windows = len(pieces) if whole else sum(len(pu) // span + 1 for pu, _ in pieces)  # at most this many
+        threads = limits.threads(threads)
+        check_refine_memory(n_params, self.n_outputs, self.n_inputs, self.max_lag, span, windows, threads, horizon)
         options = _native.RefineOptions(
             horizon=_REFINE.horizon if whole else int(horizon),
             whole_episodes=whole,
@@ -363,7 +377,7 @@ class NarxModel:
             seed=int(seed),
             normalization=normalization,
             train=trainlm(opts, max_epochs),
-            threads=limits.threads(threads),
+            threads=threads,
         )
         bar, callback = _progress(progress, int(max_epochs), f"refine H={horizon}")
         try:

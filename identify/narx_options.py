@@ -359,7 +359,7 @@ def closed_loop_controls(
             )
         if not np.all(np.isfinite(k)):
             raise DataError("gain contains NaN or infinite values", "gain")
-        if not float(max_voltage) > 0:
+        if not limits.real("max_voltage", max_voltage) > 0:
             raise ConfigError(f"max_voltage must be a positive number of volts, got {max_voltage}", "max_voltage")
         w_pieces = [pw for pw, _ in _split_episodes(w, y, episode)]
         controls = [(np.ascontiguousarray(g), float(max_voltage), pw) for g, pw in zip(gains, w_pieces)]
@@ -436,6 +436,38 @@ def check_fit_memory(n_samples: int, n_regressors: int, hidden: int, n_out: int,
     )
 
 
+#: Windows per Jacobian block in servo-narx's refine (``RefineProblem::windows_per_block``).
+REFINE_WINDOWS_PER_BLOCK = 8
+
+
+def refine_memory_bytes(
+    n_params: int, n_outputs: int, n_inputs: int, max_lag: int, span: int, windows: int, workers: int
+) -> int:
+    """What ``NarxModel.refine`` allocates [bytes], as servo-narx does: the normal equations (p x p,
+    the sum and the LM's three copies) and per worker its own p x p sum, the forward sensitivities
+    of one window (``(max_lag + span) (n_y + n_u)`` rows of p) and a block of Jacobian rows
+    (``REFINE_WINDOWS_PER_BLOCK`` of the ``windows`` windows of ``span`` steps, ``n_y`` rows each)."""
+    p = n_params
+    block = min(REFINE_WINDOWS_PER_BLOCK, max(windows, 1)) * span * n_outputs * p
+    per_worker = p * p + (max_lag + span) * (n_outputs + n_inputs) * p + block
+    return 8 * (4 * p * p + workers * per_worker)
+
+
+def check_refine_memory(
+    n_params: int, n_outputs: int, n_inputs: int, max_lag: int, span: int, windows: int, threads: int, horizon: object
+) -> None:
+    """Refuse a refine beyond the memory budget (:mod:`servo_pendulum.limits`), naming ``horizon``
+    (the window length is what grows it: a ``"full"`` window is a whole episode)."""
+    workers = threads if threads > 0 else (os.cpu_count() or 1)
+    need = refine_memory_bytes(n_params, n_outputs, n_inputs, max_lag, span, windows, workers)
+    limits.check_memory(
+        "horizon",
+        need,
+        f"windows of {span} steps (horizon={horizon!r}) of a {n_params}-weight model's forward sensitivities, "
+        f"{workers} worker(s)",
+    )
+
+
 def shared_gain(gain, max_voltage, n_inputs: int, n_outputs: int) -> np.ndarray:
     """The closed-loop free runs' gain K as a C-contiguous (n_u, n_y) array, checked with the
     saturation ``max_voltage`` [V] (>= 0, may be inf): a DataError or ConfigError naming it."""
@@ -446,6 +478,7 @@ def shared_gain(gain, max_voltage, n_inputs: int, n_outputs: int) -> np.ndarray:
         )
     if not np.all(np.isfinite(k)):
         raise DataError("gain contains NaN or infinite values", "gain")
+    max_voltage = limits.real("max_voltage", max_voltage)
     if np.isnan(max_voltage) or max_voltage < 0:
         raise ConfigError(f"max_voltage must be >= 0 (may be inf), got {max_voltage}", "max_voltage")
     return np.ascontiguousarray(k)

@@ -227,12 +227,28 @@ def test_reset_options_must_be_a_mapping(surrogate_model):
         ({"max_voltage": -1.0}, "max_voltage"),
         ({"max_voltage": 1e308}, "max_voltage"),
         ({"dt": b"0.01"}, "dt"),
+        # Names given as numbers (found by tests/hardening_audit.py: the binding's TypeError before)
+        ({"preset": 2**63 + 10}, "preset"),
+        ({"reward": 0.5}, "reward"),
+        ({"controller": True}, "controller"),
     ],
     ids=repr,
 )
 def test_env_numbers_are_real_and_in_range(kw, field):
     raised(lambda: gym.make("ServoPendulum-v0", **kw), errors.ConfigError, field)
     raised(lambda: ServoPendulumVectorEnv(2, **kw), errors.ConfigError, field)
+
+
+def test_names_given_as_numbers_are_refused_by_the_surrogate_envs_too(surrogate_model):
+    raised(
+        lambda: gym.make("ServoPendulumSurrogate-v0", model=surrogate_model, preset=True), errors.ConfigError, "preset"
+    )
+    raised(lambda: gym.make("ServoPendulumSurrogate-v0", model=surrogate_model, reward=1), errors.ConfigError, "reward")
+
+
+def test_randomize_must_be_a_mapping():
+    raised(lambda: ServoPendulumVectorEnv(2, randomize=True), errors.ConfigError, "randomize")
+    raised(lambda: ServoPendulumVectorEnv(2, randomize=[("M", 0.1)]), errors.ConfigError, "randomize")
 
 
 def test_max_episode_steps_is_a_whole_number_in_range():
@@ -282,3 +298,22 @@ def test_collect_with_a_subnormal_sample_period_is_a_resource_limit():
     from servo_pendulum.identify import collect
 
     raised(lambda: collect(3.0, dt=1e-308, noise_hold=1e-308), errors.ResourceLimitError, "duration_s")
+
+
+def test_a_refine_beyond_the_memory_budget_is_refused_naming_the_horizon(monkeypatch):
+    """Whole-episode windows of a long record: the forward sensitivities alone grow with the
+    window's length times the weights (here ~60 MB), checked before Rust allocates them."""
+    from servo_pendulum.identify import NarxModel
+    from servo_pendulum.identify.narx_options import refine_memory_bytes
+
+    rng = np.random.default_rng(0)
+    u, y = rng.standard_normal((4000, 1)), np.cumsum(rng.standard_normal((4000, 2)), 0) * 0.01
+    model = NarxModel.fit(u, y, hidden=20, max_epochs=1, threads=1)
+    p = len(model._net.state()["weights"])
+    need = refine_memory_bytes(p, 2, 1, model.max_lag, 4000, 1, 1)
+    monkeypatch.setenv("SERVO_PENDULUM_MEMORY_BUDGET", str(need - 1))
+    with pytest.raises(errors.ResourceLimitError) as e:
+        model.refine(u, y, horizon="full", max_epochs=1, threads=1)
+    assert e.value.field == "horizon" and "horizon='full'" in str(e.value)
+    # Short windows of the same record fit in the same budget.
+    assert model.refine(u, y, horizon=20, max_epochs=1, threads=1).n_outputs == 2

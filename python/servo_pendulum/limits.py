@@ -22,7 +22,7 @@ from typing import TypeGuard
 
 import numpy as np
 
-from servo_pendulum.errors import ConfigError, ResourceLimitError
+from servo_pendulum.errors import ConfigError, DataError, ResourceLimitError
 
 #: One call's allocation limit [bytes] unless ``SERVO_PENDULUM_MEMORY_BUDGET`` says otherwise.
 MEMORY_BUDGET_BYTES = 8 * 2**30
@@ -124,6 +124,21 @@ def real(field: str, value: object, *, positive: bool = False, unit: str = "") -
         where = f" ({unit})" if unit else ""
         raise ConfigError(f"{field}{where} must be positive, got {shown}", field)
     return v
+
+
+def real_array(field: str, value: object) -> np.ndarray:
+    """``value`` as a float64 array, or a DataError naming ``field`` for what numpy cannot read as
+    real numbers (strings, complex, ragged lists, None), where ``np.asarray`` would raise a bare
+    TypeError or ValueError. Shape and finiteness are the caller's to check."""
+    if isinstance(value, (str, bytes)) or value is None:
+        raise DataError(f"{field} must be real numbers, got {value!r:.80}", field)
+    try:
+        arr = np.asarray(value)
+        if arr.dtype.kind not in "biuf":
+            raise TypeError(arr.dtype)
+        return np.asarray(arr, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise DataError(f"{field} must be real numbers, got {value!r:.80}", field) from None
 
 
 def threads(value: object, field: str = "threads") -> int:
