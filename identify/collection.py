@@ -114,7 +114,8 @@ def collect(
     # then the Dataset's own arrays: 8 * (1 + 1 + 4 + 1 + 1 + 4 + 1 + 7) bytes.
     per_episode = duration_s / dt  # inf for a subnormal dt
     samples = int(episodes) * (math.ceil(per_episode) if math.isfinite(per_episode) else 2**1000)
-    limits.check_memory("duration_s", samples * 160, f"{samples} samples of {int(episodes)} episode(s) at dt={dt} s")
+    shown = str(samples) if samples < 10**12 else f"~1e{len(str(samples)) - 1}"  # not 300 digits
+    limits.check_memory("duration_s", samples * 160, f"{shown} samples of {int(episodes)} episode(s) at dt={dt} s")
     noise_per_state = _per_state("measurement_noise", measurement_noise, scalar_ok=True)
     quantization_steps = _per_state("quantization", quantization, scalar_ok=False)
 

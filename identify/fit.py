@@ -26,6 +26,7 @@ mixed pool, median-combined, was better on both hold-outs than the single config
 
 from __future__ import annotations
 
+import threading
 import time
 import warnings
 from collections.abc import Sequence
@@ -205,8 +206,18 @@ def _resolve_lags(episodes, cfgs, *, reduce: bool):
 
 
 def _train_member(
-    u, y, episode, cfg, seed, curriculum, opts, regularization=0.0
+    u, y, episode, cfg, seed, curriculum, opts, regularization=0.0, stop: threading.Event | None = None
 ) -> tuple[NarxModel, float, list[int | str]]:
+    """One member: the linear+tansig start and its refinement curriculum. ``stop`` (set on Ctrl-C,
+    seen at the next epoch, also in worker threads, where Python delivers no signal) ends it with
+    its best weights so far; a Ctrl-C this thread sees does the same and sets ``stop``."""
+    stop = threading.Event() if stop is None else stop
+
+    def watch(*_epoch: object) -> bool:
+        if stop.is_set():
+            raise KeyboardInterrupt  # the binding's sign for "interrupted": best weights kept
+        return True
+
     t0 = time.perf_counter()
     nu, ny, h = cfg
     m = NarxModel.fit(
@@ -226,6 +237,8 @@ def _train_member(
     shortest = min(n for n in lens if n > m.max_lag) - m.max_lag
     horizons: list[int | str] = []
     for hz, epochs in curriculum:
+        if stop.is_set():
+            break
         # None: one window per episode over all of it (each episode its own length).
         hz = "full" if hz is None else min(int(hz), shortest)
         horizons.append(hz)
@@ -238,8 +251,11 @@ def _train_member(
             validation_fraction=0.0,
             regularization=regularization,
             threads=1,
+            progress=watch,
             **opts,
         )
+        if m.stop_reason == "interrupted":
+            stop.set()
     return m, time.perf_counter() - t0, horizons
 
 
@@ -266,7 +282,9 @@ def fit(
     the (input lags, output lags, hidden) list (default :data:`CONFIGS`; given, it is not capped),
     ``curriculum``: (horizon or None for full length, epochs) stages: these three shrink the recipe
     (tests, quick looks) and are recorded. ``workers``: members trained at once (threads=1 each; the
-    result does not depend on it). ``progress=True``: a bar over the members. ``regularization``:
+    result does not depend on it). ``progress=True``: a bar over the members. Ctrl-C ends the whole
+    fit within an epoch: the ensemble of the members trained so far (the running ones at their best
+    weights) is returned, with ``provenance["interrupted"]`` True. ``regularization``:
     refine's weight decay ratio r in [0, 1) (default: from the noise, :data:`DECAY`, capped at
     :data:`MAX_REGULARIZATION`). ``options``: trainlm
     options for refine (``mu``, ``mu_dec``, ...), as :meth:`NarxModel.refine` takes them.
@@ -355,9 +373,16 @@ def fit(
         except ImportError:
             bar = None
 
+    # Ctrl-C ends the whole fit, not just the member it lands in: the members running stop at their
+    # next epoch with their best weights, the ones not started are skipped, and the ensemble of those
+    # trained is returned (provenance "interrupted").
+    stop = threading.Event()
+
     def run(job):
+        if stop.is_set():
+            return None
         cfg, s = job
-        out = _train_member(u_all, y_all, episode, cfg, s, stages, options, reg)
+        out = _train_member(u_all, y_all, episode, cfg, s, stages, options, reg, stop)
         if bar is not None:
             bar.update(1)
         return out
@@ -370,13 +395,28 @@ def fit(
             warnings.simplefilter("ignore", RedundantRegressorWarning)
             if workers > 1 and len(jobs) > 1:
                 with ThreadPoolExecutor(max_workers=int(workers)) as pool:
-                    results = list(pool.map(run, jobs))
+                    futures = [pool.submit(run, j) for j in jobs]
+                    try:
+                        done = [f.result() for f in futures]
+                    except KeyboardInterrupt:
+                        stop.set()
+                        done = [f.result() for f in futures]
             else:
-                results = [run(j) for j in jobs]
+                done = []
+                for j in jobs:
+                    try:
+                        done.append(run(j))
+                    except KeyboardInterrupt:  # between the Rust calls, where Python sees it
+                        stop.set()
+                        break
     finally:
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - t0
+    kept = [(job, r) for job, r in zip(jobs, done) if r is not None]
+    if not kept:
+        raise KeyboardInterrupt
+    jobs, results = [j for j, _ in kept], [r for _, r in kept]
 
     from servo_pendulum import __version__
 
@@ -417,6 +457,7 @@ def fit(
         "combination": "step-wise median of the members' clipped free runs",
         "why": REASON,
         "workers": int(workers),
+        "interrupted": stop.is_set(),
         "wall_s": wall,
         "member_wall_s": [t for _, t, _ in results],
     }

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import textwrap
 
+import numpy as np
 import pytest
 
 #: Generous for a child that imports the package and fails at once (~1 s here).
@@ -140,3 +141,71 @@ def test_the_main_thread_may_still_fit_after_the_exit_hook():
     """
     done = run_child(code)
     assert done.returncode == 0 and done.stdout.split() == ["min_grad"], done.stdout + done.stderr
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_ctrl_c_ends_the_whole_identify_fit_with_the_members_so_far(workers):
+    # Found by tests/hardening_audit.py: each member caught Ctrl-C and the next one started, so the
+    # fit ran on to its end. Now the running members stop at their best weights and the rest are skipped.
+    code = textwrap.dedent(
+        f"""
+        import numpy as np
+        from servo_pendulum import identify
+        rng = np.random.default_rng(0)
+        u = rng.uniform(-1, 1, (3000, 1))
+        y = np.cumsum(rng.standard_normal((3000, 1)), 0) * 0.01
+        print("started", flush=True)
+        e = identify.fit(u, y, dt=0.01, workers={workers})
+        print("returned", e.provenance["interrupted"], len(e.members), flush=True)
+        """
+    )
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "started"
+        import time
+
+        time.sleep(3.0)  # inside the members (40 of them: minutes)
+        child.send_signal(signal.SIGINT)
+        out, err = child.communicate(timeout=TIMEOUT_S)
+    finally:
+        child.kill()
+    word, interrupted, members = out.split()
+    assert (word, interrupted) == ("returned", "True"), out + err
+    assert 1 <= int(members) < 40
+
+
+def test_ctrl_c_during_rl_train_saves_the_policy_so_far(tmp_path):
+    pytest.importorskip("stable_baselines3", reason="stable-baselines3 is in the rl and test extras")
+    code = textwrap.dedent(
+        f"""
+        from servo_pendulum import rl
+        print("started", flush=True)
+        r = rl.train("true", out={str(tmp_path)!r}, steps=10**8, n_envs=2, progress=False, plot=False)
+        print("returned", r.run["interrupted"], r.run["num_timesteps"], flush=True)
+        """
+    )
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "started"
+        import time
+
+        deadline = time.monotonic() + TIMEOUT_S  # until a few rollouts are logged
+        while (
+            time.monotonic() < deadline
+            and len(
+                (tmp_path / "progress.csv").read_text().splitlines() if (tmp_path / "progress.csv").exists() else []
+            )
+            < 3
+        ):
+            time.sleep(0.2)
+        child.send_signal(signal.SIGINT)
+        out, err = child.communicate(timeout=TIMEOUT_S)
+    finally:
+        child.kill()
+    word, interrupted, steps = out.split()
+    assert (word, interrupted) == ("returned", "True"), out + err
+    assert 0 < int(steps) < 10**8
+    from servo_pendulum import rl
+
+    policy = rl.load_policy(tmp_path / "policy.zip")  # the saved policy is whole and acts
+    assert policy(np.zeros((1, 4), dtype=np.float32)).shape == (1,)

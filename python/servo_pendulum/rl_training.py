@@ -139,7 +139,8 @@ def train(
 ) -> TrainResult:
     """Train a PPO or SAC ``MlpPolicy`` for ``steps`` env steps on ``kind`` ("true" or "surrogate").
 
-    Writes to ``out``:
+    Ctrl-C stops the training, not the run: the files below are written with the policy as
+    trained so far, and ``run.json`` says ``"interrupted": true``. Writes to ``out``:
 
     - ``policy.zip``: the SB3 model (``PPO.load`` / ``SAC.load``);
     - ``obs_normalization.npz``: the observation statistics when ``normalize_obs`` (SB3's
@@ -190,7 +191,12 @@ def train(
         agent.set_logger(configure(str(out / "sb3"), ["csv", "stdout"] if verbose else ["csv"]))
         callback = _progress_callback(out / "progress.csv", steps, int(log_every), progress)
         start = time.perf_counter()
-        agent.learn(total_timesteps=steps, callback=callback)
+        interrupted = False
+        try:
+            agent.learn(total_timesteps=steps, callback=callback)
+        except KeyboardInterrupt:  # Ctrl-C keeps the run: the policy as trained so far is saved
+            interrupted = True
+            callback.on_training_end()
         wall = time.perf_counter() - start
         with atomic_write(out / "policy.zip") as f:  # a failed save keeps the previous policy whole
             agent.save(f)
@@ -209,6 +215,7 @@ def train(
         "algo": algo,
         "steps": int(steps),
         "num_timesteps": int(agent.num_timesteps),
+        "interrupted": interrupted,
         "seed": int(seed),
         "n_envs": n_envs,
         "reward": reward,
