@@ -501,6 +501,22 @@ def worker() -> None:
         sys.stdout.flush()
 
 
+def feed(proc: subprocess.Popen, lines: list[str]) -> None:
+    """Write ``lines`` to the worker's stdin from a thread, then close it: written all at once, more
+    than a pipe holds (64 kB) would block the parent while the worker blocks on its full stdout."""
+    import threading
+
+    def write() -> None:
+        assert proc.stdin is not None
+        try:
+            proc.stdin.write("".join(line + "\n" for line in lines))
+            proc.stdin.close()
+        except (BrokenPipeError, OSError):  # the worker died: the reader sees it
+            pass
+
+    threading.Thread(target=write, daemon=True).start()
+
+
 def run(cases: list[tuple[str, bytes]], folder: str, refs: dict[str, str], timeout: float = 120.0) -> list[dict]:
     """Each case's outcome, loading every case in a worker subprocess (restarted after a crash)."""
     jobs = []
@@ -523,9 +539,7 @@ def run(cases: list[tuple[str, bytes]], folder: str, refs: dict[str, str], timeo
         )
         assert proc.stdin is not None and proc.stdout is not None
         todo = jobs[len(results) :]
-        for _, kind, path in todo:
-            proc.stdin.write(json.dumps([kind, path, refs[kind]]) + "\n")
-        proc.stdin.close()
+        feed(proc, [json.dumps([kind, path, refs[kind]]) for _, kind, path in todo])
         crashed = False
         for _ in todo:
             line = proc.stdout.readline()
