@@ -89,7 +89,13 @@ KEYWORDS: tuple[Keyword, ...] = (
         "`{name: (lo, hi)}` (uniform, in the parameter's unit) or `{name: s}` (uniform within +-s relative to "
         "each sub-env's value), redrawn at every reset of each sub-env",
     ),
-    Keyword("render_envs", (0,), _VECTORS, "sub-envs `render()` draws (an index or a sequence)", shown="`(0,)`"),
+    Keyword(
+        "render_envs",
+        None,
+        _VECTORS,
+        "sub-envs `render()` draws (an index or a sequence); `None`: a frame per sub-env as SyncVectorEnv gives "
+        "(what `RecordVideo` needs), each drawn only when read",
+    ),
     Keyword("threads", 0, _VECTORS, "worker threads for large batches (0: one per core)"),
     Keyword("preset", "paper", _PLANTS, '`"paper"` (Table 1) or `"quanser-ip02"`', text=True),
     Keyword(

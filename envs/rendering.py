@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+from typing import overload
+
 import numpy as np
 
 WIDTH, HEIGHT = 600, 400
@@ -68,3 +71,33 @@ def draw(state: np.ndarray, x_limit: float, length_m: float, voltage: float, max
         frac = float(np.clip(voltage / max_voltage, -1.0, 1.0))
         _fill_rect(img, WIDTH / 2, HEIGHT - 30, WIDTH / 2 + frac * WIDTH * 0.4, HEIGHT - 20, _VOLT)
     return img
+
+
+class Frames(Sequence[np.ndarray]):
+    """A vector env's frames, one per sub-env, each drawn by ``draw(i)`` when first read and then
+    kept: ``len`` is ``num_envs`` as Gymnasium's vector wrappers expect, and code that reads one
+    frame of a thousand-env batch pays for one."""
+
+    def __init__(self, draw: Callable[[int], np.ndarray], n: int) -> None:
+        self._draw, self._n = draw, n
+        self._drawn: dict[int, np.ndarray] = {}
+
+    def __len__(self) -> int:
+        return self._n
+
+    @overload
+    def __getitem__(self, index: int) -> np.ndarray: ...
+
+    @overload
+    def __getitem__(self, index: slice) -> tuple[np.ndarray, ...]: ...
+
+    def __getitem__(self, index: int | slice) -> np.ndarray | tuple[np.ndarray, ...]:
+        if isinstance(index, slice):
+            return tuple(self[i] for i in range(*index.indices(self._n)))
+        i = range(self._n)[index]  # IndexError and negative indices as a tuple has them
+        if i not in self._drawn:
+            self._drawn[i] = self._draw(i)
+        return self._drawn[i]
+
+    def __repr__(self) -> str:
+        return f"Frames({self._n} sub-envs, {len(self._drawn)} drawn)"

@@ -128,9 +128,13 @@ class ServoPendulumSB3VecEnv(VecEnv):
         self.venv.close()
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        """Frames of the sub-envs in ``render_envs`` (the first only, by default)."""
-        frames = self.venv.render()
-        return [] if frames is None else list(frames)
+        """Frames of the sub-envs in ``render_envs`` (the first only, by default: SB3 tiles what
+        it gets, and a thousand frames a step would dwarf the step)."""
+        if self.venv.render_mode is None:
+            return []
+        indices = (0,) if self.venv.render_envs is None else self.venv.render_envs
+        draw = self.venv._drawer()
+        return [draw(i) for i in indices]
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         targets = list(self._get_indices(indices))

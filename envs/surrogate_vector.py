@@ -5,7 +5,6 @@ from __future__ import annotations
 import secrets
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
@@ -93,14 +92,16 @@ class ServoPendulumSurrogateVectorEnv(ServoPendulumVectorEnv):
             target["out_of_domain"], target["_out_of_domain"] = why, mask
         return obs, reward, terminated, truncated, info
 
-    def render(self) -> tuple[np.ndarray, ...] | None:
-        if self.render_mode is None:
-            gym.logger.warn('render() called without a render_mode; pass render_mode="rgb_array".')
-            return None
+    @staticmethod
+    def _single_env_metadata() -> dict[str, Any]:
+        from .surrogate import ServoPendulumSurrogateEnv
+
+        return ServoPendulumSurrogateEnv.metadata
+
+    def _drawer(self):
         states, volts = self._core.states, self._core.last_voltages
-        return tuple(
-            rendering.draw(states[i, :4], self.x_limit, self._pole_length, float(volts[i]), self.max_voltage)
-            for i in self.render_envs
+        return lambda i: rendering.draw(
+            states[i, :4], self.x_limit, self._pole_length, float(volts[i]), self.max_voltage
         )
 
     @property

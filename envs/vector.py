@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import operator
 import secrets
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -27,6 +27,10 @@ _MODES = {
     AutoresetMode.DISABLED: "disabled",
 }
 _U64 = 2**64
+
+
+#: Sub-env attributes every sub-env shares: ``get_attr`` gives the vector env's value for each.
+_SHARED_ATTRIBUTES = ("dt", "max_voltage", "x_limit", "theta_limit", "render_mode", "metadata", "spec")
 
 
 def _autoreset_mode(mode: AutoresetMode | str) -> AutoresetMode:
@@ -212,6 +216,8 @@ class ServoPendulumVectorEnv(VectorEnv):
             max_episode_steps = limits.integer("max_episode_steps", max_episode_steps, least=1)
         design.check_controller(kw.controller, kw.lsvf_gain, kw.lsvf_poles)
         mode = _autoreset_mode(kw.autoreset_mode)
+        if render_envs is None:
+            return n, max_episode_steps, mode, None
         try:
             indices = (render_envs,) if isinstance(render_envs, (int, np.integer)) else tuple(render_envs)
             valid = all(not isinstance(i, bool) and 0 <= operator.index(i) < n for i in indices)
@@ -240,7 +246,7 @@ class ServoPendulumVectorEnv(VectorEnv):
         self.autoreset_mode = mode
         self.metadata = {**type(self).metadata, "autoreset_mode": mode}
         self.render_mode = render_mode
-        self.render_envs = tuple(int(i) for i in indices)
+        self.render_envs = None if indices is None else tuple(int(i) for i in indices)
         self._everyone = np.ones(n, np.bool_)  # copied into each step's info masks (cheaper than np.ones)
         self.single_action_space = spaces.Box(-self.max_voltage, self.max_voltage, (1,), np.float32)
         self.action_space = batch_space(self.single_action_space, n)
@@ -353,18 +359,88 @@ class ServoPendulumVectorEnv(VectorEnv):
         info["time"], info["_time"] = time, everyone.copy()
         return obs, reward, terminated, truncated, info
 
-    def render(self) -> tuple[np.ndarray, ...] | None:
+    # A lazy sequence where Gymnasium's annotation says tuple: what its wrappers read (len, [i]) is there.
+    def render(self) -> Sequence[np.ndarray] | None:  # type: ignore[override]
+        """One (400, 600, 3) frame per sub-env in ``render_envs`` (a tuple), or, with the default
+        ``render_envs=None``, a sequence of ``num_envs`` frames as SyncVectorEnv returns, each
+        drawn from this step's states when first read (so ``RecordVideo(record_first_only=True)``
+        draws one frame, not a thousand)."""
         if self.render_mode is None:
             gym.logger.warn('render() called without a render_mode; pass render_mode="rgb_array".')
             return None
+        draw = self._drawer()
+        if self.render_envs is None:
+            return rendering.Frames(draw, self.num_envs)
+        return tuple(draw(i) for i in self.render_envs)
+
+    def _drawer(self) -> Callable[[int], np.ndarray]:
+        """Sub-env ``i``'s frame of the current step (its state read now, drawn when called)."""
         states, volts = self._core.states, self._core.last_voltages
         table = self._core.params
         assert table is not None  # a plant batch (the surrogate's overrides this method)
         lengths = table[:, _NAMES.index("l")]
-        return tuple(
-            rendering.draw(states[i], self.x_limit, float(lengths[i]), float(volts[i]), self.max_voltage)
-            for i in self.render_envs
+        return lambda i: rendering.draw(states[i], self.x_limit, float(lengths[i]), float(volts[i]), self.max_voltage)
+
+    # SyncVectorEnv's sub-env access -------------------------------------------------------------
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """Attribute ``name`` of every sub-env, as ``SyncVectorEnv.get_attr`` returns it: ``state``
+        (its exact state), ``params``/``nominal_params`` (a dict of floats), the single spaces,
+        and the settings every sub-env shares (``dt``, ``max_voltage``, ``x_limit``,
+        ``theta_limit``, ``render_mode``, ``metadata``, ...). The sub-envs are one native batch,
+        not env objects: another name is an ``AttributeError`` that lists these."""
+        n = self.num_envs
+        if name == "state":
+            return tuple(self.states)
+        if name in ("params", "nominal_params"):
+            table = getattr(self, name)
+            return tuple({k: float(v[i]) for k, v in table.items()} for i in range(n))
+        if name in ("action_space", "observation_space"):
+            return (getattr(self, f"single_{name}"),) * n
+        if name == "metadata":  # the sub-env's, as SyncVectorEnv's sub-envs report it
+            return (self._single_env_metadata(),) * n
+        if name in _SHARED_ATTRIBUTES:
+            return (getattr(self, name),) * n
+        known = ["state", "params", "nominal_params", "action_space", "observation_space", *_SHARED_ATTRIBUTES]
+        raise AttributeError(
+            f"{type(self).__name__}.get_attr({name!r}): the sub-envs are one native batch, not env objects; "
+            f"their attributes: {', '.join(known)}"
         )
+
+    @staticmethod
+    def _single_env_metadata() -> dict[str, Any]:
+        from .servo_pendulum import ServoPendulumEnv
+
+        return ServoPendulumEnv.metadata
+
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """``SyncVectorEnv.call``: ``call("render")`` is every sub-env's frame (drawn now, whatever
+        ``render_envs`` says); an attribute :meth:`get_attr` knows is its values. Sub-env methods
+        that would step or reset one sub-env alone do not exist here (``reset(options={"reset_mask":
+        ...})`` resets some): an ``AttributeError`` says so."""
+        if name == "render":
+            if self.render_mode is None:
+                return (None,) * self.num_envs
+            draw = self._drawer()
+            return tuple(draw(i) for i in range(self.num_envs))
+        if name in ("reset", "step", "close"):
+            raise AttributeError(
+                f"call({name!r}): the sub-envs are one native batch; use the vector env's own {name}() "
+                '(reset(options={"reset_mask": mask}) resets some sub-envs)'
+            )
+        if args or kwargs:
+            raise AttributeError(f"call({name!r}, ...): {name!r} is not a method of the sub-envs")
+        return self.get_attr(name)
+
+    def set_attr(self, name: str, values: Any) -> None:
+        """``SyncVectorEnv.set_attr`` has nothing to set here: the sub-envs' parameters and limits
+        are fixed when the batch is built, and their states change only by ``reset``. Always an
+        ``AttributeError`` that names the way to do it."""
+        how = {
+            "state": 'reset(options={"state": states, "reset_mask": mask})',
+            "params": "per-sub-env arrays at construction (M=np.array([...])) or randomize=",
+        }.get(name, "a new env with the setting as a keyword")
+        raise AttributeError(f"set_attr({name!r}): the native batch's sub-envs cannot be changed in place; use {how}")
 
     # Extras -----------------------------------------------------------------------------------
 

@@ -134,7 +134,7 @@ def test_pickle_and_deepcopy_mid_episode_continue_identically(surrogate_model, c
     for _ in range(60):
         act = rng.uniform(-5, 5, (3, 1)).astype(np.float32)
         assert data_equivalence(envs.step(act), twin.step(act), exact=True)
-    assert [f.shape for f in twin.render()] == [(400, 600, 3)]
+    assert [f.shape for f in twin.render()] == [(400, 600, 3)] * 3  # one per sub-env (render_envs=None)
 
 
 def test_sb3_adapter_over_the_surrogate_batch(surrogate_model):
