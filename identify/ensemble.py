@@ -106,6 +106,16 @@ class NarxEnsemble:
         uu, yi = u[L - lag :], y_init[L - lag : L]
         return m.simulate(uu, yi, bound=self.bound)
 
+    def to_torch(self, dtype: Any = None):
+        """This ensemble as a differentiable ``torch.nn.Module``
+        (:class:`~servo_pendulum.identify.torch_model.TorchNarxEnsemble`): the members' clipped
+        free runs and their step-wise median, batched. Needs torch (the ``rl`` extra)."""
+        import torch
+
+        from .torch_model import TorchNarxEnsemble
+
+        return TorchNarxEnsemble(self, torch.float64 if dtype is None else dtype)
+
     def simulate_members(self, u, y_init) -> np.ndarray:
         """Each member's free run, ``(n_members, T - L, n_y)``, aligned with ``y[L:]`` (clipped to the bound)."""
         u, y_init = self._signals(u, y_init, "y_init", self.max_lag)

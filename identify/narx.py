@@ -474,6 +474,17 @@ class NarxModel:
         y = _signal("y", y, self.n_outputs)
         return self._net.k_step(u, y, int(k))
 
+    def to_torch(self, dtype: Any = None):
+        """This model as a differentiable ``torch.nn.Module``
+        (:class:`~servo_pendulum.identify.torch_model.TorchNarx`): the same one-step map,
+        free run and closed-loop run, batched, float64 by default (equal to this model's to
+        rounding) or ``dtype=torch.float32``. Needs torch (the ``rl`` extra)."""
+        import torch
+
+        from .torch_model import TorchNarx
+
+        return TorchNarx(self, torch.float64 if dtype is None else dtype)
+
     def simulate_closed_loop(self, w, y_init, u_init, gain, *, max_voltage: float = np.inf, teacher=None):
         """Closed-loop free run: ``u[k] = sat(-K y_hat[k] + w[k])`` with the model's own ``y_hat``.
 
