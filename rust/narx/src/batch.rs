@@ -26,6 +26,7 @@ use crate::simulate::ClosedLoop;
 use crate::tanh::{self, Tanh};
 use crate::Signal;
 use servo_simd::{dispatch, Kernel, Lanes};
+use std::borrow::Cow;
 
 /// Rollouts stepped together by [`NarxModel::simulate_many`] (the block width `W`). Sixteen
 /// lanes are two AVX-512 or four AVX2 vectors per operation.
@@ -88,11 +89,11 @@ enum Next {
     Output(usize),
 }
 
-/// A model laid out for the batch kernel: mapminmax gains and offsets, and how the delay lines
-/// shift. Borrowed from a validated [`NarxModel`].
-#[derive(Debug, Clone)]
-pub struct BatchModel<'m> {
-    model: &'m NarxModel,
+/// What [`BatchModel`] derives from a model: mapminmax gains and offsets, and how the delay
+/// lines shift. Owned, so that a caller stepping many times (a vector environment) builds it
+/// once and lends it to [`BatchModel::with_plan`] at every step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BatchPlan {
     /// `(gain, offset)` of each input's mapminmax (normalised = gain * physical + offset).
     input_map: Vec<(f64, f64)>,
     /// `(gain, offset)` of each output's mapminmax.
@@ -101,6 +102,14 @@ pub struct BatchModel<'m> {
     next: Vec<Next>,
     /// Increment models: the regressor holding `y_c(k-1)` for each output `c`.
     last_output: Vec<usize>,
+}
+
+/// A model laid out for the batch kernel: the model borrowed, its [`BatchPlan`] owned or
+/// borrowed. Borrowed from a validated [`NarxModel`].
+#[derive(Debug, Clone)]
+pub struct BatchModel<'m> {
+    model: &'m NarxModel,
+    plan: Cow<'m, BatchPlan>,
 }
 
 /// The state of `W` rollouts of one [`BatchModel`], structure of arrays (`[channel][lane]`), all
@@ -118,9 +127,21 @@ pub struct Block<const W: usize> {
     hidden: Vec<[f64; W]>,
 }
 
-impl<'m> BatchModel<'m> {
+impl BatchPlan {
+    /// `(gain, offset)` of input `c`'s mapminmax: normalised = gain * physical + offset.
+    #[inline(always)]
+    pub fn input_coefficients(&self, c: usize) -> (f64, f64) {
+        self.input_map[c]
+    }
+
+    /// `(gain, offset)` of output `c`'s mapminmax: physical = (normalised - offset) / gain.
+    #[inline(always)]
+    pub fn output_coefficients(&self, c: usize) -> (f64, f64) {
+        self.output_map[c]
+    }
+
     /// Panics unless the model is valid ([`NarxModel::validate`]); a loaded or trained one is.
-    pub fn new(model: &'m NarxModel) -> Self {
+    pub fn new(model: &NarxModel) -> Self {
         let sources = model.lags.sources(model.n_inputs);
         let index = |s: Source| sources.iter().position(|v| *v == s).expect("a valid model (NarxModel::validate)");
         let next = sources
@@ -139,13 +160,25 @@ impl<'m> BatchModel<'m> {
         } else {
             Vec::new()
         };
-        BatchModel {
-            model,
+        BatchPlan {
             input_map: (0..model.n_inputs).map(|c| model.input_map.coefficients(c)).collect(),
             output_map: (0..model.n_outputs).map(|c| model.output_map.coefficients(c)).collect(),
             next,
             last_output,
         }
+    }
+}
+
+impl<'m> BatchModel<'m> {
+    /// Panics unless the model is valid ([`NarxModel::validate`]); a loaded or trained one is.
+    pub fn new(model: &'m NarxModel) -> Self {
+        BatchModel { model, plan: Cow::Owned(BatchPlan::new(model)) }
+    }
+
+    /// `model` with a plan built from it before ([`BatchPlan::new`] of the same model): no
+    /// allocation.
+    pub fn with_plan(model: &'m NarxModel, plan: &'m BatchPlan) -> Self {
+        BatchModel { model, plan: Cow::Borrowed(plan) }
     }
 
     /// The model laid out here.
@@ -181,21 +214,21 @@ impl<'m> BatchModel<'m> {
     /// Input `c` in mapminmax units, as [`crate::MapMinMax::apply`] computes it.
     #[inline(always)]
     pub fn normalise_input(&self, c: usize, v: f64) -> f64 {
-        let (g, o) = self.input_map[c];
+        let (g, o) = self.plan.input_map[c];
         g * v + o
     }
 
     /// Output `c` in mapminmax units.
     #[inline(always)]
     pub fn normalise_output(&self, c: usize, v: f64) -> f64 {
-        let (g, o) = self.output_map[c];
+        let (g, o) = self.plan.output_map[c];
         g * v + o
     }
 
     /// Output `c` in physical units, as [`crate::MapMinMax::reverse`] computes it.
     #[inline(always)]
     pub fn physical_output(&self, c: usize, v: f64) -> f64 {
-        let (g, o) = self.output_map[c];
+        let (g, o) = self.plan.output_map[c];
         (v - o) / g
     }
 
@@ -209,19 +242,26 @@ impl<'m> BatchModel<'m> {
         let (r, s) = (net.n_in, net.hidden);
         let w = net.weights.as_slice();
         // The scalar order of every sum (bias first, then the weights in order), lane by lane.
+        // Every neuron's sum first, then every `tanh` in one loop: the neurons' dependency
+        // chains (a sum, a polynomial, a division) are independent, and one loop over them all
+        // lets the core overlap them where a `tanh` after each sum would wait on its latency.
         for (i, a) in block.hidden.iter_mut().enumerate() {
             let row = &w[i * (r + 1)..(i + 1) * (r + 1)];
+            // A local sum, stored once: summed in place the loop stayed scalar.
             let mut n = [row[r]; W];
             for (wv, xm) in row[..r].iter().zip(&block.x) {
                 for l in 0..W {
                     n[l] += wv * xm[l];
                 }
             }
-            if PORTABLE {
-                *a = tanh::tanh_lanes(&n);
-            } else {
+            *a = n;
+        }
+        if PORTABLE {
+            tanh::tanh_in_place(&mut block.hidden);
+        } else {
+            for a in block.hidden.iter_mut() {
                 for l in 0..W {
-                    a[l] = n[l].tanh();
+                    a[l] = a[l].tanh();
                 }
             }
         }
@@ -239,7 +279,7 @@ impl<'m> BatchModel<'m> {
                     v[l] += wv * xm[l];
                 }
             }
-            if let Some(&m) = self.last_output.get(o) {
+            if let Some(&m) = self.plan.last_output.get(o) {
                 let last = &block.x[m];
                 for l in 0..W {
                     v[l] += last[l];
@@ -255,8 +295,9 @@ impl<'m> BatchModel<'m> {
     pub fn advance<const W: usize>(&self, block: &mut Block<W>) {
         // Each regressor's source has a shorter delay, so a lower index in its line: going down
         // reads every source before it is overwritten.
-        for m in (0..self.next.len()).rev() {
-            block.x[m] = match self.next[m] {
+        let next = &self.plan.next;
+        for m in (0..next.len()).rev() {
+            block.x[m] = match next[m] {
                 Next::Regressor(j) => block.x[j],
                 Next::Input(c) => block.u[c],
                 Next::Output(c) => block.y[c],
@@ -468,7 +509,7 @@ impl Open<'_> {
                 // Whole lane arrays in and out of locals, so the lane loops are vector operations
                 // (and plain loops, not `map`, which may stay a call compiled for the baseline).
                 for (c, yp) in y_phys.iter_mut().enumerate() {
-                    let ((g, o), yn) = (kernel.output_map[c], block.y[c]);
+                    let ((g, o), yn) = (kernel.plan.output_map[c], block.y[c]);
                     for l in 0..W {
                         yp[l] = (yn[l] - o) / g;
                     }
@@ -478,7 +519,7 @@ impl Open<'_> {
                     for (lane, v) in v[..lanes].iter_mut().enumerate() {
                         *v = self.u[((b0 + lane) * t + k) * nu + c];
                     }
-                    let (g, o) = kernel.input_map[c];
+                    let (g, o) = kernel.plan.input_map[c];
                     for l in 0..W {
                         un[l] = g * v[l] + o;
                     }
@@ -522,7 +563,7 @@ impl Closed<'_> {
                 // Whole lane arrays in and out of locals, so the lane loops are vector operations
                 // (and plain loops, not `map`, which may stay a call compiled for the baseline).
                 for (c, yp) in y_phys.iter_mut().enumerate() {
-                    let ((g, o), yn) = (kernel.output_map[c], block.y[c]);
+                    let ((g, o), yn) = (kernel.plan.output_map[c], block.y[c]);
                     for l in 0..W {
                         yp[l] = (yn[l] - o) / g;
                     }
@@ -539,7 +580,7 @@ impl Closed<'_> {
                             v[lane] -= g * yp[lane];
                         }
                     }
-                    let (g, o) = kernel.input_map[i];
+                    let (g, o) = kernel.plan.input_map[i];
                     for l in 0..W {
                         let s = if v[l] < lo { lo } else { v[l] };
                         v[l] = if s > hi { hi } else { s };

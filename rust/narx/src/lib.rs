@@ -24,7 +24,7 @@ mod regressors;
 mod simulate;
 pub mod tanh;
 
-pub use batch::{BatchModel, BatchOptions, Block, Rollouts, Simd, LANES};
+pub use batch::{BatchModel, BatchOptions, BatchPlan, Block, Rollouts, Simd, LANES};
 pub use mapminmax::MapMinMax;
 pub use model::{Division, Episode, FitOptions, Fitted, NarxError, NarxModel, Normalization, Structure};
 pub use network::Network;

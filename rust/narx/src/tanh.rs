@@ -5,29 +5,36 @@
 //! [`tanh`] uses only `+ - * /`, comparisons, selects, sign copies and integer operations on the
 //! bits (no fused multiply-add, no table, no call), each exact or correctly rounded, so a vector
 //! lane computes exactly the bits a scalar register does: the batch kernel auto-vectorises it,
-//! and a scalar run with it is the batch's rollout bit for bit. Accuracy, measured: at most
-//! 0.79 ulp from the true value over 400,000 random points in [0, 25] (glibc's `tanh`: 2.09),
-//! within 1 ulp of the correctly rounded value on 1,000 reference points
-//! (`tests::within_one_ulp_of_the_correctly_rounded_value`), within 2 ulp of `f64::tanh` over
-//! 7 million (`tests::agrees_with_libm`).
+//! and a scalar run with it is the batch's rollout bit for bit.
+//!
+//! Accuracy, measured against 40-digit values (mpmath): the largest absolute error over the
+//! real line is 5.7e-16 (5.1 ulp, near |x| = 3.75, where `tanh` is 0.9989), from the rounding
+//! of the rational form's sums (600,000 points of [0, 4.5]; the form itself is within 1.7e-17);
+//! from [`RATIONAL_MAX`] on it is within 1 ulp (about 1.1e-16). Relative to `|tanh x|`, within
+//! 4 ulp below |x| = 1 and `x` itself below 1e-8. `libm`'s is within about 1 ulp: the two
+//! differ by at most 5.6e-16 (tests `agrees_with_libm`, `max_abs_error_against_the_reference`).
+//! In a free run that is a few 1e-16 per hidden activation, against the model's own error of
+//! about 1e-4 relative.
 //!
 //! [`Tanh`] picks `libm` or this one where both are offered; `libm` stays the default of every
 //! scalar path, so training and the published figures do not move.
 //!
 //! Method, for `a = |x|`:
-//! - `a < SMALL` (0.5625): `x + x z P(z)`, `z = x^2`, `P` an 11-coefficient polynomial fitted to
-//!   `(tanh x - x) / x^3` by interpolation at Chebyshev nodes (in 60-digit arithmetic, then rounded).
-//!   The correction is at most a tenth of `x`, so its rounding errors weigh a tenth.
+//! - `a <= RATIONAL_MAX` (4.5): `x P(z) / Q(z)`, `z = x^2`, `P` and `Q` of degree 6 (`P(0) =
+//!   Q(0) = 1`), fitted by weighted least squares at Chebyshev points in 50-digit arithmetic
+//!   (the approximation itself is within 1.7e-17 of `tanh`; the rest is rounding). Odd by
+//!   construction, exact at 0 (with the sign of zero), `x` itself for tiny `x` (`z` rounds to
+//!   nothing against 1). This is the branch every lane of a trained network takes (inputs in
+//!   mapminmax units stay within about +-1.2 in the model's domain): 13 multiply-add steps and
+//!   one division, against about 40 operations for an exponential.
 //! - otherwise `1 - 2 / (e^(2a) + 1)` with the sign of `x`: `e^(2a) = 2^k e^r` by Cody-Waite
 //!   reduction (`ln 2` in two parts), `e^r` by its Taylor series to `r^13` on `|r| <= ln 2 / 2`,
 //!   kept as a sum of two doubles, and `e^(2a) + 1`, the quotient and `1 - q` carried with their
-//!   rounding errors (Fast2Sum) so that only the quotient's rounding (a quarter ulp: `q < 1/2`
-//!   here) and the last addition's remain. Above 20 the argument is clamped: `tanh` rounds to 1
-//!   from 19.06 on.
-//! - `|x| < 2^-27` returns `x` (`tanh x = x - x^3/3` rounds to `x`, and `-0.0` keeps its sign).
+//!   rounding errors (Fast2Sum) so that only the quotient's rounding and the last addition's
+//!   remain (within 1 ulp). Above 20 the argument is clamped: `tanh` rounds to 1 from 19.06 on.
 //!
-//! [`tanh`] evaluates both branches and selects one, so a loop over lanes has no branch;
-//! [`tanh_lanes`] evaluates one branch only when every lane of a block is in it.
+//! [`tanh_in_place`] evaluates the exponential only when a value of the block needs it, then
+//! every value both ways and a select, so that a loop over lanes has no branch.
 
 /// Which `tanh` a hidden layer uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -39,30 +46,32 @@ pub enum Tanh {
     Portable,
 }
 
-/// Below this `|x|`, the polynomial; from it on, the exponential form (`tanh(SMALL) > 1/2`, so
-/// the quotient `2 / (e^(2a) + 1)` is below 1/2 and its rounding is at most a quarter ulp).
-const SMALL: f64 = 0.5625;
-
-/// Below this `|x|`, `tanh x` rounds to `x`.
-const TINY: f64 = 7.450_580_596_923_828e-9; // 2^-27
+/// Up to this `|x|`, the rational form; above it, the exponential one.
+pub const RATIONAL_MAX: f64 = 4.5;
 
 /// Arguments are clamped here: `1 - tanh(20) < 2^-54`, so the result is 1 already.
 const CLAMP: f64 = 20.0;
 
-/// `P(z) ~ (tanh x - x) / x^3`, `z = x^2 <= SMALL^2`: relative error of `x + x z P` from `P` below
-/// 0.07 `f64::EPSILON / 2` (measured in 60-digit arithmetic with these rounded coefficients).
-const P: [f64; 11] = [
-    -0.333_333_333_333_333_3,
-    0.133_333_333_333_323_92,
-    -0.053_968_253_967_059_4,
-    0.021_869_488_476_962_563,
-    -0.008_863_234_021_529_514,
-    0.003_592_105_532_132_769,
-    -0.001_455_623_977_419_267_8,
-    0.000_588_753_711_183_480_4,
-    -0.000_234_105_569_366_727_97,
-    8.426_522_203_958_066e-5,
-    -2.002_674_008_531_768_4e-5,
+/// `P(z)`, constant term first (`tanh x ~ x P(x^2) / Q(x^2)` on `|x| <= RATIONAL_MAX`).
+const P: [f64; 7] = [
+    1.0,
+    0.146_354_166_384_944_67,
+    0.005_172_835_412_449_768_5,
+    6.480_250_701_801_624e-5,
+    3.078_482_849_804_922_7e-7,
+    4.716_273_981_025_92e-10,
+    1.060_619_410_593_874_1e-13,
+];
+
+/// `Q(z)`, constant term first.
+const Q: [f64; 7] = [
+    1.0,
+    0.479_687_499_718_278,
+    0.031_735_335_318_542_446,
+    0.000_653_168_285_682_381_4,
+    5.060_841_744_377_556e-6,
+    1.420_423_302_361_342_7e-8,
+    1.011_747_992_461_037_2e-11,
 ];
 
 /// `e^r = 1 + r + r^2 E(r)`: `E[j] = 1 / (j + 2)!`, to `r^13` (the next term is below 5e-18 on
@@ -92,17 +101,11 @@ const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
 /// the low bits of `v + MAGIC` are that integer.
 const MAGIC: f64 = 6_755_399_441_055_744.0;
 
-/// `c[0] + c[1] z + ... + c[10] z^10` by Estrin's scheme (pairs, then pairs of pairs): fewer
-/// dependent steps than Horner's.
+/// `c[0] + c[1] z + ... + c[6] z^6` by Horner's rule (more accurate here than Estrin's scheme,
+/// and a block's lanes and the two polynomials already give independent chains).
 #[inline(always)]
-fn poly11(z: f64, c: &[f64; 11]) -> f64 {
-    let z2 = z * z;
-    let z4 = z2 * z2;
-    let z8 = z4 * z4;
-    let (a0, a1, a2, a3, a4) = (c[0] + c[1] * z, c[2] + c[3] * z, c[4] + c[5] * z, c[6] + c[7] * z, c[8] + c[9] * z);
-    let (b0, b1) = (a0 + a1 * z2, a2 + a3 * z2);
-    let b2 = a4 + c[10] * z2;
-    (b0 + b1 * z4) + b2 * z8
+fn horner7(z: f64, c: &[f64; 7]) -> f64 {
+    ((((((c[6] * z + c[5]) * z + c[4]) * z + c[3]) * z + c[2]) * z + c[1]) * z) + c[0]
 }
 
 /// `c[0] + c[1] r + ... + c[11] r^11` by Estrin's scheme.
@@ -121,54 +124,48 @@ fn poly12(r: f64, c: &[f64; 12]) -> f64 {
 /// Exact at 0 (keeping the sign of zero) and at infinity (`+-1`); NaN gives NaN.
 #[inline(always)]
 pub fn tanh(x: f64) -> f64 {
-    // Both branches, then a select: a loop over lanes stays branch-free.
-    let (s, l) = (small(x), large(x));
-    if x.abs() < SMALL {
-        s
+    if x.abs() > RATIONAL_MAX {
+        large(x)
     } else {
-        l
+        rational(x)
     }
 }
 
-/// [`tanh`] of every lane, bit for bit, evaluating only the branch every lane is in when they
-/// agree (a trained neuron's pre-activation usually stays on one side of `SMALL` across a
-/// block: this halves the cost of the hidden layer).
+/// [`tanh`] of every value, in place, bit for bit: the rational form alone when every value is
+/// in its range (a trained network's pre-activations are), else both forms and a select per
+/// value. Over a block's `[value][lane]` arrays (a hidden layer's), so that the loops are
+/// vector operations with many independent chains.
 #[inline(always)]
-pub fn tanh_lanes<const W: usize>(x: &[f64; W]) -> [f64; W] {
-    // Folds without a short cut, so that the test is one vector comparison per vector.
-    let all_small = x.iter().fold(true, |all, v| all & (v.abs() < SMALL));
-    let none_small = x.iter().fold(true, |none, v| none & (v.abs() >= SMALL || v.is_nan()));
+pub fn tanh_in_place<const W: usize>(v: &mut [[f64; W]]) {
+    // A fold without a short cut, so that the test is one vector comparison per vector. NaN
+    // is "in range": the rational form gives NaN too.
+    let any_large = v.iter().fold(false, |any, x| x.iter().fold(any, |any, x| any | (x.abs() > RATIONAL_MAX)));
     // Plain loops, not `map`: that may stay a call, compiled without the caller's vector width.
-    let mut out = [0.0; W];
-    if all_small {
-        for l in 0..W {
-            out[l] = small(x[l]);
-        }
-    } else if none_small {
-        for l in 0..W {
-            out[l] = large(x[l]);
+    if any_large {
+        for x in v.iter_mut() {
+            for l in 0..W {
+                let (r, e) = (rational(x[l]), large(x[l]));
+                x[l] = if x[l].abs() > RATIONAL_MAX { e } else { r };
+            }
         }
     } else {
-        for l in 0..W {
-            out[l] = tanh(x[l]);
+        for x in v.iter_mut() {
+            for l in 0..W {
+                x[l] = rational(x[l]);
+            }
         }
     }
-    out
 }
 
-/// The branch for `|x| < SMALL`: odd polynomial, `x` itself below `TINY`.
+/// The branch for `|x| <= RATIONAL_MAX` (and NaN): `x P(x^2) / Q(x^2)`.
 #[inline(always)]
-fn small(x: f64) -> f64 {
+fn rational(x: f64) -> f64 {
     let z = x * x;
-    let p = x + x * (z * poly11(z, &P));
-    if x.abs() < TINY {
-        x
-    } else {
-        p
-    }
+    (x * horner7(z, &P)) / horner7(z, &Q)
 }
 
-/// The branch for `|x| >= SMALL` (and NaN): `1 - 2 / (e^(2|x|) + 1)` with the sign of `x`.
+/// The branch for `|x| > RATIONAL_MAX` (valid from 0.55 on: the quotient below is then under
+/// 1/2 and its rounding at most a quarter ulp): `1 - 2 / (e^(2|x|) + 1)` with the sign of `x`.
 #[inline(always)]
 fn large(x: f64) -> f64 {
     let a = x.abs();
@@ -216,66 +213,81 @@ mod tests {
         key(a).abs_diff(key(b))
     }
 
-    fn worst(xs: impl Iterator<Item = f64>) -> (u64, f64) {
-        xs.map(|x| (ulps(tanh(x), x.tanh()), x)).fold((0, 0.0), |m, v| if v.0 > m.0 { v } else { m })
+    /// The largest `|tanh(x) - f64::tanh(x)|` and ulp distance over `xs`, with where.
+    fn worst_abs(xs: impl Iterator<Item = f64>) -> (f64, u64, f64) {
+        xs.map(|x| ((tanh(x) - x.tanh()).abs(), ulps(tanh(x), x.tanh()), x))
+            .fold((0.0, 0, 0.0), |m, v| (m.0.max(v.0), m.1.max(v.1), if v.0 > m.0 { v.2 } else { m.2 }))
     }
 
     #[test]
     fn agrees_with_libm() {
-        // Dense over [-25, 25] (the clamp, both branches and the switch between them), denser
-        // over [-3, 3] and across the switch, geometric over the small values, and the 64
-        // neighbours of each branch point. Measured: at most 2 ulp from glibc's tanh, which is
-        // itself up to 2.1 ulp from the correctly rounded value (this one: 0.8, see below).
-        let grid = worst((0..=4_000_000).map(|i| (i as f64 / 2_000_000.0 - 1.0) * 25.0));
-        let switch = worst((0..=1_000_000).map(|i| SMALL + (i as f64 / 500_000.0 - 1.0) * 0.05));
-        let core = worst((0..=2_000_000).map(|i| (i as f64 / 1_000_000.0 - 1.0) * 3.0));
-        let geometric = worst((0..=200_000).flat_map(|i| {
+        // Dense over [-25, 25] (the clamp, both forms and the switch between them), denser over
+        // [-4.5, 4.5] and across the switch, geometric over the small values, and the 64
+        // neighbours of each branch point. Measured: within 5.6e-16 of glibc's tanh (itself
+        // within about 1.1e-16 of the true value), at most 5 ulp; 4 ulp below |x| = 1, 1 ulp
+        // beyond the switch.
+        let grid = worst_abs((0..=4_000_000).map(|i| (i as f64 / 2_000_000.0 - 1.0) * 25.0));
+        let switch = worst_abs((0..=1_000_000).map(|i| RATIONAL_MAX + (i as f64 / 500_000.0 - 1.0) * 0.05));
+        let core = worst_abs((0..=2_000_000).map(|i| (i as f64 / 1_000_000.0 - 1.0) * RATIONAL_MAX));
+        let below_one = worst_abs((0..=1_000_000).map(|i| i as f64 / 1_000_000.0));
+        let beyond = worst_abs((0..=1_000_000).map(|i| RATIONAL_MAX.next_up() + i as f64 * 2e-5));
+        let geometric = worst_abs((0..=200_000).flat_map(|i| {
             let v = (2.0f64).powf(-40.0 + 45.0 * i as f64 / 200_000.0);
             [v, -v]
         }));
-        let edges = worst([SMALL, TINY, CLAMP, 19.06, 19.07, 0.549_306_144_334_054_9].into_iter().flat_map(|p| {
+        let edges = worst_abs([RATIONAL_MAX, CLAMP, 19.06, 19.07, 1e-8].into_iter().flat_map(|p| {
             (-64i64..=64).flat_map(move |d| {
                 let v = f64::from_bits((p.to_bits() as i64 + d) as u64);
                 [v, -v]
             })
         }));
         let all = [grid, switch, core, geometric, edges];
-        eprintln!("max ulp from f64::tanh, (ulp, at x), grid/switch/core/geometric/edges: {all:?}");
-        assert!(all.iter().all(|w| w.0 <= 2), "{all:?}");
+        eprintln!("largest |tanh - f64::tanh|, ulp, at x: grid/switch/core/geometric/edges {all:?}");
+        eprintln!("below 1: {below_one:?}, beyond the switch: {beyond:?}");
+        assert!(all.iter().all(|w| w.0 <= 6e-16 && w.1 <= 6), "{all:?}");
+        assert!(below_one.1 <= 4 && beyond.1 <= 1, "{below_one:?} {beyond:?}");
     }
 
     #[test]
-    fn within_one_ulp_of_the_correctly_rounded_value() {
+    fn max_abs_error_against_the_reference() {
         // 1,000 points (most on [-3, 3], where the hidden layer works) with tanh rounded from
-        // 50 digits (mpmath). Measured: every result within 1 ulp, 968 exact; the largest error
-        // in real terms over 400,000 random points on [0, 25] was 0.79 ulp (glibc's: 2.09).
+        // 50 digits (mpmath). Measured: 533 exact, at most 3.3e-16 (3 ulp). The bound documented
+        // (5.7e-16) was measured against 40-digit values on 600,000 points of [0, 4.5], the
+        // rational form reproduced in numpy (the same IEEE operations in the same order).
         let data = include_str!("../tests/data/tanh_reference.txt");
-        let (mut n, mut exact, mut worst) = (0, 0, 0);
+        let (mut n, mut exact, mut worst, mut worst_ulp) = (0, 0, 0.0f64, 0);
         for line in data.lines().filter(|l| !l.starts_with('#')) {
             let mut it = line.split_whitespace().map(|h| f64::from_bits(u64::from_str_radix(h, 16).unwrap()));
             let (x, want) = (it.next().unwrap(), it.next().unwrap());
             let d = ulps(tanh(x), want);
             n += 1;
             exact += usize::from(d == 0);
-            worst = worst.max(d);
+            worst = worst.max((tanh(x) - want).abs());
+            worst_ulp = worst_ulp.max(d);
         }
-        eprintln!("{n} reference points: {exact} exact, at most {worst} ulp");
-        assert!(n == 1000 && worst <= 1, "{worst}");
+        eprintln!("{n} reference points: {exact} exact, at most {worst:e} ({worst_ulp} ulp) from the rounded value");
+        // The rounded value is within half an ulp (1.1e-16 / 2 at most) of the true one.
+        assert!(n == 1000 && worst <= 5.7e-16 && worst_ulp <= 5, "{worst} {worst_ulp}");
     }
 
     #[test]
     fn lanes_are_tanh_bit_for_bit() {
         let blocks: [[f64; 4]; 5] = [
-            [0.1, -0.2, 0.5, -1e-10],                // all small
-            [0.6, -3.0, 25.0, f64::NAN],             // none small
-            [0.3, -0.9, f64::NEG_INFINITY, -0.0],    // mixed
-            [SMALL, -SMALL, SMALL.next_down(), 0.0], // at the switch
-            [TINY, -TINY, TINY.next_down(), 1e-300], // tiny
+            [0.1, -0.2, 0.5, -1e-10],                                        // all rational
+            [4.6, -5.0, 25.0, f64::INFINITY],                                // all exponential
+            [0.3, -0.9, f64::NEG_INFINITY, -0.0],                            // mixed
+            [RATIONAL_MAX, -RATIONAL_MAX, RATIONAL_MAX.next_up(), f64::NAN], // at the switch
+            [1e-8, -1e-300, 5e-324, 0.0],                                    // tiny
         ];
-        for x in blocks {
-            let t = tanh_lanes(&x);
-            for (a, b) in t.iter().zip(x.map(tanh)) {
+        // One block at a time, and all together (one value beyond the range in the whole).
+        let mut all = blocks.to_vec();
+        tanh_in_place(&mut all);
+        for (x, t) in blocks.iter().zip(&all) {
+            let mut one = [*x];
+            tanh_in_place(&mut one);
+            for ((a, b), c) in one[0].iter().zip(x.map(tanh)).zip(t) {
                 assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "{x:?}");
+                assert!(c.to_bits() == b.to_bits() || (c.is_nan() && b.is_nan()), "{x:?}");
             }
         }
     }
@@ -291,19 +303,17 @@ mod tests {
         assert_eq!(tanh(20.0), 1.0);
         assert!(tanh(f64::NAN).is_nan());
         assert!(tanh(-f64::NAN).is_nan());
-        for x in [1e-9, -1e-9, 1e-30, f64::MIN_POSITIVE, 5e-324, -5e-324, TINY / 2.0] {
+        for x in [1e-9, -1e-9, 1e-30, f64::MIN_POSITIVE, 5e-324, -5e-324, 7.45e-9] {
             assert_eq!(tanh(x).to_bits(), x.to_bits(), "{x}");
         }
-        // Odd exactly, and monotone across the branch switch.
-        for i in 0..100_000 {
+        // Odd exactly; never beyond +-1.
+        for i in 0..200_000 {
             let x = i as f64 * 1e-4;
             assert_eq!(tanh(-x).to_bits(), (-tanh(x)).to_bits(), "{x}");
+            assert!(tanh(x) <= 1.0, "{x}");
         }
-        let mut prev = tanh(SMALL - 1e-6);
-        for i in 1..20_000 {
-            let t = tanh(SMALL - 1e-6 + i as f64 * 1e-10);
-            assert!(t >= prev, "not monotone at {}", SMALL - 1e-6 + i as f64 * 1e-10);
-            prev = t;
-        }
+        // The step where the forms switch is within their errors (tanh is flat there: 4e-4).
+        let (below, above) = (tanh(RATIONAL_MAX), tanh(RATIONAL_MAX.next_up()));
+        assert!((above - below).abs() <= 6e-16, "{below} {above}");
     }
 }

@@ -3,10 +3,10 @@
 use crate::dynamics::Refusal;
 use crate::Dynamics;
 use servo_env::EnvConfig;
-use servo_narx::{BatchModel, Simd, LANES};
+use servo_narx::{BatchModel, BatchPlan, Simd, Source, LANES};
 use servo_plant::{ParamError, Params, State};
 use servo_simd::{dispatch, Kernel, Lanes};
-use servo_surrogate::{DomainExit, Surrogate, SurrogateError};
+use servo_surrogate::{DomainExit, Surrogate, SurrogateError, STATE};
 use std::sync::Arc;
 
 /// One NARX surrogate shared by every sub-env (the per-sub-env model is `()`): each sub-env's
@@ -15,14 +15,56 @@ use std::sync::Arc;
 /// AVX2 when the CPU has them) with the portable `tanh`, each lane doing the scalar step's
 /// operations in its order: sub-env `i` repeats, bit for bit, a single
 /// [`servo_surrogate::SurrogateEnvCore`] whose surrogate uses the portable `tanh`
-/// (`ServoPendulumSurrogate-v0` with `portable_trig=True`), and a default one to about 1e-16. A step that would leave the model's domain is
-/// refused ([`Refusal`] code: 1 + state index out of range, 5 + state index not finite, 9 the
-/// voltage; with the offending value).
+/// (`ServoPendulumSurrogate-v0` with `portable_trig=True`), and a default one to about 1e-15
+/// (the two `tanh`s differ by at most 5.6e-16, [`servo_narx::tanh`]). A step that would leave
+/// the model's domain is refused ([`Refusal`] code: 1 + state index out of range, 5 + state
+/// index not finite, 9 the voltage; with the offending value).
 #[derive(Debug, Clone)]
 pub struct LearnedModel {
     /// With the portable `tanh`, whatever it was built with (the lanes need it).
     surrogate: Arc<Surrogate>,
     simd: Simd,
+    /// Everything a step needs that does not change: built once here, not at every step.
+    plan: BatchPlan,
+    layout: Layout,
+}
+
+/// Where the surrogate's episode state keeps what (see [`Surrogate::state_len`]): the observed
+/// state, then `output_depth` rows of the four normalised outputs (newest first), then the
+/// `input_depth - 1` past normalised voltages (newest first).
+#[derive(Debug, Clone, PartialEq)]
+struct Layout {
+    /// `f64`s per sub-env.
+    len: usize,
+    /// Per regressor: its index in a sub-env's state, or [`HELD`] for the voltage being applied.
+    gather: Vec<usize>,
+    /// The delay lines' extent in the state (`STATE..STATE + 4 output_depth`) and the past
+    /// voltages' (`.. + input_depth - 1`).
+    lines: std::ops::Range<usize>,
+    volts: std::ops::Range<usize>,
+}
+
+/// [`Layout::gather`]'s mark for the held voltage.
+const HELD: usize = usize::MAX;
+
+impl Layout {
+    fn of(s: &Surrogate) -> Self {
+        let m = s.model();
+        let output_depth = m.lags.output.iter().copied().max().unwrap_or(0);
+        let lines = STATE..STATE + STATE * output_depth;
+        let volts = lines.end..s.state_len();
+        let gather = m
+            .lags
+            .sources(1)
+            .iter()
+            .map(|src| match *src {
+                Source::Input { delay: 1, .. } => HELD,
+                Source::Input { delay, .. } => volts.start + delay - 2,
+                Source::Output { delay, channel } => lines.start + (delay - 1) * STATE + channel,
+            })
+            .collect();
+        Layout { len: s.state_len(), gather, lines, volts }
+    }
 }
 
 const NON_FINITE: u8 = 5;
@@ -42,43 +84,88 @@ impl LearnedModel {
         surrogate.check_start_box()?;
         let surrogate =
             if surrogate.portable_tanh() { surrogate } else { Arc::new((*surrogate).clone().with_portable_tanh(true)) };
-        Ok(LearnedModel { surrogate, simd: Simd::detect() })
+        let (plan, layout) = (BatchPlan::new(surrogate.model()), Layout::of(&surrogate));
+        Ok(LearnedModel { surrogate, simd: Simd::detect(), plan, layout })
     }
 
     /// The steps of consecutive sub-envs, a block of [`LANES`] at a time: gather each sub-env's
-    /// regressors into the block's lanes, predict them all, then per sub-env check the domain and
-    /// shift its lines (or refuse). Inlined into `servo_simd::dispatch`'s `target_feature`
-    /// wrappers ([`AdvanceBlocks`]), so that the block's loops use their vectors.
+    /// regressors into the block's lanes, predict them all, check the domain in the lanes, then
+    /// shift each sub-env's lines (or, where a lane left the domain, find the single env's words
+    /// for it). Every lane loop is a plain loop over `[f64; LANES]`, and the whole is inlined
+    /// into `servo_simd::dispatch`'s `target_feature` wrappers ([`AdvanceBlocks`]), so that they
+    /// use its vectors. The arithmetic is the single env's (`Surrogate::advance`) in its order.
     #[inline(always)]
     fn advance_blocks(&self, states: &mut [f64], voltages: &[f64], refused: &mut [Refusal]) {
         let s = &*self.surrogate;
-        let batch = BatchModel::new(s.model());
-        let mut block = batch.block::<LANES>();
-        let mut x = vec![0.0; block.x.len()];
-        let l = s.state_len();
+        let batch = BatchModel::with_plan(s.model(), &self.plan);
+        let Layout { len: l, ref gather, ref lines, ref volts } = self.layout;
         let domain = s.domain();
+        let (gu, ou) = self.plan.input_coefficients(0);
+        let out: [(f64, f64); STATE] = std::array::from_fn(|c| self.plan.output_coefficients(c));
+        let mut block = batch.block::<LANES>();
         for ((states, voltages), refused) in
             states.chunks_mut(LANES * l).zip(voltages.chunks(LANES)).zip(refused.chunks_mut(LANES))
         {
-            for (lane, (state, &v)) in states.chunks_exact(l).zip(voltages).enumerate() {
-                s.regressors(state, v, &mut x);
-                for (row, &value) in block.x.iter_mut().zip(&x) {
-                    row[lane] = value;
+            let lanes = voltages.len();
+            // Spare lanes of a last, partial block compute on zeros and are never written back.
+            let mut v = [0.0; LANES];
+            v[..lanes].copy_from_slice(voltages);
+            let mut held = [0.0; LANES];
+            for i in 0..LANES {
+                held[i] = gu * v[i] + ou;
+            }
+            for (row, &at) in block.x.iter_mut().zip(gather) {
+                if at == HELD {
+                    *row = held;
+                } else {
+                    for (lane, state) in states.chunks_exact(l).enumerate() {
+                        row[lane] = state[at];
+                    }
                 }
             }
             batch.predict::<LANES, true>(&mut block);
-            for (lane, ((state, &v), r)) in states.chunks_exact_mut(l).zip(voltages).zip(refused.iter_mut()).enumerate()
-            {
-                let normalised: State = std::array::from_fn(|c| block.y[c][lane]);
-                let next: State = std::array::from_fn(|c| batch.physical_output(c, normalised[c]));
-                // The order of the single env's checks: the voltage, then the prediction.
-                *r = match domain.check_voltage(v).or_else(|| domain.check_state(&next)) {
-                    Some(exit) => refusal(&exit),
-                    None => {
-                        s.shift(state, v, &next, &normalised);
-                        Refusal::NONE
+            let mut next = [[0.0; LANES]; STATE];
+            // In the domain: the voltage, then every prediction finite and within its bounds
+            // (NaN fails every comparison).
+            let mut inside = [true; LANES];
+            for i in 0..LANES {
+                inside[i] = domain.voltage_low <= v[i] && v[i] <= domain.voltage_high;
+            }
+            for c in 0..STATE {
+                let ((g, o), y, (lo, hi)) = (out[c], &block.y[c], (domain.state_low[c], domain.state_high[c]));
+                for i in 0..LANES {
+                    next[c][i] = (y[i] - o) / g;
+                    inside[i] &= lo <= next[c][i] && next[c][i] <= hi && next[c][i].abs() < f64::INFINITY;
+                }
+            }
+            for (lane, (state, r)) in states.chunks_exact_mut(l).zip(refused.iter_mut()).enumerate() {
+                if !inside[lane] {
+                    // The single env's checks in its order, for its words: the voltage, then
+                    // the prediction.
+                    let prediction: State = std::array::from_fn(|c| next[c][lane]);
+                    let exit = domain.check_voltage(v[lane]).or_else(|| domain.check_state(&prediction));
+                    *r = refusal(&exit.expect("a lane outside the domain fails one of its checks"));
+                    continue;
+                }
+                *r = Refusal::NONE;
+                // `Surrogate::shift`: the newest values in front, the rest one place on.
+                if volts.len() > 1 {
+                    state.copy_within(volts.start..volts.end - 1, volts.start + 1);
+                }
+                if let Some(v0) = state.get_mut(volts.start) {
+                    *v0 = held[lane];
+                }
+                if lines.len() > STATE {
+                    state.copy_within(lines.start..lines.end - STATE, lines.start + STATE);
+                }
+                if !lines.is_empty() {
+                    for c in 0..STATE {
+                        state[lines.start + c] = block.y[c][lane];
                     }
-                };
+                }
+                for c in 0..STATE {
+                    state[c] = next[c][lane];
+                }
             }
         }
     }
