@@ -1,6 +1,6 @@
-//! The batch free run: 1,024 closed-loop (LSVF) rollouts of 1,000 steps of a linear+tansig
-//! network shaped like the trained default (hidden 10, lags 1, r = 5, 1 input, 4 outputs), per
-//! instruction set and `tanh`, against the scalar loop; and 1,024 `tanh`s, portable and `libm`.
+//! The batch free run: 1,024 closed-loop (LSVF) rollouts of 1,000 steps of the trained default
+//! network (linear+tansig, hidden 10, lags 1; `default_model.txt`), per instruction set and
+//! `tanh`, against the scalar loop; and 1,024 `tanh`s, portable and `libm`.
 //! Run: `cargo bench -p servo-narx --bench batch`.
 use servo_narx::{BatchOptions, ClosedLoop, Lags, MapMinMax, NarxModel, Network, Signal, Simd, Tanh};
 
@@ -11,27 +11,42 @@ fn main() {
 const BATCH: usize = 1024;
 const STEPS: usize = 1000;
 
+/// The default model of `servo-pendulum train` (`default_model.txt`).
 fn model() -> NarxModel {
+    let text = include_str!("default_model.txt");
+    let field = |key: &str| -> Vec<f64> {
+        let line = text.lines().find(|l| l.split_whitespace().next() == Some(key)).expect(key);
+        line.split_whitespace().skip(1).map(|v| v.parse().unwrap()).collect()
+    };
     let lags = Lags { input: 1, output: vec![1; 4] };
-    let mut net = Network::nguyen_widrow(lags.n_regressors(1), 10, 4, 1).with_linear_term();
-    for v in net.weights.iter_mut() {
-        *v *= 0.3;
-    }
+    let r = lags.n_regressors(1);
     NarxModel {
         lags,
         n_inputs: 1,
         n_outputs: 4,
-        input_map: MapMinMax { xmin: vec![-5.0], xmax: vec![5.0] },
-        output_map: MapMinMax { xmin: vec![-0.5, -1.0, -0.3, -2.0], xmax: vec![0.5, 1.0, 0.3, 2.0] },
-        network: net,
+        input_map: MapMinMax { xmin: field("input_min"), xmax: field("input_max") },
+        output_map: MapMinMax { xmin: field("output_min"), xmax: field("output_max") },
+        network: Network { n_in: r, hidden: 10, n_out: 4, linear: true, weights: field("weights").into() },
         increment: false,
     }
 }
 
+/// The free-run benchmark's workload (`benchmarks/bench_batch_free_run.py`): the training data's
+/// LSVF gain and 24 V saturation, 5 V excitation, starts near upright.
 fn inputs() -> (ClosedLoop, Vec<f64>, Vec<f64>, Vec<f64>) {
-    let control = ClosedLoop { gain: vec![-2.0, -3.0, 30.0, 4.0], max_input: 5.0 };
-    let w = (0..BATCH * STEPS).map(|i| ((i * 7919) % 2000) as f64 / 1000.0 - 1.0).collect();
-    let y0 = (0..BATCH * 4).map(|i| ((i * 104729) % 2000) as f64 / 20_000.0 - 0.05).collect();
+    let text = include_str!("default_model.txt");
+    let line = text.lines().find(|l| l.starts_with("gain ")).unwrap();
+    let gain = line.split_whitespace().skip(1).map(|v| v.parse().unwrap()).collect();
+    let control = ClosedLoop { gain, max_input: 24.0 };
+    let mut seed = 3u64;
+    let mut uniform = move || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    // A sum of 12 uniforms: about normal, 5 V standard deviation.
+    let w = (0..BATCH * STEPS).map(|_| (0..12).map(|_| uniform()).sum::<f64>() * 5.0).collect();
+    let spread = [0.01, 0.03, 0.01, 0.05];
+    let y0 = (0..BATCH * 4).map(|i| 2.0 * uniform() * spread[i % 4]).collect();
     (control, w, y0, vec![0.0; BATCH])
 }
 

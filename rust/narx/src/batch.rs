@@ -485,8 +485,14 @@ impl<const PORTABLE: bool> Kernel for ClosedRun<'_, '_, PORTABLE> {
     }
 }
 
+/// Steps a block runs between copies of its excitation in and its outputs out: each lane's
+/// rows then move as one contiguous run (16 interleaved rollouts, one sample at a time, were
+/// cache misses on every lane's row).
+const CHUNK: usize = 64;
+
 impl Open<'_> {
-    /// Block by block: each block runs all its steps before the next.
+    /// Block by block: each block runs all its steps before the next; the inputs and the
+    /// outputs through per-chunk buffers in the block's `[sample][lane]` layout.
     #[inline(always)]
     fn run<const W: usize, const PORTABLE: bool>(&self, y_out: &mut Rollouts) {
         let kernel = self.kernel;
@@ -495,49 +501,58 @@ impl Open<'_> {
         let (batch, steps) = (y_out.batch, y_out.steps);
         let t = steps + l;
         let mut block = kernel.block::<W>();
-        let mut y_phys = vec![[0.0; W]; ny];
+        let (mut u_buf, mut y_buf) = (vec![[0.0; W]; CHUNK * nu], vec![[0.0; W]; CHUNK * ny]);
         for b0 in (0..batch).step_by(W) {
             let lanes = W.min(batch - b0);
             // Spare lanes of the last block compute on zeros and are never read.
             block.x.iter_mut().for_each(|v| *v = [0.0; W]);
+            u_buf.iter_mut().for_each(|v| *v = [0.0; W]);
             for lane in 0..lanes {
                 let b = b0 + lane;
                 kernel.start(&mut block, lane, &self.u[b * t * nu..], &self.y_init[b * self.init_rows * ny..]);
             }
-            for k in l..t {
-                kernel.predict::<W, PORTABLE>(&mut block);
-                // Whole lane arrays in and out of locals, so the lane loops are vector operations
-                // (and plain loops, not `map`, which may stay a call compiled for the baseline).
-                for (c, yp) in y_phys.iter_mut().enumerate() {
-                    let ((g, o), yn) = (kernel.plan.output_map[c], block.y[c]);
-                    for l in 0..W {
-                        yp[l] = (yn[l] - o) / g;
+            for k0 in (l..t).step_by(CHUNK) {
+                let len = CHUNK.min(t - k0);
+                for lane in 0..lanes {
+                    let u = &self.u[((b0 + lane) * t + k0) * nu..][..len * nu];
+                    for (slot, &v) in u_buf.iter_mut().zip(u) {
+                        slot[lane] = v;
                     }
                 }
-                for (c, un) in block.u.iter_mut().enumerate() {
-                    let mut v = [0.0; W];
-                    for (lane, v) in v[..lanes].iter_mut().enumerate() {
-                        *v = self.u[((b0 + lane) * t + k) * nu + c];
+                for j in 0..len {
+                    kernel.predict::<W, PORTABLE>(&mut block);
+                    // Whole lane arrays in and out of locals, so the lane loops are vector
+                    // operations (and plain loops, not `map`, which may stay a call compiled for
+                    // the baseline).
+                    for c in 0..ny {
+                        let ((g, o), yn) = (kernel.plan.output_map[c], block.y[c]);
+                        let mut yp = [0.0; W];
+                        for l in 0..W {
+                            yp[l] = (yn[l] - o) / g;
+                        }
+                        y_buf[j * ny + c] = yp;
                     }
-                    let (g, o) = kernel.plan.input_map[c];
-                    for l in 0..W {
-                        un[l] = g * v[l] + o;
+                    for (c, un) in block.u.iter_mut().enumerate() {
+                        let (v, (g, o)) = (u_buf[j * nu + c], kernel.plan.input_map[c]);
+                        for l in 0..W {
+                            un[l] = g * v[l] + o;
+                        }
                     }
+                    kernel.advance(&mut block);
                 }
                 for lane in 0..lanes {
-                    let row = &mut y_out.data[((b0 + lane) * steps + k - l) * ny..][..ny];
-                    for (o, yp) in row.iter_mut().zip(&y_phys) {
+                    let row0 = (b0 + lane) * steps + k0 - l;
+                    for (o, yp) in y_out.data[row0 * ny..][..len * ny].iter_mut().zip(&y_buf) {
                         *o = yp[lane];
                     }
                 }
-                kernel.advance(&mut block);
             }
         }
     }
 }
-
 impl Closed<'_> {
-    /// Block by block: predict, controller on the physical predictions, shift.
+    /// Block by block: predict, controller on the physical predictions, shift; the excitation
+    /// and the outputs through per-chunk buffers in the block's `[sample][lane]` layout.
     #[inline(always)]
     fn run<const W: usize, const PORTABLE: bool>(&self, y_out: &mut Rollouts, u_out: &mut Rollouts) {
         let kernel = self.kernel;
@@ -548,58 +563,66 @@ impl Closed<'_> {
         let (lo, hi) = (-self.max_input, self.max_input);
         let mut block = kernel.block::<W>();
         let mut y_phys = vec![[0.0; W]; ny];
-        let mut u_phys = vec![[0.0; W]; nu];
+        let (mut w_buf, mut y_buf, mut u_buf) =
+            (vec![[0.0; W]; CHUNK * nu], vec![[0.0; W]; CHUNK * ny], vec![[0.0; W]; CHUNK * nu]);
         for b0 in (0..batch).step_by(W) {
             let lanes = W.min(batch - b0);
             // Spare lanes of the last block compute on zeros and are never read.
             block.x.iter_mut().for_each(|v| *v = [0.0; W]);
+            w_buf.iter_mut().for_each(|v| *v = [0.0; W]);
             for lane in 0..lanes {
                 let b = b0 + lane;
                 let (yi, ui) = self.init_rows;
                 kernel.start(&mut block, lane, &self.u_init[b * ui * nu..], &self.y_init[b * yi * ny..]);
             }
-            for k in l..t {
-                kernel.predict::<W, PORTABLE>(&mut block);
-                // Whole lane arrays in and out of locals, so the lane loops are vector operations
-                // (and plain loops, not `map`, which may stay a call compiled for the baseline).
-                for (c, yp) in y_phys.iter_mut().enumerate() {
-                    let ((g, o), yn) = (kernel.plan.output_map[c], block.y[c]);
-                    for l in 0..W {
-                        yp[l] = (yn[l] - o) / g;
+            for k0 in (l..t).step_by(CHUNK) {
+                let len = CHUNK.min(t - k0);
+                for lane in 0..lanes {
+                    let w = &self.w[((b0 + lane) * t + k0) * nu..][..len * nu];
+                    for (slot, &v) in w_buf.iter_mut().zip(w) {
+                        slot[lane] = v;
                     }
                 }
-                // u = sat(w - K y) in the scalar loop's order, the clamp as f64::clamp does it.
-                for (i, up) in u_phys.iter_mut().enumerate() {
-                    let mut v = [0.0; W];
-                    for (lane, v) in v[..lanes].iter_mut().enumerate() {
-                        *v = self.w[((b0 + lane) * t + k) * nu + i];
-                    }
-                    for (c, yp) in y_phys.iter().enumerate() {
-                        let (g, yp) = (self.gain[i * ny + c], *yp);
-                        for lane in 0..W {
-                            v[lane] -= g * yp[lane];
+                for j in 0..len {
+                    kernel.predict::<W, PORTABLE>(&mut block);
+                    // Whole lane arrays in and out of locals, so the lane loops are vector
+                    // operations (and plain loops, not `map`, which may stay a call compiled for
+                    // the baseline).
+                    for (c, yp) in y_phys.iter_mut().enumerate() {
+                        let ((g, o), yn) = (kernel.plan.output_map[c], block.y[c]);
+                        for l in 0..W {
+                            yp[l] = (yn[l] - o) / g;
                         }
                     }
-                    let (g, o) = kernel.plan.input_map[i];
-                    for l in 0..W {
-                        let s = if v[l] < lo { lo } else { v[l] };
-                        v[l] = if s > hi { hi } else { s };
-                        block.u[i][l] = g * v[l] + o;
+                    y_buf[j * ny..(j + 1) * ny].copy_from_slice(&y_phys);
+                    // u = sat(w - K y) in the scalar loop's order, the clamp as f64::clamp does it.
+                    for i in 0..nu {
+                        let mut v = w_buf[j * nu + i];
+                        for (c, yp) in y_phys.iter().enumerate() {
+                            let (g, yp) = (self.gain[i * ny + c], *yp);
+                            for lane in 0..W {
+                                v[lane] -= g * yp[lane];
+                            }
+                        }
+                        let (g, o) = kernel.plan.input_map[i];
+                        for l in 0..W {
+                            let s = if v[l] < lo { lo } else { v[l] };
+                            v[l] = if s > hi { hi } else { s };
+                            block.u[i][l] = g * v[l] + o;
+                        }
+                        u_buf[j * nu + i] = v;
                     }
-                    *up = v;
+                    kernel.advance(&mut block);
                 }
                 for lane in 0..lanes {
-                    let b = b0 + lane;
-                    let row = &mut y_out.data[(b * steps + k - l) * ny..][..ny];
-                    for (o, yp) in row.iter_mut().zip(&y_phys) {
+                    let row0 = (b0 + lane) * steps + k0 - l;
+                    for (o, yp) in y_out.data[row0 * ny..][..len * ny].iter_mut().zip(&y_buf) {
                         *o = yp[lane];
                     }
-                    let row = &mut u_out.data[(b * steps + k - l) * nu..][..nu];
-                    for (o, up) in row.iter_mut().zip(&u_phys) {
+                    for (o, up) in u_out.data[row0 * nu..][..len * nu].iter_mut().zip(&u_buf) {
                         *o = up[lane];
                     }
                 }
-                kernel.advance(&mut block);
             }
         }
     }
