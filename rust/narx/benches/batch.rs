@@ -89,23 +89,64 @@ unsafe fn portable_avx512(xs: &[f64], out: &mut [f64]) {
     out.iter_mut().zip(xs).for_each(|(o, x)| *o = servo_narx::tanh::tanh(*x));
 }
 
-#[divan::bench(args = ["portable baseline", "portable avx512", "libm"])]
+/// The same, compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn portable_avx2(xs: &[f64], out: &mut [f64]) {
+    out.iter_mut().zip(xs).for_each(|(o, x)| *o = servo_narx::tanh::tanh(*x));
+}
+
+#[divan::bench(args = ["portable baseline", "portable avx2", "portable avx512", "libm"])]
 fn tanh_1024(bencher: divan::Bencher, which: &str) {
     let xs: Vec<f64> = (0..1024).map(|i| (i as f64 / 512.0 - 1.0) * 3.0).collect();
     let mut out = vec![0.0; 1024];
     #[cfg(target_arch = "x86_64")]
     let avx512 = which == "portable avx512" && std::is_x86_feature_detected!("avx512f");
+    #[cfg(target_arch = "x86_64")]
+    let avx2 = which == "portable avx2" && std::is_x86_feature_detected!("avx2");
     #[cfg(not(target_arch = "x86_64"))]
-    let avx512 = false;
+    let (avx512, avx2) = (false, false);
     bencher.counter(divan::counter::ItemsCount::new(1024usize)).bench_local(|| {
         let xs = divan::black_box(&xs);
         match which {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: AVX-512F was detected.
             _ if avx512 => unsafe { portable_avx512(xs, &mut out) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: AVX2 was detected.
+            _ if avx2 => unsafe { portable_avx2(xs, &mut out) },
             "libm" => out.iter_mut().zip(xs).for_each(|(o, x)| *o = x.tanh()),
             _ => out.iter_mut().zip(xs).for_each(|(o, x)| *o = servo_narx::tanh::tanh(*x)),
         }
         divan::black_box(&out);
+    });
+}
+
+/// `tanh_in_place` over 64 blocks of 16 lanes (1,024 values on [-3, 3]), the form the batch
+/// kernel uses, compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn in_place_avx2(v: &mut [[f64; 16]]) {
+    servo_narx::tanh::tanh_in_place(v)
+}
+
+#[divan::bench]
+fn tanh_in_place_1024(bencher: divan::Bencher) {
+    let xs: Vec<[f64; 16]> =
+        (0..64).map(|b| std::array::from_fn(|l| ((b * 16 + l) as f64 / 512.0 - 1.0) * 3.0)).collect();
+    #[cfg(target_arch = "x86_64")]
+    let avx2 = std::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    let avx2 = false;
+    bencher.counter(divan::counter::ItemsCount::new(1024usize)).bench_local(|| {
+        let mut v = divan::black_box(xs.clone());
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            // SAFETY: AVX2 was detected.
+            unsafe { in_place_avx2(&mut v) };
+            return divan::black_box(v);
+        }
+        servo_narx::tanh::tanh_in_place(&mut v);
+        divan::black_box(v)
     });
 }
