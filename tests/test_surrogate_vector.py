@@ -83,7 +83,7 @@ def test_closed_loop_runs_equal_single_envs_and_are_truncated_at_the_limit(surro
 
 
 def test_a_default_single_env_agrees_with_its_sub_env_to_rounding(surrogate_model):
-    """libm's tanh against the lanes' portable one: within an ulp or two per value, 1e-12 after 300 steps."""
+    """libm's tanh against the lanes' portable one: within 5.6e-16 per value, 1e-12 after 300 steps."""
     envs = make_vec(surrogate_model, 3, controller="lsvf", max_episode_steps=None)
     single = gym.make("ServoPendulumSurrogate-v0", model=surrogate_model, controller="lsvf").unwrapped
     envs.reset(seed=5)

@@ -24,9 +24,9 @@
 //!   Q(0) = 1`), fitted by weighted least squares at Chebyshev points in 50-digit arithmetic
 //!   (the approximation itself is within 1.7e-17 of `tanh`; the rest is rounding). Odd by
 //!   construction, exact at 0 (with the sign of zero), `x` itself for tiny `x` (`z` rounds to
-//!   nothing against 1). This is the branch every lane of a trained network takes (inputs in
-//!   mapminmax units stay within about +-1.2 in the model's domain): 13 multiply-add steps and
-//!   one division, against about 40 operations for an exponential.
+//!   nothing against 1). This is the branch a trained network's pre-activations take (the
+//!   default surrogate's stayed within +-3.6 over 256 free runs at 5 V): 12 multiply-adds and
+//!   one division, against about 40 operations for the exponential.
 //! - otherwise `1 - 2 / (e^(2a) + 1)` with the sign of `x`: `e^(2a) = 2^k e^r` by Cody-Waite
 //!   reduction (`ln 2` in two parts), `e^r` by its Taylor series to `r^13` on `|r| <= ln 2 / 2`,
 //!   kept as a sum of two doubles, and `e^(2a) + 1`, the quotient and `1 - q` carried with their

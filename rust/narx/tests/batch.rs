@@ -215,9 +215,11 @@ fn mismatched_lengths_are_errors_naming_the_argument() {
 
 #[test]
 fn the_block_step_is_the_scalar_step() {
-    // One block driven by hand (start, predict, advance) against the scalar free run.
+    // One block driven by hand (start, predict, advance) against the scalar free run, through a
+    // plan built beforehand and lent (as the vector env does), which is the same layout.
     let (_, m) = models().swap_remove(2);
-    let kernel = servo_narx::BatchModel::new(&m);
+    let plan = servo_narx::BatchPlan::new(&m);
+    let kernel = servo_narx::BatchModel::with_plan(&m, &plan);
     let (l, nu, ny, t) = (m.max_lag(), m.n_inputs, m.n_outputs, 30);
     let u = signals(3, t, nu, 1.0, 31);
     let y0 = signals(3, l, ny, 1.0, 32);

@@ -144,7 +144,7 @@ impl Surrogate {
 
     /// This surrogate with the portable `tanh` (`true`) or `libm`'s (`false`, the default, with
     /// which an episode is [`NarxModel::simulate`] bit for bit). The vector env always uses the
-    /// portable one; the two agree to about 1e-16.
+    /// portable one; the two `tanh`s differ by at most 5.6e-16 per value.
     pub fn with_portable_tanh(mut self, portable: bool) -> Self {
         self.portable_tanh = portable;
         self
