@@ -1,6 +1,6 @@
-//! The batch free run: 1,024 closed-loop (LSVF) rollouts of 1,000 steps of a linear+tansig
-//! network shaped like the trained default (hidden 10, lags 1, r = 5, 1 input, 4 outputs), per
-//! instruction set and `tanh`, against the scalar loop; and 1,024 `tanh`s, portable and `libm`.
+//! The batch free run: 1,024 closed-loop (LSVF) rollouts of 1,000 steps of the trained default
+//! network (linear+tansig, hidden 10, lags 1; `default_model.txt`), per instruction set and
+//! `tanh`, against the scalar loop; and 1,024 `tanh`s, portable and `libm`.
 //! Run: `cargo bench -p servo-narx --bench batch`.
 use servo_narx::{BatchOptions, ClosedLoop, Lags, MapMinMax, NarxModel, Network, Signal, Simd, Tanh};
 
@@ -11,27 +11,42 @@ fn main() {
 const BATCH: usize = 1024;
 const STEPS: usize = 1000;
 
+/// The default model of `servo-pendulum train` (`default_model.txt`).
 fn model() -> NarxModel {
+    let text = include_str!("default_model.txt");
+    let field = |key: &str| -> Vec<f64> {
+        let line = text.lines().find(|l| l.split_whitespace().next() == Some(key)).expect(key);
+        line.split_whitespace().skip(1).map(|v| v.parse().unwrap()).collect()
+    };
     let lags = Lags { input: 1, output: vec![1; 4] };
-    let mut net = Network::nguyen_widrow(lags.n_regressors(1), 10, 4, 1).with_linear_term();
-    for v in net.weights.iter_mut() {
-        *v *= 0.3;
-    }
+    let r = lags.n_regressors(1);
     NarxModel {
         lags,
         n_inputs: 1,
         n_outputs: 4,
-        input_map: MapMinMax { xmin: vec![-5.0], xmax: vec![5.0] },
-        output_map: MapMinMax { xmin: vec![-0.5, -1.0, -0.3, -2.0], xmax: vec![0.5, 1.0, 0.3, 2.0] },
-        network: net,
+        input_map: MapMinMax { xmin: field("input_min"), xmax: field("input_max") },
+        output_map: MapMinMax { xmin: field("output_min"), xmax: field("output_max") },
+        network: Network { n_in: r, hidden: 10, n_out: 4, linear: true, weights: field("weights").into() },
         increment: false,
     }
 }
 
+/// The free-run benchmark's workload (`benchmarks/bench_batch_free_run.py`): the training data's
+/// LSVF gain and 24 V saturation, 5 V excitation, starts near upright.
 fn inputs() -> (ClosedLoop, Vec<f64>, Vec<f64>, Vec<f64>) {
-    let control = ClosedLoop { gain: vec![-2.0, -3.0, 30.0, 4.0], max_input: 5.0 };
-    let w = (0..BATCH * STEPS).map(|i| ((i * 7919) % 2000) as f64 / 1000.0 - 1.0).collect();
-    let y0 = (0..BATCH * 4).map(|i| ((i * 104729) % 2000) as f64 / 20_000.0 - 0.05).collect();
+    let text = include_str!("default_model.txt");
+    let line = text.lines().find(|l| l.starts_with("gain ")).unwrap();
+    let gain = line.split_whitespace().skip(1).map(|v| v.parse().unwrap()).collect();
+    let control = ClosedLoop { gain, max_input: 24.0 };
+    let mut seed = 3u64;
+    let mut uniform = move || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    // A sum of 12 uniforms: about normal, 5 V standard deviation.
+    let w = (0..BATCH * STEPS).map(|_| (0..12).map(|_| uniform()).sum::<f64>() * 5.0).collect();
+    let spread = [0.01, 0.03, 0.01, 0.05];
+    let y0 = (0..BATCH * 4).map(|i| 2.0 * uniform() * spread[i % 4]).collect();
     (control, w, y0, vec![0.0; BATCH])
 }
 
@@ -74,23 +89,64 @@ unsafe fn portable_avx512(xs: &[f64], out: &mut [f64]) {
     out.iter_mut().zip(xs).for_each(|(o, x)| *o = servo_narx::tanh::tanh(*x));
 }
 
-#[divan::bench(args = ["portable baseline", "portable avx512", "libm"])]
+/// The same, compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn portable_avx2(xs: &[f64], out: &mut [f64]) {
+    out.iter_mut().zip(xs).for_each(|(o, x)| *o = servo_narx::tanh::tanh(*x));
+}
+
+#[divan::bench(args = ["portable baseline", "portable avx2", "portable avx512", "libm"])]
 fn tanh_1024(bencher: divan::Bencher, which: &str) {
     let xs: Vec<f64> = (0..1024).map(|i| (i as f64 / 512.0 - 1.0) * 3.0).collect();
     let mut out = vec![0.0; 1024];
     #[cfg(target_arch = "x86_64")]
     let avx512 = which == "portable avx512" && std::is_x86_feature_detected!("avx512f");
+    #[cfg(target_arch = "x86_64")]
+    let avx2 = which == "portable avx2" && std::is_x86_feature_detected!("avx2");
     #[cfg(not(target_arch = "x86_64"))]
-    let avx512 = false;
+    let (avx512, avx2) = (false, false);
     bencher.counter(divan::counter::ItemsCount::new(1024usize)).bench_local(|| {
         let xs = divan::black_box(&xs);
         match which {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: AVX-512F was detected.
             _ if avx512 => unsafe { portable_avx512(xs, &mut out) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: AVX2 was detected.
+            _ if avx2 => unsafe { portable_avx2(xs, &mut out) },
             "libm" => out.iter_mut().zip(xs).for_each(|(o, x)| *o = x.tanh()),
             _ => out.iter_mut().zip(xs).for_each(|(o, x)| *o = servo_narx::tanh::tanh(*x)),
         }
         divan::black_box(&out);
+    });
+}
+
+/// `tanh_in_place` over 64 blocks of 16 lanes (1,024 values on [-3, 3]), the form the batch
+/// kernel uses, compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn in_place_avx2(v: &mut [[f64; 16]]) {
+    servo_narx::tanh::tanh_in_place(v)
+}
+
+#[divan::bench]
+fn tanh_in_place_1024(bencher: divan::Bencher) {
+    let xs: Vec<[f64; 16]> =
+        (0..64).map(|b| std::array::from_fn(|l| ((b * 16 + l) as f64 / 512.0 - 1.0) * 3.0)).collect();
+    #[cfg(target_arch = "x86_64")]
+    let avx2 = std::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    let avx2 = false;
+    bencher.counter(divan::counter::ItemsCount::new(1024usize)).bench_local(|| {
+        let mut v = divan::black_box(xs.clone());
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            // SAFETY: AVX2 was detected.
+            unsafe { in_place_avx2(&mut v) };
+            return divan::black_box(v);
+        }
+        servo_narx::tanh::tanh_in_place(&mut v);
+        divan::black_box(v)
     });
 }
