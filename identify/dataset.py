@@ -219,6 +219,22 @@ class Dataset:
 
     # Files ------------------------------------------------------------------------------------
 
+    def to_minari(self, dataset_id: str, *, reward: str = "alive", **kwargs: Any) -> Any:
+        """This Dataset as the local Minari dataset ``dataset_id`` (offline RL), its transitions
+        labelled with the env's ``reward`` mode: :func:`~servo_pendulum.identify.minari_io.to_minari`.
+        Needs ``pip install "minari[hdf5]"``."""
+        from .minari_io import to_minari
+
+        return to_minari(self, dataset_id, reward=reward, **kwargs)
+
+    @classmethod
+    def from_minari(cls, source: Any) -> Dataset:
+        """The Dataset :meth:`to_minari` wrote (a Minari dataset id or ``MinariDataset``), exact:
+        :func:`~servo_pendulum.identify.minari_io.from_minari`."""
+        from .minari_io import from_minari
+
+        return from_minari(source)
+
     def save(self, path: str | os.PathLike) -> None:
         """Write the dataset as ``.npz`` (see the module docstring for the format)."""
         assert self.t is not None and self.episode is not None  # __post_init__ fills them

@@ -180,6 +180,12 @@ impl PyEnvConfig {
         self.inner.reward.name()
     }
 
+    /// `(rewards, terminated)` of steps, each `(state after it [m, m/s, rad, rad/s], voltage
+    /// [V])`, by these rules (`servo_env::EnvConfig::outcome`, what the envs' steps return).
+    fn outcomes(&self, steps: Vec<([f64; 4], f64)>) -> (Vec<f64>, Vec<bool>) {
+        steps.iter().map(|(s, v)| self.inner.outcome(s, *v)).unzip()
+    }
+
     fn __getstate__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let c = &self.inner;
         let d = PyDict::new(py);
