@@ -55,6 +55,46 @@ if "ServoPendulumSurrogate-v0" not in _gym.registry:
         disable_env_checker=True,
     )
 
+# The same envs with actions in [-1, 1] (times max_voltage in volts), for clients that cannot pass
+# env kwargs and whose Gaussian policies start with std 1 (CleanRL, rl-zoo3): see the README.
+for _id, _entry, _vector in (
+    ("ServoPendulumScaled-v0", "servo_pendulum:ServoPendulumEnv", "vector:ServoPendulumVectorEnv"),
+    (
+        "ServoPendulumSurrogateScaled-v0",
+        "surrogate:ServoPendulumSurrogateEnv",
+        "vector:ServoPendulumSurrogateVectorEnv",
+    ),
+):
+    if _id not in _gym.registry:
+        _gym.register(
+            id=_id,
+            entry_point=f"servo_pendulum.envs.{_entry}",
+            vector_entry_point=f"servo_pendulum.envs.{_vector}",
+            max_episode_steps=_native.DEFAULT_MAX_EPISODE_STEPS,
+            order_enforce=False,
+            disable_env_checker=True,
+            kwargs={"normalize_actions": True},
+        )
+
+
+def register_surrogate(env_id: str, model: str, **kwargs) -> None:
+    """Register ``env_id`` as ``ServoPendulumSurrogate-v0`` on ``model`` (a saved model's path)
+    with ``kwargs`` baked in (e.g. ``normalize_actions=True``), for clients that take an env id
+    only: ``register_surrogate("MyRig-v0", "runs/train/model.npz")``, then ``gym.make("MyRig-v0")``.
+    The environment variable ``SERVO_PENDULUM_SURROGATE_MODEL`` does the same for the registered ids."""
+    import os
+
+    _gym.register(
+        id=env_id,
+        entry_point="servo_pendulum.envs.surrogate:ServoPendulumSurrogateEnv",
+        vector_entry_point="servo_pendulum.envs.vector:ServoPendulumSurrogateVectorEnv",
+        max_episode_steps=_native.DEFAULT_MAX_EPISODE_STEPS,
+        order_enforce=False,
+        disable_env_checker=True,
+        kwargs={"model": os.fspath(model), **kwargs},
+    )
+
+
 __all__ = [
     "DEFAULT_POLES",
     "PARAMETERS",
@@ -70,6 +110,7 @@ __all__ = [
     "linearize",
     "lqr_gain",
     "lsvf_gain",
+    "register_surrogate",
     "resolve_params",
 ]
 

@@ -14,6 +14,7 @@ constructors take them with :func:`take`, their signatures come from :func:`sign
 from __future__ import annotations
 
 import inspect
+import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -60,6 +61,9 @@ class Keyword:
     #: The value is a name (``str``, or ``None`` where the default is ``None``): checked here, so a
     #: number is a ConfigError naming the keyword, not the binding's TypeError.
     text: bool = False
+    #: An environment variable that gives the value when the keyword is not passed (for clients
+    #: that cannot pass env kwargs, e.g. CleanRL and rl-zoo3).
+    from_env: str | None = None
 
     def display(self) -> str:
         if self.shown is not None:
@@ -73,7 +77,13 @@ _PRESET_MAX_V = f"preset's ({ENV_DEFAULTS.max_voltage:g})"
 _PRESET_X = f"preset's ({ENV_DEFAULTS.x_limit:g})"
 
 KEYWORDS: tuple[Keyword, ...] = (
-    Keyword("model", REQUIRED, _SURROGATES, "a `NarxModel` or the path of a saved one (`.npz`)"),
+    Keyword(
+        "model",
+        REQUIRED,
+        _SURROGATES,
+        "a `NarxModel` or the path of a saved one (`.npz`); not passed: the path in `SERVO_PENDULUM_SURROGATE_MODEL`",
+        from_env="SERVO_PENDULUM_SURROGATE_MODEL",
+    ),
     Keyword("max_episode_steps", _native.DEFAULT_MAX_EPISODE_STEPS, _VECTORS, "truncation; `None`: never"),
     Keyword(
         "autoreset_mode",
@@ -142,6 +152,13 @@ KEYWORDS: tuple[Keyword, ...] = (
     Keyword("lsvf_poles", None, _ALL, "poles [1/s] for the default gain", shown="MODEL.md's"),
     Keyword("reward", ENV_DEFAULTS.reward, _ALL, '`"alive"` or `"quadratic"`', text=True),
     Keyword(
+        "normalize_actions",
+        False,
+        _ALL,
+        "actions in `[-1, 1]`, times `max_voltage` in volts (the action space `Box(-1, 1)`): for generic clients, "
+        "whose Gaussian policies start with std 1; `*Scaled-v0` ids set it",
+    ),
+    Keyword(
         "domain_margin",
         0.1,
         _SURROGATES,
@@ -191,8 +208,11 @@ def take(kind: str, kwargs: dict[str, Any], owner: str) -> tuple[SimpleNamespace
             continue
         if k.name in rest:
             values[k.name] = rest.pop(k.name)
+        elif k.from_env is not None and os.environ.get(k.from_env):
+            values[k.name] = os.environ[k.from_env]
         elif k.default is REQUIRED:
-            raise TypeError(f"{owner} needs the keyword argument {k.name!r}")
+            hint = f" (or the environment variable {k.from_env})" if k.from_env else ""
+            raise TypeError(f"{owner} needs the keyword argument {k.name!r}{hint}")
         else:
             values[k.name] = k.default
     for k in keywords(kind):

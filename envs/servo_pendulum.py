@@ -70,7 +70,13 @@ class PendulumEnvBase(gym.Env):
         self.controller = controller
         self.lsvf_gain = None if gain is None else np.array(gain)
 
-        self.action_space = spaces.Box(-self.max_voltage, self.max_voltage, (1,), np.float32)
+        if not isinstance(kw.normalize_actions, (bool, np.bool_)):
+            raise ConfigError(
+                f"normalize_actions must be True or False, got {kw.normalize_actions!r}", "normalize_actions"
+            )
+        self.normalize_actions = bool(kw.normalize_actions)
+        high_action = 1.0 if self.normalize_actions else self.max_voltage
+        self.action_space = spaces.Box(-high_action, high_action, (1,), np.float32)
         # As CartPole: x and theta bounded by twice their limits (the terminating step may land
         # just past one), velocities by the largest float32.
         big = float(np.finfo(np.float32).max)
@@ -111,6 +117,8 @@ class PendulumEnvBase(gym.Env):
             self.render()
 
     def step(self, action):
+        if self.normalize_actions:
+            action = limits.volts_from_unit("action", action, self.max_voltage)
         out = self._core.step(action)
         if self.render_mode is not None:  # the frame's voltage bar; nothing on the unrendered hot path
             self._last_voltage = out[4]["voltage"]

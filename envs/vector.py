@@ -238,6 +238,11 @@ class ServoPendulumVectorEnv(VectorEnv):
         self.theta_limit = limits.real("theta_limit", kw.theta_limit, positive=True, unit="rad")
         limits.float32_bound("max_voltage", self.max_voltage, "V")
         self.controller = kw.controller
+        if not isinstance(kw.normalize_actions, (bool, np.bool_)):
+            raise ConfigError(
+                f"normalize_actions must be True or False, got {kw.normalize_actions!r}", "normalize_actions"
+            )
+        self.normalize_actions = bool(kw.normalize_actions)
 
     def _finish_init(self, n, max_episode_steps, mode, render_mode, indices) -> None:
         """Attributes and spaces, once ``_core`` and the limits are set."""
@@ -248,7 +253,8 @@ class ServoPendulumVectorEnv(VectorEnv):
         self.render_mode = render_mode
         self.render_envs = None if indices is None else tuple(int(i) for i in indices)
         self._everyone = np.ones(n, np.bool_)  # copied into each step's info masks (cheaper than np.ones)
-        self.single_action_space = spaces.Box(-self.max_voltage, self.max_voltage, (1,), np.float32)
+        high_action = 1.0 if self.normalize_actions else self.max_voltage
+        self.single_action_space = spaces.Box(-high_action, high_action, (1,), np.float32)
         self.action_space = batch_space(self.single_action_space, n)
         big = float(np.finfo(np.float32).max)
         high = np.minimum(np.array([2 * self.x_limit, big, 2 * self.theta_limit, big]), big).astype(np.float32)
@@ -328,6 +334,8 @@ class ServoPendulumVectorEnv(VectorEnv):
         return [None if s is None else int(s) for s in seeds]
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if self.normalize_actions:
+            actions = limits.volts_from_unit("actions", actions, self.max_voltage)
         obs, reward, terminated, truncated, voltage, time, final_obs, final_voltage, final_time = self._core.step(
             actions
         )

@@ -141,6 +141,21 @@ def real_array(field: str, value: object) -> np.ndarray:
         raise DataError(f"{field} must be real numbers, got {value!r:.80}", field) from None
 
 
+def volts_from_unit(field: str, action: object, max_voltage: float) -> np.ndarray:
+    """A normalised action in ``[-1, 1]`` as volts, ``action * max_voltage`` [V] (float64), for
+    the envs' ``normalize_actions``. Refused with a DataError naming ``field`` as the volts path
+    refuses them: anything but real numbers (strings, bytes, booleans, complex, objects, masked
+    arrays) and non-finite values. Shape checks are the core's."""
+    if isinstance(action, np.ma.MaskedArray):
+        raise DataError(f"{field} must be real numbers in [-1, 1], got a masked array (pass its .filled())", field)
+    arr = real_array(field, action)
+    if np.asarray(action).dtype.kind == "b":
+        raise DataError(f"{field} must be real numbers in [-1, 1], got booleans", field)
+    if not np.all(np.isfinite(arr)):
+        raise DataError(f"{field} must be finite numbers in [-1, 1], got {action!r:.80}", field)
+    return arr * max_voltage
+
+
 def threads(value: object, field: str = "threads") -> int:
     """A ``threads`` argument: 0 (one per core) up to :data:`MAX_THREADS`."""
     n = integer(field, value)
