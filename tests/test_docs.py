@@ -95,6 +95,7 @@ def test_example(block: Block, docs_folder, monkeypatch):
         pytest.skip(f"{block.id}: {block.skip}")
     monkeypatch.chdir(docs_folder)
     monkeypatch.setenv("MPLBACKEND", "Agg")
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(docs_folder / "minari"))  # not the user's ~/.minari
     file_blocks = [b for b in ALL_BLOCKS if b.path == block.path]
     index = file_blocks.index(block)
     done, namespace = _namespaces.get(block.path, (0, {"__name__": "__docs__"}))
