@@ -154,7 +154,8 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        given = keywords.reset_options(options)
+        # No options (every autoreset): straight to the core, as ServoPendulum-v0 does.
+        given = {} if options is None else keywords.reset_options(options)
         if "history" in given:
             if "state" in given:
                 raise DataError('give options["state"] or options["history"], not both', "history")

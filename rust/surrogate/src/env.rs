@@ -85,10 +85,9 @@ impl SurrogateEnvCore {
         if observed.iter().any(|v| !v.is_finite()) {
             return Err(EnvError::NonFiniteState(observed).into());
         }
-        let mut fresh = vec![0.0; self.state.len()];
         let config = self.config;
-        self.surrogate.start(&observed, config.dt, |s| config.applied_voltage(s, 0.0), &mut fresh)?;
-        self.state = fresh;
+        // `start` checks before it writes: a rejected start leaves the episode as it was.
+        self.surrogate.start(&observed, config.dt, |s| config.applied_voltage(s, 0.0), &mut self.state)?;
         self.time = 0.0;
         self.needs_reset = false;
         Ok(())
@@ -104,9 +103,7 @@ impl SurrogateEnvCore {
 
     /// Start an episode from recorded data (see [`Surrogate::start_from_history`]).
     pub fn reset_from_history(&mut self, y: &[State], u: &[f64]) -> Result<(), SurrogateError> {
-        let mut fresh = vec![0.0; self.state.len()];
-        self.surrogate.start_from_history(y, u, &mut fresh)?;
-        self.state = fresh;
+        self.surrogate.start_from_history(y, u, &mut self.state)?;
         self.time = 0.0;
         self.needs_reset = false;
         Ok(())

@@ -9,6 +9,7 @@
 
 mod domain;
 mod env;
+mod layers;
 mod surrogate;
 
 pub use domain::{Domain, DomainExit, STATE_NAMES, STATE_UNITS};

@@ -1,6 +1,7 @@
 //! A NARX model as the plant's stand-in: its delay lines as a flat state, one step at a time.
 
 use crate::domain::{Domain, DomainExit, STATE_NAMES, STATE_UNITS};
+use crate::layers::Layers;
 use servo_env::{EnvError, START_HALF_WIDTH};
 use servo_narx::{NarxError, NarxModel, Source};
 use servo_plant::State;
@@ -100,6 +101,8 @@ pub struct Surrogate {
     /// Voltages the regressors read, the held one included (the input lag).
     input_depth: usize,
     sources: Vec<Source>,
+    /// The network and its scalings laid out for one step (built from `model`).
+    layers: Layers,
     /// The hidden layer's `tanh`: `servo_narx::tanh::tanh` (whose bits the vector env's SIMD
     /// lanes reproduce) instead of `libm`'s.
     portable_tanh: bool,
@@ -139,7 +142,8 @@ impl Surrogate {
         let output_depth = model.lags.output.iter().copied().max().unwrap_or(0);
         let input_depth = model.lags.input;
         let sources = model.lags.sources(1);
-        Ok(Surrogate { model, domain, output_depth, input_depth, sources, portable_tanh: false })
+        let layers = Layers::new(&model, &sources, output_depth);
+        Ok(Surrogate { model, domain, output_depth, input_depth, sources, layers, portable_tanh: false })
     }
 
     /// This surrogate with the portable `tanh` (`true`) or `libm`'s (`false`, the default, with
@@ -189,7 +193,7 @@ impl Surrogate {
     }
 
     fn norm_u(&self, v: f64) -> f64 {
-        self.model.input_map.apply(0, v)
+        self.layers.normalise_voltage(v)
     }
 
     /// Fill `state` from recorded data: `y` the last `history_len()` states (oldest first, the
@@ -209,11 +213,25 @@ impl Surrogate {
                 ),
             });
         }
-        if y.iter().flatten().chain(u).any(|v| !v.is_finite()) {
-            let field = if y.iter().flatten().all(|v| v.is_finite()) { "u" } else { "y" };
+        self.fill(|i| y[i], |i| u[i], state)
+    }
+
+    /// [`Self::start_from_history`] with the history given by `y_at(i)`, `i < history_len()`, and
+    /// `u_at(i)`, `i < history_len() - 1`: everything is checked before `state` is written, so a
+    /// rejected start leaves it as it was.
+    fn fill(
+        &self,
+        y_at: impl Fn(usize) -> State,
+        u_at: impl Fn(usize) -> f64,
+        state: &mut [f64],
+    ) -> Result<(), SurrogateError> {
+        let n = self.history_len();
+        let y_finite = (0..n).all(|i| y_at(i).iter().all(|v| v.is_finite()));
+        if !y_finite || !(0..n - 1).all(|i| u_at(i).is_finite()) {
+            let field = if y_finite { "u" } else { "y" };
             return Err(SurrogateError::History { field, why: "the history contains NaN or infinite values".into() });
         }
-        let current = y[n - 1];
+        let current = y_at(n - 1);
         if let Some(exit) = self.domain.check_state(&current) {
             return Err(SurrogateError::StartOutside(exit));
         }
@@ -221,13 +239,13 @@ impl Surrogate {
         state[..STATE].copy_from_slice(&current);
         let (lines, volts) = state[STATE..].split_at_mut(STATE * self.output_depth);
         for (d, row) in lines.chunks_exact_mut(STATE).enumerate() {
-            let past = &y[n - 1 - d];
+            let past = y_at(n - 1 - d);
             for c in 0..STATE {
                 row[c] = self.norm_y(c, past[c]);
             }
         }
         for (d, v) in volts.iter_mut().enumerate() {
-            *v = self.norm_u(u[n - 2 - d]);
+            *v = self.norm_u(u_at(n - 2 - d));
         }
         Ok(())
     }
@@ -236,7 +254,7 @@ impl Surrogate {
     /// velocities (`x(k-j) = x(k) - j dt x_dot(k)`, the same for `theta`; velocities held), so
     /// positions and velocities stay consistent in the lines, and the past voltages given by
     /// `past_voltage` at each extrapolated state (the env passes its LSVF voltage, or 0).
-    /// A model with lags 1 reads none of it.
+    /// A model with lags 1 reads none of it. A rejected start leaves `state` as it was.
     pub fn start(
         &self,
         observed: &State,
@@ -245,29 +263,21 @@ impl Surrogate {
         state: &mut [f64],
     ) -> Result<(), SurrogateError> {
         let n = self.history_len();
-        let back = |j: usize| -> State {
-            let t = j as f64 * dt;
+        // History row i (oldest first) is j = n - 1 - i periods back; computed where it is read,
+        // so a start allocates nothing.
+        let y_at = |i: usize| -> State {
+            let t = (n - 1 - i) as f64 * dt;
             [observed[0] - t * observed[1], observed[1], observed[2] - t * observed[3], observed[3]]
         };
-        let y: Vec<State> = (0..n).rev().map(back).collect();
-        let u: Vec<f64> = y[..n - 1].iter().map(past_voltage).collect();
-        self.start_from_history(&y, &u, state)
+        self.fill(y_at, |i| past_voltage(&y_at(i)), state)
     }
 
     /// The network's regressors (normalised, in regressor order) for the step from `state` with
     /// `voltage` [V] held, into `x` (one value per regressor).
     #[inline]
     pub fn regressors(&self, state: &[f64], voltage: f64, x: &mut [f64]) {
-        let lines = &state[STATE..STATE + STATE * self.output_depth];
-        let volts = &state[STATE + STATE * self.output_depth..];
-        let held = self.norm_u(voltage);
-        for (x, src) in x.iter_mut().zip(&self.sources) {
-            *x = match *src {
-                Source::Input { delay: 1, .. } => held,
-                Source::Input { delay, .. } => volts[delay - 2],
-                Source::Output { delay, channel } => lines[(delay - 1) * STATE + channel],
-            };
-        }
+        debug_assert_eq!(state.len(), self.state_len());
+        self.layers.regressors(state, voltage, x);
     }
 
     /// Predict the next observed state from `state` with `voltage` [V] held over the period, into
@@ -282,21 +292,15 @@ impl Surrogate {
         next_normalised: &mut State,
     ) {
         self.regressors(state, voltage, &mut scratch.x);
-        let net = &self.model.network;
-        let w = net.weights.as_slice();
-        if self.portable_tanh {
-            net.forward_into_slice_with::<true>(w, &scratch.x, &mut scratch.a, next_normalised);
-        } else {
-            net.forward_into_slice_with::<false>(w, &scratch.x, &mut scratch.a, next_normalised);
-        }
-        let lines = &state[STATE..STATE + STATE * self.output_depth];
+        *next_normalised = self.layers.forward(&scratch.x, &mut scratch.a, self.portable_tanh);
         if self.model.increment {
+            let lines = &state[STATE..STATE + STATE * self.output_depth];
             for (o, last) in next_normalised.iter_mut().zip(&lines[..STATE]) {
                 *o += last;
             }
         }
         for c in 0..STATE {
-            next[c] = self.model.output_map.reverse(c, next_normalised[c]);
+            next[c] = self.layers.physical(c, next_normalised[c]);
         }
     }
 
@@ -334,7 +338,7 @@ impl Surrogate {
 
     /// Buffers for [`Self::predict`].
     pub fn scratch(&self) -> Scratch {
-        Scratch { x: vec![0.0; self.sources.len()], a: vec![0.0; self.model.network.hidden] }
+        Scratch { x: vec![0.0; self.sources.len()], a: vec![0.0; self.layers.activations_len()] }
     }
 }
 
