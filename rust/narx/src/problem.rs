@@ -1,5 +1,5 @@
 use crate::network::Network;
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DMatrixView, DVector};
 use servo_lm::LeastSquaresProblem;
 use std::convert::Infallible;
 
@@ -43,6 +43,9 @@ pub struct NarxProblem {
     /// The training-set forward pass of the last `sse` call: an accepted trial point is where the
     /// next normal equations are formed, so its activations need not be computed twice.
     cache: ForwardCache,
+    /// One per worker, kept between epochs: the per-sample columns are megabytes, and allocating
+    /// them afresh every epoch cost page faults and zeroing (a third of a hidden-10 epoch).
+    workers: Vec<Partial>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -61,12 +64,33 @@ fn pair(i: usize, j: usize, n: usize) -> usize {
     a * n - a * (a + 1) / 2 + b
 }
 
+/// The packed products `v_i v_j`, `i <= j`, row by row (the order of [`pair`]), into `out`.
+#[inline]
+fn pairs(v: &[f64], out: &mut [f64]) {
+    let mut rest = out;
+    for (i, &vi) in v.iter().enumerate() {
+        let (head, tail) = rest.split_at_mut(v.len() - i);
+        for (f, &vj) in head.iter_mut().zip(&v[i..]) {
+            *f = vi * vj;
+        }
+        rest = tail;
+    }
+}
+
+/// One worker's sums over its samples, and the per-sample columns it builds them from.
+#[derive(Debug, Clone, Default)]
 struct Partial {
     g: DMatrix<f64>,
     cross: DMatrix<f64>,
     hh: DMatrix<f64>,
     je: DVector<f64>,
     sse: f64,
+    /// Column-major blocks of `rows` columns, one per sample: packed pairs `d_i d_j` (ps),
+    /// packed pairs `x_a x_b` (px), `d_i x_a` (ph) and the output features `h` (width).
+    ft: Vec<f64>,
+    et: Vec<f64>,
+    dxt: Vec<f64>,
+    ht: Vec<f64>,
 }
 
 impl NarxProblem {
@@ -87,6 +111,7 @@ impl NarxProblem {
             block_samples: 256,
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
             cache: ForwardCache::default(),
+            workers: Vec::new(),
         }
     }
 
@@ -134,24 +159,41 @@ impl NarxProblem {
         }
     }
 
-    /// Sufficient statistics of samples `range` of the training set.
-    fn partial(&self, w: &DVector<f64>, range: std::ops::Range<usize>) -> Partial {
+    /// Sufficient statistics of samples `range` of the training set, into `out` (its buffers
+    /// reused, its sums reset).
+    fn partial(&self, w: &DVector<f64>, range: std::ops::Range<usize>, out: &mut Partial) {
         let (r, s, o) = self.dims();
         let (ps, px, ph) = (s * (s + 1) / 2, (r + 1) * (r + 2) / 2, s * (r + 1));
         let off = self.shape.output_offset();
         let width = self.shape.row_width();
         let ws = w.as_slice();
         let c2: Vec<f64> = self.error_scale.iter().map(|c| c * c).collect();
-        let mut out = Partial {
-            g: DMatrix::zeros(ps, px),
-            cross: DMatrix::zeros(ph, width),
-            hh: DMatrix::zeros(width, width),
-            je: DVector::zeros(self.shape.n_params()),
-            sse: 0.0,
+        let zero = |m: &mut DMatrix<f64>, rows: usize, cols: usize| {
+            if m.shape() == (rows, cols) {
+                m.fill(0.0);
+            } else {
+                *m = DMatrix::zeros(rows, cols);
+            }
         };
+        zero(&mut out.g, ps, px);
+        zero(&mut out.cross, ph, width);
+        zero(&mut out.hh, width, width);
+        if out.je.len() == self.shape.n_params() {
+            out.je.fill(0.0);
+        } else {
+            out.je = DVector::zeros(self.shape.n_params());
+        }
+        out.sse = 0.0;
         // Samples per block: long enough for the products to run at gemm speed, short enough that
         // the packed-pair block (ps x B) stays near 8 MB.
         let block = ((1 << 20) / ps.max(1)).clamp(256, 4096);
+        let most = block.min(range.len());
+        // Every entry of a block's columns is written before it is read: no zeroing needed.
+        for (buf, len) in [(&mut out.ft, ps), (&mut out.et, px), (&mut out.dxt, ph), (&mut out.ht, width)] {
+            if buf.len() < len * most {
+                buf.resize(len * most, 0.0);
+            }
+        }
         let mut a = vec![0.0; s];
         let mut y = vec![0.0; o];
         let mut xt = vec![1.0; r + 1];
@@ -161,10 +203,6 @@ impl NarxProblem {
         while start < range.end {
             let rows = block.min(range.end - start);
             // Per-sample columns (contiguous in column-major storage); products through gemm.
-            let mut ft = DMatrix::zeros(ps, rows);
-            let mut et = DMatrix::zeros(px, rows);
-            let mut dxt = DMatrix::zeros(ph, rows);
-            let mut ht = DMatrix::zeros(width, rows);
             for b in 0..rows {
                 let k = start + b;
                 let x = &self.train.x[k * r..(k + 1) * r];
@@ -176,56 +214,58 @@ impl NarxProblem {
                     self.shape.forward_into(w, x, &mut a, &mut y);
                 }
                 // Features h = [a; 1; x] of the output rows.
-                let hcol = &mut ht.as_mut_slice()[b * width..(b + 1) * width];
+                let hcol = &mut out.ht[b * width..(b + 1) * width];
                 hcol[..s].copy_from_slice(&a);
                 hcol[s] = 1.0;
                 hcol[s + 1..].copy_from_slice(&x[..width - s - 1]);
                 // Residuals r = t - y, weighted; g = d o (W2' (c^2 o r)) drives the hidden J'e.
+                // (Loops over zipped slices: no bounds checks, so the compiler can use vectors;
+                // every value is the same expression as before, in the same order.)
                 g.fill(0.0);
-                for j in 0..o {
-                    let res = self.train.t[k * o + j] - y[j];
+                let (je_hidden, je_out) = out.je.as_mut_slice().split_at_mut(off);
+                let t = &self.train.t[k * o..(k + 1) * o];
+                for (j, (je_row, (&tj, &yj))) in je_out.chunks_exact_mut(width).zip(t.iter().zip(&y)).enumerate() {
+                    let res = tj - yj;
                     out.sse += c2[j] * res * res;
                     let row = &ws[off + j * width..off + j * width + s];
-                    for i in 0..s {
-                        g[i] += row[i] * c2[j] * res;
+                    for (gi, &wi) in g.iter_mut().zip(row) {
+                        *gi += wi * c2[j] * res;
                     }
-                    for (m, hm) in hcol.iter().enumerate() {
-                        out.je[off + j * width + m] -= c2[j] * res * hm;
+                    let cr = c2[j] * res;
+                    for (je, &hm) in je_row.iter_mut().zip(hcol.iter()) {
+                        *je -= cr * hm;
                     }
                 }
                 for (di, ai) in d.iter_mut().zip(&a) {
                     *di = 1.0 - ai * ai;
                 }
-                let fcol = &mut ft.as_mut_slice()[b * ps..(b + 1) * ps];
-                let dcol = &mut dxt.as_mut_slice()[b * ph..(b + 1) * ph];
-                let mut col = 0;
-                for i in 0..s {
-                    g[i] *= d[i];
-                    for (al, &xa) in xt.iter().enumerate() {
-                        out.je[i * (r + 1) + al] -= g[i] * xa;
-                        dcol[i * (r + 1) + al] = d[i] * xa;
-                    }
-                    for &dj in &d[i..] {
-                        fcol[col] = d[i] * dj;
-                        col += 1;
+                let rp = r + 1;
+                let dcol = &mut out.dxt[b * ph..(b + 1) * ph];
+                for (((gi, &di), je_row), d_row) in
+                    g.iter_mut().zip(&d).zip(je_hidden.chunks_exact_mut(rp)).zip(dcol.chunks_exact_mut(rp))
+                {
+                    *gi *= di;
+                    let gi = *gi;
+                    for ((je, dx), &xa) in je_row.iter_mut().zip(d_row.iter_mut()).zip(&xt) {
+                        *je -= gi * xa;
+                        *dx = di * xa;
                     }
                 }
-                let ecol = &mut et.as_mut_slice()[b * px..(b + 1) * px];
-                let mut col = 0;
-                for al in 0..=r {
-                    for be in al..=r {
-                        ecol[col] = xt[al] * xt[be];
-                        col += 1;
-                    }
-                }
+                pairs(&d, &mut out.ft[b * ps..(b + 1) * ps]);
+                pairs(&xt, &mut out.et[b * px..(b + 1) * px]);
             }
-            out.g.gemm(1.0, &ft, &et.transpose(), 1.0);
-            let htt = ht.transpose();
+            // The transposes as strided views of the same columns (gemm packs its operands
+            // whatever their strides): no copies.
+            let ft = DMatrixView::from_slice(&out.ft[..ps * rows], ps, rows);
+            let dxt = DMatrixView::from_slice(&out.dxt[..ph * rows], ph, rows);
+            let ht = DMatrixView::from_slice(&out.ht[..width * rows], width, rows);
+            let ett = DMatrixView::from_slice_with_strides(&out.et[..px * rows], rows, px, px, 1);
+            let htt = DMatrixView::from_slice_with_strides(&out.ht[..width * rows], rows, width, width, 1);
+            out.g.gemm(1.0, &ft, &ett, 1.0);
             out.cross.gemm(1.0, &dxt, &htt, 1.0);
             out.hh.gemm(1.0, &ht, &htt, 1.0);
             start += rows;
         }
-        out
     }
 }
 
@@ -304,29 +344,35 @@ impl LeastSquaresProblem for NarxProblem {
         let q = self.train.t.len() / o;
         let threads = self.threads.max(1).min(q.div_ceil(512).max(1));
         let chunk = q.div_ceil(threads);
+        let mut parts = std::mem::take(&mut self.workers);
+        parts.resize_with(threads, Partial::default);
         let this = &*self;
-        let parts: Vec<Partial> = if threads == 1 {
-            vec![this.partial(w, 0..q)]
+        if threads == 1 {
+            this.partial(w, 0..q, &mut parts[0]);
         } else {
             std::thread::scope(|sc| {
-                let handles: Vec<_> = (0..threads)
-                    .map(|t| {
+                let handles: Vec<_> = parts
+                    .iter_mut()
+                    .enumerate()
+                    .map(|(t, part)| {
                         let range = (t * chunk).min(q)..((t + 1) * chunk).min(q);
-                        sc.spawn(move || this.partial(w, range))
+                        sc.spawn(move || this.partial(w, range, part))
                     })
                     .collect();
-                handles.into_iter().map(|h| h.join().expect("worker panicked")).collect()
-            })
-        };
-        let mut total = parts.into_iter().reduce(|mut a, b| {
-            a.g += b.g;
-            a.cross += b.cross;
-            a.hh += b.hh;
-            a.je += b.je;
-            a.sse += b.sse;
-            a
-        });
-        let p = total.as_mut().expect("at least one part");
+                for h in handles {
+                    h.join().expect("worker panicked");
+                }
+            });
+        }
+        // Summed in worker order, as the fold over owned parts did.
+        let (p, rest) = parts.split_first_mut().expect("at least one part");
+        for b in rest.iter() {
+            p.g += &b.g;
+            p.cross += &b.cross;
+            p.hh += &b.hh;
+            p.je += &b.je;
+            p.sse += b.sse;
+        }
         let off = self.shape.output_offset();
         let ws = w.as_slice();
         let c2: Vec<f64> = self.error_scale.iter().map(|c| c * c).collect();
@@ -374,7 +420,9 @@ impl LeastSquaresProblem for NarxProblem {
             }
         }
         je.copy_from(&p.je);
-        Ok(p.sse)
+        let sse = p.sse;
+        self.workers = parts;
+        Ok(sse)
     }
 
     fn validation_mse(&mut self, w: &DVector<f64>) -> Result<Option<f64>, Infallible> {
