@@ -285,6 +285,25 @@ class RedundantRegressorWarning(UserWarning):
 RANK_TOLERANCE = 1e-6
 
 
+#: Rows of the regressor matrix reduced per QR in :func:`_triangular_factor`.
+_QR_ROWS = 256
+
+
+def _triangular_factor(x: np.ndarray) -> np.ndarray:
+    """``R`` of ``x = Q R`` (n x n for x with n columns, fewer rows if x has fewer), which has
+    x's singular values and right singular vectors. Reduced a few hundred rows at a time: one
+    LAPACK call on the whole tall matrix wakes OpenBLAS's threads, which then spin for about
+    0.1 s after it returns, taking a core from the training that follows (measured: 7-10 % of a
+    hidden-10 fit on this 2-core machine); calls this small run on the calling thread."""
+    n = x.shape[1]
+    if len(x) <= _QR_ROWS + n:
+        return x
+    r = np.linalg.qr(x[:_QR_ROWS], mode="r")
+    for start in range(_QR_ROWS, len(x), _QR_ROWS):
+        r = np.linalg.qr(np.vstack([r, x[start : start + _QR_ROWS]]), mode="r")
+    return r
+
+
 def check_regressor_rank(episodes, input_lags: int, output_lags: list[int], *, stacklevel: int = 3) -> int:
     """Warn (:class:`RedundantRegressorWarning`) when the pooled regressor matrix is rank-deficient.
 
@@ -305,7 +324,7 @@ def check_regressor_rank(episodes, input_lags: int, output_lags: list[int], *, s
     lo, hi = x.min(axis=0), x.max(axis=0)
     span = np.where(hi > lo, hi - lo, 1.0)
     scaled = np.hstack([2.0 * (x - lo) / span - 1.0, np.ones((len(x), 1))])
-    _, sv, vt = np.linalg.svd(scaled, full_matrices=False)
+    _, sv, vt = np.linalg.svd(_triangular_factor(scaled), full_matrices=False)
     null = sv < RANK_TOLERANCE * sv[0]
     small = int(np.sum(null))
     if small:

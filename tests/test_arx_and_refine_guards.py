@@ -131,6 +131,24 @@ def test_cascaded_tanks_lags_5_do_not_warn():
         ArxModel.fit(raw["uEst"], raw["yEst"], input_lags=5, output_lags=5, dt=4.0)
 
 
+def test_the_rank_check_reduces_the_rows_without_moving_the_singular_values(data):
+    from servo_pendulum.identify.arx import regressor_matrix
+    from servo_pendulum.identify.narx_options import _QR_ROWS, _triangular_factor
+
+    x = regressor_matrix(data.u, data.y, 2, [2, 2, 2, 2])[0]
+    x = np.hstack([2 * (x - x.min(axis=0)) / np.ptp(x, axis=0) - 1, np.ones((len(x), 1))])
+    assert len(x) > 3 * _QR_ROWS  # several reductions
+    r = _triangular_factor(x)
+    assert r.shape == (x.shape[1], x.shape[1])
+    _, sv, vt = np.linalg.svd(x, full_matrices=False)
+    _, sv_r, vt_r = np.linalg.svd(r, full_matrices=False)
+    # Equal to rounding, the near-null ones of this noise-free full state included.
+    np.testing.assert_allclose(sv_r, sv, rtol=0, atol=1e-14 * sv[0])
+    assert sv[-1] < 1e-10 * sv[0]
+    np.testing.assert_allclose(np.abs(vt_r[:7]), np.abs(vt[:7]), atol=1e-9)
+    assert np.sum(sv_r < 1e-6 * sv_r[0]) == np.sum(sv < 1e-6 * sv[0]) >= 3
+
+
 def test_the_advice_fits_the_case(data):
     rng = np.random.default_rng(0)
     u = rng.normal(size=500)

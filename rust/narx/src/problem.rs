@@ -125,26 +125,50 @@ impl NarxProblem {
     }
 
     /// Weighted SSE of `set`, keeping the forward pass in `keep` when given.
-    fn forward_sse(&self, w: &DVector<f64>, set: &SampleSet, mut keep: Option<&mut ForwardCache>) -> f64 {
+    ///
+    /// The samples' forward passes (the `tanh`s: most of the cost) run on the worker threads;
+    /// the errors are then summed on this thread in sample order, so the SSE does not depend on
+    /// the number of threads.
+    fn forward_sse(&self, w: &DVector<f64>, set: &SampleSet, keep: Option<&mut ForwardCache>) -> f64 {
         let (r, s, o) = self.dims();
         let q = set.t.len() / o;
-        let (mut a, mut y) = (vec![0.0; s], vec![0.0; o]);
-        if let Some(c) = keep.as_deref_mut() {
-            c.weights.clear();
-            c.weights.extend_from_slice(w.as_slice());
-            c.a.resize(q * s, 0.0);
-            c.y.resize(q * o, 0.0);
+        let mut local = ForwardCache::default();
+        let c = keep.unwrap_or(&mut local);
+        c.weights.clear();
+        c.weights.extend_from_slice(w.as_slice());
+        c.a.resize(q * s, 0.0);
+        c.y.resize(q * o, 0.0);
+        let forward = |first: usize, a: &mut [f64], y: &mut [f64]| {
+            let mut none: [f64; 0] = [];
+            for (b, yk) in y.chunks_exact_mut(o).enumerate() {
+                let k = first + b;
+                let ak = if s == 0 { &mut none[..] } else { &mut a[b * s..(b + 1) * s] };
+                self.shape.forward_into(w, &set.x[k * r..(k + 1) * r], ak, yk);
+            }
+        };
+        // Below about a thousand samples a thread costs more than it saves.
+        let threads = self.threads.max(1).min(q.div_ceil(1024).max(1));
+        if threads == 1 {
+            forward(0, &mut c.a, &mut c.y);
+        } else {
+            let chunk = q.div_ceil(threads);
+            let (mut a_rest, mut y_rest) = (&mut c.a[..], &mut c.y[..]);
+            std::thread::scope(|sc| {
+                for t in 0..threads {
+                    let n = chunk.min(q - (t * chunk).min(q));
+                    let (a, a_tail) = std::mem::take(&mut a_rest).split_at_mut(n * s);
+                    let (y, y_tail) = std::mem::take(&mut y_rest).split_at_mut(n * o);
+                    (a_rest, y_rest) = (a_tail, y_tail);
+                    let forward = &forward;
+                    sc.spawn(move || forward(t * chunk, a, y));
+                }
+            });
         }
         let mut sse = 0.0;
-        for k in 0..q {
-            self.shape.forward_into(w, &set.x[k * r..(k + 1) * r], &mut a, &mut y);
+        for (tk, yk) in set.t.chunks_exact(o).zip(c.y.chunks_exact(o)) {
             for j in 0..o {
-                let e = self.error_scale[j] * (set.t[k * o + j] - y[j]);
+                let e = self.error_scale[j] * (tk[j] - yk[j]);
                 sse += e * e;
-            }
-            if let Some(c) = keep.as_deref_mut() {
-                c.a[k * s..(k + 1) * s].copy_from_slice(&a);
-                c.y[k * o..(k + 1) * o].copy_from_slice(&y);
             }
         }
         sse
