@@ -151,17 +151,31 @@ impl NarxProblem {
         if threads == 1 {
             forward(0, &mut c.a, &mut c.y);
         } else {
-            let chunk = q.div_ceil(threads);
+            // Pieces handed out one at a time, this thread working too: on a shared machine a
+            // worker whose core is busy takes fewer of them instead of holding the others up.
+            const PIECE: usize = 256;
+            let mut pieces = Vec::with_capacity(q.div_ceil(PIECE));
             let (mut a_rest, mut y_rest) = (&mut c.a[..], &mut c.y[..]);
-            std::thread::scope(|sc| {
-                for t in 0..threads {
-                    let n = chunk.min(q - (t * chunk).min(q));
-                    let (a, a_tail) = std::mem::take(&mut a_rest).split_at_mut(n * s);
-                    let (y, y_tail) = std::mem::take(&mut y_rest).split_at_mut(n * o);
-                    (a_rest, y_rest) = (a_tail, y_tail);
-                    let forward = &forward;
-                    sc.spawn(move || forward(t * chunk, a, y));
+            for first in (0..q).step_by(PIECE) {
+                let n = PIECE.min(q - first);
+                let (a, a_tail) = std::mem::take(&mut a_rest).split_at_mut(n * s);
+                let (y, y_tail) = std::mem::take(&mut y_rest).split_at_mut(n * o);
+                (a_rest, y_rest) = (a_tail, y_tail);
+                pieces.push((first, a, y));
+            }
+            let queue = std::sync::Mutex::new(pieces.into_iter());
+            let work = || loop {
+                let piece = queue.lock().expect("no worker panics holding the queue").next();
+                match piece {
+                    Some((first, a, y)) => forward(first, a, y),
+                    None => break,
                 }
+            };
+            std::thread::scope(|sc| {
+                for _ in 1..threads {
+                    sc.spawn(work);
+                }
+                work();
             });
         }
         let mut sse = 0.0;
