@@ -45,7 +45,9 @@ pub struct NarxProblem {
     cache: ForwardCache,
     /// One per worker, kept between epochs: the per-sample columns are megabytes, and allocating
     /// them afresh every epoch cost page faults and zeroing (a third of a hidden-10 epoch).
-    workers: Vec<Partial>,
+    workers: Vec<Columns>,
+    /// The sums of each piece of the training samples, kept between epochs too.
+    pieces: Vec<Sums>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -77,21 +79,31 @@ fn pairs(v: &[f64], out: &mut [f64]) {
     }
 }
 
-/// One worker's sums over its samples, and the per-sample columns it builds them from.
+/// The normal equations' sums over one piece of the training samples.
 #[derive(Debug, Clone, Default)]
-struct Partial {
+struct Sums {
     g: DMatrix<f64>,
     cross: DMatrix<f64>,
     hh: DMatrix<f64>,
     je: DVector<f64>,
     sse: f64,
-    /// Column-major blocks of `rows` columns, one per sample: packed pairs `d_i d_j` (ps),
-    /// packed pairs `x_a x_b` (px), `d_i x_a` (ph) and the output features `h` (width).
+}
+
+/// One worker's per-sample columns: column-major blocks of `rows` columns, one per sample, of the
+/// packed pairs `d_i d_j` (ps), packed pairs `x_a x_b` (px), `d_i x_a` (ph) and the output
+/// features `h` (width).
+#[derive(Debug, Clone, Default)]
+struct Columns {
     ft: Vec<f64>,
     et: Vec<f64>,
     dxt: Vec<f64>,
     ht: Vec<f64>,
 }
+
+/// The most pieces the training samples are cut into for the normal equations (at least 512
+/// samples each). Fixed, not one per thread: the pieces' sums are added in order, so `J'J` is the
+/// same whatever the number of threads, and a worker whose core is busy takes fewer pieces.
+const PIECES: usize = 8;
 
 impl NarxProblem {
     /// A problem with 256-sample Jacobian blocks and one worker thread per core.
@@ -112,6 +124,7 @@ impl NarxProblem {
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
             cache: ForwardCache::default(),
             workers: Vec::new(),
+            pieces: Vec::new(),
         }
     }
 
@@ -199,7 +212,7 @@ impl NarxProblem {
 
     /// Sufficient statistics of samples `range` of the training set, into `out` (its buffers
     /// reused, its sums reset).
-    fn partial(&self, w: &DVector<f64>, range: std::ops::Range<usize>, out: &mut Partial) {
+    fn partial(&self, w: &DVector<f64>, range: std::ops::Range<usize>, out: &mut Sums, cols: &mut Columns) {
         let (r, s, o) = self.dims();
         let (ps, px, ph) = (s * (s + 1) / 2, (r + 1) * (r + 2) / 2, s * (r + 1));
         let off = self.shape.output_offset();
@@ -227,7 +240,7 @@ impl NarxProblem {
         let block = ((1 << 20) / ps.max(1)).clamp(256, 4096);
         let most = block.min(range.len());
         // Every entry of a block's columns is written before it is read: no zeroing needed.
-        for (buf, len) in [(&mut out.ft, ps), (&mut out.et, px), (&mut out.dxt, ph), (&mut out.ht, width)] {
+        for (buf, len) in [(&mut cols.ft, ps), (&mut cols.et, px), (&mut cols.dxt, ph), (&mut cols.ht, width)] {
             if buf.len() < len * most {
                 buf.resize(len * most, 0.0);
             }
@@ -252,7 +265,7 @@ impl NarxProblem {
                     self.shape.forward_into(w, x, &mut a, &mut y);
                 }
                 // Features h = [a; 1; x] of the output rows.
-                let hcol = &mut out.ht[b * width..(b + 1) * width];
+                let hcol = &mut cols.ht[b * width..(b + 1) * width];
                 hcol[..s].copy_from_slice(&a);
                 hcol[s] = 1.0;
                 hcol[s + 1..].copy_from_slice(&x[..width - s - 1]);
@@ -278,7 +291,7 @@ impl NarxProblem {
                     *di = 1.0 - ai * ai;
                 }
                 let rp = r + 1;
-                let dcol = &mut out.dxt[b * ph..(b + 1) * ph];
+                let dcol = &mut cols.dxt[b * ph..(b + 1) * ph];
                 for (((gi, &di), je_row), d_row) in
                     g.iter_mut().zip(&d).zip(je_hidden.chunks_exact_mut(rp)).zip(dcol.chunks_exact_mut(rp))
                 {
@@ -289,16 +302,16 @@ impl NarxProblem {
                         *dx = di * xa;
                     }
                 }
-                pairs(&d, &mut out.ft[b * ps..(b + 1) * ps]);
-                pairs(&xt, &mut out.et[b * px..(b + 1) * px]);
+                pairs(&d, &mut cols.ft[b * ps..(b + 1) * ps]);
+                pairs(&xt, &mut cols.et[b * px..(b + 1) * px]);
             }
             // The transposes as strided views of the same columns (gemm packs its operands
             // whatever their strides): no copies.
-            let ft = DMatrixView::from_slice(&out.ft[..ps * rows], ps, rows);
-            let dxt = DMatrixView::from_slice(&out.dxt[..ph * rows], ph, rows);
-            let ht = DMatrixView::from_slice(&out.ht[..width * rows], width, rows);
-            let ett = DMatrixView::from_slice_with_strides(&out.et[..px * rows], rows, px, px, 1);
-            let htt = DMatrixView::from_slice_with_strides(&out.ht[..width * rows], rows, width, width, 1);
+            let ft = DMatrixView::from_slice(&cols.ft[..ps * rows], ps, rows);
+            let dxt = DMatrixView::from_slice(&cols.dxt[..ph * rows], ph, rows);
+            let ht = DMatrixView::from_slice(&cols.ht[..width * rows], width, rows);
+            let ett = DMatrixView::from_slice_with_strides(&cols.et[..px * rows], rows, px, px, 1);
+            let htt = DMatrixView::from_slice_with_strides(&cols.ht[..width * rows], rows, width, width, 1);
             out.g.gemm(1.0, &ft, &ett, 1.0);
             out.cross.gemm(1.0, &dxt, &htt, 1.0);
             out.hh.gemm(1.0, &ht, &htt, 1.0);
@@ -381,29 +394,36 @@ impl LeastSquaresProblem for NarxProblem {
         let (r, s, o) = self.dims();
         let q = self.train.t.len() / o;
         let threads = self.threads.max(1).min(q.div_ceil(512).max(1));
-        let chunk = q.div_ceil(threads);
-        let mut parts = std::mem::take(&mut self.workers);
-        parts.resize_with(threads, Partial::default);
+        let n_pieces = PIECES.min(q.div_ceil(512)).max(1);
+        let len = q.div_ceil(n_pieces);
+        let mut parts = std::mem::take(&mut self.pieces);
+        parts.resize_with(n_pieces, Sums::default);
+        let mut cols = std::mem::take(&mut self.workers);
+        cols.resize_with(threads, Columns::default);
         let this = &*self;
-        if threads == 1 {
-            this.partial(w, 0..q, &mut parts[0]);
-        } else {
-            std::thread::scope(|sc| {
-                let handles: Vec<_> = parts
-                    .iter_mut()
-                    .enumerate()
-                    .map(|(t, part)| {
-                        let range = (t * chunk).min(q)..((t + 1) * chunk).min(q);
-                        sc.spawn(move || this.partial(w, range, part))
-                    })
-                    .collect();
-                for h in handles {
-                    h.join().expect("worker panicked");
+        {
+            let queue = std::sync::Mutex::new(parts.iter_mut().enumerate());
+            let work = |c: &mut Columns| loop {
+                let next = queue.lock().expect("no worker panics holding the queue").next();
+                match next {
+                    Some((i, piece)) => this.partial(w, (i * len).min(q)..((i + 1) * len).min(q), piece, c),
+                    None => break,
                 }
-            });
+            };
+            let (first, rest) = cols.split_first_mut().expect("at least one worker");
+            if rest.is_empty() {
+                work(first);
+            } else {
+                std::thread::scope(|sc| {
+                    for c in rest.iter_mut() {
+                        sc.spawn(move || work(c));
+                    }
+                    work(first);
+                });
+            }
         }
-        // Summed in worker order, as the fold over owned parts did.
-        let (p, rest) = parts.split_first_mut().expect("at least one part");
+        // Summed in piece order.
+        let (p, rest) = parts.split_first_mut().expect("at least one piece");
         for b in rest.iter() {
             p.g += &b.g;
             p.cross += &b.cross;
@@ -459,7 +479,7 @@ impl LeastSquaresProblem for NarxProblem {
         }
         je.copy_from(&p.je);
         let sse = p.sse;
-        self.workers = parts;
+        (self.pieces, self.workers) = (parts, cols);
         Ok(sse)
     }
 
