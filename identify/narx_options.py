@@ -298,9 +298,10 @@ def _triangular_factor(x: np.ndarray) -> np.ndarray:
     n = x.shape[1]
     if len(x) <= _QR_ROWS + n:
         return x
-    r = np.linalg.qr(x[:_QR_ROWS], mode="r")
+    # mode="r" returns the array R alone (numpy's stubs type every mode as the QR pair).
+    r: np.ndarray = np.linalg.qr(x[:_QR_ROWS], mode="r")  # type: ignore[assignment]
     for start in range(_QR_ROWS, len(x), _QR_ROWS):
-        r = np.linalg.qr(np.vstack([r, x[start : start + _QR_ROWS]]), mode="r")
+        r = np.linalg.qr(np.vstack([r, x[start : start + _QR_ROWS]]), mode="r")  # type: ignore[assignment]
     return r
 
 
