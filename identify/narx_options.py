@@ -428,15 +428,19 @@ def fit_memory_bytes(n_samples: int, n_regressors: int, hidden: int, n_out: int,
     """What ``NarxModel.fit`` allocates [bytes], as servo-narx and servo-lm do (exact Python
     integers, so no size wraps): the normal equations (p x p for p weights: the sum, its scaled
     copy, the damped copy and its factor), each worker's sufficient statistics (packed
-    hidden-pair products ``S(S+1)/2`` by the regressor pairs and by a block of samples) and the
-    regressor, target and activation arrays."""
+    hidden-pair products ``S(S+1)/2`` by the regressor pairs) of each piece of the samples
+    (``n_pieces`` in ``rust/narx/src/problem.rs``), each worker's columns (those products for a
+    block of samples) and the regressor, target and activation arrays."""
     r, s, o = n_regressors, hidden, n_out
     p = s * (r + 1) + o * (s + 1 + (r if linear else 0))
     ps, px, ph, width = s * (s + 1) // 2, (r + 1) * (r + 2) // 2, s * (r + 1), s + 1 + (r if linear else 0)
     block = min(max((1 << 20) // max(ps, 1), 256), 4096)
-    per_worker = ps * px + ph * width + width * width + p + block * (ps + px + ph + width)
+    most = max(-(-n_samples // 512), 1)
+    pieces = min(max(workers, 1), most) if 8 * ps * px > (4 << 20) else min(8, most)
+    sums = ps * px + ph * width + width * width + p
+    columns = block * (ps + px + ph + width)
     data = n_samples * (r + 2 * o + s)
-    return 8 * (4 * p * p + workers * per_worker + data)
+    return 8 * (4 * p * p + pieces * sums + min(max(workers, 1), pieces) * columns + data)
 
 
 def check_fit_memory(n_samples: int, n_regressors: int, hidden: int, n_out: int, linear: bool, threads: int) -> None:

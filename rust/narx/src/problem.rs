@@ -105,6 +105,22 @@ struct Columns {
 /// same whatever the number of threads, and a worker whose core is busy takes fewer pieces.
 const PIECES: usize = 8;
 
+/// Above this size [bytes] of one piece's packed-pair sums (hidden above about 110 at lags 2/2)
+/// there is one piece per worker instead, as many sums as before the pieces: an epoch is then
+/// long enough that a busy core costs little, and memory stays what it was.
+const PIECE_SUMS_BYTES: usize = 4 << 20;
+
+/// The pieces the normal equations of `q` training samples are summed over, for `threads`
+/// workers and `pair_sums` values in a piece's packed-pair sums (`ps * px`).
+fn n_pieces(q: usize, threads: usize, pair_sums: usize) -> usize {
+    let most = q.div_ceil(512).max(1);
+    if pair_sums.saturating_mul(8) > PIECE_SUMS_BYTES {
+        threads.max(1).min(most)
+    } else {
+        PIECES.min(most)
+    }
+}
+
 impl NarxProblem {
     /// A problem with 256-sample Jacobian blocks and one worker thread per core.
     pub fn new(
@@ -393,8 +409,9 @@ impl LeastSquaresProblem for NarxProblem {
     ) -> Result<f64, Infallible> {
         let (r, s, o) = self.dims();
         let q = self.train.t.len() / o;
-        let threads = self.threads.max(1).min(q.div_ceil(512).max(1));
-        let n_pieces = PIECES.min(q.div_ceil(512)).max(1);
+        let pair_sums = (s * (s + 1) / 2) * ((r + 1) * (r + 2) / 2);
+        let n_pieces = n_pieces(q, self.threads, pair_sums);
+        let threads = self.threads.max(1).min(n_pieces);
         let len = q.div_ceil(n_pieces);
         let mut parts = std::mem::take(&mut self.pieces);
         parts.resize_with(n_pieces, Sums::default);

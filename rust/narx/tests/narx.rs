@@ -384,3 +384,35 @@ fn errors_name_their_field_and_option_names_parse() {
     assert_eq!(e.to_string(), r#"division must be "random", "block" or "none", got "blocks""#);
     assert_eq!(e.field(), "division");
 }
+
+#[test]
+fn normal_equations_over_pieces_do_not_depend_on_the_thread_count() {
+    // 3,000 samples: six pieces of 500, taken by however many workers there are.
+    let (r, hidden, q) = (6, 9, 3000);
+    let net = Network::nguyen_widrow(r, hidden, 2, 5);
+    let x: Vec<f64> = (0..q * r).map(|i| (((i * 7919) % 2000) as f64 / 1000.0 - 1.0) * 0.8).collect();
+    let t: Vec<f64> = (0..q * 2).map(|i| ((i * 104729) % 2000) as f64 / 1000.0 - 1.0).collect();
+    let w = net.weights.clone();
+    let mut p = NarxProblem::new(net, SampleSet { x, t }, None, None, vec![2.5, 0.3]);
+    let n = p.n_params();
+    let mut solve = |threads: usize| {
+        p.threads = threads;
+        let (mut jj, mut je) = (DMatrix::zeros(n, n), DVector::zeros(n));
+        let sse = p.normal_equations(&w, &mut jj, &mut je).unwrap();
+        (jj, je, sse, p.sse(&w).unwrap())
+    };
+    let one = solve(1);
+    for threads in [2, 3, 8] {
+        assert_eq!(solve(threads), one, "{threads} threads");
+    }
+    // And the pieces add up to the dense J'J.
+    let (mut jj2, mut je2) = (DMatrix::zeros(n, n), DVector::zeros(n));
+    let (mut e, mut j) = (DVector::zeros(0), DMatrix::zeros(0, n));
+    for b in 0..p.n_blocks() {
+        p.block(&w, b, &mut e, &mut j).unwrap();
+        jj2 += j.transpose() * &j;
+        je2 += j.transpose() * &e;
+    }
+    assert!((&one.0 - &jj2).amax() < 1e-9 * jj2.amax());
+    assert!((&one.1 - &je2).amax() < 1e-9 * je2.amax().max(1.0));
+}
