@@ -285,6 +285,26 @@ class RedundantRegressorWarning(UserWarning):
 RANK_TOLERANCE = 1e-6
 
 
+#: Rows of the regressor matrix reduced per QR in :func:`_triangular_factor`.
+_QR_ROWS = 256
+
+
+def _triangular_factor(x: np.ndarray) -> np.ndarray:
+    """``R`` of ``x = Q R`` (n x n for x with n columns, fewer rows if x has fewer), which has
+    x's singular values and right singular vectors. Reduced a few hundred rows at a time: one
+    LAPACK call on the whole tall matrix wakes OpenBLAS's threads, which then spin for about
+    0.1 s after it returns, taking a core from the training that follows (measured: 7-10 % of a
+    hidden-10 fit on this 2-core machine); calls this small run on the calling thread."""
+    n = x.shape[1]
+    if len(x) <= _QR_ROWS + n:
+        return x
+    # mode="r" returns the array R alone (numpy's stubs type every mode as the QR pair).
+    r: np.ndarray = np.linalg.qr(x[:_QR_ROWS], mode="r")  # type: ignore[assignment]
+    for start in range(_QR_ROWS, len(x), _QR_ROWS):
+        r = np.linalg.qr(np.vstack([r, x[start : start + _QR_ROWS]]), mode="r")  # type: ignore[assignment]
+    return r
+
+
 def check_regressor_rank(episodes, input_lags: int, output_lags: list[int], *, stacklevel: int = 3) -> int:
     """Warn (:class:`RedundantRegressorWarning`) when the pooled regressor matrix is rank-deficient.
 
@@ -305,7 +325,7 @@ def check_regressor_rank(episodes, input_lags: int, output_lags: list[int], *, s
     lo, hi = x.min(axis=0), x.max(axis=0)
     span = np.where(hi > lo, hi - lo, 1.0)
     scaled = np.hstack([2.0 * (x - lo) / span - 1.0, np.ones((len(x), 1))])
-    _, sv, vt = np.linalg.svd(scaled, full_matrices=False)
+    _, sv, vt = np.linalg.svd(_triangular_factor(scaled), full_matrices=False)
     null = sv < RANK_TOLERANCE * sv[0]
     small = int(np.sum(null))
     if small:
@@ -408,15 +428,19 @@ def fit_memory_bytes(n_samples: int, n_regressors: int, hidden: int, n_out: int,
     """What ``NarxModel.fit`` allocates [bytes], as servo-narx and servo-lm do (exact Python
     integers, so no size wraps): the normal equations (p x p for p weights: the sum, its scaled
     copy, the damped copy and its factor), each worker's sufficient statistics (packed
-    hidden-pair products ``S(S+1)/2`` by the regressor pairs and by a block of samples) and the
-    regressor, target and activation arrays."""
+    hidden-pair products ``S(S+1)/2`` by the regressor pairs) of each piece of the samples
+    (``n_pieces`` in ``rust/narx/src/problem.rs``), each worker's columns (those products for a
+    block of samples) and the regressor, target and activation arrays."""
     r, s, o = n_regressors, hidden, n_out
     p = s * (r + 1) + o * (s + 1 + (r if linear else 0))
     ps, px, ph, width = s * (s + 1) // 2, (r + 1) * (r + 2) // 2, s * (r + 1), s + 1 + (r if linear else 0)
     block = min(max((1 << 20) // max(ps, 1), 256), 4096)
-    per_worker = ps * px + ph * width + width * width + p + block * (ps + px + ph + width)
+    most = max(-(-n_samples // 512), 1)
+    pieces = min(max(workers, 1), most) if 8 * ps * px > (4 << 20) else min(8, most)
+    sums = ps * px + ph * width + width * width + p
+    columns = block * (ps + px + ph + width)
     data = n_samples * (r + 2 * o + s)
-    return 8 * (4 * p * p + workers * per_worker + data)
+    return 8 * (4 * p * p + pieces * sums + min(max(workers, 1), pieces) * columns + data)
 
 
 def check_fit_memory(n_samples: int, n_regressors: int, hidden: int, n_out: int, linear: bool, threads: int) -> None:

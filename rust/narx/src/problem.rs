@@ -1,5 +1,5 @@
 use crate::network::Network;
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DMatrixView, DVector};
 use servo_lm::LeastSquaresProblem;
 use std::convert::Infallible;
 
@@ -43,6 +43,11 @@ pub struct NarxProblem {
     /// The training-set forward pass of the last `sse` call: an accepted trial point is where the
     /// next normal equations are formed, so its activations need not be computed twice.
     cache: ForwardCache,
+    /// One per worker, kept between epochs: the per-sample columns are megabytes, and allocating
+    /// them afresh every epoch cost page faults and zeroing (a third of a hidden-10 epoch).
+    workers: Vec<Columns>,
+    /// The sums of each piece of the training samples, kept between epochs too.
+    pieces: Vec<Sums>,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -61,12 +66,59 @@ fn pair(i: usize, j: usize, n: usize) -> usize {
     a * n - a * (a + 1) / 2 + b
 }
 
-struct Partial {
+/// The packed products `v_i v_j`, `i <= j`, row by row (the order of [`pair`]), into `out`.
+#[inline]
+fn pairs(v: &[f64], out: &mut [f64]) {
+    let mut rest = out;
+    for (i, &vi) in v.iter().enumerate() {
+        let (head, tail) = rest.split_at_mut(v.len() - i);
+        for (f, &vj) in head.iter_mut().zip(&v[i..]) {
+            *f = vi * vj;
+        }
+        rest = tail;
+    }
+}
+
+/// The normal equations' sums over one piece of the training samples.
+#[derive(Debug, Clone, Default)]
+struct Sums {
     g: DMatrix<f64>,
     cross: DMatrix<f64>,
     hh: DMatrix<f64>,
     je: DVector<f64>,
     sse: f64,
+}
+
+/// One worker's per-sample columns: column-major blocks of `rows` columns, one per sample, of the
+/// packed pairs `d_i d_j` (ps), packed pairs `x_a x_b` (px), `d_i x_a` (ph) and the output
+/// features `h` (width).
+#[derive(Debug, Clone, Default)]
+struct Columns {
+    ft: Vec<f64>,
+    et: Vec<f64>,
+    dxt: Vec<f64>,
+    ht: Vec<f64>,
+}
+
+/// The most pieces the training samples are cut into for the normal equations (at least 512
+/// samples each). Fixed, not one per thread: the pieces' sums are added in order, so `J'J` is the
+/// same whatever the number of threads, and a worker whose core is busy takes fewer pieces.
+const PIECES: usize = 8;
+
+/// Above this size [bytes] of one piece's packed-pair sums (hidden above about 110 at lags 2/2)
+/// there is one piece per worker instead, as many sums as before the pieces: an epoch is then
+/// long enough that a busy core costs little, and memory stays what it was.
+const PIECE_SUMS_BYTES: usize = 4 << 20;
+
+/// The pieces the normal equations of `q` training samples are summed over, for `threads`
+/// workers and `pair_sums` values in a piece's packed-pair sums (`ps * px`).
+fn n_pieces(q: usize, threads: usize, pair_sums: usize) -> usize {
+    let most = q.div_ceil(512).max(1);
+    if pair_sums.saturating_mul(8) > PIECE_SUMS_BYTES {
+        threads.max(1).min(most)
+    } else {
+        PIECES.min(most)
+    }
 }
 
 impl NarxProblem {
@@ -87,6 +139,8 @@ impl NarxProblem {
             block_samples: 256,
             threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
             cache: ForwardCache::default(),
+            workers: Vec::new(),
+            pieces: Vec::new(),
         }
     }
 
@@ -100,26 +154,64 @@ impl NarxProblem {
     }
 
     /// Weighted SSE of `set`, keeping the forward pass in `keep` when given.
-    fn forward_sse(&self, w: &DVector<f64>, set: &SampleSet, mut keep: Option<&mut ForwardCache>) -> f64 {
+    ///
+    /// The samples' forward passes (the `tanh`s: most of the cost) run on the worker threads;
+    /// the errors are then summed on this thread in sample order, so the SSE does not depend on
+    /// the number of threads.
+    fn forward_sse(&self, w: &DVector<f64>, set: &SampleSet, keep: Option<&mut ForwardCache>) -> f64 {
         let (r, s, o) = self.dims();
         let q = set.t.len() / o;
-        let (mut a, mut y) = (vec![0.0; s], vec![0.0; o]);
-        if let Some(c) = keep.as_deref_mut() {
-            c.weights.clear();
-            c.weights.extend_from_slice(w.as_slice());
-            c.a.resize(q * s, 0.0);
-            c.y.resize(q * o, 0.0);
+        let mut local = ForwardCache::default();
+        let c = keep.unwrap_or(&mut local);
+        c.weights.clear();
+        c.weights.extend_from_slice(w.as_slice());
+        c.a.resize(q * s, 0.0);
+        c.y.resize(q * o, 0.0);
+        let forward = |first: usize, a: &mut [f64], y: &mut [f64]| {
+            let mut none: [f64; 0] = [];
+            for (b, yk) in y.chunks_exact_mut(o).enumerate() {
+                let k = first + b;
+                let ak = if s == 0 { &mut none[..] } else { &mut a[b * s..(b + 1) * s] };
+                self.shape.forward_into(w, &set.x[k * r..(k + 1) * r], ak, yk);
+            }
+        };
+        // Below about a thousand samples a thread costs more than it saves.
+        let threads = self.threads.max(1).min(q.div_ceil(1024).max(1));
+        if threads == 1 {
+            forward(0, &mut c.a, &mut c.y);
+        } else {
+            // Pieces handed out one at a time, this thread working too: on a shared machine a
+            // worker whose core is busy takes fewer of them instead of holding the others up.
+            const PIECE: usize = 256;
+            let mut pieces = Vec::with_capacity(q.div_ceil(PIECE));
+            let (mut a_rest, mut y_rest) = (&mut c.a[..], &mut c.y[..]);
+            for first in (0..q).step_by(PIECE) {
+                let n = PIECE.min(q - first);
+                let (a, a_tail) = std::mem::take(&mut a_rest).split_at_mut(n * s);
+                let (y, y_tail) = std::mem::take(&mut y_rest).split_at_mut(n * o);
+                (a_rest, y_rest) = (a_tail, y_tail);
+                pieces.push((first, a, y));
+            }
+            let queue = std::sync::Mutex::new(pieces.into_iter());
+            let work = || loop {
+                let piece = queue.lock().expect("no worker panics holding the queue").next();
+                match piece {
+                    Some((first, a, y)) => forward(first, a, y),
+                    None => break,
+                }
+            };
+            std::thread::scope(|sc| {
+                for _ in 1..threads {
+                    sc.spawn(work);
+                }
+                work();
+            });
         }
         let mut sse = 0.0;
-        for k in 0..q {
-            self.shape.forward_into(w, &set.x[k * r..(k + 1) * r], &mut a, &mut y);
+        for (tk, yk) in set.t.chunks_exact(o).zip(c.y.chunks_exact(o)) {
             for j in 0..o {
-                let e = self.error_scale[j] * (set.t[k * o + j] - y[j]);
+                let e = self.error_scale[j] * (tk[j] - yk[j]);
                 sse += e * e;
-            }
-            if let Some(c) = keep.as_deref_mut() {
-                c.a[k * s..(k + 1) * s].copy_from_slice(&a);
-                c.y[k * o..(k + 1) * o].copy_from_slice(&y);
             }
         }
         sse
@@ -134,24 +226,41 @@ impl NarxProblem {
         }
     }
 
-    /// Sufficient statistics of samples `range` of the training set.
-    fn partial(&self, w: &DVector<f64>, range: std::ops::Range<usize>) -> Partial {
+    /// Sufficient statistics of samples `range` of the training set, into `out` (its buffers
+    /// reused, its sums reset).
+    fn partial(&self, w: &DVector<f64>, range: std::ops::Range<usize>, out: &mut Sums, cols: &mut Columns) {
         let (r, s, o) = self.dims();
         let (ps, px, ph) = (s * (s + 1) / 2, (r + 1) * (r + 2) / 2, s * (r + 1));
         let off = self.shape.output_offset();
         let width = self.shape.row_width();
         let ws = w.as_slice();
         let c2: Vec<f64> = self.error_scale.iter().map(|c| c * c).collect();
-        let mut out = Partial {
-            g: DMatrix::zeros(ps, px),
-            cross: DMatrix::zeros(ph, width),
-            hh: DMatrix::zeros(width, width),
-            je: DVector::zeros(self.shape.n_params()),
-            sse: 0.0,
+        let zero = |m: &mut DMatrix<f64>, rows: usize, cols: usize| {
+            if m.shape() == (rows, cols) {
+                m.fill(0.0);
+            } else {
+                *m = DMatrix::zeros(rows, cols);
+            }
         };
+        zero(&mut out.g, ps, px);
+        zero(&mut out.cross, ph, width);
+        zero(&mut out.hh, width, width);
+        if out.je.len() == self.shape.n_params() {
+            out.je.fill(0.0);
+        } else {
+            out.je = DVector::zeros(self.shape.n_params());
+        }
+        out.sse = 0.0;
         // Samples per block: long enough for the products to run at gemm speed, short enough that
         // the packed-pair block (ps x B) stays near 8 MB.
         let block = ((1 << 20) / ps.max(1)).clamp(256, 4096);
+        let most = block.min(range.len());
+        // Every entry of a block's columns is written before it is read: no zeroing needed.
+        for (buf, len) in [(&mut cols.ft, ps), (&mut cols.et, px), (&mut cols.dxt, ph), (&mut cols.ht, width)] {
+            if buf.len() < len * most {
+                buf.resize(len * most, 0.0);
+            }
+        }
         let mut a = vec![0.0; s];
         let mut y = vec![0.0; o];
         let mut xt = vec![1.0; r + 1];
@@ -161,10 +270,6 @@ impl NarxProblem {
         while start < range.end {
             let rows = block.min(range.end - start);
             // Per-sample columns (contiguous in column-major storage); products through gemm.
-            let mut ft = DMatrix::zeros(ps, rows);
-            let mut et = DMatrix::zeros(px, rows);
-            let mut dxt = DMatrix::zeros(ph, rows);
-            let mut ht = DMatrix::zeros(width, rows);
             for b in 0..rows {
                 let k = start + b;
                 let x = &self.train.x[k * r..(k + 1) * r];
@@ -176,56 +281,58 @@ impl NarxProblem {
                     self.shape.forward_into(w, x, &mut a, &mut y);
                 }
                 // Features h = [a; 1; x] of the output rows.
-                let hcol = &mut ht.as_mut_slice()[b * width..(b + 1) * width];
+                let hcol = &mut cols.ht[b * width..(b + 1) * width];
                 hcol[..s].copy_from_slice(&a);
                 hcol[s] = 1.0;
                 hcol[s + 1..].copy_from_slice(&x[..width - s - 1]);
                 // Residuals r = t - y, weighted; g = d o (W2' (c^2 o r)) drives the hidden J'e.
+                // (Loops over zipped slices: no bounds checks, so the compiler can use vectors;
+                // every value is the same expression as before, in the same order.)
                 g.fill(0.0);
-                for j in 0..o {
-                    let res = self.train.t[k * o + j] - y[j];
+                let (je_hidden, je_out) = out.je.as_mut_slice().split_at_mut(off);
+                let t = &self.train.t[k * o..(k + 1) * o];
+                for (j, (je_row, (&tj, &yj))) in je_out.chunks_exact_mut(width).zip(t.iter().zip(&y)).enumerate() {
+                    let res = tj - yj;
                     out.sse += c2[j] * res * res;
                     let row = &ws[off + j * width..off + j * width + s];
-                    for i in 0..s {
-                        g[i] += row[i] * c2[j] * res;
+                    for (gi, &wi) in g.iter_mut().zip(row) {
+                        *gi += wi * c2[j] * res;
                     }
-                    for (m, hm) in hcol.iter().enumerate() {
-                        out.je[off + j * width + m] -= c2[j] * res * hm;
+                    let cr = c2[j] * res;
+                    for (je, &hm) in je_row.iter_mut().zip(hcol.iter()) {
+                        *je -= cr * hm;
                     }
                 }
                 for (di, ai) in d.iter_mut().zip(&a) {
                     *di = 1.0 - ai * ai;
                 }
-                let fcol = &mut ft.as_mut_slice()[b * ps..(b + 1) * ps];
-                let dcol = &mut dxt.as_mut_slice()[b * ph..(b + 1) * ph];
-                let mut col = 0;
-                for i in 0..s {
-                    g[i] *= d[i];
-                    for (al, &xa) in xt.iter().enumerate() {
-                        out.je[i * (r + 1) + al] -= g[i] * xa;
-                        dcol[i * (r + 1) + al] = d[i] * xa;
-                    }
-                    for &dj in &d[i..] {
-                        fcol[col] = d[i] * dj;
-                        col += 1;
+                let rp = r + 1;
+                let dcol = &mut cols.dxt[b * ph..(b + 1) * ph];
+                for (((gi, &di), je_row), d_row) in
+                    g.iter_mut().zip(&d).zip(je_hidden.chunks_exact_mut(rp)).zip(dcol.chunks_exact_mut(rp))
+                {
+                    *gi *= di;
+                    let gi = *gi;
+                    for ((je, dx), &xa) in je_row.iter_mut().zip(d_row.iter_mut()).zip(&xt) {
+                        *je -= gi * xa;
+                        *dx = di * xa;
                     }
                 }
-                let ecol = &mut et.as_mut_slice()[b * px..(b + 1) * px];
-                let mut col = 0;
-                for al in 0..=r {
-                    for be in al..=r {
-                        ecol[col] = xt[al] * xt[be];
-                        col += 1;
-                    }
-                }
+                pairs(&d, &mut cols.ft[b * ps..(b + 1) * ps]);
+                pairs(&xt, &mut cols.et[b * px..(b + 1) * px]);
             }
-            out.g.gemm(1.0, &ft, &et.transpose(), 1.0);
-            let htt = ht.transpose();
+            // The transposes as strided views of the same columns (gemm packs its operands
+            // whatever their strides): no copies.
+            let ft = DMatrixView::from_slice(&cols.ft[..ps * rows], ps, rows);
+            let dxt = DMatrixView::from_slice(&cols.dxt[..ph * rows], ph, rows);
+            let ht = DMatrixView::from_slice(&cols.ht[..width * rows], width, rows);
+            let ett = DMatrixView::from_slice_with_strides(&cols.et[..px * rows], rows, px, px, 1);
+            let htt = DMatrixView::from_slice_with_strides(&cols.ht[..width * rows], rows, width, width, 1);
+            out.g.gemm(1.0, &ft, &ett, 1.0);
             out.cross.gemm(1.0, &dxt, &htt, 1.0);
             out.hh.gemm(1.0, &ht, &htt, 1.0);
             start += rows;
         }
-        out
     }
 }
 
@@ -302,31 +409,45 @@ impl LeastSquaresProblem for NarxProblem {
     ) -> Result<f64, Infallible> {
         let (r, s, o) = self.dims();
         let q = self.train.t.len() / o;
-        let threads = self.threads.max(1).min(q.div_ceil(512).max(1));
-        let chunk = q.div_ceil(threads);
+        let pair_sums = (s * (s + 1) / 2) * ((r + 1) * (r + 2) / 2);
+        let n_pieces = n_pieces(q, self.threads, pair_sums);
+        let threads = self.threads.max(1).min(n_pieces);
+        let len = q.div_ceil(n_pieces);
+        let mut parts = std::mem::take(&mut self.pieces);
+        parts.resize_with(n_pieces, Sums::default);
+        let mut cols = std::mem::take(&mut self.workers);
+        cols.resize_with(threads, Columns::default);
         let this = &*self;
-        let parts: Vec<Partial> = if threads == 1 {
-            vec![this.partial(w, 0..q)]
-        } else {
-            std::thread::scope(|sc| {
-                let handles: Vec<_> = (0..threads)
-                    .map(|t| {
-                        let range = (t * chunk).min(q)..((t + 1) * chunk).min(q);
-                        sc.spawn(move || this.partial(w, range))
-                    })
-                    .collect();
-                handles.into_iter().map(|h| h.join().expect("worker panicked")).collect()
-            })
-        };
-        let mut total = parts.into_iter().reduce(|mut a, b| {
-            a.g += b.g;
-            a.cross += b.cross;
-            a.hh += b.hh;
-            a.je += b.je;
-            a.sse += b.sse;
-            a
-        });
-        let p = total.as_mut().expect("at least one part");
+        {
+            let queue = std::sync::Mutex::new(parts.iter_mut().enumerate());
+            let work = |c: &mut Columns| loop {
+                let next = queue.lock().expect("no worker panics holding the queue").next();
+                match next {
+                    Some((i, piece)) => this.partial(w, (i * len).min(q)..((i + 1) * len).min(q), piece, c),
+                    None => break,
+                }
+            };
+            let (first, rest) = cols.split_first_mut().expect("at least one worker");
+            if rest.is_empty() {
+                work(first);
+            } else {
+                std::thread::scope(|sc| {
+                    for c in rest.iter_mut() {
+                        sc.spawn(move || work(c));
+                    }
+                    work(first);
+                });
+            }
+        }
+        // Summed in piece order.
+        let (p, rest) = parts.split_first_mut().expect("at least one piece");
+        for b in rest.iter() {
+            p.g += &b.g;
+            p.cross += &b.cross;
+            p.hh += &b.hh;
+            p.je += &b.je;
+            p.sse += b.sse;
+        }
         let off = self.shape.output_offset();
         let ws = w.as_slice();
         let c2: Vec<f64> = self.error_scale.iter().map(|c| c * c).collect();
@@ -374,7 +495,9 @@ impl LeastSquaresProblem for NarxProblem {
             }
         }
         je.copy_from(&p.je);
-        Ok(p.sse)
+        let sse = p.sse;
+        (self.pieces, self.workers) = (parts, cols);
+        Ok(sse)
     }
 
     fn validation_mse(&mut self, w: &DVector<f64>) -> Result<Option<f64>, Infallible> {
