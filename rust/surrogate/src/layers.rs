@@ -156,21 +156,16 @@ impl Layers {
     }
 }
 
-/// The portable `tanh` of every value, four (then two) at a time: `tanh_lanes` is `tanh` lane
-/// for lane, and evaluates one of its two branches when a group agrees on it.
+/// The portable `tanh` of every value, four at a time: [`tanh::tanh_in_place`] is [`tanh::tanh`]
+/// value for value, bit for bit, and evaluates its exponential branch only when a group needs it.
 #[inline]
 fn activate_portable(a: &mut [f64]) {
     let mut fours = a.chunks_exact_mut(4);
     for c in &mut fours {
         let v: &mut [f64; 4] = c.try_into().expect("chunks of 4");
-        *v = tanh::tanh_lanes(v);
+        tanh::tanh_in_place(std::slice::from_mut(v));
     }
-    let mut twos = fours.into_remainder().chunks_exact_mut(2);
-    for c in &mut twos {
-        let v: &mut [f64; 2] = c.try_into().expect("chunks of 2");
-        *v = tanh::tanh_lanes(v);
-    }
-    for n in twos.into_remainder() {
+    for n in fours.into_remainder() {
         *n = tanh::tanh(*n);
     }
 }
