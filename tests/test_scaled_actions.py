@@ -105,3 +105,18 @@ def test_normalize_actions_is_a_flag():
     with pytest.raises(errors.ConfigError) as e:
         gym.make("ServoPendulum-v0", normalize_actions="yes")
     assert e.value.field == "normalize_actions"
+
+
+def test_the_rl_zoo3_file_names_registered_ids_and_ppo_options():
+    yaml = pytest.importorskip("yaml", reason="PyYAML (rl-zoo3's dependency) reads the file")
+    sb3 = pytest.importorskip("stable_baselines3", reason="stable-baselines3 is in the rl and test extras")
+    import inspect
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "examples" / "rl-zoo3" / "ppo.yml"
+    conf = yaml.safe_load(path.read_text())
+    ppo_options = set(inspect.signature(sb3.PPO).parameters)
+    for env_id, options in conf.items():
+        assert env_id in gym.registry, env_id
+        zoo_only = {"n_envs", "n_timesteps", "policy", "normalize"}
+        assert set(options) - zoo_only <= ppo_options, set(options) - zoo_only - ppo_options
