@@ -196,10 +196,59 @@ class TorchNarxEnsemble(torch.nn.Module):
         self.register_buffer("lo", None if lo is None else torch.tensor(np.asarray(lo), dtype=dtype))
         self.register_buffer("hi", None if hi is None else torch.tensor(np.asarray(hi), dtype=dtype))
 
+    def _members(self) -> list[TorchNarx]:
+        return [m for m in self.members if isinstance(m, TorchNarx)]  # typed: a ModuleList holds Modules
+
+    def _clip(self, y: torch.Tensor) -> torch.Tensor:
+        if self.lo is None or self.hi is None:
+            return y
+        return torch.minimum(torch.maximum(y, self.lo), self.hi)
+
+    def forward(self, u_hist: torch.Tensor, y_hist: torch.Tensor) -> torch.Tensor:
+        """The one-step prediction (B, n_y), as ``NarxEnsemble.predict``: the median of the
+        members' predictions from the last L samples (B, L, ·; each member reads its own last
+        lags), clipped to the bound."""
+        L = self.max_lag
+        preds = [m(u_hist[:, L - m.max_lag :], y_hist[:, L - m.max_lag :]) for m in self._members()]
+        return self._clip(torch.quantile(torch.stack(preds), 0.5, dim=0))
+
+    def closed_loop(
+        self,
+        w: torch.Tensor,
+        y_init: torch.Tensor,
+        u_init: torch.Tensor,
+        gain: torch.Tensor,
+        max_voltage: float = float("inf"),
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A closed-loop run of the ensemble's one-step map: at each step the clipped median of
+        the members' predictions from the shared history is fed back, and ``u = clamp(w - K
+        y_hat)``. (The ensemble's free run, :meth:`simulate`, is the median of independent member
+        runs instead; a feedback loop needs one state to act on.) Shapes as
+        :meth:`TorchNarx.closed_loop`."""
+        members = self._members()
+        w = _batched(w, members[0].n_inputs, "w")
+        y_init = _batched(y_init, members[0].n_outputs, "y_init")
+        u_init = _batched(u_init, members[0].n_inputs, "u_init")
+        L, T = self.max_lag, w.shape[1]
+        if y_init.shape[1] < L or u_init.shape[1] < L:
+            raise DataError(f"y_init and u_init need at least {L} rows (the largest lag)", "y_init")
+        y_hist, u_hist = y_init[:, :L], u_init[:, :L]
+        k_gain = gain if gain.dim() == 3 else gain.expand(w.shape[0], *gain.shape)
+        ys, us = [], []
+        for k in range(L, T):
+            y = self(u_hist, y_hist)
+            v = w[:, k] - torch.einsum("bij,bj->bi", k_gain, y)
+            v = torch.clamp(v, -max_voltage, max_voltage) if np.isfinite(max_voltage) else v
+            ys.append(y)
+            us.append(v)
+            y_hist = torch.cat([y_hist[:, 1:], y[:, None]], dim=1)
+            u_hist = torch.cat([u_hist[:, 1:], v[:, None]], dim=1)
+        return torch.stack(ys, dim=1), torch.stack(us, dim=1)
+
     def simulate(self, u: torch.Tensor, y_init: torch.Tensor) -> torch.Tensor:
         """The ensemble's free run (B, T - L, n_y): ``NarxEnsemble.simulate`` for each rollout.
         Members with smaller lags start later in the history, as the ensemble starts them."""
-        members = [m for m in self.members if isinstance(m, TorchNarx)]  # typed: a ModuleList holds Modules
+        members = self._members()
         u, y_init = _batched(u, members[0].n_inputs, "u"), _batched(y_init, members[0].n_outputs, "y_init")
         L = self.max_lag
         runs = []

@@ -125,3 +125,33 @@ def test_wrong_shapes_are_named(model):
     with pytest.raises(DataError) as e:
         net.simulate(t(np.zeros((10, 1))), t(np.zeros((0, 2))))
     assert e.value.field == "y_init"
+
+
+def test_ensemble_one_step_and_closed_loop_equal_the_numpy_ensemble():
+    u, y = _data()
+    members = [
+        NarxModel.fit(
+            u, y, structure="linear+tansig", input_lags=lag, output_lags=lag, hidden=3, max_epochs=8, seed=s, threads=1
+        )
+        for s, lag in ((0, 2), (1, 1), (2, 2))
+    ]
+    ens = NarxEnsemble(members, bound=([-0.3, -0.2], [0.3, 0.2]))
+    L = ens.max_lag
+    uu, yy = _data(120, seed=12)
+    net = ens.to_torch()
+    hist = [(uu[k - L : k], yy[k - L : k]) for k in range(L, len(uu))]
+    got = net(t(np.stack([h[0] for h in hist])), t(np.stack([h[1] for h in hist]))).detach().numpy()
+    np.testing.assert_allclose(got, ens.predict(uu, yy), rtol=0, atol=TOL)
+    # The closed loop: the clipped median fed back, the voltage from it (reference: predict, step by step).
+    w = np.random.default_rng(6).normal(0, 0.3, (40, 1))
+    gain = np.array([[0.4, -0.2]])
+    y_init, u_init = np.full((L, 2), 0.05), np.zeros((L, 1))
+    ys, us = list(y_init), list(u_init)
+    for k in range(L, len(w)):
+        y_hat = ens.predict(np.vstack([us[-L:], [[0.0]]]), np.vstack([ys[-L:], [[0.0, 0.0]]]))[0]
+        v = np.clip(w[k] - gain @ y_hat, -0.8, 0.8)
+        ys.append(y_hat)
+        us.append(v)
+    y_t, u_t = net.closed_loop(t(w), t(y_init), t(u_init), t(gain), max_voltage=0.8)
+    np.testing.assert_allclose(y_t[0].detach().numpy(), np.array(ys[L:]), rtol=0, atol=TOL)
+    np.testing.assert_allclose(u_t[0].detach().numpy(), np.array(us[L:]), rtol=0, atol=TOL)
