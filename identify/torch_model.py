@@ -119,25 +119,25 @@ class TorchNarx(torch.nn.Module):
 
     # Rollouts ----------------------------------------------------------------------------------
 
-    def _start(self, y_init: torch.Tensor, u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        L = self.max_lag
-        if y_init.shape[-2] < L:
-            raise DataError(f"y_init needs at least {L} rows (the largest lag), got {y_init.shape[-2]}", "y_init")
-        yn = y_init[:, :L] * self.output_gain + self.output_offset
-        un = u[:, :L] * self.input_gain + self.input_offset
-        return un, yn
-
-    def simulate(self, u: torch.Tensor, y_init: torch.Tensor) -> torch.Tensor:
+    def simulate(
+        self, u: torch.Tensor, y_init: torch.Tensor, bound: tuple[torch.Tensor, torch.Tensor] | None = None
+    ) -> torch.Tensor:
         """Free run, as ``NarxModel.simulate`` for each of B rollouts: ``u`` (B, T, n_u), the first
         L rows of ``y_init`` (B, >=L, n_y) to start from; returns the predictions of y[L:T]
-        (B, T - L, n_y)."""
+        (B, T - L, n_y). ``bound=(lo, hi)`` (n_y,) each: every prediction clipped before it is fed
+        back, as ``NarxModel.simulate(bound=...)``."""
         u, y_init = _batched(u, self.n_inputs, "u"), _batched(y_init, self.n_outputs, "y_init")
         L, T = self.max_lag, u.shape[1]
+        if y_init.shape[1] < L:
+            raise DataError(f"y_init needs at least {L} rows (the largest lag), got {y_init.shape[1]}", "y_init")
         un_all = u * self.input_gain + self.input_offset
-        _, yn = self._start(y_init, u)
+        yn = y_init[:, :L] * self.output_gain + self.output_offset
         out = []
         for k in range(L, T):
             step = self.step_normalised(un_all[:, k - L : k], yn)
+            if bound is not None:  # clipped in physical units, the clipped value fed back
+                y = torch.minimum(torch.maximum((step - self.output_offset) / self.output_gain, bound[0]), bound[1])
+                step = y * self.output_gain + self.output_offset
             out.append(step)
             yn = torch.cat([yn[:, 1:], step[:, None]], dim=1)
         if not out:
@@ -157,27 +157,7 @@ class TorchNarx(torch.nn.Module):
         ``u_init`` (B, >=L, ·) the starting history, ``gain`` K (n_u, n_y) or (B, n_u, n_y), a
         tensor that may require grad. Returns ``(y, u)`` for samples L..T-1, (B, T - L, ·) each.
         The clamp's gradient is zero where it saturates."""
-        w = _batched(w, self.n_inputs, "w")
-        y_init, u_init = _batched(y_init, self.n_outputs, "y_init"), _batched(u_init, self.n_inputs, "u_init")
-        L, T = self.max_lag, w.shape[1]
-        un, yn = self._start(y_init, u_init)
-        k_gain = gain if gain.dim() == 3 else gain.expand(w.shape[0], *gain.shape)
-        if k_gain.shape[1:] != (self.n_inputs, self.n_outputs):
-            raise DataError(f"gain must be ({self.n_inputs}, {self.n_outputs}), got {tuple(gain.shape)}", "gain")
-        ys, us = [], []
-        for k in range(L, T):
-            step = self.step_normalised(un, yn)
-            y = (step - self.output_offset) / self.output_gain
-            v = w[:, k] - torch.einsum("bij,bj->bi", k_gain, y)
-            v = torch.clamp(v, -max_voltage, max_voltage) if np.isfinite(max_voltage) else v
-            ys.append(y)
-            us.append(v)
-            yn = torch.cat([yn[:, 1:], step[:, None]], dim=1)
-            un = torch.cat([un[:, 1:], (v * self.input_gain + self.input_offset)[:, None]], dim=1)
-        if not ys:
-            empty = w.new_zeros((w.shape[0], 0, self.n_outputs))
-            return empty, w.new_zeros((w.shape[0], 0, self.n_inputs))
-        return torch.stack(ys, dim=1), torch.stack(us, dim=1)
+        return _closed_loop(self, self.max_lag, self.n_inputs, self.n_outputs, w, y_init, u_init, gain, max_voltage)
 
 
 class TorchNarxEnsemble(torch.nn.Module):
@@ -225,25 +205,8 @@ class TorchNarxEnsemble(torch.nn.Module):
         y_hat)``. (The ensemble's free run, :meth:`simulate`, is the median of independent member
         runs instead; a feedback loop needs one state to act on.) Shapes as
         :meth:`TorchNarx.closed_loop`."""
-        members = self._members()
-        w = _batched(w, members[0].n_inputs, "w")
-        y_init = _batched(y_init, members[0].n_outputs, "y_init")
-        u_init = _batched(u_init, members[0].n_inputs, "u_init")
-        L, T = self.max_lag, w.shape[1]
-        if y_init.shape[1] < L or u_init.shape[1] < L:
-            raise DataError(f"y_init and u_init need at least {L} rows (the largest lag)", "y_init")
-        y_hist, u_hist = y_init[:, :L], u_init[:, :L]
-        k_gain = gain if gain.dim() == 3 else gain.expand(w.shape[0], *gain.shape)
-        ys, us = [], []
-        for k in range(L, T):
-            y = self(u_hist, y_hist)
-            v = w[:, k] - torch.einsum("bij,bj->bi", k_gain, y)
-            v = torch.clamp(v, -max_voltage, max_voltage) if np.isfinite(max_voltage) else v
-            ys.append(y)
-            us.append(v)
-            y_hist = torch.cat([y_hist[:, 1:], y[:, None]], dim=1)
-            u_hist = torch.cat([u_hist[:, 1:], v[:, None]], dim=1)
-        return torch.stack(ys, dim=1), torch.stack(us, dim=1)
+        m = self._members()[0]
+        return _closed_loop(self, self.max_lag, m.n_inputs, m.n_outputs, w, y_init, u_init, gain, max_voltage)
 
     def simulate(self, u: torch.Tensor, y_init: torch.Tensor) -> torch.Tensor:
         """The ensemble's free run (B, T - L, n_y): ``NarxEnsemble.simulate`` for each rollout.
@@ -251,27 +214,44 @@ class TorchNarxEnsemble(torch.nn.Module):
         members = self._members()
         u, y_init = _batched(u, members[0].n_inputs, "u"), _batched(y_init, members[0].n_outputs, "y_init")
         L = self.max_lag
-        runs = []
-        for m in members:
-            skip = L - m.max_lag
-            runs.append(self._simulate_member(m, u[:, skip:], y_init[:, skip:]))
+        bound = None if self.lo is None or self.hi is None else (self.lo, self.hi)
+        runs = [m.simulate(u[:, L - m.max_lag :], y_init[:, L - m.max_lag :], bound) for m in members]
         return torch.quantile(torch.stack(runs), 0.5, dim=0)  # np.median's: the middle two averaged
 
-    def _simulate_member(self, m: TorchNarx, u: torch.Tensor, y_init: torch.Tensor) -> torch.Tensor:
-        lo, hi = self.lo, self.hi
-        if lo is None or hi is None:
-            return m.simulate(u, y_init)
-        # Clipped inside the run, as the Rust bounded free run does: a clamped value fed back.
-        L, T = m.max_lag, u.shape[1]
-        un_all = u * m.input_gain + m.input_offset
-        _, yn = m._start(y_init, u)
-        out = []
-        for k in range(L, T):
-            step = m.step_normalised(un_all[:, k - L : k], yn)
-            y = torch.minimum(torch.maximum((step - m.output_offset) / m.output_gain, lo), hi)
-            out.append(y)
-            yn = torch.cat([yn[:, 1:], (y * m.output_gain + m.output_offset)[:, None]], dim=1)
-        return torch.stack(out, dim=1)
+
+def _closed_loop(
+    one_step: Any,
+    L: int,
+    n_u: int,
+    n_y: int,
+    w: torch.Tensor,
+    y_init: torch.Tensor,
+    u_init: torch.Tensor,
+    gain: torch.Tensor,
+    max_voltage: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The closed loop of a physical one-step map ``one_step(u_hist, y_hist) -> y`` over the last
+    ``L`` samples: ``u[k] = clamp(w[k] - K y_hat[k], +-max_voltage)`` fed back with ``y_hat``.
+    Returns ``(y, u)`` for samples L..T-1, (B, T - L, ·) each."""
+    w, y_init, u_init = _batched(w, n_u, "w"), _batched(y_init, n_y, "y_init"), _batched(u_init, n_u, "u_init")
+    if y_init.shape[1] < L or u_init.shape[1] < L:
+        raise DataError(f"y_init and u_init need at least {L} rows (the largest lag)", "y_init")
+    k_gain = gain if gain.dim() == 3 else gain.expand(w.shape[0], *gain.shape)
+    if k_gain.shape[1:] != (n_u, n_y):
+        raise DataError(f"gain must be ({n_u}, {n_y}), got {tuple(gain.shape)}", "gain")
+    y_hist, u_hist = y_init[:, :L], u_init[:, :L]
+    ys, us = [], []
+    for k in range(L, w.shape[1]):
+        y = one_step(u_hist, y_hist)
+        v = w[:, k] - torch.einsum("bij,bj->bi", k_gain, y)
+        v = torch.clamp(v, -max_voltage, max_voltage) if np.isfinite(max_voltage) else v
+        ys.append(y)
+        us.append(v)
+        y_hist = torch.cat([y_hist[:, 1:], y[:, None]], dim=1)
+        u_hist = torch.cat([u_hist[:, 1:], v[:, None]], dim=1)
+    if not ys:
+        return w.new_zeros((w.shape[0], 0, n_y)), w.new_zeros((w.shape[0], 0, n_u))
+    return torch.stack(ys, dim=1), torch.stack(us, dim=1)
 
 
 def _batched(a: Any, cols: int, name: str) -> torch.Tensor:
