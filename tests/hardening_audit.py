@@ -780,59 +780,18 @@ def cli_cases(context: dict[str, str]) -> list[tuple[str, list[str]]]:
     raw[len(raw) // 2] ^= 0x10
     bad_model.write_bytes(bytes(raw))
     out = str(folder / "cli-out")
+
+    def identify(args: list[str]) -> list[str]:  # `identify` on the csv with a NaN, output column y
+        return ["identify", "--data", str(folder / "nan.csv"), "--output", "y", *args, "--out", out]
+
     return [
         ("compare a text file as model", ["compare", "--model", str(folder / "text.npz"), "--out", out]),
         ("compare a flipped model", ["compare", "--model", str(bad_model), "--out", out, "--episodes", "1"]),
         ("compare a missing model", ["compare", "--model", str(folder / "missing.npz"), "--out", out]),
         ("compare a dataset as model", ["compare", "--model", context["dataset"], "--out", out]),
-        (
-            "identify a csv with nan",
-            [
-                "identify",
-                "--data",
-                str(folder / "nan.csv"),
-                "--input",
-                "u",
-                "--output",
-                "y",
-                "--dt",
-                "0.01",
-                "--out",
-                out,
-            ],
-        ),
-        (
-            "identify a missing column",
-            [
-                "identify",
-                "--data",
-                str(folder / "nan.csv"),
-                "--input",
-                "v",
-                "--output",
-                "y",
-                "--dt",
-                "0.01",
-                "--out",
-                out,
-            ],
-        ),
-        (
-            "identify dt=nan",
-            [
-                "identify",
-                "--data",
-                str(folder / "nan.csv"),
-                "--input",
-                "u",
-                "--output",
-                "y",
-                "--dt",
-                "nan",
-                "--out",
-                out,
-            ],
-        ),
+        ("identify a csv with nan", identify(["--input", "u", "--dt", "0.01"])),
+        ("identify a missing column", identify(["--input", "v", "--dt", "0.01"])),
+        ("identify dt=nan", identify(["--input", "u", "--dt", "nan"])),
         ("collect duration nan", ["collect", "--duration", "nan", "--out", out]),
         ("collect duration 1e300", ["collect", "--duration", "1e300", "--out", out]),
         ("train into a file", ["train", "--out", context["dataset"]]),

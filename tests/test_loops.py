@@ -10,12 +10,26 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 
 import numpy as np
 import pytest
 
 #: Generous for a child that imports the package and fails at once (~1 s here).
 TIMEOUT_S = 120
+
+
+def interrupted(code: str, wait=lambda: time.sleep(1.0)) -> tuple[str, str]:
+    """Run ``code`` in a child that prints "started" first, wait (``wait()``) and send it Ctrl-C
+    (SIGINT); its ``(stdout, stderr)`` after it ends."""
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == "started"
+        wait()
+        child.send_signal(signal.SIGINT)
+        return child.communicate(timeout=TIMEOUT_S)
+    finally:
+        child.kill()
 
 
 def run_child(code: str, timeout: float = TIMEOUT_S) -> subprocess.CompletedProcess:
@@ -95,16 +109,7 @@ def test_ctrl_c_stops_a_long_least_squares():
             print("interrupted", flush=True)
         """
     )
-    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert child.stdout.readline().strip() == "started"
-        import time
-
-        time.sleep(1.0)  # inside the run, which would go on for hours
-        child.send_signal(signal.SIGINT)
-        out, err = child.communicate(timeout=TIMEOUT_S)
-    finally:
-        child.kill()
+    out, err = interrupted(code)  # a second inside the run, which would go on for hours
     assert out.strip() == "interrupted", out + err
 
 
@@ -159,18 +164,9 @@ def test_ctrl_c_ends_the_whole_identify_fit_with_the_members_so_far(workers):
         print("returned", e.provenance["interrupted"], len(e.members), flush=True)
         """
     )
-    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert child.stdout.readline().strip() == "started"
-        import time
-
-        time.sleep(3.0)  # inside the members (40 of them: minutes)
-        child.send_signal(signal.SIGINT)
-        out, err = child.communicate(timeout=TIMEOUT_S)
-    finally:
-        child.kill()
-    word, interrupted, members = out.split()
-    assert (word, interrupted) == ("returned", "True"), out + err
+    out, err = interrupted(code, lambda: time.sleep(3.0))  # inside the members (40 of them: minutes)
+    word, flag, members = out.split()
+    assert (word, flag) == ("returned", "True"), out + err
     assert 1 <= int(members) < 40
 
 
@@ -184,26 +180,16 @@ def test_ctrl_c_during_rl_train_saves_the_policy_so_far(tmp_path):
         print("returned", r.run["interrupted"], r.run["num_timesteps"], flush=True)
         """
     )
-    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert child.stdout.readline().strip() == "started"
-        import time
+    progress = tmp_path / "progress.csv"
 
-        deadline = time.monotonic() + TIMEOUT_S  # until a few rollouts are logged
-        while (
-            time.monotonic() < deadline
-            and len(
-                (tmp_path / "progress.csv").read_text().splitlines() if (tmp_path / "progress.csv").exists() else []
-            )
-            < 3
-        ):
+    def a_few_rollouts_logged() -> None:
+        deadline = time.monotonic() + TIMEOUT_S
+        while time.monotonic() < deadline and (not progress.exists() or len(progress.read_text().splitlines()) < 3):
             time.sleep(0.2)
-        child.send_signal(signal.SIGINT)
-        out, err = child.communicate(timeout=TIMEOUT_S)
-    finally:
-        child.kill()
-    word, interrupted, steps = out.split()
-    assert (word, interrupted) == ("returned", "True"), out + err
+
+    out, err = interrupted(code, a_few_rollouts_logged)
+    word, flag, steps = out.split()
+    assert (word, flag) == ("returned", "True"), out + err
     assert 0 < int(steps) < 10**8
     from servo_pendulum import rl
 
