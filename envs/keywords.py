@@ -73,6 +73,10 @@ class Keyword:
         return "`None`" if self.default is None else repr(self.default)
 
 
+#: The ensemble disagreement that truncates a surrogate episode (a fraction of the training span;
+#: measured in docs/rig.md, "The ensemble's uncertainty").
+UNCERTAINTY_LIMIT = 0.02
+
 _PRESET_MAX_V = f"preset's ({ENV_DEFAULTS.max_voltage:g})"
 _PRESET_X = f"preset's ({ENV_DEFAULTS.x_limit:g})"
 
@@ -163,6 +167,13 @@ KEYWORDS: tuple[Keyword, ...] = (
         0.1,
         _SURROGATES,
         'fraction of each training span allowed beyond it; `float("inf")` checks only for non-finite predictions',
+    ),
+    Keyword(
+        "uncertainty_limit",
+        UNCERTAINTY_LIMIT,
+        frozenset({SURROGATE}),
+        "an ensemble model's disagreement (its members' standard deviation over the training span, the largest "
+        'of the four states) above which a step truncates the episode; `float("inf")`: never',
     ),
     Keyword(
         "rig",

@@ -20,14 +20,30 @@ START_HALF_WIDTH: float = _native.START_HALF_WIDTH
 
 
 def _load_model(model):
-    """A :class:`~servo_pendulum.identify.NarxModel` from a model or a path to one."""
-    from servo_pendulum.identify import NarxModel
+    """A :class:`~servo_pendulum.identify.NarxModel` or
+    :class:`~servo_pendulum.identify.NarxEnsemble` from one or a path to one."""
+    from servo_pendulum.identify import NarxEnsemble, NarxModel, load_model
 
-    if isinstance(model, NarxModel):
+    if isinstance(model, (NarxModel, NarxEnsemble)):
         return model
     if isinstance(model, (str, os.PathLike)):
-        return NarxModel.load(model)  # FileNotFoundError / ModelFormatError name the file
-    raise TypeError(f"model must be a NarxModel or the path of a saved one (.npz), got {type(model).__name__}")
+        return load_model(model)  # FileNotFoundError / ModelFormatError name the file
+    raise TypeError(
+        f"model must be a NarxModel or the path of a saved one (.npz), or a NarxEnsemble; got {type(model).__name__}"
+    )
+
+
+def _dataset_record(model) -> dict[str, Any]:
+    """The training data's record (preset, overrides, dt) of a model, or of an ensemble's first member."""
+    record = model.provenance.get("dataset")
+    if record is None and hasattr(model, "members"):
+        record = model.members[0].provenance.get("dataset")
+    return dict(record or {})
+
+
+def networks(model) -> Any:
+    """What the native core steps: a model's network, or the list of an ensemble's."""
+    return [m._net for m in model.members] if hasattr(model, "members") else model._net
 
 
 def resolve(model, preset: str | None, dt: float | None, unexpected: dict[str, Any]):
@@ -40,7 +56,7 @@ def resolve(model, preset: str | None, dt: float | None, unexpected: dict[str, A
             "its dynamics are the model's; retrain the model on data of the rig you want"
         )
     model = _load_model(model)
-    trained_on = dict(model.provenance.get("dataset", {}))
+    trained_on = _dataset_record(model)
     if preset is None:
         preset = str(trained_on.get("preset", "paper"))
     same_rig = preset == trained_on.get("preset")
@@ -110,6 +126,19 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
        time unchanged, reward 0), `truncated` is True and `info["out_of_domain"]` says which value
        left and where the bounds are. It is a truncation, not a termination: the episode was cut
        because the model stops being trustworthy, not because the pendulum fell.
+    3. Truncation, for an ensemble model (a `NarxEnsemble`, as `identify.fit` returns, or
+       `identify.fit_rig(members=...)`): **the members disagree** by more than
+       `uncertainty_limit`. Every step all members predict the next state from the same delay
+       lines and the state moves on to their mean (which every member's lines then hold, so the
+       members never drift apart); `info["uncertainty"]` is their spread on that step, the
+       largest over the four states of the members' standard deviation divided by that state's
+       training span (0.01: the members disagree by 1 % of the range the data covered). Inside
+       the data members agree; where they extrapolate they part, the way model-based RL keeps a
+       policy from exploiting model error (MOPO's and MBPO's one-step ensemble disagreement). A step
+       above the limit happens, `truncated` is True and `info["too_uncertain"]` says by how much.
+       The default limit (docs/rig.md, "The ensemble's uncertainty") was measured on this
+       project's ensembles: in closed loop inside their training data the spread stays below a
+       tenth of it.
 
     ## Arguments
 
@@ -143,7 +172,10 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
         self._pole_length = float(design.resolve_params(kw.preset, **overrides)["l"])
         self.domain_margin = limits.real("domain_margin", kw.domain_margin)
         config = keywords.env_config(self, dt, kw.reward, gain=gain)
-        self._core = _native.SurrogateCore(self.model._net, config, self.domain_margin, bool(kw.portable_math))
+        self.uncertainty_limit = limits.real("uncertainty_limit", kw.uncertainty_limit)
+        self._core = _native.SurrogateCore(
+            networks(self.model), config, self.domain_margin, bool(kw.portable_math), self.uncertainty_limit
+        )
         if self.max_voltage > self.domain["voltage_high"] or -self.max_voltage < self.domain["voltage_low"]:
             warnings.warn(
                 f"max_voltage {self.max_voltage:g} V exceeds the model's voltage domain "

@@ -9,6 +9,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from servo_pendulum import _native, limits
+from servo_pendulum.errors import ConfigError
 
 from . import design, keywords, rendering
 from .vector import _MODES, _NAMES, ServoPendulumVectorEnv
@@ -57,6 +58,13 @@ class ServoPendulumSurrogateVectorEnv(ServoPendulumVectorEnv):
         if "randomize" in unexpected:
             raise TypeError("randomize does not apply to a learned model: it has no physical parameters")
         self.model, preset, overrides, dt = resolve(kw.model, kw.preset, kw.dt, unexpected)
+        if hasattr(self.model, "members"):
+            raise ConfigError(
+                f"the vector surrogate env steps one network, and this model is an ensemble of "
+                f"{self.model.n_members}: pass one member (model.members[i]), or use "
+                'gym.make("ServoPendulumSurrogate-v0", model=...), which steps ensembles and reports their disagreement',
+                "model",
+            )
         n, max_episode_steps, mode, indices = self._check_common(num_envs, render_mode, kw)
         params = design.resolve_params(preset, **overrides)
         self._limits(design.PRESETS[preset], kw)

@@ -27,6 +27,7 @@ from .arx import ArxModel
 from .calibrate import Calibration, calibrate
 from .collection import IP02_ENCODER_QUANTIZATION, collect, collect_wide
 from .dataset import FORMAT_VERSION, Dataset, DatasetFormatError, FallWarning
+from .ensemble import load_model
 from .fit import NarxEnsemble, fit
 from .lm import LeastSquaresResult, least_squares
 from .narx import ModelFormatError, NarxModel, NoValidationWarning, RedundantRegressorWarning
@@ -52,6 +53,7 @@ __all__ = [
     "fit",
     "fit_rig",
     "least_squares",
+    "load_model",
     "metrics",
     "rig_replay",
     "stability",

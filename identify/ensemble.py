@@ -149,6 +149,22 @@ class NarxEnsemble:
         runs = [m.predict(u[L - m.max_lag :], y[L - m.max_lag :]) for m in self.members]
         return self._clip(np.median(np.stack(runs), axis=0))
 
+    def disagreement(self, u, y) -> np.ndarray:
+        """The members' one-step disagreement on ``y[L:]``, (T - L,): at each step the largest over
+        the outputs of the members' standard deviation divided by that output's training span
+        (member 0's). ``ServoPendulumSurrogate-v0`` reports this as ``info["uncertainty"]`` on
+        its own history; here the history is the data's."""
+        u, y = self._signals(u, y, "y", 0)
+        if len(u) != len(y):
+            raise DataError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}", "y")
+        L = self.max_lag
+        runs = np.stack([m.predict(u[L - m.max_lag :], y[L - m.max_lag :]) for m in self.members])
+        ranges = self.members[0]._net.state()
+        span = np.asarray(ranges["output_max"], dtype=np.float64) - np.asarray(ranges["output_min"], dtype=np.float64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            spread = runs.std(axis=0) / span
+        return np.nan_to_num(spread, nan=0.0).max(axis=1)
+
     def k_step(self, u, y, k: int) -> np.ndarray:
         """k-step-ahead predictions of ``y[L + k - 1:]``: the median of the members'. The bound is
         applied to the results, not inside the k steps."""
@@ -221,3 +237,20 @@ class NarxEnsemble:
             return cls(members, pair, provenance)
         except ConfigError as e:
             raise ModelFormatError(f"{path}: {e}", e.field) from e
+
+
+def load_model(path: str | os.PathLike, *, max_bytes: int = MAX_BYTES) -> NarxModel | NarxEnsemble:
+    """The model saved at ``path``: a :class:`NarxModel` or a :class:`NarxEnsemble`, told apart
+    by the file's ``format`` field. Anything else is the :class:`ModelFormatError` of
+    :meth:`NarxModel.load`, naming what is wrong."""
+    try:
+        return NarxModel.load(path, max_bytes=max_bytes)
+    except ModelFormatError as e:
+        if e.field != "format":
+            raise
+        try:
+            return NarxEnsemble.load(path, max_bytes=max_bytes)
+        except ModelFormatError as e2:
+            if e2.field == "format":
+                raise e from None  # neither kind: the model's error names what it expected
+            raise

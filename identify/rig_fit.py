@@ -22,10 +22,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from servo_pendulum import _native
+from servo_pendulum import _native, limits
 from servo_pendulum.errors import ConfigError, DataError
 
 from .dataset import Dataset
+from .ensemble import NarxEnsemble
+from .fit import MAX_MEMBERS
 from .narx import NarxModel
 
 #: Input and output lags (at 500 Hz: 12 ms of history). Chosen on validation records of the IP02
@@ -59,8 +61,9 @@ def fit_rig(
     hidden: int = HIDDEN,
     curriculum: Sequence[tuple[int, int]] = CURRICULUM,
     seed: int = 0,
+    members: int = 1,
     progress: bool = False,
-) -> NarxModel:
+) -> NarxModel | NarxEnsemble:
     """A :class:`NarxModel` of a rig from its closed-loop log (module docstring).
 
     ``data``: ``u`` (T, 1) the commands [V], ``y`` (T, 4) the observations [m, m/s, rad, rad/s]
@@ -68,7 +71,38 @@ def fit_rig(
     episodes as stored. ``gain``: the LSVF that ran, ``u = sat(w - K y)``; ``max_voltage`` [V]
     its saturation (default ``data.metadata["max_voltage"]`` or the env's). The model's
     ``simulate_closed_loop(w, ..., gain)`` is then the rig's closed loop.
+
+    ``members`` > 1: a :class:`NarxEnsemble` of that many models, seeds ``seed``, ``seed + 1``,
+    ... (the same recipe; they differ by their hidden layers' starts), for the surrogate env's
+    uncertainty (``info["uncertainty"]``, ``uncertainty_limit``). Its provenance records the
+    members' one-step disagreement on the log (``"disagreement"``: median, 99th percentile and
+    largest, fractions of the training span), the env's reference for what the data look like.
     """
+    count = limits.integer("members", members, least=1, most=MAX_MEMBERS)
+    if count > 1:
+        fitted = [_fit_one(data, gain, max_voltage, lags, hidden, curriculum, seed + i, progress) for i in range(count)]
+        ensemble = NarxEnsemble(fitted, provenance={"recipe": "fit_rig", "seeds": [seed + i for i in range(count)]})
+        spread = np.concatenate([ensemble.disagreement(ep.u, ep.y) for ep in data.episodes() if len(ep) > lags])
+        ensemble.provenance["disagreement"] = {
+            "median": float(np.median(spread)),
+            "p99": float(np.percentile(spread, 99)),
+            "max": float(spread.max()),
+        }
+        return ensemble
+    return _fit_one(data, gain, max_voltage, lags, hidden, curriculum, seed, progress)
+
+
+def _fit_one(
+    data: Dataset,
+    gain: Sequence[float],
+    max_voltage: float | None,
+    lags: int,
+    hidden: int,
+    curriculum: Sequence[tuple[int, int]],
+    seed: int,
+    progress: bool,
+) -> NarxModel:
+    """One model of :func:`fit_rig`'s recipe."""
     if not isinstance(data, Dataset):
         raise DataError(f"data must be a Dataset, got {type(data).__name__}", "data")
     if data.u.shape[1] != 1 or data.y.shape[1] != 4:

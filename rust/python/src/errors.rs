@@ -103,7 +103,7 @@ fn surrogate_class(e: &SurrogateError) -> Class {
         SurrogateError::Inconsistent(_) | SurrogateError::NotThePlant { .. } | SurrogateError::StartBox { .. } => {
             Class::ModelFormat
         }
-        SurrogateError::Margin(_) => Class::Config,
+        SurrogateError::Margin(_) | SurrogateError::UncertaintyLimit(_) => Class::Config,
         SurrogateError::History { .. } => Class::Data,
         SurrogateError::StartOutside(_) => Class::EnvState,
         SurrogateError::Env(e) => env_class(e),

@@ -7,7 +7,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 use pyo3::{intern, IntoPyObjectExt};
 use servo_plant::State;
-use servo_surrogate::{Surrogate, SurrogateEnvCore};
+use servo_surrogate::{Ensemble, Surrogate, SurrogateEnvCore};
 use std::sync::Arc;
 
 /// The native core of `ServoPendulumSurrogate-v0`: a NARX model in free run with the true env's
@@ -16,31 +16,50 @@ use std::sync::Arc;
 /// `step` returns the Gymnasium tuple `(obs float32 (4,), reward float, terminated bool,
 /// truncated bool, info)`; `truncated` is True only when the step left the model's domain, which
 /// `info["out_of_domain"]` then explains (the step is refused: state and time unchanged, reward 0).
+/// Given several networks (an ensemble), the state is their consensus, `info["uncertainty"]`
+/// their disagreement, and a step above `uncertainty_limit` also truncates
+/// (`info["too_uncertain"]` says so; the step did happen).
 #[pyclass(module = "servo_pendulum._native", name = "SurrogateCore")]
 pub struct SurrogateCore {
     core: SurrogateEnvCore,
-    net: Py<NarxNet>,
+    nets: Vec<Py<NarxNet>>,
+    /// `nets` came as a list (pickled back as one).
+    listed: bool,
 }
 
 #[pymethods]
 impl SurrogateCore {
-    /// `config`'s `substeps` is not used (the model steps once per period); `domain_margin` is
-    /// the fraction of each training span trusted beyond it; `portable_tanh` selects the vector
-    /// env's `tanh` for the hidden layer (else `libm`'s).
+    /// `net`: one network, or a list of them (an ensemble's members). `config`'s `substeps` is
+    /// not used (the model steps once per period); `domain_margin` is the fraction of each
+    /// training span trusted beyond it; `portable_tanh` selects the vector env's `tanh` for the
+    /// hidden layer (else `libm`'s); `uncertainty_limit` (a fraction of the training span) the
+    /// ensemble disagreement that truncates an episode.
     #[new]
-    #[pyo3(signature = (net, config, domain_margin, portable_tanh=false))]
+    #[pyo3(signature = (net, config, domain_margin, portable_tanh=false, uncertainty_limit=f64::INFINITY))]
     fn new(
-        net: Bound<'_, NarxNet>,
+        net: &Bound<'_, PyAny>,
         config: Option<PyRef<'_, PyEnvConfig>>,
         domain_margin: f64,
         portable_tanh: bool,
+        uncertainty_limit: f64,
     ) -> PyResult<Self> {
-        let surrogate = Surrogate::new(net.get().model.clone(), domain_margin)
-            .map_err(errors::surrogate)?
-            .with_portable_tanh(portable_tanh);
+        let (nets, listed): (Vec<Bound<'_, NarxNet>>, bool) = match net.cast::<NarxNet>() {
+            Ok(one) => (vec![one.clone()], false),
+            Err(_) => (
+                net.extract().map_err(|_| errors::config("net", "net must be a NarxNet or a list of them".into()))?,
+                true,
+            ),
+        };
+        let members = nets
+            .iter()
+            .map(|n| Ok(Surrogate::new(n.get().model.clone(), domain_margin)?.with_portable_tanh(portable_tanh)))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(errors::surrogate)?;
+        let ensemble = Ensemble::new(members).map_err(errors::surrogate)?;
         let config = servo_env::EnvConfig { substeps: 1, ..env_config(config) };
-        let core = SurrogateEnvCore::new(Arc::new(surrogate), config).map_err(errors::surrogate)?;
-        Ok(SurrogateCore { core, net: net.unbind() })
+        let core = SurrogateEnvCore::with_ensemble(Arc::new(ensemble), config, uncertainty_limit)
+            .map_err(errors::surrogate)?;
+        Ok(SurrogateCore { core, nets: nets.into_iter().map(Bound::unbind).collect(), listed })
     }
 
     /// Start an episode at `state` [x m, x_dot m/s, theta rad, theta_dot rad/s] (delay lines
@@ -92,13 +111,25 @@ impl SurrogateCore {
         let info = PyDict::new(py);
         info.set_item(intern!(py, "voltage"), t.voltage)?;
         info.set_item(intern!(py, "time"), t.time)?;
-        let truncated = match &t.out_of_domain {
+        let mut truncated = match &t.out_of_domain {
             Some(exit) => {
                 info.set_item(intern!(py, "out_of_domain"), exit.to_string())?;
                 true
             }
             None => false,
         };
+        if self.nets.len() > 1 {
+            info.set_item(intern!(py, "uncertainty"), t.uncertainty)?;
+        }
+        if t.too_uncertain {
+            let why = format!(
+                "the ensemble's disagreement {:.4} is above the limit {} (fractions of the training span)",
+                t.uncertainty,
+                self.core.uncertainty_limit()
+            );
+            info.set_item(intern!(py, "too_uncertain"), why)?;
+            truncated = true;
+        }
         Ok((observation(py, &t.state), t.reward, t.terminated, truncated, info))
     }
 
@@ -150,6 +181,18 @@ impl SurrogateCore {
         Ok(out)
     }
 
+    /// Networks stepped together (1 for a single model).
+    #[getter]
+    fn n_members(&self) -> usize {
+        self.nets.len()
+    }
+
+    /// The disagreement that truncates an episode (a fraction of the training span; inf: never).
+    #[getter]
+    fn uncertainty_limit(&self) -> f64 {
+        self.core.uncertainty_limit()
+    }
+
     /// The hidden layer's `tanh` is the vector env's portable one (else `libm`'s).
     #[getter]
     fn portable_tanh(&self) -> bool {
@@ -179,13 +222,16 @@ impl SurrogateCore {
     ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>, Bound<'py, PyTuple>)> {
         let py = slf.py();
         let this = slf.borrow();
+        let nets: Vec<Bound<'py, NarxNet>> = this.nets.iter().map(|n| n.bind(py).clone()).collect();
+        let net = if this.listed { nets.into_bound_py_any(py)? } else { nets[0].clone().into_any() };
         let args = PyTuple::new(
             py,
             [
-                this.net.bind(py).clone().into_any(),
+                net,
                 this.config().into_bound_py_any(py)?,
                 this.core.surrogate().domain().margin.into_bound_py_any(py)?,
                 this.core.surrogate().portable_tanh().into_bound_py_any(py)?,
+                this.core.uncertainty_limit().into_bound_py_any(py)?,
             ],
         )?;
         let state = (this.core.delay_lines().to_vec(), this.core.time(), this.core.needs_reset()).into_pyobject(py)?;
@@ -201,7 +247,8 @@ impl SurrogateCore {
         let c = self.core.config();
         let net = &self.core.surrogate().model().network;
         format!(
-            "SurrogateCore(hidden={}, dt={}, max_voltage={}, reward={:?}, lsvf={})",
+            "SurrogateCore(members={}, hidden={}, dt={}, max_voltage={}, reward={:?}, lsvf={})",
+            self.nets.len(),
             net.hidden,
             c.dt,
             c.max_voltage,

@@ -1,7 +1,8 @@
 //! One episode of the learned-model environment: `servo-env`'s rules around a [`Surrogate`].
 
 use crate::domain::DomainExit;
-use crate::surrogate::{Scratch, Surrogate, SurrogateError, STATE};
+use crate::ensemble::{Ensemble, EnsembleScratch};
+use crate::surrogate::{Surrogate, SurrogateError, STATE};
 use servo_env::start::{draw_start, Pcg64};
 use servo_env::{EnvConfig, EnvError};
 use servo_plant::State;
@@ -22,6 +23,12 @@ pub struct SurrogateTransition {
     pub time: f64,
     /// The step left the model's domain: the episode ends (truncated) and nothing moved.
     pub out_of_domain: Option<DomainExit>,
+    /// The ensemble's disagreement on this step ([`Ensemble::advance`]; 0 for one model, and
+    /// for a refused step).
+    pub uncertainty: f64,
+    /// `uncertainty` is above the env's limit: the episode ends (truncated) after this step,
+    /// which did happen.
+    pub too_uncertain: bool,
 }
 
 /// The learned-model env: the same saturation, LSVF option, termination and rewards as
@@ -30,12 +37,14 @@ pub struct SurrogateTransition {
 /// the period it was trained at.
 #[derive(Debug, Clone)]
 pub struct SurrogateEnvCore {
-    surrogate: Arc<Surrogate>,
+    ensemble: Arc<Ensemble>,
     config: EnvConfig,
+    /// Uncertainty above which a step truncates the episode (`f64::INFINITY`: never).
+    uncertainty_limit: f64,
     state: Vec<f64>,
     /// Simulated time since reset [s].
     time: f64,
-    scratch: Scratch,
+    scratch: EnsembleScratch,
     /// No episode started yet: `step` is refused until a reset (Gymnasium's rule).
     needs_reset: bool,
 }
@@ -44,11 +53,26 @@ impl SurrogateEnvCore {
     /// Rejects an invalid `config`, and a surrogate whose domain does not hold the box random
     /// starts are drawn from ([`Surrogate::check_start_box`]).
     pub fn new(surrogate: Arc<Surrogate>, config: EnvConfig) -> Result<Self, SurrogateError> {
+        let one = Ensemble::new(vec![Arc::unwrap_or_clone(surrogate)])?;
+        Self::with_ensemble(Arc::new(one), config, f64::INFINITY)
+    }
+
+    /// The env on an ensemble's consensus ([`Ensemble`]), truncating an episode at the first step
+    /// whose uncertainty exceeds `uncertainty_limit` (a fraction of the training span;
+    /// `f64::INFINITY`: never; NaN or negative is rejected).
+    pub fn with_ensemble(
+        ensemble: Arc<Ensemble>,
+        config: EnvConfig,
+        uncertainty_limit: f64,
+    ) -> Result<Self, SurrogateError> {
         config.validate()?;
-        surrogate.check_start_box()?;
-        let state = vec![0.0; surrogate.state_len()];
-        let scratch = surrogate.scratch();
-        Ok(SurrogateEnvCore { surrogate, config, state, time: 0.0, scratch, needs_reset: true })
+        if uncertainty_limit.is_nan() || uncertainty_limit < 0.0 {
+            return Err(SurrogateError::UncertaintyLimit(uncertainty_limit));
+        }
+        ensemble.check_start_box()?;
+        let state = vec![0.0; ensemble.state_len()];
+        let scratch = ensemble.scratch();
+        Ok(SurrogateEnvCore { ensemble, config, uncertainty_limit, state, time: 0.0, scratch, needs_reset: true })
     }
 
     /// `true` until the first reset: a `step` then is [`EnvError::NeedsReset`].
@@ -56,8 +80,17 @@ impl SurrogateEnvCore {
         self.needs_reset
     }
 
+    /// The model (the first member of an ensemble).
     pub fn surrogate(&self) -> &Surrogate {
-        &self.surrogate
+        &self.ensemble.members()[0]
+    }
+
+    pub fn ensemble(&self) -> &Ensemble {
+        &self.ensemble
+    }
+
+    pub fn uncertainty_limit(&self) -> f64 {
+        self.uncertainty_limit
     }
 
     pub fn config(&self) -> &EnvConfig {
@@ -87,7 +120,7 @@ impl SurrogateEnvCore {
         }
         let config = self.config;
         // `start` checks before it writes: a rejected start leaves the episode as it was.
-        self.surrogate.start(&observed, config.dt, |s| config.applied_voltage(s, 0.0), &mut self.state)?;
+        self.ensemble.start(&observed, config.dt, |s| config.applied_voltage(s, 0.0), &mut self.state)?;
         self.time = 0.0;
         self.needs_reset = false;
         Ok(())
@@ -103,7 +136,7 @@ impl SurrogateEnvCore {
 
     /// Start an episode from recorded data (see [`Surrogate::start_from_history`]).
     pub fn reset_from_history(&mut self, y: &[State], u: &[f64]) -> Result<(), SurrogateError> {
-        self.surrogate.start_from_history(y, u, &mut self.state)?;
+        self.ensemble.start_from_history(y, u, &mut self.state)?;
         self.time = 0.0;
         self.needs_reset = false;
         Ok(())
@@ -140,12 +173,21 @@ impl SurrogateEnvCore {
         let observed = self.state();
         let c = self.config;
         let voltage = c.applied_voltage(&observed, action);
-        match self.surrogate.advance(&mut self.state, voltage, &mut self.scratch) {
-            Ok(()) => {
+        match self.ensemble.advance(&mut self.state, voltage, &mut self.scratch) {
+            Ok(uncertainty) => {
                 self.time += c.dt;
                 let state = self.state();
                 let (reward, terminated) = c.outcome(&state, voltage);
-                Ok(SurrogateTransition { state, reward, terminated, voltage, time: self.time, out_of_domain: None })
+                Ok(SurrogateTransition {
+                    state,
+                    reward,
+                    terminated,
+                    voltage,
+                    time: self.time,
+                    out_of_domain: None,
+                    uncertainty,
+                    too_uncertain: uncertainty > self.uncertainty_limit,
+                })
             }
             Err(exit) => Ok(SurrogateTransition {
                 state: observed,
@@ -154,6 +196,8 @@ impl SurrogateEnvCore {
                 voltage,
                 time: self.time,
                 out_of_domain: Some(exit),
+                uncertainty: 0.0,
+                too_uncertain: false,
             }),
         }
     }

@@ -8,10 +8,12 @@
 //! and `ServoPendulum-v0` cannot disagree about anything but the dynamics.
 
 mod domain;
+mod ensemble;
 mod env;
 mod layers;
 mod surrogate;
 
 pub use domain::{Domain, DomainExit, STATE_NAMES, STATE_UNITS};
+pub use ensemble::{Ensemble, EnsembleScratch};
 pub use env::{SurrogateEnvCore, SurrogateTransition};
 pub use surrogate::{Scratch, Surrogate, SurrogateError, STATE};

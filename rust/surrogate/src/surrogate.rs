@@ -17,6 +17,8 @@ pub enum SurrogateError {
     NotThePlant { field: &'static str, why: String },
     /// The domain margin is negative or NaN.
     Margin(f64),
+    /// The ensemble's uncertainty limit is negative or NaN.
+    UncertaintyLimit(f64),
     /// A recorded history (`field` `y` or `u`) or a restored episode state (`state`) that does
     /// not fit the model.
     History { field: &'static str, why: String },
@@ -36,6 +38,7 @@ impl SurrogateError {
             SurrogateError::Inconsistent(e) => e.field(),
             SurrogateError::NotThePlant { field, .. } | SurrogateError::History { field, .. } => field,
             SurrogateError::Margin(_) => "domain_margin",
+            SurrogateError::UncertaintyLimit(_) => "uncertainty_limit",
             SurrogateError::StartOutside(exit) => exit.field(),
             SurrogateError::StartBox { outside, .. } => STATE_NAMES[outside[0]],
             SurrogateError::Env(e) => e.field(),
@@ -55,6 +58,9 @@ impl fmt::Display for SurrogateError {
             SurrogateError::Inconsistent(e) => write!(f, "the model is inconsistent: {e}"),
             SurrogateError::NotThePlant { why, .. } | SurrogateError::History { why, .. } => f.write_str(why),
             SurrogateError::Margin(m) => write!(f, "domain margin must be a non-negative fraction, got {m}"),
+            SurrogateError::UncertaintyLimit(v) => {
+                write!(f, "uncertainty limit must be a non-negative fraction of the training span (or inf), got {v}")
+            }
             SurrogateError::StartOutside(exit) => write!(f, "the start is outside the model's domain: {exit}"),
             SurrogateError::StartBox { outside, domain, half_width } => {
                 let which: Vec<String> = outside
@@ -190,6 +196,11 @@ impl Surrogate {
 
     fn norm_y(&self, c: usize, v: f64) -> f64 {
         self.model.output_map.apply(c, v)
+    }
+
+    /// `observed` [m, m/s, rad, rad/s] in the network's normalised units (the delay lines').
+    pub fn normalise_state(&self, observed: &State) -> State {
+        std::array::from_fn(|c| self.norm_y(c, observed[c]))
     }
 
     fn norm_u(&self, v: f64) -> f64 {

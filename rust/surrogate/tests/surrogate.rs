@@ -3,14 +3,19 @@
 use nalgebra::DVector;
 use servo_env::{EnvConfig, EnvError};
 use servo_narx::{ClosedLoop, Lags, MapMinMax, NarxModel, Network, Signal};
-use servo_surrogate::{DomainExit, Surrogate, SurrogateEnvCore, SurrogateError};
+use servo_surrogate::{DomainExit, Ensemble, Surrogate, SurrogateEnvCore, SurrogateError};
 use std::sync::Arc;
 
 /// A deterministic pseudo-random network (no training needed to test stepping).
 fn model(lags: Lags, hidden: usize, linear: bool, increment: bool, n_outputs: usize) -> NarxModel {
+    seeded(lags, hidden, linear, increment, n_outputs, 12345)
+}
+
+/// [`model`] with its weights drawn from `seed` (the members of an ensemble).
+fn seeded(lags: Lags, hidden: usize, linear: bool, increment: bool, n_outputs: usize, seed: u64) -> NarxModel {
     let r = lags.n_regressors(1);
     let n = Network::n_params_for(r, hidden, n_outputs, linear);
-    let mut seed = 12345u64;
+    let mut seed = seed;
     let weights = DVector::from_fn(n, |_, _| {
         seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.4
@@ -216,4 +221,135 @@ fn a_start_fills_past_states_at_the_current_velocities() {
         assert!((back[c] - want[c]).abs() < 1e-15, "{back:?}");
     }
     assert!((m.input_map.reverse(0, state[12]) - 2.0).abs() < 1e-15);
+}
+
+// Ensembles ------------------------------------------------------------------------------------
+
+fn ensemble_env(members: &[NarxModel], limit: f64, controller: Option<[f64; 4]>) -> SurrogateEnvCore {
+    let members = members.iter().map(|m| Surrogate::new(m.clone(), 0.5).unwrap()).collect();
+    SurrogateEnvCore::with_ensemble(Arc::new(Ensemble::new(members).unwrap()), config(controller), limit).unwrap()
+}
+
+fn lags2() -> Lags {
+    Lags { input: 2, output: vec![2; 4] }
+}
+
+#[test]
+fn an_ensemble_steps_on_the_members_mean_and_reports_their_spread() {
+    let members: Vec<NarxModel> = (0..3).map(|i| seeded(lags2(), 6, true, false, 4, 100 + i)).collect();
+    let singles: Vec<Surrogate> = members.iter().map(|m| Surrogate::new(m.clone(), 0.5).unwrap()).collect();
+    let k = Some([-10.0, -5.0, -40.0, -6.0]);
+    let mut e = ensemble_env(&members, f64::INFINITY, k);
+    let start = [0.01, 0.0, -0.02, 0.01];
+    e.reset(start).unwrap();
+    // Each member's own state, advanced by hand on the shared history.
+    let mut parts: Vec<Vec<f64>> = singles.iter().map(|s| vec![0.0; s.state_len()]).collect();
+    let c = config(k);
+    for (s, part) in singles.iter().zip(&mut parts) {
+        s.start(&start, c.dt, |st| c.applied_voltage(st, 0.0), part).unwrap();
+    }
+    let spans: Vec<f64> = (0..4).map(|c| members[0].output_map.xmax[c] - members[0].output_map.xmin[c]).collect();
+    for (k, u) in voltages(50).into_iter().enumerate() {
+        let observed = e.state();
+        let voltage = c.applied_voltage(&observed, u);
+        let mut predictions = vec![];
+        for (s, part) in singles.iter().zip(&parts) {
+            let (mut next, mut normalised) = ([0.0; 4], [0.0; 4]);
+            s.predict(part, voltage, &mut s.scratch(), &mut next, &mut normalised);
+            predictions.push(next);
+        }
+        let mean: [f64; 4] = std::array::from_fn(|c| predictions.iter().map(|p| p[c]).sum::<f64>() / 3.0);
+        let spread = (0..4)
+            .map(|c| (predictions.iter().map(|p| (p[c] - mean[c]).powi(2)).sum::<f64>() / 3.0).sqrt() / spans[c])
+            .fold(0.0, f64::max);
+        let t = e.step(u).unwrap();
+        assert!(t.out_of_domain.is_none(), "step {k}: {t:?}");
+        assert_eq!(t.state, mean, "step {k}: the state is the members' mean");
+        assert!((t.uncertainty - spread).abs() <= 1e-15 * spread.max(1.0), "step {k}: {} vs {spread}", t.uncertainty);
+        assert!(t.uncertainty > 0.0 && !t.too_uncertain);
+        for (s, part) in singles.iter().zip(&mut parts) {
+            s.shift(part, voltage, &mean, &s.normalise_state(&mean));
+        }
+        assert_eq!(e.delay_lines(), parts.concat().as_slice(), "step {k}: every member holds the mean");
+    }
+}
+
+#[test]
+fn one_member_is_its_surrogate_bit_for_bit_and_copies_agree() {
+    let m = seeded(lags2(), 6, true, false, 4, 7);
+    let (mut alone, mut one, mut copies) = (
+        env(&m, 0.5, None),
+        ensemble_env(std::slice::from_ref(&m), 0.0, None),
+        ensemble_env(&[m.clone(), m.clone()], 0.0, None),
+    );
+    let start = [0.01, 0.02, -0.01, 0.0];
+    for e in [&mut alone, &mut one, &mut copies] {
+        e.reset(start).unwrap();
+    }
+    for u in voltages(100) {
+        let (a, b, c) = (alone.step(u).unwrap(), one.step(u).unwrap(), copies.step(u).unwrap());
+        assert_eq!(a, b, "one member: the same transition, uncertainty 0 (not above a limit of 0)");
+        assert_eq!(c.uncertainty, 0.0, "identical members agree exactly");
+        for i in 0..4 {
+            assert!((a.state[i] - c.state[i]).abs() < 1e-12 * (1.0 + a.state[i].abs()), "{a:?} {c:?}");
+        }
+    }
+}
+
+#[test]
+fn an_uncertainty_above_the_limit_truncates_after_the_step() {
+    let members: Vec<NarxModel> = (0..2).map(|i| seeded(lags2(), 6, true, false, 4, 200 + i)).collect();
+    let mut free = ensemble_env(&members, f64::INFINITY, None);
+    free.reset([0.0; 4]).unwrap();
+    let first = free.step(2.0).unwrap().uncertainty;
+    assert!(first > 0.0);
+    let mut limited = ensemble_env(&members, first * 0.5, None);
+    limited.reset([0.0; 4]).unwrap();
+    let t = limited.step(2.0).unwrap();
+    assert!(t.too_uncertain && t.out_of_domain.is_none(), "{t:?}");
+    assert_eq!(limited.state(), t.state, "the step happened");
+    assert!(limited.time() > 0.0);
+}
+
+#[test]
+fn bad_ensembles_and_limits_are_named() {
+    let e = Ensemble::new(vec![]).unwrap_err();
+    assert_eq!(e.field(), "members");
+    let a = seeded(lags2(), 4, true, false, 4, 1);
+    let mut b = a.clone();
+    for c in 0..4 {
+        b.output_map.xmin[c] += 100.0;
+        b.output_map.xmax[c] += 100.0;
+    }
+    let disjoint = vec![Surrogate::new(a.clone(), 0.1).unwrap(), Surrogate::new(b, 0.1).unwrap()];
+    let e = Ensemble::new(disjoint).unwrap_err();
+    assert!(e.field() == "members" && e.to_string().contains("do not overlap"), "{e}");
+    for bad in [f64::NAN, -1.0] {
+        let one = Arc::new(Ensemble::new(vec![Surrogate::new(a.clone(), 0.1).unwrap()]).unwrap());
+        let e = SurrogateEnvCore::with_ensemble(one, config(None), bad).unwrap_err();
+        assert_eq!(e.field(), "uncertainty_limit", "{e}");
+    }
+}
+
+#[test]
+fn an_ensemble_start_from_history_gives_each_member_the_tail_it_reads() {
+    let short = seeded(Lags { input: 1, output: vec![1; 4] }, 4, true, false, 4, 3);
+    let long = seeded(Lags { input: 3, output: vec![3; 4] }, 4, true, false, 4, 4);
+    let ens =
+        Ensemble::new(vec![Surrogate::new(short.clone(), 0.5).unwrap(), Surrogate::new(long.clone(), 0.5).unwrap()])
+            .unwrap();
+    assert_eq!(ens.history_len(), 3);
+    let y = [[0.0, 0.01, 0.0, 0.02], [0.001, 0.01, 0.002, 0.02], [0.002, 0.01, 0.004, 0.02]];
+    let u = [0.5, -0.5];
+    let mut state = vec![0.0; ens.state_len()];
+    ens.start_from_history(&y, &u, &mut state).unwrap();
+    let (s0, s1) = (Surrogate::new(short, 0.5).unwrap(), Surrogate::new(long, 0.5).unwrap());
+    let (mut p0, mut p1) = (vec![0.0; s0.state_len()], vec![0.0; s1.state_len()]);
+    s0.start_from_history(&y[2..], &[], &mut p0).unwrap();
+    s1.start_from_history(&y, &u, &mut p1).unwrap();
+    assert_eq!(state, [p0, p1].concat());
+    // A start outside the common domain leaves the state whole.
+    let before = state.clone();
+    assert!(ens.start(&[5.0, 0.0, 0.0, 0.0], 0.01, |_| 0.0, &mut state).is_err());
+    assert_eq!(state, before);
 }

@@ -1,0 +1,126 @@
+"""What the surrogate env's ensemble uncertainty says on a rig: the figures behind
+``uncertainty_limit`` (docs/rig.md, "The ensemble's uncertainty").
+
+The hidden IP02 rig of ``experiments/rig_identification.py`` (``CASES["ip02"]``) is logged as there
+(3 x 60 s at 5 V, seed 3) and ``identify.fit_rig(members=5)`` learns an ensemble from the log. Then,
+on validation records (20 s, seeds 201.., never the identification experiment's test seeds) at
+excitations inside the training range (3 and 5 V) and beyond it (8 and 12 V), the ensemble runs
+as ``ServoPendulumSurrogate-v0`` (the LSVF inside, started from each record's first samples,
+driven by its excitation, no uncertainty limit) and the script reports, per excitation, the
+distribution of ``info["uncertainty"]``, the steps until the first out-of-domain exit, and the
+closed-loop fit [%] of the env's x and theta against the rig's TRUE x and theta over the steps it
+ran. A limit is useful if it sits above what in-range records show and below what the records
+show where the surrogate goes wrong.
+
+    python experiments/rig_uncertainty.py [--members 5] [--json runs/rig_uncertainty.json]
+
+About 15 minutes on 2 cores (the five fits).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import rig_identification as ri  # noqa: E402
+
+import servo_pendulum.envs  # noqa: E402, F401
+from servo_pendulum import identify  # noqa: E402
+from servo_pendulum.identify import metrics  # noqa: E402
+
+CASE = "ip02"
+LEVELS_V = (3.0, 5.0, 8.0, 12.0)
+RECORDS = 3
+
+
+def validation_records(volts: float, n: int = RECORDS, first_seed: int = 201, tries: int = 30):
+    """Up to ``n`` 20 s records at ``volts`` [V] that stay up (seeds from ``first_seed``)."""
+    out = []
+    for seed in range(first_seed, first_seed + tries):
+        d = ri.log(CASE, 20.0, volts, seed)
+        if not d.metadata["falls"]:
+            out.append(d)
+        if len(out) == n:
+            break
+    return out
+
+
+def run_env(model, record) -> dict:
+    """The surrogate env driven by ``record``'s excitation from its first samples: uncertainty per
+    step, steps run, and the fit of x and theta against the record's truth."""
+    env = gym.make(
+        "ServoPendulumSurrogate-v0", model=model, preset="quanser-ip02", dt=ri.DT, controller="lsvf",
+        lsvf_gain=[float(k) for k in ri.GAIN], uncertainty_limit=float("inf"), max_episode_steps=None,
+        x_limit=float("inf"), theta_limit=float("inf"),
+    )  # fmt: skip
+    n = env.unwrapped.history_len
+    env.reset(options={"history": {"y": record.y[:n], "u": record.u[: n - 1, 0]}})
+    states, spread = [], []
+    for k in range(n - 1, len(record.w) - 1):
+        _, _, _, truncated, info = env.step(np.array([record.w[k, 0]], dtype=np.float32))
+        if "out_of_domain" in info:
+            break
+        states.append(env.unwrapped.state.copy())
+        spread.append(info["uncertainty"])
+    env.close()
+    states = np.array(states).reshape(-1, 4)
+    truth = record.truth[n : n + len(states)]
+    fits = [float(metrics.fit_percent(truth[:, c], states[:, c])) for c in (0, 2)] if len(states) > 10 else [None] * 2
+    return {"steps": len(states), "of": len(record.w) - n, "uncertainty": np.array(spread), "fit": fits}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--members", type=int, default=5)
+    p.add_argument("--model", type=Path, default=None, help="reuse a saved ensemble instead of fitting one")
+    p.add_argument("--json", type=Path, default=None)
+    args = p.parse_args(argv)
+    t0 = time.perf_counter()
+    if args.model is not None and args.model.exists():
+        ens = identify.load_model(args.model)
+        train = None
+    else:
+        train = ri.log(CASE, 60.0, 5.0, seed=3, episodes=3)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ens = identify.fit_rig(train, ri.GAIN, members=args.members)
+        if args.model is not None:
+            ens.save(args.model)
+    fit_s = time.perf_counter() - t0
+    print(f"ensemble of {ens.n_members} in {fit_s:.0f} s; on its log: {ens.provenance.get('disagreement')}")
+    rows = {}
+    for volts in LEVELS_V:
+        recs = validation_records(volts)
+        runs = [run_env(ens, r) for r in recs]
+        u = np.concatenate([r["uncertainty"] for r in runs]) if runs else np.zeros(0)
+        one_step = np.concatenate([ens.disagreement(r.u, r.y) for r in recs]) if recs else np.zeros(0)
+        row = {
+            "records": len(recs),
+            "steps": [f"{r['steps']}/{r['of']}" for r in runs],
+            "fit_x_theta": [r["fit"] for r in runs],
+            "env_uncertainty": {q: float(np.percentile(u, v)) for q, v in (("median", 50), ("p99", 99))}
+            | {"max": float(u.max()) if len(u) else None},
+            "data_disagreement": {"median": float(np.median(one_step)), "p99": float(np.percentile(one_step, 99))}
+            if len(one_step)
+            else None,
+        }
+        rows[f"{volts:g} V"] = row
+        print(f"{volts:g} V: {json.dumps(row)}", flush=True)
+    out = {"provenance": ens.provenance, "rows": rows, "wall_s": time.perf_counter() - t0, "fit_s": fit_s}
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(out, indent=1, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
