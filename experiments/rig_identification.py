@@ -54,10 +54,8 @@ CASES = {
 
 def known(true_rig: rig.RigConfig) -> rig.RigConfig:
     """What the identifier is told of a rig: its encoders and estimator (the user's own controller),
-    not its friction, delay or the encoder's zero."""
-    fields = true_rig.as_dict()
-    fields.update(delay_samples=0.0, cart_coulomb=0.0, pivot_coulomb=0.0, theta_offset=0.0, x_offset=0.0)
-    return rig.RigConfig(**fields)
+    not its friction, delay or the encoder's zero (``rig.sensors_only``)."""
+    return rig.sensors_only(true_rig)
 
 
 def log(case: str, duration_s: float, volts: float, seed: int, episodes: int = 1) -> identify.Dataset:

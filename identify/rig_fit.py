@@ -54,7 +54,7 @@ def excitation(data: Dataset, gain: Sequence[float] | np.ndarray) -> np.ndarray:
 
 def fit_rig(
     data: Dataset,
-    gain: Sequence[float],
+    gain: Sequence[float] | np.ndarray,
     *,
     max_voltage: float | None = None,
     lags: int = LAGS,
@@ -94,7 +94,7 @@ def fit_rig(
 
 def _fit_one(
     data: Dataset,
-    gain: Sequence[float],
+    gain: Sequence[float] | np.ndarray,
     max_voltage: float | None,
     lags: int,
     hidden: int,
@@ -134,7 +134,16 @@ def _fit_one(
             dt=data.dt,
             progress=progress,
         )
+        # A stage longer than the longest episode (less refine's validation tail) runs at that
+        # length: a short log has no 2 s windows.
+        tail = _native.RefineOptions().validation_fraction
+        longest = int(max(len(ep) for ep in data.episodes()) * (1.0 - tail)) - lags - 1
+        stages: list[tuple[int, int]] = []
         for horizon, epochs in curriculum:
+            h = min(int(horizon), longest)
+            if h >= 1 and (not stages or stages[-1][0] != h):
+                stages.append((h, int(epochs)))
+        for horizon, epochs in stages:
             model = model.refine(
                 data.u,
                 data.y,

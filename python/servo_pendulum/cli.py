@@ -116,7 +116,16 @@ def _collect(args: argparse.Namespace) -> int:
 def _train(args: argparse.Namespace) -> int:
     from . import workflow
 
-    run = workflow.train_surrogate(train_config(args))
+    config = train_config(args)
+    if config.rig is not None:
+        from .workflow_rig import train_rig
+
+        rig_run = train_rig(config)
+        print()
+        print(rig_run.table)
+        print(f"wall time {rig_run.wall_seconds:.1f} s; wrote {rig_run.out}/ (the surrogate: {rig_run.model_path})")
+        return 0
+    run = workflow.train_surrogate(config)
     print()
     print(run.table)
     print(f"chosen: {run.chosen} ({run.n_params} parameters); wall time {run.wall_seconds:.1f} s; wrote {run.out}/")

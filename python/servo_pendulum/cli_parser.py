@@ -213,6 +213,27 @@ def _parser() -> argparse.ArgumentParser:
         help="seconds of closed-loop test data to collect",
     )
     _paper_network_arguments(t, "the paper network's ")
+    t.add_argument(
+        "--rig",
+        default=None,
+        help='identify a rig from what it measures instead (identify.fit_rig, docs/rig.md): "ip02" or a JSON file '
+        "of RigConfig keywords to log a simulated rig (--preset, --duration default 180 s as 3 episodes, --dt "
+        'default 0.002, --noise-std); or "log" with --data, a rig log with the commands, observations, excitation '
+        "and LSVF gain (its own rig record). Judged in closed loop on held-out records (collected, or --heldout) "
+        "beside ARX at the same lags, the datasheet simulator and, for a simulated rig, the ceiling. Writes "
+        "DIR/model.npz (use it as ServoPendulumSurrogate-v0 with controller='lsvf'), DIR/models/arx.npz, "
+        "DIR/table.md and .json, DIR/validation.png",
+    )
+    t.add_argument(
+        "--members",
+        type=_positive(int),
+        default=_T.members,
+        help="with --rig: models in the ensemble (> 1: "
+        "the surrogate env reports their disagreement, info['uncertainty'])",
+    )
+    t.add_argument(
+        "--dt", type=_positive(float), default=None, help="with --rig: sample period of the log [s] (default: 0.002)"
+    )
     t.add_argument("--no-plot", action="store_true", help="skip the PNGs (no matplotlib needed)")
     t.add_argument("--out", type=Path, default=_T.out, help="output folder")
 

@@ -144,6 +144,10 @@ class TrainConfig(NetworkOptions, _Config):
     progress: bool = True
     plot: bool = True
     out: Path = Path("runs/train")
+    # --rig: the rig recipe (servo_pendulum.workflow_rig.train_rig) instead of the candidates.
+    rig: str | None = None  # "ip02", "log" (a --data log's own rig) or a JSON file of RigConfig keywords
+    members: int = 1  # > 1: an ensemble (the surrogate env's uncertainty)
+    dt: float | None = None  # [s] of a collected rig log; None: workflow_rig.RIG_DT
 
 
 @dataclass(frozen=True)
