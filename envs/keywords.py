@@ -73,9 +73,10 @@ class Keyword:
         return "`None`" if self.default is None else repr(self.default)
 
 
-#: The ensemble disagreement that truncates a surrogate episode (a fraction of the training span;
+#: The default ``uncertainty_limit`` of an ensemble surrogate is this many times the largest one-step
+#: disagreement its members showed on their own training data (``provenance["disagreement"]["max"]``;
 #: measured in docs/rig.md, "The ensemble's uncertainty").
-UNCERTAINTY_LIMIT = 0.02
+UNCERTAINTY_FACTOR = 2.0
 
 _PRESET_MAX_V = f"preset's ({ENV_DEFAULTS.max_voltage:g})"
 _PRESET_X = f"preset's ({ENV_DEFAULTS.x_limit:g})"
@@ -170,10 +171,13 @@ KEYWORDS: tuple[Keyword, ...] = (
     ),
     Keyword(
         "uncertainty_limit",
-        UNCERTAINTY_LIMIT,
+        None,
         frozenset({SURROGATE}),
         "an ensemble model's disagreement (its members' standard deviation over the training span, the largest "
-        'of the four states) above which a step truncates the episode; `float("inf")`: never',
+        "of the four states) above which a step truncates the episode; `None`: "
+        f"{UNCERTAINTY_FACTOR:g} times the largest on the model's training data (never if the model does not "
+        'record it); `float("inf")`: never',
+        shown=f"{UNCERTAINTY_FACTOR:g} x training max",
     ),
     Keyword(
         "rig",

@@ -41,6 +41,19 @@ def _dataset_record(model) -> dict[str, Any]:
     return dict(record or {})
 
 
+def uncertainty_limit(model, given) -> float:
+    """The disagreement that truncates an episode: ``given``, or by default
+    :data:`~servo_pendulum.envs.keywords.UNCERTAINTY_FACTOR` times the largest one-step
+    disagreement the ensemble recorded on its training data (infinite when it recorded none, and
+    for a single model, which has no disagreement)."""
+    if given is not None:
+        return limits.real("uncertainty_limit", given)
+    record = model.provenance.get("disagreement") if hasattr(model, "members") else None
+    if not isinstance(record, dict) or not isinstance(record.get("max"), (int, float)):
+        return float("inf")
+    return keywords.UNCERTAINTY_FACTOR * float(record["max"])
+
+
 def networks(model) -> Any:
     """What the native core steps: a model's network, or the list of an ensemble's."""
     return [m._net for m in model.members] if hasattr(model, "members") else model._net
@@ -136,9 +149,12 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
        the data members agree; where they extrapolate they part, the way model-based RL keeps a
        policy from exploiting model error (MOPO's and MBPO's one-step ensemble disagreement). A step
        above the limit happens, `truncated` is True and `info["too_uncertain"]` says by how much.
-       The default limit (docs/rig.md, "The ensemble's uncertainty") was measured on this
-       project's ensembles: in closed loop inside their training data the spread stays below a
-       tenth of it.
+       The default limit is twice the largest disagreement the members showed on their own
+       training data (`provenance["disagreement"]`, which `identify.fit` and
+       `identify.fit_rig(members=...)` record; no limit for an ensemble without that record).
+       Measured on the IP02 rig's ensemble (docs/rig.md, "The ensemble's uncertainty"): held-out
+       records inside the training range and exploration of up to 10 V stay under it; 24 V white
+       exploration crosses it.
 
     ## Arguments
 
@@ -172,7 +188,7 @@ class ServoPendulumSurrogateEnv(PendulumEnvBase):
         self._pole_length = float(design.resolve_params(kw.preset, **overrides)["l"])
         self.domain_margin = limits.real("domain_margin", kw.domain_margin)
         config = keywords.env_config(self, dt, kw.reward, gain=gain)
-        self.uncertainty_limit = limits.real("uncertainty_limit", kw.uncertainty_limit)
+        self.uncertainty_limit = uncertainty_limit(self.model, kw.uncertainty_limit)
         self._core = _native.SurrogateCore(
             networks(self.model), config, self.domain_margin, bool(kw.portable_math), self.uncertainty_limit
         )

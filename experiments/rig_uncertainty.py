@@ -9,12 +9,16 @@ as ``ServoPendulumSurrogate-v0`` (the LSVF inside, started from each record's fi
 driven by its excitation, no uncertainty limit) and the script reports, per excitation, the
 distribution of ``info["uncertainty"]``, the steps until the first out-of-domain exit, and the
 closed-loop fit [%] of the env's x and theta against the rig's TRUE x and theta over the steps it
-ran. A limit is useful if it sits above what in-range records show and below what the records
-show where the surrogate goes wrong.
+ran. Then exploration as an RL agent's: the LSVF plus white noise of 1.2 V (PPO's action noise
+at ``log_std_init=-3``), 5, 10 and 24 V (std 1 on the 24 V scale), 2 s from 5 seeded rig starts,
+the rig and the surrogate driven by the same actions: the uncertainty, the steps until either
+ends (the surrogate's domain, the rig's limits), and the largest error of the surrogate's x and
+theta against the rig's true ones. A limit is useful if it sits above what in-range data show.
 
-    python experiments/rig_uncertainty.py [--members 5] [--json runs/rig_uncertainty.json]
+    python experiments/rig_uncertainty.py [--members 5] [--model runs/rig_ens5.npz] [--json F]
 
-About 15 minutes on 2 cores (the five fits).
+The five fits took 3386 s on 2 cores shared with PPO training (about 15 minutes alone); with
+``--model`` an existing file is reused and the rest takes about a minute.
 """
 
 from __future__ import annotations
@@ -40,6 +44,8 @@ from servo_pendulum.identify import metrics  # noqa: E402
 CASE = "ip02"
 LEVELS_V = (3.0, 5.0, 8.0, 12.0)
 RECORDS = 3
+EXPLORATION_V = (1.2, 5.0, 10.0, 24.0)
+EXPLORATION_STEPS = 1000  # 2 s at 500 Hz
 
 
 def validation_records(volts: float, n: int = RECORDS, first_seed: int = 201, tries: int = 30):
@@ -78,6 +84,40 @@ def run_env(model, record) -> dict:
     return {"steps": len(states), "of": len(record.w) - n, "uncertainty": np.array(spread), "fit": fits}
 
 
+def explore(model, std: float, seed: int) -> dict:
+    """The rig and the surrogate from the rig's start ``seed``, the LSVF plus the same white
+    actions of ``std`` [V]: steps run, the uncertainty, and the surrogate's largest error."""
+    truth, true_rig = ri.CASES[CASE]
+    common = dict(preset="quanser-ip02", dt=ri.DT, controller="lsvf", lsvf_gain=[float(k) for k in ri.GAIN])
+    sur = gym.make(
+        "ServoPendulumSurrogate-v0", model=model, uncertainty_limit=float("inf"),
+        max_episode_steps=EXPLORATION_STEPS + 1, **common,
+    )  # fmt: skip
+    plant = gym.make("ServoPendulum-v0", rig=true_rig, max_episode_steps=EXPLORATION_STEPS + 1, **common, **truth)
+    obs, _ = plant.reset(seed=seed)
+    sur.reset(options={"state": [float(v) for v in obs]})
+    spread, error, ended = [], [], "ran to the end"
+    for a in np.random.default_rng(seed).normal(0.0, std, EXPLORATION_STEPS):
+        _, _, t1, tr1, info = sur.step(np.array([a], dtype=np.float32))
+        _, _, t2, tr2, _ = plant.step(np.array([a], dtype=np.float32))
+        if t1 or tr1 or t2 or tr2:
+            ended = "surrogate left its domain" if "out_of_domain" in info else "the rig or the model fell"
+            break
+        spread.append(info["uncertainty"])
+        error.append(np.abs(sur.unwrapped.state[[0, 2]] - plant.unwrapped.state[[0, 2]]))
+    sur.close()
+    plant.close()
+    e = np.array(error).reshape(-1, 2)
+    return {
+        "steps": len(spread),
+        "ended": ended,
+        "uncertainty_median": float(np.median(spread)) if spread else None,
+        "uncertainty_max": float(np.max(spread)) if spread else None,
+        "max_error_x_m": float(e[:, 0].max()) if len(e) else None,
+        "max_error_theta_rad": float(e[:, 1].max()) if len(e) else None,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--members", type=int, default=5)
@@ -100,6 +140,10 @@ def main(argv: list[str] | None = None) -> int:
     rows = {}
     for volts in LEVELS_V:
         recs = validation_records(volts)
+        if not recs:
+            rows[f"{volts:g} V"] = {"records": 0}
+            print(f"{volts:g} V: no 20 s record stayed up on the rig", flush=True)
+            continue
         runs = [run_env(ens, r) for r in recs]
         u = np.concatenate([r["uncertainty"] for r in runs]) if runs else np.zeros(0)
         one_step = np.concatenate([ens.disagreement(r.u, r.y) for r in recs]) if recs else np.zeros(0)
@@ -115,7 +159,17 @@ def main(argv: list[str] | None = None) -> int:
         }
         rows[f"{volts:g} V"] = row
         print(f"{volts:g} V: {json.dumps(row)}", flush=True)
-    out = {"provenance": ens.provenance, "rows": rows, "wall_s": time.perf_counter() - t0, "fit_s": fit_s}
+    exploration = {}
+    for std in EXPLORATION_V:
+        runs = [explore(ens, std, 500 + i) for i in range(5)]
+        exploration[f"{std:g} V"] = runs
+        print(f"explore {std:g} V: {json.dumps(runs)}", flush=True)
+    limit = 2.0 * ens.provenance["disagreement"]["max"]
+    print(f"default limit (2 x the training log's max): {limit:.3g}")
+    out = {
+        "provenance": ens.provenance, "rows": rows, "exploration": exploration, "default_limit": limit,
+        "wall_s": time.perf_counter() - t0, "fit_s": fit_s,
+    }  # fmt: skip
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=1, default=str))

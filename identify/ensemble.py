@@ -165,6 +165,23 @@ class NarxEnsemble:
             spread = runs.std(axis=0) / span
         return np.nan_to_num(spread, nan=0.0).max(axis=1)
 
+    def record_disagreement(self, episodes) -> dict[str, float] | None:
+        """Measure :meth:`disagreement` on the training ``episodes`` (``(u, y)`` pairs) and keep
+        its median, 99th percentile and largest value in ``provenance["disagreement"]``: what the
+        surrogate env's default ``uncertainty_limit`` is a multiple of. None (nothing recorded)
+        when no episode is longer than :attr:`max_lag`."""
+        spreads = [self.disagreement(u, y) for u, y in episodes if len(y) > self.max_lag]
+        if not spreads:
+            return None
+        spread = np.concatenate(spreads)
+        record = {
+            "median": float(np.median(spread)),
+            "p99": float(np.percentile(spread, 99)),
+            "max": float(spread.max()),
+        }
+        self.provenance["disagreement"] = record
+        return record
+
     def k_step(self, u, y, k: int) -> np.ndarray:
         """k-step-ahead predictions of ``y[L + k - 1:]``: the median of the members'. The bound is
         applied to the results, not inside the k steps."""

@@ -461,4 +461,7 @@ def fit(
         "wall_s": wall,
         "member_wall_s": [t for _, t, _ in results],
     }
-    return NarxEnsemble([m for m, _, _ in results], (lo, hi), provenance)
+    ensemble = NarxEnsemble([m for m, _, _ in results], (lo, hi), provenance)
+    if len(results) > 1:  # the surrogate env's default uncertainty limit is a multiple of it
+        ensemble.record_disagreement(episodes)
+    return ensemble

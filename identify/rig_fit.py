@@ -82,12 +82,7 @@ def fit_rig(
     if count > 1:
         fitted = [_fit_one(data, gain, max_voltage, lags, hidden, curriculum, seed + i, progress) for i in range(count)]
         ensemble = NarxEnsemble(fitted, provenance={"recipe": "fit_rig", "seeds": [seed + i for i in range(count)]})
-        spread = np.concatenate([ensemble.disagreement(ep.u, ep.y) for ep in data.episodes() if len(ep) > lags])
-        ensemble.provenance["disagreement"] = {
-            "median": float(np.median(spread)),
-            "p99": float(np.percentile(spread, 99)),
-            "max": float(spread.max()),
-        }
+        ensemble.record_disagreement([(ep.u, ep.y) for ep in data.episodes()])
         return ensemble
     return _fit_one(data, gain, max_voltage, lags, hidden, curriculum, seed, progress)
 

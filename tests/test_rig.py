@@ -146,3 +146,49 @@ def test_a_true_rig_is_seeded_and_within_its_spread():
     with pytest.raises(ConfigError) as e:
         rig.true_rig(spread=[0.1] * 3)
     assert e.value.field == "spread"
+
+
+@pytest.mark.parametrize("estimator", [{}, {"estimator_order": 1, "estimator_cutoff_hz": 8.0}])
+def test_estimate_velocities_is_what_the_rigs_controller_saw(estimator):
+    cfg = rig.rig_config(estimator or "ip02")
+    d = identify.collect(4.0, preset="quanser-ip02", dt=DT, noise_std=2.0, rig=cfg, seed=5, episodes=2)
+    for ep in d.episodes():
+        seen = cfg.estimate_velocities(ep.y[:, [0, 2]], DT)
+        np.testing.assert_array_equal(seen, ep.y[:, [1, 3]])
+    with pytest.raises(ServoPendulumError) as e:
+        cfg.estimate_velocities(np.zeros((5, 3)), DT)
+    assert e.value.field == "positions"
+    with pytest.raises(ServoPendulumError) as e:
+        cfg.estimate_velocities(np.full((5, 2), np.nan), DT)
+    assert e.value.field == "positions"
+    with pytest.raises(ServoPendulumError) as e:
+        cfg.estimate_velocities(np.zeros((5, 2)), 0.2)  # 10 Hz above Nyquist at 5 Hz sampling
+    assert e.value.field == "estimator_cutoff_hz"
+
+
+def test_a_rig_surrogates_velocities_are_the_estimator_on_its_own_positions():
+    # fit_rig's model predicts the observation (positions and the estimator's velocities): in the
+    # surrogate env its velocities should be what the rig's estimator makes of its positions.
+    from servo_pendulum import control
+
+    gain = [float(k) for k in control.lsvf_gain("quanser-ip02")]
+    log = identify.collect(10.0, preset="quanser-ip02", dt=DT, noise_std=5.0, gain=gain, rig="ip02", seed=3)
+    model = identify.fit_rig(log, gain, hidden=2, curriculum=((10, 5), (50, 5)))
+    test = identify.collect(4.0, preset="quanser-ip02", dt=DT, noise_std=5.0, gain=gain, rig="ip02", seed=9)
+    env = gym.make("ServoPendulumSurrogate-v0", model=model, preset="quanser-ip02", controller="lsvf",
+                   lsvf_gain=gain, max_episode_steps=len(test), domain_margin=float("inf"))  # fmt: skip
+    n = env.unwrapped.history_len
+    env.reset(options={"history": {"y": test.y[:n], "u": test.u[: n - 1, 0]}})
+    states = []
+    for w in test.w[n - 1 : -1, 0]:
+        obs, _, terminated, truncated, _ = env.step(np.array([w]))
+        assert not (terminated or truncated)
+        np.testing.assert_array_equal(obs, env.unwrapped.state.astype(np.float32))
+        states.append(env.unwrapped.state)
+    states = np.array(states)
+    seen = rig.IP02.estimate_velocities(np.ascontiguousarray(states[:, [0, 2]]), DT)
+    settled = slice(200, None)  # the filter starts at rest: 0.4 s of its transient left out
+    for c in (0, 1):
+        model_v, estimated = states[settled, 1 + 2 * c], seen[settled, c]
+        relative = np.sqrt(np.mean((model_v - estimated) ** 2) / np.mean(estimated**2))
+        assert relative < 0.05, (c, relative)  # measured 1.1 % (x_dot) and 0.26 % (theta_dot)

@@ -108,11 +108,23 @@ def test_saved_ensembles_load_by_path_and_pickle_mid_episode(ensemble, tmp_path)
     assert e.value.field == "format"
 
 
-@pytest.mark.parametrize("bad", [-0.1, float("nan"), "high", None])
+@pytest.mark.parametrize("bad", [-0.1, float("nan"), "high", [1.0]])
 def test_a_bad_limit_is_named(ensemble, bad):
     with pytest.raises(ConfigError) as e:
         make(ensemble, uncertainty_limit=bad)
     assert e.value.field == "uncertainty_limit"
+
+
+def test_the_default_limit_is_twice_the_training_datas_largest_disagreement(ensemble, surrogate_data):
+    assert make(ensemble).unwrapped.uncertainty_limit == float("inf"), "nothing recorded: no limit"
+    recorded = NarxEnsemble(ensemble.members)
+    record = recorded.record_disagreement([(ep.u, ep.y) for ep in surrogate_data.episodes()])
+    assert record == recorded.provenance["disagreement"] and 0 < record["median"] <= record["p99"] <= record["max"]
+    env = make(recorded)
+    assert env.unwrapped.uncertainty_limit == 2.0 * record["max"]
+    assert env.unwrapped._core.uncertainty_limit == 2.0 * record["max"]
+    assert make(recorded, uncertainty_limit=0.5).unwrapped.uncertainty_limit == 0.5
+    assert make(ensemble.members[0]).unwrapped.uncertainty_limit == float("inf")
 
 
 def test_the_vector_env_refuses_an_ensemble_by_name(ensemble):

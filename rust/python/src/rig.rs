@@ -1,7 +1,7 @@
 //! `RigConfig` and the mismatch draw (`servo_rig`), conversions only.
 
 use crate::{errors, params};
-use numpy::{ndarray::Array3, IntoPyArray, PyArray3, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{ndarray::Array3, IntoPyArray, PyArray2, PyArray3, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 use servo_plant::Friction;
@@ -116,6 +116,31 @@ impl PyRigConfig {
     /// Check every setting for sample period `dt` [s]; raises naming the field.
     fn validate(&self, dt: f64) -> PyResult<()> {
         self.inner.validate(dt).map_err(|e| errors::env(e.into()))
+    }
+
+    /// This rig's velocity estimates from `positions` (T, 2) `[x m, theta rad]` read every `dt`
+    /// [s]: (T, 2) `[x_dot m/s, theta_dot rad/s]`, the filters at rest on the first reading
+    /// (estimates 0), as a rig episode starts. What the rig's controller would compute from them.
+    fn estimate_velocities<'py>(
+        &self,
+        py: Python<'py>,
+        positions: PyReadonlyArray2<'py, f64>,
+        dt: f64,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        self.inner.estimator.validate(dt).map_err(|e| errors::env(e.into()))?;
+        let a = positions.as_array();
+        if a.ncols() != 2 {
+            return Err(errors::data("positions", format!("positions must be (T, 2) [x, theta], got {:?}", a.shape())));
+        }
+        if a.iter().any(|v| !v.is_finite()) {
+            return Err(errors::data("positions", "positions must be finite".into()));
+        }
+        let rows: Vec<[f64; 2]> = a.rows().into_iter().map(|r| [r[0], r[1]]).collect();
+        let out = servo_rig::EstimatorState::run(&self.inner.estimator, dt, &rows);
+        let flat: Vec<f64> = out.into_iter().flatten().collect();
+        Ok(numpy::ndarray::Array2::from_shape_vec((rows.len(), 2), flat)
+            .expect("two estimates per reading")
+            .into_pyarray(py))
     }
 
     /// The keywords and their values (plain floats; `estimator_order` an int).

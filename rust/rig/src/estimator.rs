@@ -130,6 +130,20 @@ impl EstimatorState {
         (self.x.update(x), self.theta.update(theta))
     }
 
+    /// The estimates a rig's controller computes from `positions` `[x m, theta rad]` read at
+    /// every sample: at rest on the first reading (estimates 0, as [`crate::RigState::reset`]),
+    /// then one update per reading. Outputs `[x_dot m/s, theta_dot rad/s]`, one per reading.
+    pub fn run(e: &Estimator, dt: f64, positions: &[[f64; 2]]) -> Vec<[f64; 2]> {
+        let Some(first) = positions.first() else { return vec![] };
+        let mut state = EstimatorState::new(e, dt);
+        state.rest_at(first[0], first[1]);
+        let rest = positions[1..].iter().map(|p| {
+            let (x_dot, theta_dot) = state.update(p[0], p[1]);
+            [x_dot, theta_dot]
+        });
+        std::iter::once([0.0, 0.0]).chain(rest).collect()
+    }
+
     pub(crate) fn snapshot(&self) -> Vec<f64> {
         vec![self.x.z[0], self.x.z[1], self.theta.z[0], self.theta.z[1]]
     }
