@@ -164,6 +164,15 @@ def test_estimate_velocities_is_what_the_rigs_controller_saw(estimator):
     with pytest.raises(ServoPendulumError) as e:
         cfg.estimate_velocities(np.zeros((5, 2)), 0.2)  # 10 Hz above Nyquist at 5 Hz sampling
     assert e.value.field == "estimator_cutoff_hz"
+    for bad in (np.zeros((3, 2), dtype=complex), "x", None, [[1.0, 2.0], [3.0]]):
+        with pytest.raises(ServoPendulumError) as e:
+            cfg.estimate_velocities(bad, DT)
+        assert e.value.field == "positions"
+    with pytest.raises(ServoPendulumError) as e:
+        cfg.estimate_velocities(np.zeros((3, 2)), 0.0)
+    assert e.value.field == "dt"
+    lists = cfg.estimate_velocities([[0.0, 0.0], [1e-3, 2e-3]], DT)
+    np.testing.assert_array_equal(lists, cfg.estimate_velocities(np.array([[0.0, 0.0], [1e-3, 2e-3]]), DT))
 
 
 def test_a_rig_surrogates_velocities_are_the_estimator_on_its_own_positions():

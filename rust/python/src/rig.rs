@@ -124,10 +124,21 @@ impl PyRigConfig {
     fn estimate_velocities<'py>(
         &self,
         py: Python<'py>,
-        positions: PyReadonlyArray2<'py, f64>,
+        positions: &Bound<'py, PyAny>,
         dt: f64,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         self.inner.estimator.validate(dt).map_err(|e| errors::env(e.into()))?;
+        // Lists, integers, float32 and views read as numpy reads them; anything else (complex,
+        // strings, objects) is named.
+        let bad = || errors::data("positions", "positions must be real numbers of shape (T, 2) [x, theta]".into());
+        let np = py.import("numpy")?;
+        let raw = np.call_method1("asarray", (positions,)).map_err(|_| bad())?;
+        let kind: String = raw.getattr("dtype")?.getattr("kind")?.extract()?;
+        if !"biuf".contains(kind.as_str()) {
+            return Err(bad());
+        }
+        let positions: PyReadonlyArray2<'py, f64> =
+            np.call_method1("ascontiguousarray", (raw, "float64"))?.extract().map_err(|_| bad())?;
         let a = positions.as_array();
         if a.ncols() != 2 {
             return Err(errors::data("positions", format!("positions must be (T, 2) [x, theta], got {:?}", a.shape())));

@@ -23,6 +23,9 @@ pub struct Estimator {
 
 impl Estimator {
     pub fn validate(&self, dt: f64) -> Result<(), RigError> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(RigError::out_of_range("dt", "s", "positive and finite", dt));
+        }
         if !(self.order == 1 || self.order == 2) {
             return Err(RigError::out_of_range("estimator_order", "", "1 or 2", self.order as f64));
         }
