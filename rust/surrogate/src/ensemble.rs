@@ -121,6 +121,9 @@ impl Ensemble {
         state: &mut [f64],
     ) -> Result<(), SurrogateError> {
         self.check_whole(state);
+        if let [only] = self.members.as_slice() {
+            return only.start(observed, dt, past_voltage, state); // checks before it writes; no copy
+        }
         if let Some(exit) = self.domain.check_state(observed) {
             return Err(SurrogateError::StartOutside(exit));
         }
@@ -150,6 +153,9 @@ impl Ensemble {
             });
         }
         self.check_whole(state);
+        if let [only] = self.members.as_slice() {
+            return only.start_from_history(y, u, state);
+        }
         if let Some(exit) = y.last().and_then(|s| self.domain.check_state(s)) {
             return Err(SurrogateError::StartOutside(exit));
         }

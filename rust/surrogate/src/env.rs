@@ -2,7 +2,7 @@
 
 use crate::domain::DomainExit;
 use crate::ensemble::{Ensemble, EnsembleScratch};
-use crate::surrogate::{Surrogate, SurrogateError, STATE};
+use crate::surrogate::{Scratch, Surrogate, SurrogateError, STATE};
 use servo_env::start::{draw_start, Pcg64};
 use servo_env::{EnvConfig, EnvError};
 use servo_plant::State;
@@ -37,24 +37,83 @@ pub struct SurrogateTransition {
 /// the period it was trained at.
 #[derive(Debug, Clone)]
 pub struct SurrogateEnvCore {
-    ensemble: Arc<Ensemble>,
+    model: Model,
     config: EnvConfig,
     /// Uncertainty above which a step truncates the episode (`f64::INFINITY`: never).
     uncertainty_limit: f64,
     state: Vec<f64>,
     /// Simulated time since reset [s].
     time: f64,
-    scratch: EnsembleScratch,
     /// No episode started yet: `step` is refused until a reset (Gymnasium's rule).
     needs_reset: bool,
+}
+
+/// What the env steps: one model (its own path, as fast as before ensembles existed) or an
+/// ensemble's consensus.
+#[derive(Debug, Clone)]
+enum Model {
+    One(Arc<Surrogate>, Scratch),
+    Many(Arc<Ensemble>, EnsembleScratch),
+}
+
+impl Model {
+    fn surrogate(&self) -> &Surrogate {
+        match self {
+            Model::One(s, _) => s,
+            Model::Many(e, _) => &e.members()[0],
+        }
+    }
+
+    fn state_len(&self) -> usize {
+        match self {
+            Model::One(s, _) => s.state_len(),
+            Model::Many(e, _) => e.state_len(),
+        }
+    }
+
+    fn start(
+        &self,
+        observed: &State,
+        dt: f64,
+        past_voltage: impl Fn(&State) -> f64,
+        state: &mut [f64],
+    ) -> Result<(), SurrogateError> {
+        match self {
+            Model::One(s, _) => s.start(observed, dt, past_voltage, state),
+            Model::Many(e, _) => e.start(observed, dt, past_voltage, state),
+        }
+    }
+
+    fn start_from_history(&self, y: &[State], u: &[f64], state: &mut [f64]) -> Result<(), SurrogateError> {
+        match self {
+            Model::One(s, _) => s.start_from_history(y, u, state),
+            Model::Many(e, _) => e.start_from_history(y, u, state),
+        }
+    }
+
+    /// One step; the uncertainty (0 for one model).
+    #[inline]
+    fn advance(&mut self, state: &mut [f64], voltage: f64) -> Result<f64, DomainExit> {
+        match self {
+            Model::One(s, scratch) => s.advance(state, voltage, scratch).map(|()| 0.0),
+            Model::Many(e, scratch) => e.advance(state, voltage, scratch),
+        }
+    }
 }
 
 impl SurrogateEnvCore {
     /// Rejects an invalid `config`, and a surrogate whose domain does not hold the box random
     /// starts are drawn from ([`Surrogate::check_start_box`]).
     pub fn new(surrogate: Arc<Surrogate>, config: EnvConfig) -> Result<Self, SurrogateError> {
-        let one = Ensemble::new(vec![Arc::unwrap_or_clone(surrogate)])?;
-        Self::with_ensemble(Arc::new(one), config, f64::INFINITY)
+        config.validate()?;
+        surrogate.check_start_box()?;
+        let scratch = surrogate.scratch();
+        Ok(Self::with_model(Model::One(surrogate, scratch), config, f64::INFINITY))
+    }
+
+    fn with_model(model: Model, config: EnvConfig, uncertainty_limit: f64) -> Self {
+        let state = vec![0.0; model.state_len()];
+        SurrogateEnvCore { model, config, uncertainty_limit, state, time: 0.0, needs_reset: true }
     }
 
     /// The env on an ensemble's consensus ([`Ensemble`]), truncating an episode at the first step
@@ -70,9 +129,8 @@ impl SurrogateEnvCore {
             return Err(SurrogateError::UncertaintyLimit(uncertainty_limit));
         }
         ensemble.check_start_box()?;
-        let state = vec![0.0; ensemble.state_len()];
         let scratch = ensemble.scratch();
-        Ok(SurrogateEnvCore { ensemble, config, uncertainty_limit, state, time: 0.0, scratch, needs_reset: true })
+        Ok(Self::with_model(Model::Many(ensemble, scratch), config, uncertainty_limit))
     }
 
     /// `true` until the first reset: a `step` then is [`EnvError::NeedsReset`].
@@ -82,11 +140,15 @@ impl SurrogateEnvCore {
 
     /// The model (the first member of an ensemble).
     pub fn surrogate(&self) -> &Surrogate {
-        &self.ensemble.members()[0]
+        self.model.surrogate()
     }
 
-    pub fn ensemble(&self) -> &Ensemble {
-        &self.ensemble
+    /// Models stepped together: 1, or an ensemble's members.
+    pub fn n_members(&self) -> usize {
+        match &self.model {
+            Model::One(..) => 1,
+            Model::Many(e, _) => e.members().len(),
+        }
     }
 
     pub fn uncertainty_limit(&self) -> f64 {
@@ -120,7 +182,7 @@ impl SurrogateEnvCore {
         }
         let config = self.config;
         // `start` checks before it writes: a rejected start leaves the episode as it was.
-        self.ensemble.start(&observed, config.dt, |s| config.applied_voltage(s, 0.0), &mut self.state)?;
+        self.model.start(&observed, config.dt, |s| config.applied_voltage(s, 0.0), &mut self.state)?;
         self.time = 0.0;
         self.needs_reset = false;
         Ok(())
@@ -136,7 +198,7 @@ impl SurrogateEnvCore {
 
     /// Start an episode from recorded data (see [`Surrogate::start_from_history`]).
     pub fn reset_from_history(&mut self, y: &[State], u: &[f64]) -> Result<(), SurrogateError> {
-        self.ensemble.start_from_history(y, u, &mut self.state)?;
+        self.model.start_from_history(y, u, &mut self.state)?;
         self.time = 0.0;
         self.needs_reset = false;
         Ok(())
@@ -173,7 +235,7 @@ impl SurrogateEnvCore {
         let observed = self.state();
         let c = self.config;
         let voltage = c.applied_voltage(&observed, action);
-        match self.ensemble.advance(&mut self.state, voltage, &mut self.scratch) {
+        match self.model.advance(&mut self.state, voltage) {
             Ok(uncertainty) => {
                 self.time += c.dt;
                 let state = self.state();
