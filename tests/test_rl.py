@@ -219,6 +219,26 @@ def test_sac_trains_and_evaluates_through_the_library(tmp_path):
         rl.make_sb3_env("plant", 2)
 
 
+def test_reward_scale_reaches_the_learner_only(tmp_path):
+    """The learner's rewards are scaled; the episode statistics (progress.csv, SB3's ep_rew_mean) stay the env's."""
+    hp = {"n_steps": 64, "batch_size": 64, "n_epochs": 1}
+    kw = dict(steps=256, n_envs=2, hyperparams=hp, progress=False, plot=False, max_episode_steps=50)
+    run = rl.train("true", out=tmp_path / "scaled", reward_scale=0.25, **kw)
+    assert run.run["reward_scale"] == 0.25
+    # "alive" is 1 per step: the buffer holds the scaled rewards (plus SB3's bootstrap gamma V(s')
+    # at the truncations, every 50th step), the statistics the raw ones.
+    rewards = run.algorithm.rollout_buffer.rewards
+    assert rewards.min() == 0.25 and np.mean(rewards == 0.25) >= 0.95
+    progress = rl.read_progress(run.progress_path)
+    finished = np.isfinite(progress["ep_return_mean"])
+    assert finished.any()
+    np.testing.assert_allclose(progress["ep_return_mean"][finished], progress["ep_length_mean"][finished])
+    assert rl.train("true", out=tmp_path / "raw", **kw).run["reward_scale"] == 1.0
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="reward_scale"):
+            rl.train("true", out=tmp_path / "bad", reward_scale=bad, **kw)
+
+
 def test_cli_errors_exit_2_with_clear_messages(tmp_path, model_path, capsys, monkeypatch):
     out = ["--out", str(tmp_path / "run")]
     assert main(["rl", "train", "--env", "surrogate", *TINY, *out]) == 2

@@ -130,6 +130,7 @@ def train(
     n_envs: int | None = None,
     hyperparams: Mapping[str, Any] | None = None,
     normalize_obs: bool = True,
+    reward_scale: float = 1.0,
     progress: bool = True,
     log_every: int | None = None,
     torch_threads: int = 1,
@@ -157,6 +158,12 @@ def train(
     :data:`DEFAULT_N_ENVS`. ``torch_threads=1`` (default): a small MLP gains nothing from torch's
     intra-op threads, and on a shared 2-core machine two threads made PPO 20x slower here.
     ``seed`` seeds SB3 (torch, numpy) and the sub-envs' starts. ``env_kwargs`` go to the env.
+
+    ``reward_scale``: the learner's rewards are multiplied by it (``progress.csv``, SB3's
+    ``rollout/ep_rew_mean`` and every evaluation stay in the env's own reward). The value targets
+    are about ``reward_scale / (1 - gamma)``: 500 for "alive" at gamma 0.998, which a critic whose
+    output starts near 0 does not reach at a small learning rate (explained variance ~0);
+    ``1 - gamma`` brings them to about 1.
     """
     cls = _algo_class(algo)
     import torch
@@ -166,6 +173,9 @@ def train(
     _check_kind(kind, model)
     if steps < 1:
         raise ConfigError(f"steps must be positive, got {steps}", "steps")
+    reward_scale = float(reward_scale)
+    if not (math.isfinite(reward_scale) and reward_scale > 0):
+        raise ConfigError(f"reward_scale must be a positive finite number, got {reward_scale}", "reward_scale")
     n_envs = DEFAULT_N_ENVS[algo] if n_envs is None else int(n_envs)
     params = dict(DEFAULT_HYPERPARAMS[algo])
     unknown = set(hyperparams or {}) - set(_accepted_hyperparams(cls))
@@ -177,6 +187,9 @@ def train(
 
     out = Path(out)
     venv = make_sb3_env(kind, n_envs, model=model, seed=seed, reward=reward, **env_kwargs)
+    if reward_scale != 1.0:
+        # Outside VecMonitor: the episode statistics stay in the env's reward.
+        venv = _scaled_rewards(venv, reward_scale)
     if normalize_obs:
         # Rewards stay raw: they are already in [0, 1] per step ("quadratic") or exactly 1 ("alive").
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False)
@@ -220,6 +233,7 @@ def train(
         "n_envs": n_envs,
         "reward": reward,
         "normalize_obs": bool(normalize_obs),
+        "reward_scale": reward_scale,
         "hyperparameters": params,
         "env_kwargs": {k: v for k, v in env_kwargs.items()},
         "torch_threads": int(torch_threads),
@@ -239,6 +253,21 @@ def train(
             out / "progress.csv", out / "returns.png", title=f"{algo.upper()} on the {kind} env, {reward} reward"
         )
     return TrainResult(out, out / "policy.zip", out / "progress.csv", run, agent)
+
+
+def _scaled_rewards(venv, scale: float):
+    """``venv`` with its rewards multiplied by ``scale`` (observations, dones and infos as they are)."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class ScaledRewards(VecEnvWrapper):
+        def reset(self):
+            return self.venv.reset()
+
+        def step_wait(self):
+            obs, rewards, dones, infos = self.venv.step_wait()
+            return obs, (rewards * scale).astype(np.float32), dones, infos
+
+    return ScaledRewards(venv)
 
 
 def _schedule(value, name: str):
