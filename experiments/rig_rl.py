@@ -36,7 +36,7 @@ parameters: -7, -10 90.5 % (true); -8, -12 91.5 / 90.5 %; -10, -14 92.5 / 91.5 %
 -8, -12: 86.5 %). The falls at 1.5 V are the angle's, not the track's (failed episodes' largest
 |x| median 0.107 m of 0.4; median fall after 930 steps, 1.9 s): a growing oscillation of the
 saturated loop with the rig's dry friction, from starts well inside the linear bound (which
-ignores friction, so it bounds nothing here: 100 %). Wider starts were not needed, and the
+ignores friction: 100 %, an upper bound far from tight). Wider starts were not needed, and the
 envs draw autoreset starts in Rust, which a wrapper would have to override on every reset.
 
 The surrogate's training data. Logging the rig at 1.5 V is hopeless: the loop falls within
@@ -94,6 +94,9 @@ rig-trained policy and above the nominal LSVF": above the nominal LSVF, yes (+6.
 point, which is what the target guards against, it is; but with one training seed per side
 and the probes' spread (the same settings gave 81.5 % on the rig env and 85.5 % on the
 surrogate env over the probe starts), that A beat B is one draw, not a property of the surrogate.
+A second training seed, run afterwards with the same surrogate (``--out runs/rig_rl_seed1 --reuse
+--seed 1``, 396 s): A 82.6 %, B 82.9 %, the nominal LSVF 80.3 %: within 1 point and above the
+nominal LSVF, the target to the letter. Over the two seeds A 84.5 %, B 82.4 %.
 
 The previous run of this script (+-24 V, reward "quadratic", lr 3e-5, gae_lambda 0.95,
 clip_range 0.2, no reward scale, 3,000,000 steps per side; 1357 s): the nominal LSVF held 100.0 %
