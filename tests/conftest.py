@@ -38,13 +38,12 @@ def surrogate_data():
         return collect_wide(60.0, seed=3)
 
 
-@pytest.fixture(scope="session")
-def surrogate_model(surrogate_data):
-    """A small linear+tansig surrogate (lags 1, 5 hidden neurons), trained in about a second."""
+def small_surrogate(data, seed: int = 0):
+    """A small linear+tansig surrogate (lags 1, 5 hidden neurons) of ``data``, trained in about a second."""
     from servo_pendulum.identify import NarxModel
 
     return NarxModel.fit_dataset(
-        surrogate_data,
+        data,
         input_lags=1,
         output_lags=1,
         hidden=5,
@@ -52,5 +51,17 @@ def surrogate_model(surrogate_data):
         normalization="standard",
         max_epochs=30,
         min_grad=0.0,
-        seed=0,
+        seed=seed,
     )
+
+
+@pytest.fixture(scope="session")
+def make_small_surrogate():
+    """:func:`small_surrogate`, for tests that need several (an ensemble's members)."""
+    return small_surrogate
+
+
+@pytest.fixture(scope="session")
+def surrogate_model(surrogate_data):
+    """:func:`small_surrogate` of the session's data, seed 0."""
+    return small_surrogate(surrogate_data)

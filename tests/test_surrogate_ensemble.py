@@ -10,26 +10,13 @@ import pytest
 import servo_pendulum.envs  # noqa: F401  (registers the envs)
 from servo_pendulum import identify
 from servo_pendulum.errors import ConfigError, ModelFormatError
-from servo_pendulum.identify import NarxEnsemble, NarxModel
+from servo_pendulum.identify import NarxEnsemble
 
 
 @pytest.fixture(scope="module")
-def ensemble(surrogate_data):
+def ensemble(surrogate_data, make_small_surrogate):
     """Three small members (lags 1, 5 hidden) that differ by their seeds."""
-    members = [
-        NarxModel.fit_dataset(
-            surrogate_data,
-            input_lags=1,
-            output_lags=1,
-            hidden=5,
-            structure="linear+tansig",
-            normalization="standard",
-            max_epochs=30,
-            min_grad=0.0,
-            seed=s,
-        )  # fmt: skip
-        for s in range(3)
-    ]
+    members = [make_small_surrogate(surrogate_data, seed) for seed in range(3)]
     return NarxEnsemble(members)
 
 

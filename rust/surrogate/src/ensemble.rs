@@ -2,7 +2,7 @@
 //! uncertainty.
 
 use crate::domain::{Domain, DomainExit};
-use crate::surrogate::{Scratch, Surrogate, SurrogateError, STATE};
+use crate::surrogate::{check_history, Scratch, Surrogate, SurrogateError, STATE};
 use servo_plant::State;
 
 /// Members trained on the same rig (an ensemble of seeds, say) stepped on one shared history.
@@ -140,18 +140,7 @@ impl Ensemble {
     /// (`history_len() - 1` voltages [V]) it needs ([`Surrogate::start_from_history`]).
     pub fn start_from_history(&self, y: &[State], u: &[f64], state: &mut [f64]) -> Result<(), SurrogateError> {
         let n = self.history_len();
-        if y.len() != n || u.len() != n - 1 {
-            let field = if y.len() != n { "y" } else { "u" };
-            return Err(SurrogateError::History {
-                field,
-                why: format!(
-                    "this model needs the last {n} state(s) and the {} voltage(s) between them, got {} and {}",
-                    n - 1,
-                    y.len(),
-                    u.len()
-                ),
-            });
-        }
+        check_history(n, y, u)?;
         self.check_whole(state);
         if let [only] = self.members.as_slice() {
             return only.start_from_history(y, u, state);

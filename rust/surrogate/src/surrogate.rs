@@ -211,19 +211,7 @@ impl Surrogate {
     /// current one last) and `u` the `history_len() - 1` voltages [V] applied between them
     /// (`u[i]` drove `y[i]` to `y[i + 1]`).
     pub fn start_from_history(&self, y: &[State], u: &[f64], state: &mut [f64]) -> Result<(), SurrogateError> {
-        let n = self.history_len();
-        if y.len() != n || u.len() != n - 1 {
-            let field = if y.len() != n { "y" } else { "u" };
-            return Err(SurrogateError::History {
-                field,
-                why: format!(
-                    "this model needs the last {n} state(s) and the {} voltage(s) between them, got {} and {}",
-                    n - 1,
-                    y.len(),
-                    u.len()
-                ),
-            });
-        }
+        check_history(self.history_len(), y, u)?;
         self.fill(|i| y[i], |i| u[i], state)
     }
 
@@ -351,6 +339,23 @@ impl Surrogate {
     pub fn scratch(&self) -> Scratch {
         Scratch { x: vec![0.0; self.sources.len()], a: vec![0.0; self.layers.activations_len()] }
     }
+}
+
+/// A recorded start must hold the last `n` states and the `n - 1` voltages between them.
+pub(crate) fn check_history(n: usize, y: &[State], u: &[f64]) -> Result<(), SurrogateError> {
+    if y.len() == n && u.len() == n - 1 {
+        return Ok(());
+    }
+    let field = if y.len() != n { "y" } else { "u" };
+    Err(SurrogateError::History {
+        field,
+        why: format!(
+            "this model needs the last {n} state(s) and the {} voltage(s) between them, got {} and {}",
+            n - 1,
+            y.len(),
+            u.len()
+        ),
+    })
 }
 
 /// Regressor and hidden-activation buffers of one prediction.
