@@ -201,3 +201,21 @@ def test_a_rig_surrogates_velocities_are_the_estimator_on_its_own_positions():
         model_v, estimated = states[settled, 1 + 2 * c], seen[settled, c]
         relative = np.sqrt(np.mean((model_v - estimated) ** 2) / np.mean(estimated**2))
         assert relative < 0.05, (c, relative)  # measured 1.1 % (x_dot) and 0.26 % (theta_dot)
+
+
+def test_an_amplifier_offset_is_answered_by_a_steady_cart_offset():
+    # At rest the applied voltage must be 0: -K x + offset = 0, so the LSVF holds x = offset / K_x.
+    from servo_pendulum import control
+
+    k = control.lsvf_gain("quanser-ip02")
+    exact = dict(x_resolution=0.0, theta_resolution=0.0, delay_samples=0.0, cart_coulomb=0.0, pivot_coulomb=0.0)
+    env = make(rig={**exact, "voltage_offset": 0.05}, max_episode_steps=20_000)
+    env.reset(options={"state": [0.0, 0.0, 0.0, 0.0]})
+    for _ in range(15_000):
+        env.step(np.zeros(1))
+    np.testing.assert_allclose(env.state, [0.05 / k[0], 0.0, 0.0, 0.0], atol=1e-9)
+    assert rig.rig_config({"voltage_offset": 0.05}).as_dict()["voltage_offset"] == 0.05
+    assert rig.sensors_only(rig.rig_config({"voltage_offset": 0.05})).as_dict()["voltage_offset"] == 0.0
+    with pytest.raises(ServoPendulumError) as e:
+        make(rig={"voltage_offset": 11.0})
+    assert e.value.field == "voltage_offset"

@@ -95,8 +95,10 @@ def true_rig(
 
 def sensors_only(rig: RigConfig) -> RigConfig:
     """What a user knows of ``rig`` before identifying it: its encoders, noise and velocity
-    estimator (their own controller's) and deadband, with no friction, delay or encoder zeros
-    (what identification has to find). The datasheet simulator of a rig log runs on this."""
+    estimator (their own controller's) and deadband, with no friction, delay, encoder zeros or
+    amplifier offset (what identification has to find). The datasheet simulator of a rig log runs on this."""
     fields = rig.as_dict()
-    fields.update(delay_samples=0.0, cart_coulomb=0.0, pivot_coulomb=0.0, theta_offset=0.0, x_offset=0.0)
+    fields.update(
+        delay_samples=0.0, cart_coulomb=0.0, pivot_coulomb=0.0, theta_offset=0.0, x_offset=0.0, voltage_offset=0.0
+    )
     return RigConfig(**fields)

@@ -15,7 +15,7 @@ fn ip02() -> Plant {
 fn delay_only(delay_samples: f64) -> RigConfig {
     RigConfig {
         sensing: Sensing::EXACT,
-        actuation: Actuation { delay_samples, deadband: 0.0 },
+        actuation: Actuation { delay_samples, deadband: 0.0, voltage_offset: 0.0 },
         friction: Friction::NONE,
         ..RigConfig::IP02
     }

@@ -12,7 +12,7 @@ use servo_rig::{Actuation, Estimator, Mismatch, RigConfig, Sensing, Window, IP02
 /// `theta_resolution` [rad/count] (0 = continuous), their zero `x_offset` [m], `theta_offset`
 /// [rad] and noise `x_noise_std` [m], `theta_noise_std` [rad]; the velocity estimator
 /// `estimator_order` (1 or 2), `estimator_cutoff_hz` [Hz], `estimator_damping` [-]; the
-/// actuation `delay_samples` [samples] and `deadband` [V]; dry friction `cart_coulomb` [N],
+/// actuation `delay_samples` [samples], `deadband` [V] and the amplifier's `voltage_offset` [V]; dry friction `cart_coulomb` [N],
 /// `pivot_coulomb` [N m] smoothed below `cart_stick_velocity` [m/s], `pivot_stick_velocity`
 /// [rad/s]. Checked when an env or a collection uses it (the cutoff against its sample period).
 #[pyclass(module = "servo_pendulum._native", name = "RigConfig", eq)]
@@ -22,7 +22,7 @@ pub struct PyRigConfig {
 }
 
 /// The keywords, in the order `__getstate__` writes them.
-const FIELDS: [&str; 15] = [
+const FIELDS: [&str; 16] = [
     "x_resolution",
     "theta_resolution",
     "x_offset",
@@ -38,9 +38,10 @@ const FIELDS: [&str; 15] = [
     "pivot_coulomb",
     "cart_stick_velocity",
     "pivot_stick_velocity",
+    "voltage_offset",
 ];
 
-fn values(r: &RigConfig) -> [f64; 15] {
+fn values(r: &RigConfig) -> [f64; 16] {
     let (s, e, a, f) = (&r.sensing, &r.estimator, &r.actuation, &r.friction);
     [
         s.x_resolution,
@@ -58,13 +59,14 @@ fn values(r: &RigConfig) -> [f64; 15] {
         f.pivot_coulomb,
         f.cart_stick_velocity,
         f.pivot_stick_velocity,
+        a.voltage_offset,
     ]
 }
 
 #[pymethods]
 impl PyRigConfig {
     #[new]
-    #[pyo3(signature = (*, x_resolution=None, theta_resolution=None, x_offset=None, theta_offset=None, x_noise_std=None, theta_noise_std=None, estimator_order=None, estimator_cutoff_hz=None, estimator_damping=None, delay_samples=None, deadband=None, cart_coulomb=None, pivot_coulomb=None, cart_stick_velocity=None, pivot_stick_velocity=None))]
+    #[pyo3(signature = (*, x_resolution=None, theta_resolution=None, x_offset=None, theta_offset=None, x_noise_std=None, theta_noise_std=None, estimator_order=None, estimator_cutoff_hz=None, estimator_damping=None, delay_samples=None, deadband=None, cart_coulomb=None, pivot_coulomb=None, cart_stick_velocity=None, pivot_stick_velocity=None, voltage_offset=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         x_resolution: Option<f64>,
@@ -82,6 +84,7 @@ impl PyRigConfig {
         pivot_coulomb: Option<f64>,
         cart_stick_velocity: Option<f64>,
         pivot_stick_velocity: Option<f64>,
+        voltage_offset: Option<f64>,
     ) -> Self {
         let d = RigConfig::IP02;
         PyRigConfig {
@@ -102,6 +105,7 @@ impl PyRigConfig {
                 actuation: Actuation {
                     delay_samples: delay_samples.unwrap_or(d.actuation.delay_samples),
                     deadband: deadband.unwrap_or(d.actuation.deadband),
+                    voltage_offset: voltage_offset.unwrap_or(d.actuation.voltage_offset),
                 },
                 friction: Friction {
                     cart_coulomb: cart_coulomb.unwrap_or(d.friction.cart_coulomb),
@@ -192,6 +196,7 @@ impl PyRigConfig {
             f("pivot_coulomb")?,
             f("cart_stick_velocity")?,
             f("pivot_stick_velocity")?,
+            f("voltage_offset")?,
         );
         Ok(())
     }

@@ -1,5 +1,5 @@
 //! Between the computed and the applied voltage: a delay of whole and fractional samples (the
-//! computer's and the converter's latency) and the amplifier's deadband.
+//! computer's and the converter's latency), the amplifier's deadband and its offset.
 
 use crate::RigError;
 use servo_plant::{Hold, Plant, State};
@@ -7,6 +7,10 @@ use servo_plant::{Hold, Plant, State};
 /// The longest delay a rig accepts [samples] (a longer one is a unit mistake, and its buffer a
 /// waste).
 pub const MAX_DELAY_SAMPLES: f64 = 1000.0;
+
+/// The largest amplifier offset a rig accepts [V] (an offset is a bias, a small fraction of the
+/// amplifier's range; a larger one is a unit mistake).
+pub const MAX_VOLTAGE_OFFSET: f64 = 10.0;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Actuation {
@@ -17,11 +21,14 @@ pub struct Actuation {
     /// Amplifier deadband [V]: commands within `+-deadband` give 0 V, larger ones lose
     /// `deadband` (`sign(u) max(|u| - deadband, 0)`, continuous).
     pub deadband: f64,
+    /// Amplifier offset [V], added to every voltage it applies (after the deadband): the DC bias
+    /// of a real power amplifier or converter, which an LSVF answers with a steady cart offset.
+    pub voltage_offset: f64,
 }
 
 impl Actuation {
-    /// No delay, no deadband.
-    pub const IDEAL: Actuation = Actuation { delay_samples: 0.0, deadband: 0.0 };
+    /// No delay, no deadband, no offset.
+    pub const IDEAL: Actuation = Actuation { delay_samples: 0.0, deadband: 0.0, voltage_offset: 0.0 };
 
     pub fn validate(&self) -> Result<(), RigError> {
         let d = self.delay_samples;
@@ -31,16 +38,22 @@ impl Actuation {
         if !(self.deadband.is_finite() && self.deadband >= 0.0) {
             return Err(RigError::out_of_range("deadband", "V", "finite and non-negative", self.deadband));
         }
+        if !(self.voltage_offset.is_finite() && self.voltage_offset.abs() <= MAX_VOLTAGE_OFFSET) {
+            let bound = format!("finite, within +-{MAX_VOLTAGE_OFFSET} V");
+            return Err(RigError::out_of_range("voltage_offset", "V", bound, self.voltage_offset));
+        }
         Ok(())
     }
 
-    /// The amplifier's output for command `u` [V].
+    /// The amplifier's output for command `u` [V]: the deadband, then the offset (no offset:
+    /// nothing added, so a rig without one is bit for bit what it was).
     #[inline]
-    pub fn deadband(&self, u: f64) -> f64 {
-        if self.deadband == 0.0 {
-            u
+    pub fn amplify(&self, u: f64) -> f64 {
+        let out = if self.deadband == 0.0 { u } else { u.signum() * (u.abs() - self.deadband).max(0.0) };
+        if self.voltage_offset == 0.0 {
+            out
         } else {
-            u.signum() * (u.abs() - self.deadband).max(0.0)
+            out + self.voltage_offset
         }
     }
 }
@@ -151,7 +164,7 @@ impl DelayLine {
     #[inline]
     pub fn send(&mut self, a: &Actuation, u: f64) -> Segments {
         let s = self.push(u);
-        Segments { first: a.deadband(s.first), fraction: s.fraction, second: a.deadband(s.second) }
+        Segments { first: a.amplify(s.first), fraction: s.fraction, second: a.amplify(s.second) }
     }
 
     pub(crate) fn snapshot(&self) -> Vec<f64> {

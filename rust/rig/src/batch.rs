@@ -3,7 +3,7 @@
 //!
 //! Sub-env `i` is, sample for sample, a [`RigState`](crate::RigState) given the same resets, bit
 //! for bit: the readings are [`Sensing::read_lanes`], the estimates [`Filter::update_lanes`] and
-//! the amplifier [`Actuation::deadband`], each the one definition the single rig runs too. Only
+//! the amplifier [`Actuation::amplify`], each the one definition the single rig runs too. Only
 //! the layout differs: the delay lines share one ring head (every sub-env sends a command at
 //! every sample), and nothing is stored per sub-env that all of them share.
 
@@ -238,7 +238,7 @@ impl<'a> RigRun<'a> {
         let (commanded, first, second) = (&commanded[..n], &mut first[..n], &mut second[..n]);
         for (i, row) in self.delay.chunks_exact_mut(ring).enumerate() {
             row[head] = commanded[i];
-            (first[i], second[i]) = (a.deadband(row[older]), a.deadband(row[newest]));
+            (first[i], second[i]) = (a.amplify(row[older]), a.amplify(row[newest]));
         }
         self.fraction
     }

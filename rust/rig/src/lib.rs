@@ -52,7 +52,7 @@ impl RigConfig {
     pub const IP02: RigConfig = RigConfig {
         sensing: IP02_SENSING,
         estimator: Estimator { order: 2, cutoff_hz: 10.0, damping: 0.9 },
-        actuation: Actuation { delay_samples: 1.0, deadband: 0.0 },
+        actuation: Actuation { delay_samples: 1.0, deadband: 0.0, voltage_offset: 0.0 },
         friction: Friction { cart_coulomb: 0.5, pivot_coulomb: 1e-3, ..Friction::NONE },
     };
 

@@ -7,7 +7,7 @@ use servo_rig::{Actuation, RigBatch, RigConfig, RigState, Sensing};
 fn noisy() -> RigConfig {
     RigConfig {
         sensing: Sensing { x_noise_std: 3e-5, theta_noise_std: 2e-3, x_offset: 1e-4, ..RigConfig::IP02.sensing },
-        actuation: Actuation { delay_samples: 2.25, deadband: 0.1 },
+        actuation: Actuation { delay_samples: 2.25, deadband: 0.1, voltage_offset: 0.0 },
         ..RigConfig::IP02
     }
 }

@@ -72,7 +72,7 @@ fn a_ramp_is_differentiated_exactly_and_rest_reads_zero() {
 #[test]
 fn the_delay_is_exact_in_whole_samples() {
     for whole in [0usize, 1, 3] {
-        let mut line = DelayLine::new(&Actuation { delay_samples: whole as f64, deadband: 0.0 });
+        let mut line = DelayLine::new(&Actuation { delay_samples: whole as f64, deadband: 0.0, voltage_offset: 0.0 });
         let sent: Vec<f64> = (1..=20).map(|k| k as f64).collect();
         for (k, &u) in sent.iter().enumerate() {
             let s = line.push(u);
@@ -84,7 +84,7 @@ fn the_delay_is_exact_in_whole_samples() {
 
 #[test]
 fn a_fractional_delay_switches_within_the_period() {
-    let mut line = DelayLine::new(&Actuation { delay_samples: 1.25, deadband: 0.0 });
+    let mut line = DelayLine::new(&Actuation { delay_samples: 1.25, deadband: 0.0, voltage_offset: 0.0 });
     let got: Vec<_> = (1..=5).map(|k| line.push(k as f64)).collect();
     // Period k: the command of k - 2 for its first quarter, then that of k - 1.
     for (k, s) in got.iter().enumerate() {
@@ -96,11 +96,18 @@ fn a_fractional_delay_switches_within_the_period() {
 
 #[test]
 fn the_deadband_removes_its_width_and_keeps_the_sign() {
-    let a = Actuation { delay_samples: 0.0, deadband: 0.3 };
-    assert_eq!(a.deadband(0.2), 0.0);
-    assert_eq!(a.deadband(-0.3), 0.0);
-    assert!((a.deadband(1.0) - 0.7).abs() < 1e-15 && (a.deadband(-2.0) + 1.7).abs() < 1e-15);
-    assert_eq!(Actuation::IDEAL.deadband(-0.01), -0.01);
+    let a = Actuation { delay_samples: 0.0, deadband: 0.3, voltage_offset: 0.0 };
+    assert_eq!(a.amplify(0.2), 0.0);
+    assert_eq!(a.amplify(-0.3), 0.0);
+    assert!((a.amplify(1.0) - 0.7).abs() < 1e-15 && (a.amplify(-2.0) + 1.7).abs() < 1e-15);
+    assert_eq!(Actuation::IDEAL.amplify(-0.01), -0.01);
+    // The offset is added after the deadband, inside it too; none adds nothing (not even -0.0 + 0.0).
+    let biased = Actuation { voltage_offset: 0.02, ..a };
+    assert_eq!(biased.amplify(0.2), 0.02);
+    assert!((biased.amplify(1.0) - 0.72).abs() < 1e-15);
+    assert_eq!(Actuation::IDEAL.amplify(-0.0).to_bits(), (-0.0f64).to_bits());
+    let bad = RigConfig { actuation: Actuation { voltage_offset: f64::NAN, ..a }, ..RigConfig::IP02 };
+    assert_eq!(bad.validate(0.002).unwrap_err().field(), "voltage_offset");
 }
 
 #[test]
@@ -136,7 +143,7 @@ fn a_rig_episode_snapshot_restores_exactly() {
     let dt = 2e-3;
     let config = RigConfig {
         sensing: Sensing { x_noise_std: 1e-5, theta_noise_std: 1e-4, ..RigConfig::IP02.sensing },
-        actuation: Actuation { delay_samples: 2.5, deadband: 0.05 },
+        actuation: Actuation { delay_samples: 2.5, deadband: 0.05, voltage_offset: 0.0 },
         ..RigConfig::IP02
     };
     let mut a = RigState::new(config, dt).unwrap();
@@ -171,10 +178,19 @@ fn settings_are_checked_by_name() {
             "estimator_cutoff_hz",
         ),
         (
-            RigConfig { actuation: Actuation { delay_samples: f64::NAN, deadband: 0.0 }, ..RigConfig::IP02 },
+            RigConfig {
+                actuation: Actuation { delay_samples: f64::NAN, deadband: 0.0, voltage_offset: 0.0 },
+                ..RigConfig::IP02
+            },
             "delay_samples",
         ),
-        (RigConfig { actuation: Actuation { delay_samples: 0.0, deadband: -1.0 }, ..RigConfig::IP02 }, "deadband"),
+        (
+            RigConfig {
+                actuation: Actuation { delay_samples: 0.0, deadband: -1.0, voltage_offset: 0.0 },
+                ..RigConfig::IP02
+            },
+            "deadband",
+        ),
     ] {
         let e = RigState::new(config, dt).unwrap_err();
         assert_eq!(e.field(), field, "{e}");
@@ -196,7 +212,7 @@ fn a_replayed_window_is_the_rig_run_open_loop_from_its_start() {
         .unwrap()
         .with_friction(Friction { cart_coulomb: 0.4, ..Friction::NONE })
         .unwrap();
-    let actuation = Actuation { delay_samples: 1.5, deadband: 0.1 };
+    let actuation = Actuation { delay_samples: 1.5, deadband: 0.1, voltage_offset: 0.0 };
     let (dt, substeps) = (2e-3, 2);
     let commands: Vec<f64> = (0..200).map(|k| 2.0 * (k as f64 * 0.11).sin()).collect();
     // The reference: the whole log through one delay line from sample 0.
@@ -206,7 +222,7 @@ fn a_replayed_window_is_the_rig_run_open_loop_from_its_start() {
         // By hand: the delayed commands through the deadband.
         let s = line.push(u);
         let seg =
-            Segments { first: actuation.deadband(s.first), fraction: s.fraction, second: actuation.deadband(s.second) };
+            Segments { first: actuation.amplify(s.first), fraction: s.fraction, second: actuation.amplify(s.second) };
         states.push(seg.step(&plant, states.last().unwrap(), dt, substeps));
     }
     let windows = [Window { start: 2, state: states[2] }, Window { start: 150, state: states[150] }];
@@ -227,7 +243,7 @@ fn replays_do_not_depend_on_the_thread_count() {
     use servo_plant::Plant;
     use servo_rig::{replay_windows, replay_windows_threaded, Window};
     let plant = Plant::new(preset("quanser-ip02").unwrap().params).unwrap();
-    let actuation = Actuation { delay_samples: 1.0, deadband: 0.0 };
+    let actuation = Actuation { delay_samples: 1.0, deadband: 0.0, voltage_offset: 0.0 };
     let commands: Vec<f64> = (0..400).map(|k| (k as f64 * 0.3).cos()).collect();
     let windows: Vec<Window> =
         (0..7).map(|i| Window { start: 2 + 50 * i, state: [0.0, 0.01 * i as f64, 3.0, 0.0] }).collect();

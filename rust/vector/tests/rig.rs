@@ -21,7 +21,7 @@ const K: [f64; 4] = [-30.0, -35.0, -110.0, -15.0];
 fn noisy_rig() -> RigConfig {
     RigConfig {
         sensing: Sensing { x_noise_std: 2e-5, theta_noise_std: 1e-3, ..RigConfig::IP02.sensing },
-        actuation: Actuation { delay_samples: 1.3, deadband: 0.05 },
+        actuation: Actuation { delay_samples: 1.3, deadband: 0.05, voltage_offset: 0.0 },
         ..RigConfig::IP02
     }
 }
