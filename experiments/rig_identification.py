@@ -91,6 +91,11 @@ def simulator(params, rig_cfg):
 
 
 def surrogate(model):
+    if hasattr(model, "members"):  # an ensemble: its consensus, as the surrogate env steps it
+        from servo_pendulum.workflow_rig import closed_loop_surrogate
+
+        return lambda test: rig_replay.judge(test, closed_loop_surrogate(model, test, GAIN, 24.0))
+
     def run(test):
         lag = model.max_lag
         y_hat, _ = model.simulate_closed_loop(test.w[:, 0], test.y[:lag], test.u[:lag], GAIN, max_voltage=24.0)
@@ -105,6 +110,9 @@ def main() -> int:
     parser.add_argument("--case", choices=sorted(CASES), default="ip02", help="the hidden rig (default ip02)")
     parser.add_argument(
         "--episodes", type=int, default=3, help="60 s training episodes (default 3; falls cut them short)"
+    )
+    parser.add_argument(
+        "--members", type=int, default=1, help="fit_rig models (> 1: an ensemble, judged as the surrogate env steps it)"
     )
     args = parser.parse_args()
     case = args.case
@@ -123,7 +131,7 @@ def main() -> int:
     )
     timings["arx_s"] = time.time() - t
     t = time.time()
-    narx = fit_rig(train, GAIN)
+    narx = fit_rig(train, GAIN, members=args.members)
     timings["fit_rig_s"] = time.time() - t
     models = {
         "ceiling: the rig's equations, continuous positions": simulator(truth_params, true_rig),
