@@ -142,23 +142,22 @@ class NarxEnsemble:
 
     def predict(self, u, y) -> np.ndarray:
         """One-step predictions of ``y[L:]``: the median of the members' (clipped to the bound)."""
+        return self._clip(np.median(self._member_predictions(u, y), axis=0))
+
+    def _member_predictions(self, u, y) -> np.ndarray:
+        """Each member's one-step predictions of ``y[L:]``, (n_members, T - L, n_y), unclipped."""
         u, y = self._signals(u, y, "y", 0)
         if len(u) != len(y):
             raise DataError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}", "y")
         L = self.max_lag
-        runs = [m.predict(u[L - m.max_lag :], y[L - m.max_lag :]) for m in self.members]
-        return self._clip(np.median(np.stack(runs), axis=0))
+        return np.stack([m.predict(u[L - m.max_lag :], y[L - m.max_lag :]) for m in self.members])
 
     def disagreement(self, u, y) -> np.ndarray:
         """The members' one-step disagreement on ``y[L:]``, (T - L,): at each step the largest over
         the outputs of the members' standard deviation divided by that output's training span
         (member 0's). ``ServoPendulumSurrogate-v0`` reports this as ``info["uncertainty"]`` on
         its own history; here the history is the data's."""
-        u, y = self._signals(u, y, "y", 0)
-        if len(u) != len(y):
-            raise DataError(f"u and y must have the same number of samples, got {len(u)} and {len(y)}", "y")
-        L = self.max_lag
-        runs = np.stack([m.predict(u[L - m.max_lag :], y[L - m.max_lag :]) for m in self.members])
+        runs = self._member_predictions(u, y)
         ranges = self.members[0]._net.state()
         span = np.asarray(ranges["output_max"], dtype=np.float64) - np.asarray(ranges["output_min"], dtype=np.float64)
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -88,15 +88,15 @@ def _check(c: TrainConfig) -> None:
 def _collect(c: TrainConfig, rig_cfg, duration: float, volts: float, seed: int, episodes: int, like=None):
     from servo_pendulum.identify import FallWarning, collect
 
-    kwargs: dict[str, Any] = {}
+    kwargs: dict[str, Any] = dict(preset=c.preset, dt=RIG_DT if c.dt is None else c.dt)
     if like is not None:  # the same rig as a log's: its preset, parameters, gain, sampling
         meta = like.metadata
         kwargs = dict(
             preset=meta["preset"], dt=like.dt, gain=meta["gain"], max_voltage=meta.get("max_voltage"),
-            **{k: meta[k] for k in ("substeps",) if k in meta}, **meta.get("overrides", {}),
+            **meta.get("overrides", {}),
         )  # fmt: skip
-    else:
-        kwargs = dict(preset=c.preset, dt=RIG_DT if c.dt is None else c.dt)
+        if "substeps" in meta:
+            kwargs["substeps"] = meta["substeps"]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FallWarning)  # falls are in the metadata
         return collect(duration, noise_std=volts, rig=rig_cfg, seed=seed, episodes=episodes, **kwargs)

@@ -14,8 +14,9 @@ use servo_plant::State;
 /// beyond it they extrapolate each in its own way, which is how model-based RL keeps a policy
 /// from exploiting model error (the one-step ensemble disagreement of MOPO and MBPO).
 ///
-/// A one-member ensemble is its surrogate bit for bit (the mean of one prediction is not
-/// renormalised), with uncertainty 0.
+/// One member works too (uncertainty 0), though its lines are renormalised each step;
+/// [`crate::SurrogateEnvCore::with_ensemble`] steps a one-member ensemble as its surrogate
+/// instead, bit for bit.
 ///
 /// # The state of an ensemble episode
 ///
@@ -121,9 +122,6 @@ impl Ensemble {
         state: &mut [f64],
     ) -> Result<(), SurrogateError> {
         self.check_whole(state);
-        if let [only] = self.members.as_slice() {
-            return only.start(observed, dt, past_voltage, state); // checks before it writes; no copy
-        }
         if let Some(exit) = self.domain.check_state(observed) {
             return Err(SurrogateError::StartOutside(exit));
         }
@@ -142,9 +140,6 @@ impl Ensemble {
         let n = self.history_len();
         check_history(n, y, u)?;
         self.check_whole(state);
-        if let [only] = self.members.as_slice() {
-            return only.start_from_history(y, u, state);
-        }
         if let Some(exit) = y.last().and_then(|s| self.domain.check_state(s)) {
             return Err(SurrogateError::StartOutside(exit));
         }
@@ -168,9 +163,6 @@ impl Ensemble {
     /// unchanged.
     #[inline]
     pub fn advance(&self, state: &mut [f64], voltage: f64, scratch: &mut EnsembleScratch) -> Result<f64, DomainExit> {
-        if let [only] = self.members.as_slice() {
-            return only.advance(state, voltage, &mut scratch.members[0]).map(|()| 0.0);
-        }
         if let Some(exit) = self.domain.check_voltage(voltage) {
             return Err(exit);
         }

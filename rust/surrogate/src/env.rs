@@ -118,7 +118,8 @@ impl SurrogateEnvCore {
 
     /// The env on an ensemble's consensus ([`Ensemble`]), truncating an episode at the first step
     /// whose uncertainty exceeds `uncertainty_limit` (a fraction of the training span;
-    /// `f64::INFINITY`: never; NaN or negative is rejected).
+    /// `f64::INFINITY`: never; NaN or negative is rejected). A one-member ensemble is stepped as
+    /// that member alone ([`Self::new`]'s path).
     pub fn with_ensemble(
         ensemble: Arc<Ensemble>,
         config: EnvConfig,
@@ -129,8 +130,12 @@ impl SurrogateEnvCore {
             return Err(SurrogateError::UncertaintyLimit(uncertainty_limit));
         }
         ensemble.check_start_box()?;
-        let scratch = ensemble.scratch();
-        Ok(Self::with_model(Model::Many(ensemble, scratch), config, uncertainty_limit))
+        let model = match ensemble.members() {
+            // One member: its own path, bit for bit the single model and as fast.
+            [only] => Model::One(Arc::new(only.clone()), only.scratch()),
+            _ => Model::Many(ensemble.clone(), ensemble.scratch()),
+        };
+        Ok(Self::with_model(model, config, uncertainty_limit))
     }
 
     /// `true` until the first reset: a `step` then is [`EnvError::NeedsReset`].
