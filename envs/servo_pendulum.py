@@ -93,7 +93,7 @@ class PendulumEnvBase(gym.Env):
 
     def _reset_core(self, options: dict[str, Any] | None) -> np.ndarray:
         """Reset the core at ``options["state"]`` (checked), or at a start drawn by the core's
-        start generator from ``np_random``'s PCG64 stream (so seeding and pickling stay
+        start generator from ``np_random``'s PCG64 outputs (so seeding and pickling stay
         Gymnasium's, and the draws are those of ``np_random.uniform(-0.05, 0.05, size=4)``)."""
         given = keywords.reset_options(options)
         if "state" in given:
@@ -108,12 +108,13 @@ class PendulumEnvBase(gym.Env):
                 return self._core.reset([float(v) for v in state], int(self.np_random.integers(2**63)))
             return self._core.reset([float(v) for v in state])
         bit_generator = self.np_random.bit_generator
-        rng = bit_generator.state
-        if rng["bit_generator"] != "PCG64":
-            raise TypeError(f"np_random must use a PCG64 bit generator (Gymnasium's), got {rng['bit_generator']}")
-        obs, rng["state"]["state"] = self._core.reset_random(rng["state"]["state"], rng["state"]["inc"])
-        bit_generator.state = rng
-        return obs
+        if not isinstance(bit_generator, np.random.PCG64):
+            raise TypeError(
+                f"np_random must use a PCG64 bit generator (Gymnasium's), got {type(bit_generator).__name__}"
+            )
+        # The generator's next raw outputs, turned into the start as Generator.uniform would: the
+        # same draws as reading its state into the core and back (reset_random), a third of the cost.
+        return self._core.reset_draws(bit_generator.random_raw(self._core.start_draws))
 
     def _after_reset(self):
         self._last_voltage = 0.0

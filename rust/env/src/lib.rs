@@ -10,7 +10,7 @@ pub mod start;
 use servo_control::{lsvf_voltage, Gain};
 use servo_plant::{Plant, State, PRESETS};
 pub use servo_rig::{RigConfig, RigError, RigState};
-use start::{draw_start, Pcg64};
+use start::{draw_start, RandomBits, START_DRAWS};
 use std::fmt;
 
 /// Reward per step.
@@ -431,11 +431,16 @@ impl EnvCore {
 
     /// Start an episode at a random state drawn from `rng` ([`draw_start`]); returns it.
     /// On a rig the episode's noise seed is the generator's next draw (after the start's).
-    pub fn reset_random(&mut self, rng: &mut Pcg64) -> Result<State, EnvError> {
+    pub fn reset_random(&mut self, rng: &mut impl RandomBits) -> Result<State, EnvError> {
         let state = draw_start(rng);
         let noise_seed = if self.rig.is_some() { rng.next_u64() } else { 0 };
         self.reset_seeded(state, noise_seed)?;
         Ok(state)
+    }
+
+    /// 64-bit outputs [`EnvCore::reset_random`] draws: the start's four, and a rig's noise seed.
+    pub fn start_draws(&self) -> usize {
+        START_DRAWS + usize::from(self.rig.is_some())
     }
 
     /// Restore a state, time and reset flag exactly (for unpickling mid-episode).

@@ -110,21 +110,78 @@ impl Pcg64 {
     /// A double in `[0, 1)`, as `Generator.random()`.
     #[inline]
     pub fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / 9_007_199_254_740_992.0)
+        RandomBits::next_f64(self)
     }
 
     /// `Generator.uniform(low, high)`: `low + (high - low) * next_f64()`.
     #[inline]
     pub fn uniform(&mut self, low: f64, high: f64) -> f64 {
+        RandomBits::uniform(self, low, high)
+    }
+}
+
+/// Where a start's random numbers come from: 64-bit outputs, turned into doubles as NumPy's
+/// `Generator` turns its bit generator's (`next_double`, `uniform`).
+pub trait RandomBits {
+    fn next_u64(&mut self) -> u64;
+
+    /// A double in `[0, 1)`, as `Generator.random()`: `(next_u64 >> 11) * 2^-53`.
+    #[inline]
+    fn next_f64(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / 9_007_199_254_740_992.0)
+    }
+
+    /// `Generator.uniform(low, high)`: `low + (high - low) * next_f64()`.
+    #[inline]
+    fn uniform(&mut self, low: f64, high: f64) -> f64 {
         low + (high - low) * self.next_f64()
     }
 }
+
+impl RandomBits for Pcg64 {
+    #[inline]
+    fn next_u64(&mut self) -> u64 {
+        Pcg64::next_u64(self)
+    }
+}
+
+/// Outputs a bit generator has already produced, handed over in order: what a single env's
+/// `np_random.bit_generator.random_raw(n)` returns. Reading them is drawing from that generator
+/// (its state moved on by exactly these `n` outputs), without copying its state to Rust and back.
+#[derive(Debug, Clone)]
+pub struct Replay<'a> {
+    raw: std::slice::Iter<'a, u64>,
+}
+
+impl<'a> Replay<'a> {
+    pub fn new(raw: &'a [u64]) -> Self {
+        Replay { raw: raw.iter() }
+    }
+
+    /// Outputs not read yet.
+    pub fn remaining(&self) -> usize {
+        self.raw.len()
+    }
+}
+
+impl RandomBits for Replay<'_> {
+    /// # Panics
+    /// When every output has been read: callers hand over as many as they draw
+    /// (`EnvCore::start_draws`), which the binding checks first.
+    #[inline]
+    fn next_u64(&mut self) -> u64 {
+        *self.raw.next().expect("a Replay holds as many outputs as are drawn from it")
+    }
+}
+
+/// 64-bit outputs [`draw_start`] reads: one per state.
+pub const START_DRAWS: usize = 4;
 
 /// A random start: each state uniform in `[-START_HALF_WIDTH, START_HALF_WIDTH]` [m, m/s, rad,
 /// rad/s], drawn in the order x, x_dot, theta, theta_dot, as NumPy fills
 /// `np_random.uniform(-0.05, 0.05, size=4)`.
 #[inline]
-pub fn draw_start(rng: &mut Pcg64) -> State {
+pub fn draw_start(rng: &mut impl RandomBits) -> State {
     // `from_fn` calls in index order.
     std::array::from_fn(|_| rng.uniform(-START_HALF_WIDTH, START_HALF_WIDTH))
 }
@@ -161,6 +218,19 @@ mod tests {
             let mut rng = Pcg64::from_seed(seed);
             let got = [rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05)];
             assert_eq!(got, expected, "seed {seed}");
+        }
+    }
+
+    /// Replaying a generator's outputs draws what the generator itself does, and reads exactly
+    /// [`START_DRAWS`] of them.
+    #[test]
+    fn a_replay_of_the_outputs_is_the_generator() {
+        for seed in [0, 42, 9223372036854788153] {
+            let mut rng = Pcg64::from_seed(seed);
+            let raw: Vec<u64> = (0..START_DRAWS).map(|_| rng.next_u64()).collect();
+            let mut replay = Replay::new(&raw);
+            assert_eq!(draw_start(&mut replay), draw_start(&mut Pcg64::from_seed(seed)), "seed {seed}");
+            assert_eq!(replay.remaining(), 0);
         }
     }
 

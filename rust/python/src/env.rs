@@ -1,11 +1,11 @@
 use crate::config::{env_config, PyEnvConfig};
 use crate::rig::PyRigConfig;
 use crate::{errors, params};
-use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArray1, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyFloat, PyInt, PyTuple};
 use pyo3::{intern, IntoPyObjectExt, PyTypeInfo};
-use servo_env::start::Pcg64;
+use servo_env::start::{Pcg64, Replay};
 use servo_plant::State;
 
 /// The native core of `ServoPendulum-v0`: one plant, its limits, and the current state.
@@ -102,6 +102,18 @@ pub(crate) fn pcg64(state: u128, inc: u128) -> PyResult<Pcg64> {
     Pcg64::from_parts(state, inc).ok_or_else(|| errors::data("rng_inc", format!("a PCG64 increment is odd, got {inc}")))
 }
 
+/// `draws` (a generator's 64-bit outputs, `random_raw`) checked to be the `expected` a reset reads.
+pub(crate) fn replay<'a>(draws: &'a PyReadonlyArray1<'_, u64>, expected: usize) -> PyResult<Replay<'a>> {
+    let raw = draws.as_slice().map_err(|_| errors::data("draws", "draws must be a contiguous uint64 array".into()))?;
+    if raw.len() != expected {
+        return Err(errors::data(
+            "draws",
+            format!("a random start reads {expected} 64-bit outputs (start_draws), got {}", raw.len()),
+        ));
+    }
+    Ok(Replay::new(raw))
+}
+
 #[pymethods]
 impl EnvCore {
     #[new]
@@ -148,6 +160,25 @@ impl EnvCore {
         let mut rng = pcg64(rng_state, rng_inc)?;
         self.core.reset_random(&mut rng).map_err(errors::env)?;
         Ok((observation(py, &self.core.observation()), rng.to_parts().0))
+    }
+
+    /// 64-bit outputs `reset_draws` takes: 4 (one per state), and a rig's noise seed.
+    #[getter]
+    fn start_draws(&self) -> usize {
+        self.core.start_draws()
+    }
+
+    /// Start an episode at a random state made from `draws`, the env's `np_random` outputs
+    /// (`bit_generator.random_raw(start_draws)`): the start `reset_random` would draw from that
+    /// generator's state, without its state copied out and back. Returns the observation.
+    fn reset_draws<'py>(
+        &mut self,
+        py: Python<'py>,
+        draws: PyReadonlyArray1<'py, u64>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let mut rng = replay(&draws, self.core.start_draws())?;
+        self.core.reset_random(&mut rng).map_err(errors::env)?;
+        Ok(observation(py, &self.core.observation()))
     }
 
     /// Apply `action` (voltage [V], or excitation added to the LSVF output) for one period.

@@ -1,5 +1,5 @@
 use crate::config::{env_config, PyEnvConfig};
-use crate::env::{observation, parse_action, pcg64};
+use crate::env::{observation, parse_action, pcg64, replay};
 use crate::errors;
 use crate::narx::NarxNet;
 use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
@@ -81,6 +81,24 @@ impl SurrogateCore {
         let mut rng = pcg64(rng_state, rng_inc)?;
         let state = self.core.reset_random(&mut rng).map_err(errors::surrogate)?;
         Ok((observation(py, &state), rng.to_parts().0))
+    }
+
+    /// 64-bit outputs `reset_draws` takes (one per state).
+    #[getter]
+    fn start_draws(&self) -> usize {
+        self.core.start_draws()
+    }
+
+    /// Start at a random state made from `draws`, the env's `np_random` outputs
+    /// (`bit_generator.random_raw(start_draws)`), as `EnvCore.reset_draws`; returns the observation.
+    fn reset_draws<'py>(
+        &mut self,
+        py: Python<'py>,
+        draws: PyReadonlyArray1<'py, u64>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let mut rng = replay(&draws, self.core.start_draws())?;
+        let state = self.core.reset_random(&mut rng).map_err(errors::surrogate)?;
+        Ok(observation(py, &state))
     }
 
     /// Start from recorded data: `y` (history_len, 4) states, oldest first, the current one

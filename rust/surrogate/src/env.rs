@@ -3,7 +3,7 @@
 use crate::domain::DomainExit;
 use crate::ensemble::{Ensemble, EnsembleScratch};
 use crate::surrogate::{Scratch, Surrogate, SurrogateError, STATE};
-use servo_env::start::{draw_start, Pcg64};
+use servo_env::start::{draw_start, RandomBits, START_DRAWS};
 use servo_env::{EnvConfig, EnvError};
 use servo_plant::State;
 use std::sync::Arc;
@@ -195,10 +195,15 @@ impl SurrogateEnvCore {
 
     /// Start an episode at a random state drawn from `rng` ([`draw_start`], the true env's
     /// starts); returns it. Inside the domain by [`Surrogate::check_start_box`].
-    pub fn reset_random(&mut self, rng: &mut Pcg64) -> Result<State, SurrogateError> {
+    pub fn reset_random(&mut self, rng: &mut impl RandomBits) -> Result<State, SurrogateError> {
         let state = draw_start(rng);
         self.reset(state)?;
         Ok(state)
+    }
+
+    /// 64-bit outputs [`Self::reset_random`] draws (one per state).
+    pub fn start_draws(&self) -> usize {
+        START_DRAWS
     }
 
     /// Start an episode from recorded data (see [`Surrogate::start_from_history`]).
