@@ -140,10 +140,13 @@ def test_config_objects_pickle_compare_and_show_their_fields(config):
 def test_the_surrogate_keyword_portable_math_and_its_alias(surrogate_model):
     from servo_pendulum.envs import ServoPendulumSurrogateEnv
 
-    assert not ServoPendulumSurrogateEnv(model=surrogate_model).unwrapped._core.portable_tanh
+    # The default is the vector env's tanh (issue 15); False (or the alias) selects libm's.
+    assert ServoPendulumSurrogateEnv(model=surrogate_model).unwrapped._core.portable_tanh
     for kwargs in ({"portable_math": True}, {"portable_trig": True}):
         env = ServoPendulumSurrogateEnv(model=surrogate_model, **kwargs)
         assert env._core.portable_tanh and env._core.portable_trig
+    for kwargs in ({"portable_math": False}, {"portable_trig": False}):
+        assert not ServoPendulumSurrogateEnv(model=surrogate_model, **kwargs)._core.portable_tanh
     with pytest.raises(TypeError, match="portable_math or its alias portable_trig"):
         ServoPendulumSurrogateEnv(model=surrogate_model, portable_math=False, portable_trig=True)
 

@@ -89,7 +89,8 @@ def test_an_open_loop_episode_is_the_models_free_run_bit_for_bit(which, request)
     u = excitation(300, seed=1, std=4.0)
     y_init = np.array([[0.002 * k, 0.01, 0.01 + 0.001 * k, -0.02] for k in range(n)])
     expected = m.simulate(u, y_init)
-    env = make(m, x_limit=np.inf, theta_limit=np.inf, domain_margin=np.inf)
+    # libm's tanh, as simulate's (the default is the vector env's portable one: the next test).
+    env = make(m, x_limit=np.inf, theta_limit=np.inf, domain_margin=np.inf, portable_math=False)
     obs, _ = env.reset(options={"history": {"y": y_init, "u": u[: n - 1]}})
     np.testing.assert_array_equal(obs, y_init[-1].astype(np.float32))
     for k in range(n, 300):
@@ -98,6 +99,34 @@ def test_an_open_loop_episode_is_the_models_free_run_bit_for_bit(which, request)
         # float64 state: exactly the model's own free run (same arithmetic, same order).
         np.testing.assert_array_equal(env.unwrapped.state, expected[k - n])
         assert info["voltage"] == u[k - 1]
+
+
+@pytest.mark.parametrize("which", ["model", "lag2_model"])
+@pytest.mark.parametrize("controller", [None, "lsvf"])
+def test_the_default_portable_tanh_episode_stays_within_1e_12_of_the_span_of_simulate(which, controller, request):
+    """The default env's tanh is the vector env's, not simulate's libm one (they differ by at most
+    5.6e-16 per value): over a whole 1000-step LSVF episode (300 steps open loop) the states stay within 1e-12 of each
+    state's training span of simulate's (the tolerance the keyword's docs state), and with
+    portable_math=False they are simulate's bit for bit (the test above)."""
+    m = request.getfixturevalue(which)
+    n = m.max_lag
+    steps = 300 if controller is None else 1000  # open loop the falling pendulum leaves the data
+    y_init = np.array([[0.002 * k, 0.01, 0.01 + 0.001 * k, -0.02] for k in range(n)])
+    wide = {"x_limit": np.inf, "theta_limit": np.inf, "domain_margin": np.inf}
+    env, libm = make(m, controller=controller, **wide), make(m, controller=controller, portable_math=False, **wide)
+    history = {"y": y_init, "u": np.zeros(n - 1)}
+    env.reset(options={"history": history})
+    libm.reset(options={"history": history})
+    trained = make(m, domain_margin=0.0).unwrapped.domain  # the training range itself
+    span = np.asarray(trained["state_high"]) - np.asarray(trained["state_low"])
+    worst = 0.0
+    for k, wk in enumerate(excitation(steps, seed=5, std=4.0 if controller is None else 1.0)):
+        a, b = env.step(np.array([wk])), libm.step(np.array([wk]))
+        assert not (a[2] or b[2]) and (a[3] == b[3] == (k == 999))  # the TimeLimit's truncation only
+        worst = max(worst, float(np.max(np.abs(env.unwrapped.state - libm.unwrapped.state) / span)))
+    assert env.unwrapped._core.portable_tanh and not libm.unwrapped._core.portable_tanh
+    print(f"largest difference over the episode: {worst:.3g} of the span")
+    assert worst < 1e-12, worst  # measured 0 to 6e-16
 
 
 def test_a_closed_loop_episode_is_the_models_closed_loop_free_run(model):
