@@ -4,10 +4,11 @@
 //! the LSVF with 0.5 V excitation, as `benchmarks/bench_surrogate_env.py` drives `make_vec`.
 //!
 //! Run: `cargo bench -p servo-vector --bench learned`. Throughput is in sub-env steps ("items")
-//! per second.
+//! per second. `frozen` is the batch around a model that costs nothing: the ceiling of any
+//! surrogate's speed-up over the plant here.
 use servo_env::EnvConfig;
 use servo_narx::{Lags, MapMinMax, NarxModel, Network};
-use servo_plant::Params;
+use servo_plant::{ParamError, Params, State};
 use servo_surrogate::Surrogate;
 use servo_vector::{consecutive_seeds, Batch, BatchOptions, Dynamics, Reset, StepOut};
 use std::sync::Arc;
@@ -115,6 +116,44 @@ fn surrogate(bencher: divan::Bencher, n: usize) {
     let mut buf = Buffers::new(n);
     let s = Arc::new(Surrogate::new(default_model().0, 0.1).unwrap());
     let mut b = Batch::learned(s, n, config(), BatchOptions::default()).unwrap();
+    reset(&mut b);
+    bencher.counter(divan::counter::ItemsCount::new(n)).bench_local(|| buf.step(&mut b));
+}
+
+/// A model that costs nothing: every sub-env's state stays where it started (eight values, as
+/// the default surrogate's). What `Batch::step` does around any model (the LSVF, saturation,
+/// reward, termination, observations, time limit), so the ceiling of any surrogate's speed here:
+/// `plant / frozen` is the most a model that took no time at all could gain over the plant.
+struct Frozen;
+
+impl Dynamics for Frozen {
+    type Model = ();
+
+    fn state_len(&self) -> usize {
+        8
+    }
+
+    fn start(&self, _model: &(), _config: &EnvConfig, observed: &State, state: &mut [f64]) {
+        state[..4].copy_from_slice(observed);
+        state[4..].fill(0.0);
+    }
+
+    fn advance(&self, _model: &(), _config: &EnvConfig, _state: &mut [f64], _voltage: f64) {}
+
+    fn params(&self, _model: &()) -> Option<Params> {
+        None
+    }
+
+    fn with_params(&self, _model: &(), _params: &Params) -> Result<(), ParamError> {
+        Err(ParamError::Unknown { name: "(a frozen model has no physical parameters)".into() })
+    }
+}
+
+/// The batch around a model that costs nothing ([`Frozen`]).
+#[divan::bench(args = [64, 1024])]
+fn frozen(bencher: divan::Bencher, n: usize) {
+    let mut buf = Buffers::new(n);
+    let mut b = Batch::new(Frozen, vec![(); n], vec![config(); n], BatchOptions::default()).unwrap();
     reset(&mut b);
     bencher.counter(divan::counter::ItemsCount::new(n)).bench_local(|| buf.step(&mut b));
 }
