@@ -6,7 +6,8 @@ garbage collector off while timing):
 1. ``gym.make("ServoPendulumSurrogate-v0", model=M)`` against ``gym.make("ServoPendulum-v0")``,
    the same wrappers (TimeLimit only: both are registered with the checker and order enforcer
    off), driven by a fixed zero voltage and reset whenever an episode ends, resets counted; then
-   both with ``controller="lsvf"`` (full 1000-step episodes).
+   both with ``controller="lsvf"`` (full 1000-step episodes). The surrogate twice: the default
+   (the vector env's portable ``tanh``) and ``portable_math=False`` (libm's).
 2. Where a step's time goes: ``env.unwrapped.step`` and the bare native core's ``step``, with
    the LSVF from a start it recovers from, 0.5 V excitation, no resets.
 3. The native vector forms, ``gym.make_vec(..., vectorization_mode="vector_entry_point")``, of
@@ -66,14 +67,20 @@ def main(argv=None) -> int:
     steps, repeats = (50_000, 3) if args.quick else (200_000, 7)
     cases = {}
     for controller in (None, "lsvf"):
-        true = gym.make("ServoPendulum-v0", controller=controller)
-        surrogate = gym.make("ServoPendulumSurrogate-v0", model=model, controller=controller)
-        times: dict[str, list[float]] = {"true": [], "surrogate": []}
+        envs = {
+            "true": gym.make("ServoPendulum-v0", controller=controller),
+            "surrogate": gym.make("ServoPendulumSurrogate-v0", model=model, controller=controller),
+            # libm's tanh: NarxModel.simulate bit for bit (the default before issue 15).
+            "surrogate (libm tanh)": gym.make(
+                "ServoPendulumSurrogate-v0", model=model, controller=controller, portable_math=False
+            ),
+        }
+        times: dict[str, list[float]] = {name: [] for name in envs}
         for _ in range(repeats):
-            for name, env in (("true", true), ("surrogate", surrogate)):
+            for name, env in envs.items():
                 times[name].append(timed(lambda env=env: run_env(env, np.zeros(1, np.float32), steps))[0])
         label = "zero voltage" if controller is None else "LSVF"
-        for name in ("true", "surrogate"):
+        for name in envs:
             cases[f"{name}, {label}"] = steps / statistics.median(times[name])
     for name, env in (
         ("true", gym.make("ServoPendulum-v0", controller="lsvf")),
@@ -109,8 +116,9 @@ def main(argv=None) -> int:
     rows = [[name, f"{rate / 1e6:.3f}", f"{1e9 / rate:.0f}"] for name, rate in cases.items()]
     print(table(["case (gym.make unless named)", "M steps/s", "ns/step"], rows))
     for label in ("zero voltage", "LSVF"):
-        ratio = cases[f"surrogate, {label}"] / cases[f"true, {label}"]
-        print(f"surrogate / true through gym.make, {label}: {ratio:.2f}")
+        for name in ("surrogate", "surrogate (libm tanh)"):
+            ratio = cases[f"{name}, {label}"] / cases[f"true, {label}"]
+            print(f"{name} / true through gym.make, {label}: {ratio:.2f}")
     for n in (64, 1024):
         ratio = cases[f"make_vec surrogate, n = {n}"] / cases[f"make_vec true, n = {n}"]
         print(f"surrogate / true through make_vec, n = {n}: {ratio:.2f}")

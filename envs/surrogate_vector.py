@@ -20,10 +20,10 @@ class ServoPendulumSurrogateVectorEnv(ServoPendulumVectorEnv):
     ``num_envs`` ServoPendulumSurrogate-v0 environments stepped together in Rust: one trained
     NARX model, every sub-env its own episode of it.
 
-    Sub-env ``i`` reset with ``seed`` repeats, bit for bit, a single
-    :class:`~servo_pendulum.envs.ServoPendulumSurrogateEnv` made with ``portable_math=True`` and
-    reset with ``seed + i`` given the same actions, autoresets and domain exits included (a
-    default single env, with ``libm``'s ``tanh``, to 1e-12 over 300 steps, tested: the two
+    Sub-env ``i`` reset with ``seed`` repeats, bit for bit, a default single
+    :class:`~servo_pendulum.envs.ServoPendulumSurrogateEnv` (``portable_math=True``) reset with
+    ``seed + i`` given the same actions, autoresets and domain exits included (one made with
+    ``portable_math=False``, ``libm``'s ``tanh``, to 1e-12 over 300 steps, tested: the two
     ``tanh`` functions differ by at most 5.6e-16). One step runs ``servo-narx``'s
     batch kernel, 16 sub-envs per block in SIMD lanes with the portable ``tanh``. Everything :class:`ServoPendulumVectorEnv` says about spaces, seeding, ``options``
     (``"state"``, ``"reset_mask"``), autoreset modes, infos and rendering holds, except:

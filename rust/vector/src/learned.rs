@@ -15,8 +15,8 @@ use std::sync::Arc;
 /// AVX2 when the CPU has them) with the portable `tanh`, each lane doing the scalar step's
 /// operations in its order: sub-env `i` repeats, bit for bit, a single
 /// [`servo_surrogate::SurrogateEnvCore`] whose surrogate uses the portable `tanh`
-/// (`ServoPendulumSurrogate-v0` with `portable_trig=True`), and a default one to 1e-12 over
-/// 300 steps (tested; the two `tanh`s differ by at most 5.6e-16, [`servo_narx::tanh`]). A step that would leave
+/// (a default `ServoPendulumSurrogate-v0`), and one with `libm`'s (`portable_math=False`) to
+/// 1e-12 over 300 steps (tested; the two `tanh`s differ by at most 5.6e-16, [`servo_narx::tanh`]). A step that would leave
 /// the model's domain is refused ([`Refusal`] code: 1 + state index out of range, 5 + state
 /// index not finite, 9 the voltage; with the offending value).
 #[derive(Debug, Clone)]
