@@ -5,15 +5,17 @@
 //!
 //! Run: `cargo bench -p servo-vector --bench learned`. Throughput is in sub-env steps ("items")
 //! per second. `frozen` is the batch around a model that costs nothing: the ceiling of any
-//! surrogate's speed-up over the plant here.
+//! surrogate's speed-up over the plant here; `sketch_f32` a float32 sketch of the surrogate's
+//! step (not a product path: what float32 lanes would gain).
 use servo_env::EnvConfig;
 use servo_narx::{Lags, MapMinMax, NarxModel, Network};
 use servo_plant::{ParamError, Params, State};
 use servo_surrogate::Surrogate;
-use servo_vector::{consecutive_seeds, Batch, BatchOptions, Dynamics, Reset, StepOut};
+use servo_vector::{consecutive_seeds, Batch, BatchOptions, Dynamics, Refusal, Reset, StepOut};
 use std::sync::Arc;
 
 fn main() {
+    sketch_accuracy();
     divan::main();
 }
 
@@ -156,4 +158,222 @@ fn frozen(bencher: divan::Bencher, n: usize) {
     let mut b = Batch::new(Frozen, vec![(); n], vec![config(); n], BatchOptions::default()).unwrap();
     reset(&mut b);
     bencher.counter(divan::counter::ItemsCount::new(n)).bench_local(|| buf.step(&mut b));
+}
+
+// ---- A sketch, not a product path: float32 lanes with fused multiply-adds ----
+//
+// Issue 15 asked whether float32 lanes (eight per AVX2 vector instead of four) would make the
+// surrogate's vector env pay. This is the default model's step in float32: the weights rounded
+// to f32, fused multiply-adds, a rational `tanh` (below), the regressors gathered from and the
+// predictions shifted into the same float64 delay lines as `LearnedModel`'s, the domain checked
+// in float64. `sketch_f32` times it beside `surrogate`; `sketch_accuracy` (run before the
+// benches) prints how far its states drift from the float64 batch's. Measured in docs/speed.md.
+
+/// `tanh x ~ x P(x^2) / Q(x^2)` on `|x| <= 9` (clamped beyond, where `tanh` rounds to 1 in f32),
+/// a weighted least-squares fit: largest absolute error 3.7e-7 in f32 arithmetic.
+const P32: [f32; 5] = [1.0, 0.134_208_78, 0.003_542_489_8, 2.136_01e-5, 1.434_922e-8];
+const Q32: [f32; 5] = [1.0, 0.467_542_1, 0.026_056_571, 0.000_336_148_6, 8.193_734e-7];
+
+#[inline(always)]
+fn tanh32(x: f32) -> f32 {
+    let x = x.clamp(-9.0, 9.0);
+    let z = x * x;
+    let p = P32[4].mul_add(z, P32[3]).mul_add(z, P32[2]).mul_add(z, P32[1]).mul_add(z, P32[0]);
+    let q = Q32[4].mul_add(z, Q32[3]).mul_add(z, Q32[2]).mul_add(z, Q32[1]).mul_add(z, Q32[0]);
+    (x * p / q).clamp(-1.0, 1.0)
+}
+
+/// The default model's step in float32 lanes ([`P32`]'s note).
+struct F32Sketch {
+    s: Surrogate,
+    r: usize,
+    hid: usize,
+    /// hidden row i: r weights then bias
+    wh: Vec<f32>,
+    /// output row o: hid weights, bias, r linear
+    wo: Vec<f32>,
+    gather: Vec<usize>,
+    gu: f64,
+    ou: f64,
+    out: [(f64, f64); 4],
+}
+
+impl F32Sketch {
+    fn new(model: NarxModel) -> Self {
+        let plan = servo_narx::BatchPlan::new(&model);
+        let s = Surrogate::new(model, 0.1).unwrap().with_portable_tanh(true);
+        let m = s.model();
+        let net = &m.network;
+        let (r, hid) = (net.n_in, net.hidden);
+        let w = net.weights.as_slice();
+        let wh = w[..hid * (r + 1)].iter().map(|&v| v as f32).collect();
+        let wo = w[net.output_offset()..].iter().map(|&v| v as f32).collect();
+        let depth = m.lags.output.iter().copied().max().unwrap();
+        let volts = 4 + 4 * depth;
+        let gather = m
+            .lags
+            .sources(1)
+            .iter()
+            .map(|src| match *src {
+                servo_narx::Source::Input { delay: 1, .. } => usize::MAX,
+                servo_narx::Source::Input { delay, .. } => volts + delay - 2,
+                servo_narx::Source::Output { delay, channel } => 4 + (delay - 1) * 4 + channel,
+            })
+            .collect();
+        let (gu, ou) = plan.input_coefficients(0);
+        let out = std::array::from_fn(|c| plan.output_coefficients(c));
+        F32Sketch { s, r, hid, wh, wo, gather, gu, ou, out }
+    }
+
+    #[inline(always)]
+    fn blocks(&self, states: &mut [f64], voltages: &[f64], refused: &mut [Refusal]) {
+        const W: usize = 16;
+        let l = self.s.state_len();
+        let (r, hid) = (self.r, self.hid);
+        let d = self.s.domain();
+        let width = hid + 1 + r;
+        let mut x = vec![[0f32; W]; r];
+        let mut h = vec![[0f32; W]; hid];
+        for ((states, voltages), refused) in states.chunks_mut(W * l).zip(voltages.chunks(W)).zip(refused.chunks_mut(W))
+        {
+            let mut v = [0.0f64; W];
+            v[..voltages.len()].copy_from_slice(voltages);
+            let mut held = [0f64; W];
+            for i in 0..W {
+                held[i] = self.gu * v[i] + self.ou;
+            }
+            for (row, &at) in x.iter_mut().zip(&self.gather) {
+                if at == usize::MAX {
+                    for i in 0..W {
+                        row[i] = held[i] as f32;
+                    }
+                } else {
+                    for (lane, st) in states.chunks_exact(l).enumerate() {
+                        row[lane] = st[at] as f32;
+                    }
+                }
+            }
+            for (i, a) in h.iter_mut().enumerate() {
+                let row = &self.wh[i * (r + 1)..(i + 1) * (r + 1)];
+                let mut n = [row[r]; W];
+                for (wv, xm) in row[..r].iter().zip(&x) {
+                    for k in 0..W {
+                        n[k] = wv.mul_add(xm[k], n[k]);
+                    }
+                }
+                *a = n.map(tanh32);
+            }
+            let mut y = [[0f32; W]; 4];
+            for (o, yo) in y.iter_mut().enumerate() {
+                let row = &self.wo[o * width..(o + 1) * width];
+                let mut acc = [row[hid]; W];
+                for (wv, a) in row[..hid].iter().zip(&h) {
+                    for k in 0..W {
+                        acc[k] = wv.mul_add(a[k], acc[k]);
+                    }
+                }
+                for (wv, xm) in row[hid + 1..].iter().zip(&x) {
+                    for k in 0..W {
+                        acc[k] = wv.mul_add(xm[k], acc[k]);
+                    }
+                }
+                *yo = acc;
+            }
+            let mut next = [[0f64; W]; 4];
+            let mut inside = [true; W];
+            for i in 0..W {
+                inside[i] = d.voltage_low <= v[i] && v[i] <= d.voltage_high;
+            }
+            for c in 0..4 {
+                let (g, o) = self.out[c];
+                for i in 0..W {
+                    next[c][i] = (y[c][i] as f64 - o) / g;
+                    inside[i] &= d.state_low[c] <= next[c][i] && next[c][i] <= d.state_high[c];
+                }
+            }
+            for (lane, (st, rf)) in states.chunks_exact_mut(l).zip(refused.iter_mut()).enumerate() {
+                if !inside[lane] {
+                    *rf = Refusal { code: 1, value: 0.0 };
+                    continue;
+                }
+                *rf = Refusal::NONE;
+                for c in 0..4 {
+                    st[4 + c] = y[c][lane] as f64;
+                    st[c] = next[c][lane];
+                }
+            }
+        }
+    }
+}
+
+#[target_feature(enable = "avx2,fma")]
+unsafe fn sketch_avx2_fma(s: &F32Sketch, states: &mut [f64], voltages: &[f64], refused: &mut [Refusal]) {
+    s.blocks(states, voltages, refused)
+}
+
+impl Dynamics for F32Sketch {
+    type Model = ();
+    fn state_len(&self) -> usize {
+        self.s.state_len()
+    }
+    fn start(&self, _model: &(), config: &EnvConfig, observed: &State, state: &mut [f64]) {
+        self.s.start(observed, config.dt, |st| config.applied_voltage(st, 0.0), state).unwrap();
+    }
+    fn advance(&self, _model: &(), _config: &EnvConfig, _state: &mut [f64], _voltage: f64) {
+        unreachable!()
+    }
+    fn advance_many_checked(
+        &self,
+        _m: &[()],
+        _c: &[EnvConfig],
+        states: &mut [f64],
+        voltages: &[f64],
+        refused: &mut [Refusal],
+    ) {
+        assert!(std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("avx2"));
+        unsafe { sketch_avx2_fma(self, states, voltages, refused) }
+    }
+    fn params(&self, _model: &()) -> Option<Params> {
+        None
+    }
+    fn with_params(&self, _model: &(), _params: &Params) -> Result<(), ParamError> {
+        Err(ParamError::Unknown { name: "sketch".into() })
+    }
+}
+
+/// The float32 sketch ([`F32Sketch`]).
+#[divan::bench(args = [64, 1024])]
+fn sketch_f32(bencher: divan::Bencher, n: usize) {
+    let mut buf = Buffers::new(n);
+    let mut b =
+        Batch::new(F32Sketch::new(default_model().0), vec![(); n], vec![config(); n], BatchOptions::default()).unwrap();
+    reset(&mut b);
+    bencher.counter(divan::counter::ItemsCount::new(n)).bench_local(|| buf.step(&mut b));
+}
+
+/// The float32 sketch against the float64 batch under the same actions from the same starts:
+/// the largest difference over 999 steps of 1,024 sub-envs, per state, over the domain's span.
+fn sketch_accuracy() {
+    let n = 1024;
+    let mut a = Buffers::new(n);
+    let mut bb = Buffers::new(n);
+    let mut f32b =
+        Batch::new(F32Sketch::new(default_model().0), vec![(); n], vec![config(); n], BatchOptions::default()).unwrap();
+    let s = Arc::new(Surrogate::new(default_model().0, 0.1).unwrap());
+    let mut f64b = Batch::learned(s.clone(), n, config(), BatchOptions::default()).unwrap();
+    reset(&mut f32b);
+    reset(&mut f64b);
+    let d = s.domain();
+    let mut worst = [0f64; 4];
+    for _ in 0..999 {
+        a.step(&mut f32b);
+        bb.step(&mut f64b);
+        for i in 0..n {
+            let (p, q) = (f32b.state(i), f64b.state(i));
+            for c in 0..4 {
+                worst[c] = worst[c].max((p[c] - q[c]).abs() / (d.state_high[c] - d.state_low[c]));
+            }
+        }
+    }
+    eprintln!("sketch f32 vs f64 over 999 steps x {n} sub-envs, largest |diff| / domain span per state: {worst:?}");
 }
