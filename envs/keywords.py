@@ -199,7 +199,7 @@ KEYWORDS: tuple[Keyword, ...] = (
         True,
         frozenset({SURROGATE}),
         "the hidden layer's `tanh` is the vector env's (its SIMD lanes', within 5.7e-16 of the true value): "
-        "sub-env `i` of `make_vec` repeats this env bit for bit, and a step costs a third of one with `libm`'s; "
+        "sub-env `i` of `make_vec` repeats this env bit for bit, and a step costs about a third of one with `libm`'s; "
         "`False`: `libm`'s `tanh`, which makes an episode `NarxModel.simulate` bit for bit (the default "
         "agrees with it to 1e-12 of each state's training span over an episode)",
     ),

@@ -117,7 +117,7 @@ impl Layers {
     /// The network's normalised outputs for regressors `x`; `a` holds the hidden activations
     /// ([`Self::activations_len`] values, the first `hidden` of them used). `portable`: `servo_narx::tanh::tanh` (the vector env's bits), else
     /// `libm`'s.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn forward(&self, x: &[f64], a: &mut [f64], portable: bool) -> [f64; STATE] {
         let mut y = self.output_bias;
         if self.hidden > 0 {
@@ -158,7 +158,7 @@ impl Layers {
 
 /// The portable `tanh` of every value, four at a time: [`tanh::tanh_in_place`] is [`tanh::tanh`]
 /// value for value, bit for bit, and evaluates its exponential branch only when a group needs it.
-#[inline]
+#[inline(always)]
 fn activate_portable(a: &mut [f64]) {
     let mut fours = a.chunks_exact_mut(4);
     for c in &mut fours {
@@ -167,6 +167,25 @@ fn activate_portable(a: &mut [f64]) {
     }
     for n in fours.into_remainder() {
         *n = tanh::tanh(*n);
+    }
+}
+
+/// [`Layers::forward`] compiled for the widest instruction set the CPU has
+/// ([`servo_simd::dispatch`]): the same operations in the same order (no fused multiply-adds),
+/// so the same bits, with the neuron blocks in one vector register instead of two.
+pub(crate) struct Forward<'a> {
+    pub(crate) layers: &'a Layers,
+    pub(crate) x: &'a [f64],
+    pub(crate) a: &'a mut [f64],
+    pub(crate) portable: bool,
+}
+
+impl servo_simd::Kernel for Forward<'_> {
+    type Output = [f64; STATE];
+
+    #[inline(always)]
+    fn run<L: servo_simd::Lanes>(self) -> [f64; STATE] {
+        self.layers.forward(self.x, self.a, self.portable)
     }
 }
 
@@ -226,6 +245,11 @@ mod tests {
                 assert_eq!(layers.forward(&x, &mut a, false), want, "libm, hidden {hidden}, sample {k}");
                 net.forward_into_slice_with::<true>(w, &x, &mut a_ref, &mut want);
                 assert_eq!(layers.forward(&x, &mut a, true), want, "portable, hidden {hidden}, sample {k}");
+                // Compiled for every instruction set this CPU has: the same bits.
+                for simd in [servo_simd::Simd::Baseline, servo_simd::Simd::Avx2, servo_simd::Simd::Avx512] {
+                    let got = servo_simd::dispatch(simd, Forward { layers: &layers, x: &x, a: &mut a, portable: true });
+                    assert_eq!(got, want, "portable, {simd:?}, hidden {hidden}, sample {k}");
+                }
             }
             for c in 0..STATE {
                 let v = 0.37 * c as f64 - 0.2;

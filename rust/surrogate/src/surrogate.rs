@@ -1,7 +1,7 @@
 //! A NARX model as the plant's stand-in: its delay lines as a flat state, one step at a time.
 
 use crate::domain::{Domain, DomainExit, STATE_NAMES, STATE_UNITS};
-use crate::layers::Layers;
+use crate::layers::{Forward, Layers};
 use servo_env::{EnvError, START_HALF_WIDTH};
 use servo_narx::{NarxError, NarxModel, Source};
 use servo_plant::State;
@@ -112,6 +112,8 @@ pub struct Surrogate {
     /// The hidden layer's `tanh`: `servo_narx::tanh::tanh` (whose bits the vector env's SIMD
     /// lanes reproduce) instead of `libm`'s.
     portable_tanh: bool,
+    /// The instruction set [`Self::predict`]'s network runs in (the CPU's widest).
+    simd: servo_simd::Simd,
 }
 
 /// The observed state's length.
@@ -149,7 +151,8 @@ impl Surrogate {
         let input_depth = model.lags.input;
         let sources = model.lags.sources(1);
         let layers = Layers::new(&model, &sources, output_depth);
-        Ok(Surrogate { model, domain, output_depth, input_depth, sources, layers, portable_tanh: false })
+        let simd = servo_simd::Simd::detect();
+        Ok(Surrogate { model, domain, output_depth, input_depth, sources, layers, portable_tanh: false, simd })
     }
 
     /// This surrogate with the portable `tanh` (`true`) or `libm`'s (`false`, the default, with
@@ -291,7 +294,8 @@ impl Surrogate {
         next_normalised: &mut State,
     ) {
         self.regressors(state, voltage, &mut scratch.x);
-        *next_normalised = self.layers.forward(&scratch.x, &mut scratch.a, self.portable_tanh);
+        let forward = Forward { layers: &self.layers, x: &scratch.x, a: &mut scratch.a, portable: self.portable_tanh };
+        *next_normalised = servo_simd::dispatch(self.simd, forward);
         if self.model.increment {
             let lines = &state[STATE..STATE + STATE * self.output_depth];
             for (o, last) in next_normalised.iter_mut().zip(&lines[..STATE]) {
