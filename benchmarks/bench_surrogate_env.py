@@ -3,7 +3,9 @@
 What it measures, each figure the median of several interleaved repeats (A, B, A, B, ...; the
 garbage collector off while timing):
 
-1. ``gym.make("ServoPendulumSurrogate-v0", model=M)`` against ``gym.make("ServoPendulum-v0")``,
+1. ``gym.make("ServoPendulumSurrogate-v0", model=M)`` against ``gym.make("ServoPendulum-v0")``
+   (25 repeats of 50,000 steps, the order reversed every other repeat; besides the ratio of
+   medians, the median of each repeat's back-to-back ratio, the robust figure on a noisy VM),
    the same wrappers (TimeLimit only: both are registered with the checker and order enforcer
    off), driven by a fixed zero voltage and reset whenever an episode ends, resets counted; then
    both with ``controller="lsvf"`` (full 1000-step episodes). The surrogate twice: the default
@@ -64,8 +66,11 @@ def main(argv=None) -> int:
         args.model = out / "model.npz"
     model = NarxModel.load(args.model)
 
-    steps, repeats = (50_000, 3) if args.quick else (200_000, 7)
+    steps, repeats = (50_000, 3) if args.quick else (50_000, 25)
     cases = {}
+    # Per repeat, true time / surrogate time: the two ran back to back, so a slow spell of the
+    # machine hits both; their median is the robust ratio on a noisy VM.
+    pair_ratios: dict[str, list[float]] = {}
     for controller in (None, "lsvf"):
         envs = {
             "true": gym.make("ServoPendulum-v0", controller=controller),
@@ -76,12 +81,16 @@ def main(argv=None) -> int:
             ),
         }
         times: dict[str, list[float]] = {name: [] for name in envs}
-        for _ in range(repeats):
-            for name, env in envs.items():
+        for r in range(repeats):
+            names = list(envs) if r % 2 == 0 else list(reversed(envs))  # ABC, CBA, ...
+            for name in names:
+                env = envs[name]
                 times[name].append(timed(lambda env=env: run_env(env, np.zeros(1, np.float32), steps))[0])
         label = "zero voltage" if controller is None else "LSVF"
         for name in envs:
             cases[f"{name}, {label}"] = steps / statistics.median(times[name])
+            if name != "true":
+                pair_ratios[f"{name}, {label}"] = [t / u for t, u in zip(times["true"], times[name])]
     for name, env in (
         ("true", gym.make("ServoPendulum-v0", controller="lsvf")),
         ("surrogate", gym.make("ServoPendulumSurrogate-v0", model=model, controller="lsvf")),
@@ -118,7 +127,12 @@ def main(argv=None) -> int:
     for label in ("zero voltage", "LSVF"):
         for name in ("surrogate", "surrogate (libm tanh)"):
             ratio = cases[f"{name}, {label}"] / cases[f"true, {label}"]
-            print(f"{name} / true through gym.make, {label}: {ratio:.2f}")
+            pairs = pair_ratios[f"{name}, {label}"]
+            spread = statistics.quantiles(pairs, n=4) if len(pairs) > 1 else [pairs[0]] * 3
+            print(
+                f"{name} / true through gym.make, {label}: {ratio:.2f} (median of {len(pairs)} back-to-back "
+                f"pairs {statistics.median(pairs):.3f}, quartiles {spread[0]:.3f}-{spread[2]:.3f})"
+            )
     for n in (64, 1024):
         ratio = cases[f"make_vec surrogate, n = {n}"] / cases[f"make_vec true, n = {n}"]
         print(f"surrogate / true through make_vec, n = {n}: {ratio:.2f}")
@@ -131,6 +145,7 @@ def main(argv=None) -> int:
                     "machine": machine,
                     "model": repr(model),
                     "steps_per_second": cases,
+                    "gym_make_pair_ratios": pair_ratios,
                 },
                 indent=2,
             )
