@@ -113,7 +113,7 @@ class PendulumEnvBase(gym.Env):
                 f"np_random must use a PCG64 bit generator (Gymnasium's), got {type(bit_generator).__name__}"
             )
         # The generator's next raw outputs, turned into the start as Generator.uniform would: the
-        # same draws as reading its state into the core and back (reset_random), a third of the cost.
+        # same draws as reading its state into the core and back (reset_random), at a third of the cost.
         return self._core.reset_draws(bit_generator.random_raw(self._core.start_draws))
 
     def _after_reset(self):

@@ -2,8 +2,9 @@
 //! NumPy's default generator, bit for bit `numpy.random.Generator(PCG64(SeedSequence(seed)))`,
 //! which is what Gymnasium's `seeding.np_random(seed)` builds for every `Env.np_random`.
 //!
-//! The single envs draw from their `np_random`'s PCG64 state (handed to Rust and back), the
-//! batch from one such stream per sub-env: so sub-env `i` of a batch reset with `seed` repeats a
+//! The single envs draw from their `np_random`'s PCG64 stream (its next raw outputs, handed to
+//! Rust as a [`Replay`]; [`Pcg64::from_parts`] takes its state where a caller has it), the batch
+//! from one such stream per sub-env: so sub-env `i` of a batch reset with `seed` repeats a
 //! single env reset with `seed + i`, autoresets included, without any Python in the loop.
 //!
 //! Written from the published algorithms: O'Neill's PCG family (128-bit LCG, XSL-RR output; NumPy
