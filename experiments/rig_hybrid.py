@@ -110,11 +110,7 @@ def main(argv: list[str] | None = None) -> int:
             rows["hybrid: the observation + NARX residual"].append(rig_replay.judge(r, hybrid))
             rows["NARX (fit_rig)"].append(ri.surrogate(black)(r))
         for name, fits in rows.items():
-            f = np.array(fits)
-            print(
-                f"{volts:g} V | {name} | {f[:, 0].mean():.2f} / {f[:, 1].mean():.2f} | per record {np.round(f, 2).tolist()}",
-                flush=True,
-            )
+            ri.print_fits(volts, name, fits, 2)
     print(f"{time.perf_counter() - t0:.0f} s in all")
     return 0
 

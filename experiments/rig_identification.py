@@ -90,6 +90,18 @@ def simulator(params, rig_cfg):
     return run
 
 
+def print_fits(volts: float, name: str, fits, digits: int) -> None:
+    """One model's row of an experiment: its mean closed-loop fit x / theta [%] over the records
+    at `volts` V excitation, then each record's."""
+    f = np.array(fits)
+    mean_x, mean_theta = f[:, 0].mean(), f[:, 1].mean()
+    print(
+        f"{volts:g} V | {name} | {mean_x:.{digits}f} / {mean_theta:.{digits}f} | per record "
+        f"{np.round(f, digits).tolist()}",
+        flush=True,
+    )
+
+
 def surrogate(model):
     if hasattr(model, "members"):  # an ensemble: its consensus, as the surrogate env steps it
         from servo_pendulum.workflow_rig import closed_loop_surrogate

@@ -113,20 +113,11 @@ def main(argv: list[str] | None = None) -> int:
     for volts in (3.0, 5.0):
         recs = ru.validation_records(volts)
         for name, (kind, model) in models.items():
-            fits = []
-            for r in recs:
-                if kind == "positions":
-                    states = closed_loop_positions(model, r, told)
-                else:
-                    lag = model.max_lag
-                    y_hat, _ = model.simulate_closed_loop(r.w[:, 0], r.y[:lag], r.u[:lag], ri.GAIN, max_voltage=24.0)
-                    states = np.vstack([r.y[:lag], y_hat])
-                fits.append(rig_replay.judge(r, states))
-            f = np.array(fits)
-            print(
-                f"{volts:g} V | {name} | {f[:, 0].mean():.1f} / {f[:, 1].mean():.1f} | per record {np.round(f, 1).tolist()}",
-                flush=True,
-            )
+            if kind == "positions":
+                fits = [rig_replay.judge(r, closed_loop_positions(model, r, told)) for r in recs]
+            else:
+                fits = [ri.surrogate(model)(r) for r in recs]
+            ri.print_fits(volts, name, fits, 1)
     print(f"{time.perf_counter() - t0:.0f} s in all")
     return 0
 

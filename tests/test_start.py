@@ -44,8 +44,9 @@ def test_a_reset_from_raw_outputs_is_the_reset_from_the_generators_state(surroga
     """reset_draws (what reset uses: the next raw outputs of np_random) and reset_random (the
     generator's state read into Rust and back) make the same start; a rig reads one more output,
     its noise seed, which shows in the observation."""
+    twins = _cores(surrogate_model)
     for name, env in _cores(surrogate_model).items():
-        twin = _cores(surrogate_model)[name]
+        twin = twins[name]
         env.reset(seed=5)
         twin.reset(seed=5)
         expected_draws = 5 if name == "rig" else 4
