@@ -6,7 +6,8 @@
 //! Run: `cargo bench -p servo-vector --bench learned`. Throughput is in sub-env steps ("items")
 //! per second. `frozen` is the batch around a model that costs nothing: the ceiling of any
 //! surrogate's speed-up over the plant here; `sketch_f32` a float32 sketch of the surrogate's
-//! step (not a product path: what float32 lanes would gain).
+//! step (not a product path: what float32 lanes would gain); `network` the default model's
+//! network alone, in the same blocks.
 use servo_env::EnvConfig;
 use servo_narx::{Lags, MapMinMax, NarxModel, Network};
 use servo_plant::{ParamError, Params, State};
@@ -376,4 +377,41 @@ fn sketch_accuracy() {
         }
     }
     eprintln!("sketch f32 vs f64 over 999 steps x {n} sub-envs, largest |diff| / domain span per state: {worst:?}");
+}
+
+/// The default surrogate's network alone (`BatchModel::predict`, portable `tanh`, in the blocks
+/// of `LearnedModel`), 64 blocks of 16 = 1,024 sub-envs from fixed regressors: what the
+/// `surrogate` row spends on the network, the rest being the gather, domain check and shift
+/// around it and the batch (`frozen`).
+#[divan::bench]
+fn network(bencher: divan::Bencher) {
+    use servo_narx::{BatchModel, Block, LANES};
+    struct Predict<'a>(&'a BatchModel<'a>, &'a mut [Block<LANES>]);
+    impl servo_simd::Kernel for Predict<'_> {
+        type Output = ();
+        #[inline(always)]
+        fn run<L: servo_simd::Lanes>(self) {
+            for block in self.1.iter_mut() {
+                self.0.predict::<LANES, true>(block);
+            }
+        }
+    }
+    let model = default_model().0;
+    let batch = BatchModel::new(&model);
+    // Regressors spread over [-0.8, 0.8], inside the normalised training range.
+    let mut blocks: Vec<Block<LANES>> = (0..1024 / LANES)
+        .map(|b| {
+            let mut block = batch.block::<LANES>();
+            for (j, row) in block.x.iter_mut().enumerate() {
+                for (lane, v) in row.iter_mut().enumerate() {
+                    *v = 0.8 * (((b * LANES + lane) * 7 + j) as f64 * 0.37).sin();
+                }
+            }
+            block
+        })
+        .collect();
+    let simd = servo_simd::Simd::detect();
+    bencher
+        .counter(divan::counter::ItemsCount::new(1024usize))
+        .bench_local(|| servo_simd::dispatch(simd, Predict(&batch, &mut blocks)));
 }
