@@ -20,6 +20,11 @@
 //! into scalars and only partly puts them back into vectors. Loops over arrays in memory
 //! vectorise well.
 //!
+//! Inside a kernel, write plain loops rather than `std::array::from_fn` (or other closures a
+//! library function calls): such a closure can stay a call, compiled without the kernel's
+//! instruction set, and every vector operation in it becomes a call too (a surrogate batch step
+//! written that way ran 6x slower). [`Lanes::from_fn`] is `#[inline(always)]` and safe to use.
+//!
 //! ```
 //! use servo_simd::{dispatch, Kernel, Lanes, Simd};
 //! struct Axpy<'a>(&'a mut [f64], f64);
