@@ -84,13 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     t_cal = time.perf_counter() - t0
     residual = fit_residual(log, cal)
     t_res = time.perf_counter() - t0 - t_cal
-    if args.model is not None:
-        black = identify.load_model(args.model)
-        black = black.members[0] if hasattr(black, "members") else black
-    else:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            black = identify.fit_rig(log, ri.GAIN)
+    black = ri.single_model(log, args.model)
     print(f"calibrated in {t_cal:.0f} s, residual model in {t_res:.0f} s")
     L = residual.max_lag
     for volts in (3.0, 5.0):

@@ -102,6 +102,17 @@ def print_fits(volts: float, name: str, fits, digits: int) -> None:
     )
 
 
+def single_model(log: identify.Dataset, path=None):
+    """The experiments' observation model: member 0 of the model saved at `path` (a single
+    model is itself), else `fit_rig` on `log` with its defaults (one member)."""
+    if path is not None:
+        model = identify.load_model(path)
+        return model.members[0] if hasattr(model, "members") else model
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return fit_rig(log, GAIN)
+
+
 def surrogate(model):
     if hasattr(model, "members"):  # an ensemble: its consensus, as the surrogate env steps it
         from servo_pendulum.workflow_rig import closed_loop_surrogate

@@ -101,13 +101,7 @@ def main(argv: list[str] | None = None) -> int:
             fit_positions(log, HIDDEN),
         ),
     }
-    if args.model is not None:
-        observation = identify.load_model(args.model)
-        observation = observation.members[0] if hasattr(observation, "members") else observation
-    else:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            observation = identify.fit_rig(log, ri.GAIN)
+    observation = ri.single_model(log, args.model)
     models["the observation (fit_rig)"] = ("observation", observation)
     print(f"models in {time.perf_counter() - t0:.0f} s")
     for volts in (3.0, 5.0):
